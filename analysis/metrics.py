@@ -1,0 +1,92 @@
+"""The thesis's accuracy measures: fit % (3.9), RMS error (2.8) and moving RMS (4.3).
+
+One module so that the results table, the scenario runner and the calibration all measure
+the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+MRMS_WINDOW = 50           # samples, (4.3): N = 50 samples of 0.01 s, a 0.5 s window
+MRMS_SAMPLE_TIME = 0.01    # s, (4.3)
+ACCURACY_GOAL = 2.0e-3     # rad, Sect. 2.4.2 and Ch. 4: maximum mRMS position error < 2.00 mrad
+
+
+def _pair(reference: ArrayLike, estimate: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    ref = np.asarray(reference, dtype=float)
+    est = np.asarray(estimate, dtype=float)
+    if ref.shape != est.shape or ref.ndim != 1 or ref.size == 0:
+        raise ValueError(f"need two non-empty 1-D series of one length, got shapes "
+                         f"{ref.shape} and {est.shape}")
+    return ref, est
+
+
+def rms_error(actual: ArrayLike, estimate: ArrayLike) -> float:
+    """RMS error (2.8): ``sqrt(sum((y - y_hat)^2) / N)`` (units of the series)."""
+    y, y_hat = _pair(actual, estimate)
+    return float(np.sqrt(np.mean((y - y_hat) ** 2)))
+
+
+def fit_percent(reference: ArrayLike, simulated: ArrayLike) -> float:
+    """Normalised RMS fit (3.9), in %: ``(1 - ||x_ref - x|| / ||x_ref - mean(x_ref)||) 100``.
+
+    100 % is a perfect match, 0 % no better than the reference's mean; it is negative for
+    a worse fit (the thesis's -83.63 % for the inner linear model at 0.24 V). A constant
+    reference has no spread to normalise by and raises ValueError.
+    """
+    x_ref, x = _pair(reference, simulated)
+    spread = np.linalg.norm(x_ref - x_ref.mean())
+    if spread == 0.0:
+        raise ValueError("fit % (3.9) is undefined for a constant reference")
+    return float((1.0 - np.linalg.norm(x_ref - x) / spread) * 100.0)
+
+
+def moving_rms(error: ArrayLike, window: int = MRMS_WINDOW) -> np.ndarray:
+    """Moving RMS (4.3) of a sampled error, one value per sample.
+
+    ``mRMS[k] = sqrt(sum_{n=max(1, k-N+1)}^{k} e[n]^2 / min(k, N))`` for k = 1..K (the
+    thesis counts samples from 1): the window grows over the first N samples, then slides.
+
+    Parameters
+    ----------
+    error : array_like
+        Position error ``theta_e[k]`` (rad), one per sample.
+    window : int
+        N, samples in the window (50 in the thesis: 0.5 s at 10 ms).
+    """
+    e = np.asarray(error, dtype=float)
+    if e.ndim != 1:
+        raise ValueError(f"error must be 1-D, got shape {e.shape}")
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    # Cumulative sums of squares make this O(K); the subtraction loses nothing that
+    # matters at float64 for errors of mrad over thousands of samples.
+    csum = np.concatenate(([0.0], np.cumsum(e * e)))
+    k = np.arange(1, e.size + 1)
+    start = np.maximum(k - window, 0)
+    count = np.minimum(k, window)
+    return np.sqrt(np.maximum(csum[k] - csum[start], 0.0) / count)
+
+
+class MovingRms:
+    """Streaming form of :func:`moving_rms`, for a running simulation: feed one error per
+    sample, read the current mRMS. Sums exactly over the window (no drift)."""
+
+    def __init__(self, window: int = MRMS_WINDOW):
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self.window = window
+        self._squares: deque[float] = deque(maxlen=window)
+        self.maximum = 0.0
+
+    def update(self, error: float) -> float:
+        """Add ``error`` (rad) and return the mRMS including it."""
+        self._squares.append(error * error)
+        value = math.sqrt(math.fsum(self._squares) / len(self._squares))
+        self.maximum = max(self.maximum, value)
+        return value

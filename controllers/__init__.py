@@ -1,0 +1,103 @@
+"""Control laws of the flare motion simulator (Ch. 4): linear, gain scheduling + PD and
+the final feed-forward + PD controllers, per gimbal, with the thesis's tuned values."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from controllers.laws import (
+    Controller,
+    FinalController,
+    GainSchedulingController,
+    LinearController,
+)
+from controllers.schedules import INVERSE_GAINS
+from models.params import ParameterSet, parse
+
+STRATEGIES = ("linear", "gain_scheduling", "final")
+TARGETS = ("linear", "simplified", "nonlinear", "gimbal")
+
+# Which tuned set applies to a target the thesis did not tune a strategy on: gain
+# scheduling was designed on the simplified model (Tables 4.1/4.4) and the final controller
+# on the non-linear model (Tables 4.7/4.9); on the simpler models we use those sets.
+TUNING_FOR_TARGET = {
+    "linear": {"linear": "linear", "simplified": "simplified", "nonlinear": "nonlinear",
+               "gimbal": "gimbal"},
+    "gain_scheduling": {"linear": "simplified", "simplified": "simplified",
+                        "nonlinear": "nonlinear", "gimbal": "gimbal"},
+    "final": {"linear": "nonlinear", "simplified": "nonlinear", "nonlinear": "nonlinear",
+              "gimbal": "gimbal"},
+}
+
+
+def load_controller_params(axis: str) -> ParameterSet:
+    """The thesis controller parameters of ``axis`` (``controllers/data/<axis>.toml``)."""
+    resource = resources.files("controllers") / "data" / f"{axis}.toml"
+    if not resource.is_file():
+        raise ValueError(f"unknown axis {axis!r}; expected inner or outer")
+    return parse(resource.read_text(encoding="utf-8"), f"controllers/data/{axis}.toml")
+
+
+def tuned_values(axis: str, strategy: str, target: str,
+                 params: ParameterSet | None = None) -> dict[str, float]:
+    """The thesis's tuned values of ``strategy`` for ``target`` (see TUNING_FOR_TARGET).
+
+    For ``linear`` the result is ``{"gain": P}``; otherwise the PD (and FF) gains.
+    """
+    if strategy not in STRATEGIES:
+        raise ValueError(f"unknown strategy {strategy!r}; expected one of {', '.join(STRATEGIES)}")
+    if target not in TARGETS:
+        raise ValueError(f"unknown target {target!r}; expected one of {', '.join(TARGETS)}")
+    params = params or load_controller_params(axis)
+    tuning = TUNING_FOR_TARGET[strategy][target]
+    if strategy == "linear":
+        return {"gain": params.value(f"linear.tuned_gain.{tuning}")}
+    return params.section(f"{strategy}.{tuning}")
+
+
+def make_controller(axis: str, strategy: str, target: str = "nonlinear",
+                    values: dict[str, float] | None = None,
+                    params: ParameterSet | None = None) -> Controller:
+    """Build a controller of ``axis`` with the thesis values tuned for ``target``.
+
+    Parameters
+    ----------
+    axis : {"inner", "outer"}
+    strategy : {"linear", "gain_scheduling", "final"}
+    target : {"linear", "simplified", "nonlinear", "gimbal"}
+        Which tuned set to use; ``"design"`` for the linear controller's design gain
+        (2.4 V/rad inner, 8 V/rad outer).
+    values : dict, optional
+        Overrides of individual gains (``gain``, ``kP``, ``kD``, ``kN``, ``kFF``).
+    params : ParameterSet, optional
+        Controller parameter file; by default the thesis's.
+    """
+    params = params or load_controller_params(axis)
+    period = params.value("sample.period")
+    if strategy == "linear" and target == "design":
+        gains = {"gain": params.value("linear.design_gain")}
+    else:
+        gains = tuned_values(axis, strategy, target, params)
+    unknown = set(values or {}) - set(gains) - ({"ff_corner_hz"} if strategy == "final" else set())
+    if unknown:
+        raise ValueError(f"{strategy} controller has no gain(s) {', '.join(sorted(unknown))}; "
+                         f"expected {', '.join(sorted(gains))}")
+    gains.update(values or {})
+    if strategy == "linear":
+        zero = params.value("linear.zero_time_constant") if "linear.zero_time_constant" in \
+            params else 0.0
+        poles = tuple(params.value("linear.pole_time_constants")) if \
+            "linear.pole_time_constants" in params else ()
+        return LinearController(period, gains["gain"], zero, poles)
+    inverse_gain = INVERSE_GAINS[axis](params)
+    if strategy == "gain_scheduling":
+        return GainSchedulingController(period, gains["kP"], gains["kD"], gains["kN"],
+                                        inverse_gain)
+    # final: gain scheduling is kept on the outer gimbal only (Sect. 4.4.1 / 4.4.2)
+    return FinalController(period, gains["kP"], gains["kD"], gains["kN"], gains["kFF"],
+                           gains["ff_corner_hz"], inverse_gain if axis == "outer" else None)
+
+
+__all__ = ["STRATEGIES", "TARGETS", "TUNING_FOR_TARGET", "Controller", "FinalController",
+           "GainSchedulingController", "LinearController", "load_controller_params",
+           "make_controller", "tuned_values"]

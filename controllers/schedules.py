@@ -1,0 +1,58 @@
+"""Inverse-gain (gain-scheduling) functions of the controllers, (4.8)-(4.9) and
+(4.12)-(4.13): the PD output ``c`` is multiplied by a gain that undoes the plant's
+voltage-dependent gain (3.20)/(3.30)."""
+
+from __future__ import annotations
+
+from models.functions import horner
+from models.params import ParameterSet
+
+
+class InnerInverseGain:
+    """(4.8)-(4.9): ``v_inv(c)`` limited to [0.25, 0.65] V/V."""
+
+    def __init__(self, params: ParameterSet):
+        p = params.section("inverse_gain")
+        self.positive = tuple(p["positive"])
+        self.negative = tuple(p["negative"])
+        self.threshold = p["threshold"]
+        self.inside = p["inside"]
+        self.minimum, self.maximum = p["minimum"], p["maximum"]
+
+    def __call__(self, c: float) -> float:
+        """Gain (V/V) for PD output ``c`` (V)."""
+        if c > self.threshold:
+            gain = horner(self.positive, c)
+        elif c < -self.threshold:
+            gain = horner(self.negative, c)
+        else:
+            gain = self.inside
+        return min(max(gain, self.minimum), self.maximum)
+
+
+class OuterInverseGain:
+    """(4.12)-(4.13): ``r_inv(c)``, the extended scheduling of the outer gimbal."""
+
+    def __init__(self, params: ParameterSet):
+        p = params.section("inverse_gain")
+        self.negative = tuple(p["negative"])
+        self.positive = tuple(p["positive"])
+        self.at_zero = p["at_zero"]
+        self.extension_start, self.extension = p["extension_start"], p["extension"]
+        self.negative_limits = (p["negative_minimum"], p["negative_maximum"])
+        self.positive_limits = (p["positive_minimum"], p["positive_maximum"])
+
+    def __call__(self, c: float) -> float:
+        """Gain (V/V) for PD output ``c`` (V)."""
+        if c < 0.0:
+            low, high = self.negative_limits
+            return min(max(horner(self.negative, c), low), high)
+        if c == 0.0:
+            return self.at_zero
+        if c >= self.extension_start:
+            return self.extension
+        low, high = self.positive_limits
+        return min(max(horner(self.positive, c), low), high)
+
+
+INVERSE_GAINS = {"inner": InnerInverseGain, "outer": OuterInverseGain}

@@ -1,0 +1,266 @@
+"""Non-linear gimbal models: input filter, dead zone, DC motor (3.1)-(3.2), end stops (3.11)
+and a load torque T_LG, (3.16)-(3.19) for the inner gimbal, (3.27)-(3.29) for the outer.
+
+State ``x = [u_f, i_a, omega, theta]``: filter output (V), armature current (A), rate
+(rad/s), position (rad). The linear part is (3.2) with the filter in front; the torques of
+(3.10) are the scalar forcing of the rate equation.
+
+Sign of T_LG (a reconstruction). (3.10) writes T_L = T_LS + T_LG and (3.1d) subtracts T_L.
+With that sign the zero-voltage terms (3.18) and (3.27) would *accelerate* a coasting
+gimbal instead of stopping it, and the inner (3.19) would double the motor torque at the
+break-away voltage instead of cancelling it. Every sign in (3.17)-(3.19) and (3.27)-(3.29)
+is consistent with T_LG acting *with* the motor torque, so we integrate
+
+    J domega/dt = K i_a + T_LG - T_LS - B omega,
+
+with T_LS the restoring end-stop torque (models.functions.limit_stop_torque). Then: with
+no voltage the inner (3.18) brakes as omega^2 and the outer t2 > 0, t4 < 0 are Coulomb
+braking torques; just above the dead zone the inner load nearly cancels the motor torque
+(break-away) and above ~0.4 V it relieves it (Stribeck-like).
+"""
+
+from __future__ import annotations
+
+import bisect
+
+from models.functions import Bands, limit_stop_torque
+from models.params import ParameterSet
+from models.plant import DEFAULT_MAX_STEP, Plant
+
+
+class InnerLoadTorque:
+    """Inner gimbal load torque (3.16): ``T_LG = t0(u_a) omega^2 + t1(u_a) u_a`` (N.m,
+    acting with the motor torque, see the module notes).
+
+    ``t0`` is (3.17)/(3.18). ``t1`` is the cubic (3.19), fitted on the step-test voltages;
+    beyond that range the product ``t1(u_a) u_a`` is held at its edge value (a friction-like
+    load does not keep growing with voltage; the cubic itself would exceed the motor's
+    torque above ~0.52 V).
+    """
+
+    has_memory = False
+
+    def __init__(self, params: ParameterSet):
+        self.t0_positive = params.value("nonlinear.t0.positive_voltage")
+        self.t0_negative = params.value("nonlinear.t0.negative_voltage")
+        self.t0_at_rest = Bands(params.value("nonlinear.t0.zero_voltage_rate_edges"),
+                                params.value("nonlinear.t0.zero_voltage_values"),
+                                lower_inclusive=True)
+        self.t1_positive = params.polynomial("nonlinear.t1.positive")
+        self.t1_negative = params.polynomial("nonlinear.t1.negative")
+
+    def rate_edges(self, gate_open: bool) -> tuple[float, ...]:
+        """Rates where the torque jumps: the bands of (3.18), used with no voltage."""
+        return () if gate_open else self.t0_at_rest.edges
+
+    def __call__(self, u_a: float, omega: float, band: int | None = None) -> float:
+        """Load torque (N.m) at applied voltage ``u_a`` (V) and rate ``omega`` (rad/s).
+
+        ``band`` freezes the (3.18) rate band (index into ``rate_edges(False)``); by
+        default it is the band of ``omega``.
+        """
+        if u_a > 0.0:
+            t1 = self.t1_positive
+            u = t1.edge_argument(u_a)
+            return self.t0_positive * omega * omega + t1(u) * u
+        if u_a < 0.0:
+            t1 = self.t1_negative
+            u = t1.edge_argument(u_a)
+            return self.t0_negative * omega * omega + t1(u) * u
+        w = self.t0_at_rest(omega) if band is None else self.t0_at_rest.values[band]
+        return w * omega * omega
+
+    def update(self, u_a: float, du_dt: float, omega: float) -> None:
+        """No memory (kept for the common interface)."""
+
+    def reset(self) -> None:
+        """No memory (kept for the common interface)."""
+
+    def get_state(self) -> tuple[float, ...]:
+        return ()
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        pass
+
+
+class OuterLoadTorque:
+    """Outer gimbal load torque (3.27) with the schedule (3.28)/(3.29) (N.m, acting with the
+    motor torque, see the module notes).
+
+    While the dead zone passes voltage, ``T_LG = t5`` for ``omega < 0`` and ``t6 omega``
+    otherwise; with no voltage it is a braking law, ``t1 omega + t2`` below ``-0.005 rad/s``,
+    ``t3 omega^2 + t7 omega + t4`` above ``0.005 rad/s`` and, between, a linear brake that
+    reaches the printed hold torque (0.001 N.m) at the band edge (reconstruction: a constant
+    torque there leaves the gimbal no rest point, it would creep at the band edge for ever).
+    ``[t2, t4, t5, t6]`` come from the voltage band (3.29), except while the voltage moves
+    against the rate (3.28), when ``t2`` or ``t4`` keeps the value of the previous step:
+    this class holds that memory.
+
+    ``du/dt`` is the derivative of the filter output (the text does not say which voltage;
+    the gated ``u_a`` has ``du/dt = 0`` in every case where the memory could matter).
+    """
+
+    has_memory = True
+
+    def __init__(self, params: ParameterSet):
+        self.threshold = params.value("nonlinear.rate_threshold")
+        self.hold = params.value("nonlinear.hold_torque")
+        self.t1 = params.value("nonlinear.t1")
+        self.t3 = params.value("nonlinear.t3")
+        self.t7 = params.value("nonlinear.t7")
+        self.rising_rate = params.value("nonlinear.schedule.rising_voltage_rate")
+        self.rising_row = tuple(params.value("nonlinear.schedule.rising_row"))
+        self.falling_rate = params.value("nonlinear.schedule.falling_voltage_rate")
+        self.falling_row = tuple(params.value("nonlinear.schedule.falling_row"))
+        self.bands = Bands(params.value("nonlinear.bands.upper_edges"),
+                           [tuple(r) for r in params.value("nonlinear.bands.rows")],
+                           lower_inclusive=False)
+        self.voltage_levels = self.bands.edges
+        self.hold_damping = self.hold / self.threshold
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the schedule memory: the values of the lowest voltage band."""
+        self.t2, self.t4, self.t5, self.t6 = self.bands(0.0)
+
+    def update(self, u_a: float, du_dt: float, omega: float) -> None:
+        """Choose ``[t2, t4, t5, t6]`` for the next internal step, (3.28)."""
+        if du_dt > self.rising_rate and omega < -self.threshold:
+            _, self.t4, self.t5, self.t6 = self.rising_row  # t2 keeps its previous value
+        elif du_dt < self.falling_rate and omega > self.threshold:
+            self.t2, _, self.t5, self.t6 = self.falling_row  # t4 keeps its previous value
+        else:
+            self.t2, self.t4, self.t5, self.t6 = self.bands(abs(u_a))
+
+    def rate_edges(self, gate_open: bool) -> tuple[float, ...]:
+        """Rates where the torque jumps: 0 with voltage, +-0.005 rad/s without."""
+        return (0.0,) if gate_open else (-self.threshold, self.threshold)
+
+    def __call__(self, u_a: float, omega: float, band: int | None = None) -> float:
+        """Load torque (N.m) at applied voltage ``u_a`` (V) and rate ``omega`` (rad/s).
+
+        ``band`` freezes the branch of (3.27) (index into ``rate_edges``); by default it
+        is the branch of ``omega``.
+        """
+        if u_a != 0.0:
+            negative = omega < 0.0 if band is None else band == 0
+            return self.t5 if negative else self.t6 * omega
+        if band is None:
+            band = 0 if omega <= -self.threshold else 2 if omega >= self.threshold else 1
+        if band == 0:
+            return self.t1 * omega + self.t2
+        if band == 2:
+            return (self.t3 * omega + self.t7) * omega + self.t4
+        return -self.hold_damping * omega
+
+    def get_state(self) -> tuple[float, ...]:
+        return (self.t2, self.t4, self.t5, self.t6)
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        self.t2, self.t4, self.t5, self.t6 = (float(v) for v in state)
+
+
+LOAD_TORQUES = {"inner": InnerLoadTorque, "outer": OuterLoadTorque}
+
+
+
+class NonlinearPlant(Plant):
+    """Non-linear model of one gimbal, Figs 3.6 (inner) and 3.17 (outer).
+
+    Parameters
+    ----------
+    params : ParameterSet
+        Parameter file of the gimbal.
+    max_step : float
+        Largest internal step (s).
+    load_torque : object, optional
+        The T_LG model; by default the thesis model of the file's axis.
+    """
+
+    kind = "nonlinear"
+
+    def __init__(self, params: ParameterSet, max_step: float = DEFAULT_MAX_STEP,
+                 load_torque=None):
+        m = params.section("motor")
+        self.R, self.L, self.K, self.J, self.B = m["R"], m["L"], m["K"], m["J"], m["B"]
+        self.stop_stiffness = params.value("limit_stop.stiffness")
+        self.stop_damping = params.value("limit_stop.damping")
+        self.load = load_torque if load_torque is not None else \
+            LOAD_TORQUES[params.meta["axis"]](params)
+        memory = tuple(f"load.{n}" for n in ("t2", "t4", "t5", "t6")) if self.load.has_memory \
+            else ()
+        self.state_names = ("u_f", "i_a", "omega", "theta", "u_i", *memory)
+        if self.load.has_memory:
+            self.on_substep = self._update_load_memory
+        super().__init__(params, max_step)
+
+    def _linear_parts(self) -> dict[bool, list[list[float]]]:
+        a, R, L, K, J, B = self.filter_pole, self.R, self.L, self.K, self.J, self.B
+        parts = {}
+        for gate_open in (False, True):
+            parts[gate_open] = [
+                [-a, 0.0, 0.0, 0.0],                           # (3.13)/(3.24)
+                [1.0 / L if gate_open else 0.0, -R / L, -K / L, 0.0],  # (3.1c), u_a = u_f
+                [0.0, K / J, -B / J, 0.0],                      # (3.1d) without T_L
+                [0.0, 0.0, 1.0, 0.0],                           # (3.3)
+            ]
+        return parts
+
+    def _input_vector(self) -> list[float]:
+        return [self.filter_pole, 0.0, 0.0, 0.0]
+
+    def _forcing_index(self) -> int:
+        return 2
+
+    def _switch_edges(self, gate_open: bool) -> tuple[tuple[int, tuple[float, ...]], ...]:
+        return ((2, self.load.rate_edges(gate_open)), (3, (self.lower, self.upper)))
+
+    def region(self, x: list[float]) -> tuple[int, int]:
+        # Plant.region specialised (it runs twice per internal step): rate band, stop band
+        theta = x[3]
+        return (bisect.bisect_right(self._edges[0][1], x[2]),
+                0 if theta < self.lower else 2 if theta > self.upper else 1)
+
+    def forcing(self, x: list[float]) -> float:
+        u_a = x[0] if self._gate_open else 0.0
+        omega, theta = x[2], x[3]
+        rate_band, stop_band = self._region
+        stop = 0.0
+        if stop_band != 1:  # beyond a limit switch
+            stop = limit_stop_torque(theta, omega, self.lower, self.upper,
+                                     self.stop_stiffness, self.stop_damping,
+                                     engaged_below=stop_band == 0)
+        return (self.load(u_a, omega, rate_band) - stop) / self.J
+
+    def _update_load_memory(self, x: list[float]) -> None:
+        # The band is that of the segment (its voltage range is fixed, see Plant.step); the
+        # memory conditions of (3.28) use the state at the start of the internal step.
+        self.load.update(self._segment_u_a, self.filter_pole * (self._u - x[0]), x[2])
+
+    def _voltage_levels(self) -> tuple[float, ...]:
+        return (*super()._voltage_levels(), *getattr(self.load, "voltage_levels", ()))
+
+    def reset(self, position: float) -> None:
+        self.x = [0.0, 0.0, 0.0, float(position)]
+        self._u = 0.0
+        self.load.reset()
+
+    @property
+    def position(self) -> float:
+        return self.x[3]
+
+    @property
+    def rate(self) -> float:
+        return self.x[2]
+
+    @property
+    def current(self) -> float:
+        return self.x[1]
+
+    def get_state(self) -> tuple[float, ...]:
+        return (*super().get_state(), *self.load.get_state())
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        n = len(self.x) + 1
+        super().set_state(tuple(state[:n]))
+        self.load.set_state(tuple(state[n:]))

@@ -1,0 +1,249 @@
+"""The common frame of every gimbal plant: commanded voltage in, position, rate and
+current out, stepped over communication intervals with the voltage held.
+
+All plants start with the thesis input chain: the commanded voltage ``u_i`` (clamped to the
+drive's +-24 V) passes a first-order low-pass filter, (3.13)/(3.24), whose output ``u_f`` is
+state 0; a dead-zone gate, (3.14)/(3.25), passes ``u_f`` only when it exceeds the break-away
+voltage. Within one interval ``u_i`` is constant, so ``u_f(t) = u_i + (u_f(0) - u_i)
+e^{-a t}`` is known in closed form and the instants where the gate opens or closes are
+computed exactly; the interval is split there, so the integrator never steps across a
+discontinuity of the gate.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from abc import ABC, abstractmethod
+
+from models.functions import dead_zone_gate
+from models.integrator import ExponentialIntegrator
+from models.params import ParameterSet
+
+# Internal step of the non-linear plants. The armature (L/R ~ 0.1 ms) is solved exactly by
+# the exponential integrator; the step only has to follow the input filter (8-16 ms) and the
+# non-linear torques, the stiffest being the inner gimbal's omega^2 brake (3.18). The error
+# is second order: on a +-0.432 V step test against solve_ivp (Radau, rtol 1e-10) the inner
+# position is off by 46 µrad at 2 ms and 11 µrad at 1 ms, the outer by 3.5 and 0.02 µrad.
+# 1 ms keeps both below 1 % of the 2 mrad accuracy goal (tests/test_plants.py checks it;
+# docs/performance.md has the study and the cost).
+DEFAULT_MAX_STEP = 1e-3
+
+
+def threshold_crossings(u_f0: float, u_i: float, a: float, levels: tuple[float, ...],
+                        duration: float) -> list[float]:
+    """Instants in ``(0, duration)`` where the filtered voltage crosses ``+-level``.
+
+    Parameters
+    ----------
+    u_f0 : float
+        Filter output at the start of the interval (V).
+    u_i : float
+        Filter input, constant over the interval (V).
+    a : float
+        Filter pole, 2 pi f_c (1/s).
+    levels : tuple of float
+        Positive thresholds (V): the dead zone, and for the outer gimbal the voltage
+        bands of (3.29).
+    duration : float
+        Interval length (s).
+
+    Returns
+    -------
+    list of float
+        Sorted crossing times (s); ``u_f`` is monotonic, so each level is crossed at most
+        once in each sign.
+    """
+    span = u_f0 - u_i
+    if span == 0.0:
+        return []
+    times = []
+    for magnitude in levels:
+        for level in (magnitude, -magnitude):
+            ratio = (level - u_i) / span  # e^{-a t} at the crossing
+            if 0.0 < ratio < 1.0:
+                t = -math.log(ratio) / a
+                if 0.0 < t < duration:
+                    times.append(t)
+    return sorted(times)
+
+
+class Plant(ABC):
+    """A gimbal plant: commanded voltage in; position, rate and current out.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The gimbal's parameter file (``models/data/inner.toml`` or a calibrated one).
+    max_step : float
+        Largest internal step (s).
+
+    Notes
+    -----
+    Subclasses provide the linear part per gate mode, the scalar non-linear forcing and the
+    outputs; this class owns the voltage clamp, the exact gate timing and the state.
+    """
+
+    #: "nonlinear", "simplified" or "linear"
+    kind: str = ""
+    #: names of the entries of :meth:`get_state`, for FMU state and diagnostics
+    state_names: tuple[str, ...] = ()
+
+    def __init__(self, params: ParameterSet, max_step: float = DEFAULT_MAX_STEP):
+        self.params = params
+        self.axis = params.meta.get("axis", "")
+        self.voltage_limit = params.value("drive.voltage_limit")
+        self.filter_pole = 2.0 * math.pi * params.value("input.filter_hz")
+        self.dead_zone = self._dead_zone()
+        self.lower = params.value("travel.lower")
+        self.upper = params.value("travel.upper")
+        self.integrator = ExponentialIntegrator(
+            self._linear_parts(), self._input_vector(), self._forcing_index(), max_step)
+        self._levels = self._voltage_levels()
+        self._u = 0.0          # commanded voltage of the current interval (after the clamp)
+        self._gate_open = False
+        self._segment_u_a = 0.0  # applied voltage at the middle of the current segment
+        self._edges_by_gate = {g: self._switch_edges(g) for g in (False, True)}
+        self._edges = self._edges_by_gate[False]
+        self._region: tuple[int, ...] = ()
+        self.x: list[float] = []
+        self.reset(self.lower)
+
+    # -- what subclasses define ------------------------------------------------------
+    def _dead_zone(self) -> float:
+        return self.params.value("input.dead_zone")
+
+    def _voltage_levels(self) -> tuple[float, ...]:
+        """``|u_f|`` levels where the model changes: the interval is split there."""
+        return (self.dead_zone,) if self.dead_zone > 0.0 else ()
+
+    @abstractmethod
+    def _linear_parts(self) -> dict[bool, list[list[float]]]:
+        """Linear part ``A`` by gate mode (True: the gate passes ``u_f``)."""
+
+    @abstractmethod
+    def _input_vector(self) -> list[float]:
+        """``b``: how the commanded voltage enters (through the input filter)."""
+
+    @abstractmethod
+    def _forcing_index(self) -> int:
+        """State equation the scalar non-linear forcing enters."""
+
+    @abstractmethod
+    def forcing(self, x: list[float]) -> float:
+        """The scalar non-linear forcing at state ``x`` (gate mode ``_gate_open``, branches
+        of ``_region``)."""
+
+    @abstractmethod
+    def reset(self, position: float) -> None:
+        """Put the plant at rest at ``position`` (rad) with no voltage applied."""
+
+    #: ``h(x)`` called at the start of each internal step, or None (models with memory
+    #: update it there)
+    on_substep = None
+
+    #: ``g(x) -> x`` applied after each internal step, or None (plants without a stop
+    #: torque hold their position inside the travel with it)
+    constrain = None
+
+    # -- regions of the piecewise forcing (see ExponentialIntegrator.advance) --------------
+    def _switch_edges(self, gate_open: bool) -> tuple[tuple[int, tuple[float, ...]], ...]:
+        """``((state index, edges), ...)``: where the forcing jumps, per gate mode."""
+        return ()
+
+    def region(self, x: list[float]) -> tuple[int, ...]:
+        """Index of the band each switching variable is in (see ``_switch_edges``)."""
+        return tuple(bisect.bisect_right(edges, x[i]) for i, edges in self._edges)
+
+    def enter_region(self, region: tuple[int, ...]) -> None:
+        """Freeze the branches the forcing uses to those of ``region``."""
+        self._region = region
+
+    def switch_fraction(self, x0: list[float], x1: list[float]) -> float:
+        """First fraction of the step ``x0 -> x1`` where a switching variable meets an edge."""
+        first = 1.0
+        for i, edges in self._edges:
+            v0, v1 = x0[i], x1[i]
+            if v0 == v1:
+                continue
+            low, high = (v0, v1) if v0 < v1 else (v1, v0)
+            for e in edges:
+                if low < e <= high:
+                    first = min(first, (e - v0) / (v1 - v0))
+        return first
+
+    # -- outputs ------------------------------------------------------------------------
+    @property
+    @abstractmethod
+    def position(self) -> float:
+        """Gimbal position (rad), the encoder reading without quantisation."""
+
+    @property
+    @abstractmethod
+    def rate(self) -> float:
+        """Gimbal rate (rad/s)."""
+
+    @property
+    @abstractmethod
+    def current(self) -> float:
+        """Armature current (A)."""
+
+    @property
+    def applied_voltage(self) -> float:
+        """Voltage after the input filter and the dead zone, ``u_a`` (V)."""
+        return dead_zone_gate(self.x[0], self.dead_zone)
+
+    @property
+    def commanded_voltage(self) -> float:
+        """Commanded voltage of the last step after the +-24 V clamp (V)."""
+        return self._u
+
+    # -- stepping -------------------------------------------------------------------------
+    def clamp_voltage(self, voltage: float) -> float:
+        """Clamp a commanded voltage to the drive's range (V); NaN is rejected."""
+        if voltage != voltage:
+            raise ValueError("commanded voltage is NaN")
+        limit = self.voltage_limit
+        return limit if voltage > limit else -limit if voltage < -limit else float(voltage)
+
+    def step(self, voltage: float, dt: float) -> None:
+        """Advance by ``dt`` seconds with ``voltage`` held (clamped to +-24 V).
+
+        Parameters
+        ----------
+        voltage : float
+            Commanded input voltage ``u_i`` (V).
+        dt : float
+            Interval length (s), > 0.
+        """
+        if not dt > 0.0:
+            raise ValueError(f"step length must be positive, got {dt!r}")
+        u = self._u = self.clamp_voltage(voltage)
+        a, dz = self.filter_pole, self.dead_zone
+        u_f0 = self.x[0]
+        _, tau = self.integrator.substeps(dt)
+        t = 0.0
+        for end in [*threshold_crossings(u_f0, u, a, self._levels, dt), dt]:
+            if end - t <= 1e-12:
+                continue
+            # The gate and the voltage band are constant on the segment: decide them at its
+            # middle, where u_f is safely away from every threshold.
+            u_f_mid = u + (u_f0 - u) * math.exp(-a * 0.5 * (t + end))
+            self._gate_open = dz <= 0.0 or abs(u_f_mid) > dz
+            self._segment_u_a = u_f_mid if self._gate_open else 0.0
+            self._edges = self._edges_by_gate[self._gate_open]
+            self.x = self.integrator.advance(self, self.x, u, end - t, self._gate_open, tau)
+            t = end
+
+    # -- state (for FMU get/set state and for tests) ------------------------------------
+    def get_state(self) -> tuple[float, ...]:
+        """The full internal state as a tuple of floats (see ``state_names``)."""
+        return (*self.x, self._u)
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        """Restore a state returned by :meth:`get_state`."""
+        n = len(self.x)
+        if len(state) != n + 1:
+            raise ValueError(f"{type(self).__name__} state has {n + 1} entries, got {len(state)}")
+        self.x = [float(v) for v in state[:n]]
+        self._u = float(state[n])

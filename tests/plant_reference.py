@@ -1,0 +1,118 @@
+"""Independent reference for the plant tests: the thesis equations written out again as a
+plain right-hand side and integrated by scipy's solve_ivp at tight tolerance, with the
+dead-zone gate located by solve_ivp's event finder (not by the closed form the plants use).
+
+Only the thesis *equations* are shared with the code under test; the numbers come from the
+same parameter files.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from models.params import ParameterSet
+
+
+def _poly(coefficients, u):
+    return float(np.polyval(coefficients, u))
+
+
+def inner_load_torque(p: ParameterSet, u_a: float, omega: float) -> float:
+    """(3.16)-(3.19), with the domain rule: t1(u) u held at the edge of the fitted range."""
+    if u_a == 0.0:
+        edges = p.value("nonlinear.t0.zero_voltage_rate_edges")
+        values = p.value("nonlinear.t0.zero_voltage_values")
+        band = sum(1 for e in edges if omega >= e)
+        return values[band] * omega**2
+    name = "positive" if u_a > 0 else "negative"
+    lo, hi = p[f"nonlinear.t1.{name}"].domain
+    u = min(max(u_a, lo), hi)
+    t0 = p.value(f"nonlinear.t0.{name}_voltage")
+    return t0 * omega**2 + _poly(p.value(f"nonlinear.t1.{name}"), u) * u
+
+
+def outer_load_torque_low_band(p: ParameterSet, u_a: float, omega: float) -> float:
+    """(3.27) with the lowest voltage band of (3.29) (|u_a| <= 0.2 V, where the rows of
+    (3.28) equal the band row, so the schedule's memory never matters)."""
+    t2, t4, t5, t6 = p.value("nonlinear.bands.rows")[0]
+    thr = p.value("nonlinear.rate_threshold")
+    if u_a != 0.0:
+        return t5 if omega < 0.0 else t6 * omega
+    if omega <= -thr:
+        return p.value("nonlinear.t1") * omega + t2
+    if omega >= thr:
+        return (p.value("nonlinear.t3") * omega + p.value("nonlinear.t7")) * omega + t4
+    return -p.value("nonlinear.hold_torque") / thr * omega
+
+
+def stop_torque(p: ParameterSet, theta: float, omega: float) -> float:
+    """(3.11) in restoring form plus the reconstructed damper."""
+    lo, hi = p.value("travel.lower"), p.value("travel.upper")
+    k, c = p.value("limit_stop.stiffness"), p.value("limit_stop.damping")
+    if theta < lo:
+        return k * (theta - lo) + c * omega
+    if theta > hi:
+        return k * (theta - hi) + c * omega
+    return 0.0
+
+
+def nonlinear_rhs(p: ParameterSet, load):
+    """(3.1)-(3.3) with the input filter and T_LG acting with the motor torque."""
+    R, L, K = p.value("motor.R"), p.value("motor.L"), p.value("motor.K")
+    J, B = p.value("motor.J"), p.value("motor.B")
+    a = 2 * math.pi * p.value("input.filter_hz")
+
+    def rhs(t, y, u_i, gate):
+        u_f, i, omega, theta = y
+        u_a = u_f if gate else 0.0
+        torque = load(p, u_a, omega) - stop_torque(p, theta, omega)
+        return [a * (u_i - u_f), (u_a - R * i - K * omega) / L,
+                (K * i - B * omega + torque) / J, omega]
+
+    return rhs
+
+
+def simplified_rhs(p: ParameterSet):
+    """(3.21)/(3.22) and (3.31)/(3.32), gain held at the edge of its fitted range."""
+    a = 2 * math.pi * p.value("input.filter_hz")
+    c = 2 * math.pi * p.value("simplified.lowpass_hz")
+
+    def gain(u):
+        name = "gain_positive" if u > 0 else "gain_negative"
+        lo, hi = p[f"simplified.{name}"].domain
+        return _poly(p.value(f"simplified.{name}"), min(max(u, lo), hi))
+
+    def rhs(t, y, u_i, gate):
+        u_f, w, _ = y
+        gamma = gain(u_f) * u_f if gate else 0.0
+        return [a * (u_i - u_f), c * (gamma - w), w]
+
+    return rhs
+
+
+def integrate(rhs, x0, voltages, dt: float, dead_zone: float, rtol=1e-10, atol=1e-12):
+    """Integrate ``rhs`` over piecewise-constant ``voltages`` (one per ``dt``); returns the
+    state at the end of each interval. The gate (|u_f| > dead_zone) is switched at events."""
+    x = np.array(x0, dtype=float)
+    gate = abs(x[0]) > dead_zone
+    out = []
+    for k, u in enumerate(voltages):
+        t, t_end = k * dt, (k + 1) * dt
+        while t < t_end - 1e-15:
+            def event(t, y, u_i, g):
+                return abs(y[0]) - dead_zone
+            event.terminal = True
+            event.direction = -1 if gate else 1
+            sol = solve_ivp(rhs, (t, t_end), x, args=(u, gate), method="Radau", rtol=rtol,
+                            atol=atol, events=event if dead_zone > 0 else None)
+            if sol.status == 1:
+                t, x, gate = sol.t_events[0][0], sol.y_events[0][0].copy(), not gate
+            else:
+                if sol.status != 0:
+                    raise RuntimeError(f"reference integration failed: {sol.message}")
+                t, x = t_end, sol.y[:, -1].copy()
+        out.append(x.copy())
+    return np.array(out)
