@@ -64,13 +64,11 @@ def moving_rms(error: ArrayLike, window: int = MRMS_WINDOW) -> np.ndarray:
         raise ValueError(f"error must be 1-D, got shape {e.shape}")
     if window < 1:
         raise ValueError(f"window must be >= 1, got {window}")
-    # Cumulative sums of squares make this O(K); the subtraction loses nothing that
-    # matters at float64 for errors of mrad over thousands of samples.
-    csum = np.concatenate(([0.0], np.cumsum(e * e)))
-    k = np.arange(1, e.size + 1)
-    start = np.maximum(k - window, 0)
-    count = np.minimum(k, window)
-    return np.sqrt(np.maximum(csum[k] - csum[start], 0.0) / count)
+    # Each window summed on its own (a convolution), not as a difference of running sums,
+    # which would lose relative precision after a large transient.
+    sums = np.convolve(e * e, np.ones(window))[: e.size]
+    count = np.minimum(np.arange(1, e.size + 1), window)
+    return np.sqrt(sums / count)
 
 
 class MovingRms:

@@ -26,6 +26,10 @@ def tustin(num: Sequence[float], den: Sequence[float], period: float
     (b, a) : lists of float
         Coefficients of ``b(z^-1)/a(z^-1)`` with ``a[0] = 1``, same length.
     """
+    if len(num) == 1 and len(den) == 1:
+        # a static gain; cont2discrete would return (K - K z^-1)/(1 - z^-1), a pole at z = 1
+        # cancelled by a zero, which leaves an integrator state accumulating rounding
+        return [float(num[0]) / float(den[0])], [1.0]
     b, a, _ = signal.cont2discrete((list(num), list(den)), period, method="bilinear")
     b = np.atleast_1d(np.squeeze(b))
     a = np.atleast_1d(np.squeeze(a))

@@ -1,0 +1,1 @@
+"""The ``gimbal`` command line."""

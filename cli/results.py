@@ -1,0 +1,34 @@
+"""``gimbal results``: the thesis results tables recomputed, with plots."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from analysis.results import compute_cases, plain_table, write_results
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "results", help="every thesis controller on every model: max mRMS table and plots",
+        description="Simulate every controller on every model of each gimbal on the thesis "
+                    "flare set point, print the maximum-mRMS table beside the thesis figures "
+                    "and write results.md, results.json and one PNG per gimbal.")
+    parser.add_argument("--out", type=Path, default=Path("docs"),
+                        help="directory for results.md, results.json and the PNGs "
+                             "(default: docs)")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    def progress(case):
+        print(f"  {case.axis:5s} {case.strategy:15s} on {case.model:10s} "
+              f"max mRMS {case.max_mrms * 1e3:8.2f} mrad", flush=True)
+
+    print("simulating 18 closed loops (3 controllers x 3 models x 2 gimbals)...", flush=True)
+    cases = compute_cases(progress)
+    print()
+    print(plain_table(cases))
+    for path in write_results(cases, args.out):
+        print(f"wrote {path}")
+    return 0
