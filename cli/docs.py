@@ -52,9 +52,52 @@ def parameters_page() -> str:
     return "\n".join(parts)
 
 
+def step_response_plot(path: Path) -> None:
+    """PNG of the thesis step tests on all six plants (cf. Figs 3.7, 3.11, 3.14, 3.18, 3.22,
+    3.25): a voltage pulse, a pause, the opposite pulse; position and rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from models import AXES, make_plant
+
+    dt = 0.01
+    levels = {"inner": 0.432, "outer": 0.528}
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
+    for col, axis in enumerate(AXES):
+        level = levels[axis]
+        volts = [level] * 20 + [0.0] * 60 + [-level] * 20 + [0.0] * 100
+        t = dt * np.arange(1, len(volts) + 1)
+        for kind in ("nonlinear", "simplified", "linear"):
+            plant = make_plant(axis, kind)
+            plant.reset(0.5 * (plant.lower + plant.upper))
+            rows = []
+            for v in volts:
+                plant.step(v, dt)
+                rows.append((plant.position, plant.rate))
+            rows = np.array(rows)
+            axes[0, col].plot(t, rows[:, 0], label=kind)
+            axes[1, col].plot(t, rows[:, 1], label=kind)
+        axes[0, col].axhline(plant.lower, color="k", lw=0.8, ls=":")
+        axes[0, col].axhline(plant.upper, color="k", lw=0.8, ls=":", label="end stops")
+        axes[1, col].plot(t, np.array(volts), "k--", lw=0.8, label="input voltage (V)")
+        axes[0, col].set_title(f"{axis} gimbal, +-{level} V pulses of 0.2 s")
+        axes[0, col].set_ylabel("position (rad)")
+        axes[1, col].set_ylabel("rate (rad/s)")
+        axes[1, col].set_xlabel("time (s)")
+        for ax in axes[:, col]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
-        "docs", help="regenerate docs/parameters.md from the parameter files",
+        "docs", help="regenerate docs/parameters.md and docs/step_responses.png",
         description="Regenerate the reference pages of docs/ from their single sources.")
     parser.add_argument("--out", type=Path, default=Path("docs"),
                         help="output directory (default: docs)")
@@ -65,5 +108,8 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "parameters.md"
     path.write_text(parameters_page(), encoding="utf-8")
+    print(f"wrote {path}")
+    path = args.out / "step_responses.png"
+    step_response_plot(path)
     print(f"wrote {path}")
     return 0
