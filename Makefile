@@ -1,12 +1,13 @@
 # The two commands a fresh machine needs: `make demo` and `make test`.
-# Both create .venv/ at the repository root and install the project into it first.
+# Both create .venv/ at the repository root, install the project into it and build the
+# FMUs (only those whose sources changed) first.
 
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint results clean
+.PHONY: demo test fmus lint results docs bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -15,10 +16,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-demo: $(STAMP)
-	$(BIN)/gimbal results --out docs
+fmus: $(STAMP)
+	$(BIN)/python build.py --if-stale
 
-test: $(STAMP)
+demo: fmus
+	$(BIN)/gimbal run scenarios/flare_final_mil.toml --out out/flare_final_mil
+
+test: fmus
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
@@ -28,5 +32,12 @@ lint: $(STAMP)
 results: $(STAMP)
 	$(BIN)/gimbal results --out docs
 
+docs: fmus
+	$(BIN)/gimbal docs --out docs
+
+bench: fmus
+	$(BIN)/python bench/plant_step.py
+	$(BIN)/python bench/cosim.py
+
 clean:
-	rm -rf $(VENV) build
+	rm -rf $(VENV) build out

@@ -17,6 +17,7 @@ SUBCOMMANDS = (
     "cli.analyze",
     "cli.docs",
     "cli.results",
+    "cli.run",
 )
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2

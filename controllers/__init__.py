@@ -3,8 +3,6 @@ the final feed-forward + PD controllers, per gimbal, with the thesis's tuned val
 
 from __future__ import annotations
 
-from importlib import resources
-
 from controllers.laws import (
     Controller,
     FinalController,
@@ -12,7 +10,7 @@ from controllers.laws import (
     LinearController,
 )
 from controllers.schedules import INVERSE_GAINS
-from models.params import ParameterSet, parse
+from models.params import ParameterSet, parse, read_package_data
 
 STRATEGIES = ("linear", "gain_scheduling", "final")
 TARGETS = ("linear", "simplified", "nonlinear", "gimbal")
@@ -30,12 +28,14 @@ TUNING_FOR_TARGET = {
 }
 
 
+_DATA = read_package_data("controllers")
+
+
 def load_controller_params(axis: str) -> ParameterSet:
     """The thesis controller parameters of ``axis`` (``controllers/data/<axis>.toml``)."""
-    resource = resources.files("controllers") / "data" / f"{axis}.toml"
-    if not resource.is_file():
+    if axis not in _DATA:
         raise ValueError(f"unknown axis {axis!r}; expected inner or outer")
-    return parse(resource.read_text(encoding="utf-8"), f"controllers/data/{axis}.toml")
+    return parse(_DATA[axis], f"controllers/data/{axis}.toml")
 
 
 def tuned_values(axis: str, strategy: str, target: str,

@@ -136,15 +136,15 @@ class LinearPart:
                 p1.append(tau * em1 / z)
                 p2.append(tau * (em1 - z) / (z * z))
         f0 = forcing(x)
-        zx = [sum(w * xj for w, xj in zip(row, x, strict=True)) for row in W]
+        zx = _matvec(W, x)
         za = [e * zm + p * (u * bm + f0 * km)
               for e, zm, p, bm, km in zip(e1, zx, p1, Wb, Wk, strict=True)]
-        xa = [sum(v * zm for v, zm in zip(row, za, strict=True)) for row in V]
+        xa = _matvec(V, za)
         df = forcing(xa) - f0
         if not df:
             return xa
         zb = [zm + df * p * km for zm, p, km in zip(za, p2, Wk, strict=True)]
-        return [sum(v * zm for v, zm in zip(row, zb, strict=True)) for row in V]
+        return _matvec(V, zb)
 
     def _coefficients_expm(self, tau: float) -> Coefficients:
         n = self.A.shape[0]
@@ -159,11 +159,25 @@ class LinearPart:
         return Coefficients(E[:n, :n], E[:n, n], E[:n, n + 1], E[:n, n + 3] / tau)
 
 
+def _matvec(M: list[list[float]], x: list[float]) -> list[float]:
+    """M x for small lists; unrolled for 3 and 4 states (several times faster than a
+    generator inside sum, and than numpy for such sizes)."""
+    n = len(x)
+    if n == 4:
+        x0, x1, x2, x3 = x
+        return [a * x0 + b * x1 + c * x2 + d * x3 for a, b, c, d in M]
+    if n == 3:
+        x0, x1, x2 = x
+        return [a * x0 + b * x1 + c * x2 for a, b, c in M]
+    return [sum(m * xj for m, xj in zip(row, x, strict=True)) for row in M]
+
+
 def _step_any(c: Coefficients, x: list[float], u: float, forcing: Forcing) -> list[float]:
     """ETD2RK step for any state size."""
     f0 = forcing(x)
-    a = [sum(p * xj for p, xj in zip(row, x, strict=True)) + u * bi + f0 * ki
-         for row, bi, ki in zip(c.transition, c.input_gain, c.forcing_gain, strict=True)]
+    a = [p + u * bi + f0 * ki
+         for p, bi, ki in zip(_matvec(c.transition, x), c.input_gain, c.forcing_gain,
+                              strict=True)]
     df = forcing(a) - f0
     return [ai + df * ci for ai, ci in zip(a, c.correction_gain, strict=True)] if df else a
 

@@ -150,12 +150,17 @@ class ParameterSet(Mapping[str, Parameter]):
         self._parameters = dict(parameters)
         self.meta = dict(meta)
         self.origin = origin
+        #: names read so far: a model built from this set tells which parameters it uses
+        #: (the plant FMUs expose exactly those, see fmus/catalog.py)
+        self.accessed: set[str] = set()
 
     def __getitem__(self, name: str) -> Parameter:
         try:
-            return self._parameters[name]
+            parameter = self._parameters[name]
         except KeyError:
             raise KeyError(f"{self.origin}: no parameter '{name}'") from None
+        self.accessed.add(name)
+        return parameter
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._parameters)
@@ -261,10 +266,24 @@ def load(path: str | Path) -> ParameterSet:
     return parse(text, str(path))
 
 
+def read_package_data(package: str) -> dict[str, str]:
+    """Text of every ``<package>/data/*.toml``, read once at import.
+
+    Read eagerly: inside an FMU the package is imported from the FMU's extracted resources,
+    and a host may delete that directory while the interpreter (and this module) lives on
+    (fmpy.simulate_fmu does); a later FMU of the same process then still finds its data.
+    """
+    folder = resources.files(package) / "data"
+    return {entry.name[:-5]: entry.read_text(encoding="utf-8")
+            for entry in folder.iterdir() if entry.name.endswith(".toml")}
+
+
+_BUILTIN = read_package_data("models")
+
+
 def load_builtin(name: str) -> ParameterSet:
     """Load one of the thesis parameter files shipped in ``models/data`` (``inner``,
     ``outer``, ``flare``)."""
-    resource = resources.files("models") / "data" / f"{name}.toml"
-    if not resource.is_file():
+    if name not in _BUILTIN:
         raise ParameterFileError(f"no built-in parameter file '{name}' in models/data")
-    return parse(resource.read_text(encoding="utf-8"), f"models/data/{name}.toml")
+    return parse(_BUILTIN[name], f"models/data/{name}.toml")

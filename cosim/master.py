@@ -1,0 +1,377 @@
+"""The co-simulation master: runs a :class:`~cosim.scenario.Scenario` with fmpy's FMU2Slave.
+
+Order of exchange at each communication point t_n = t0 + n h (n = 0 .. N-1):
+
+1. Components whose outputs depend directly on their inputs (ModelStructure dependencies:
+   the sampled controllers) take their inputs from the current outputs of their sources
+   and step first, in dependency order. Their outputs after the step are the values they
+   hold over [t_n, t_n + h): a controller's voltage computed from the set point and the
+   position measured at t_n, as the firmware does on the rig.
+2. The row of recorded values at t_n is written.
+3. Every other component (plants, set points: outputs depend on their state only) takes its
+   inputs (the fresh controller outputs among them) and steps from t_n to t_n + h; its
+   outputs are then those at t_{n+1}, which the controllers see at the next point: the
+   controller sees the measurement the plant produced in the previous step.
+
+A component with step m h steps at every m-th point with step m h and holds its outputs in
+between (multi-rate). Each FMU is instantiated once per run and terminated and freed
+whatever happens; a failing step stops the run, names the component and keeps the rows
+recorded so far.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from ctypes import c_double, c_uint
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cosim.scenario import Component, Scenario, ScenarioError
+
+
+@dataclass
+class RunResult:
+    """What a run produced, complete or not.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    columns : list of str
+        ``time`` and ``component.variable`` for every recorded variable.
+    data : ndarray
+        One row per communication point reached (rows after a failure are absent).
+    wall_time_s : float
+        Wall-clock time of the simulation loop (s).
+    error : str or None
+        Why the run stopped early, naming the component; None when it completed.
+    failed_component : str or None
+    log : list of str
+        Messages the FMUs logged, prefixed with the component name.
+    timing : dict
+        Extra per-step statistics from a pacer (real-time runs).
+    """
+
+    scenario: Scenario
+    columns: list[str]
+    data: np.ndarray
+    wall_time_s: float
+    error: str | None = None
+    failed_component: str | None = None
+    log: list[str] = field(default_factory=list)
+    timing: dict = field(default_factory=dict)
+
+    @property
+    def completed(self) -> bool:
+        return self.error is None
+
+    @property
+    def simulated_time_s(self) -> float:
+        return float(self.data[-1, 0] - self.data[0, 0]) if len(self.data) > 1 else 0.0
+
+    @property
+    def real_time_factor(self) -> float | None:
+        """Simulated time per wall-clock time (50 means fifty times faster than real time)."""
+        if self.wall_time_s <= 0.0 or self.simulated_time_s <= 0.0:
+            return None
+        return self.simulated_time_s / self.wall_time_s
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, self.columns.index(name)]
+
+
+class StepFailedError(Exception):
+    """An FMU call failed during the run."""
+
+    def __init__(self, component: str, message: str):
+        self.component = component
+        super().__init__(message)
+
+
+class Instance:
+    """One instantiated FMU with pre-built value-reference arrays for its connected
+    inputs and read outputs (fmpy's low-level calls, without per-call conversions)."""
+
+    def __init__(self, component: Component, unzip_dir: Path, log: list[str]):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            fmi2StepFinishedTYPE,
+        )
+
+        self.component = component
+        self.name = component.name
+        self.fmu = FMU2Slave(guid=component.guid, unzipDirectory=str(unzip_dir),
+                             modelIdentifier=component.model_identifier,
+                             instanceName=component.name)
+        name = component.name
+
+        def logger(env, instance, status, category, message):
+            text = message.decode("utf-8", "replace") if message else ""
+            log.append(f"{name}: {text}")
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        callbacks.stepFinished = fmi2StepFinishedTYPE()
+        self._callbacks = callbacks  # must outlive the instance (ctypes callbacks)
+        self.instantiated = False
+        self.initialized = False
+        self.inputs: list[tuple[int, int]] = []   # (source instance index, source slot)
+        self.outputs: list[str] = []
+        self.values: list[float] = []              # current values of self.outputs
+        self.input_values: list[float] = []
+
+    def instantiate(self) -> None:
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.instantiated = True
+
+    def prepare(self, input_names: list[str], output_names: list[str]) -> None:
+        comp = self.component
+        self._in_vr = (c_uint * len(input_names))(
+            *(comp.variables[n].value_reference for n in input_names))
+        self._in_val = (c_double * len(input_names))()
+        self._n_in = len(input_names)
+        self.outputs = list(output_names)
+        self._out_vr = (c_uint * len(output_names))(
+            *(comp.variables[n].value_reference for n in output_names))
+        self._out_val = (c_double * len(output_names))()
+        self._n_out = len(output_names)
+        self.values = [0.0] * len(output_names)
+
+    def set_inputs(self, values: list[float]) -> None:
+        if self._n_in:
+            self._in_val[:] = values
+            self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, self._in_val)
+        self.input_values = values
+
+    def read_outputs(self) -> None:
+        if self._n_out:
+            self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_val)
+            self.values = self._out_val[:]
+
+    def do_step(self, t: float, h: float) -> None:
+        self.fmu.fmi2DoStep(self.fmu.component, t, h, 1)
+
+    def set_start_values(self, values: dict) -> None:
+        comp = self.component
+        setters = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
+                   "Enumeration": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
+                   "String": self.fmu.setString}
+        for name, value in values.items():
+            var = comp.variables[name]
+            setters[var.type]([var.value_reference], [value])
+
+    def close(self) -> list[str]:
+        """Terminate and free; returns the problems met (never raises)."""
+        problems = []
+        if self.initialized:
+            try:
+                self.fmu.terminate()
+            except Exception as exc:
+                problems.append(f"{self.name}: terminate failed ({exc})")
+        if self.instantiated:
+            try:
+                self.fmu.freeInstance()
+            except Exception as exc:
+                problems.append(f"{self.name}: freeInstance failed ({exc})")
+        self.instantiated = self.initialized = False
+        return problems
+
+
+def stepping_order(scenario: Scenario) -> tuple[list[str], list[str]]:
+    """(feedthrough components in dependency order, the others in scenario order)."""
+    feed = [n for n, c in scenario.components.items() if c.feedthrough]
+    others = [n for n, c in scenario.components.items() if not c.feedthrough]
+    deps = {n: {c.source for c in scenario.connections if c.target == n and c.source in feed}
+            for n in feed}
+    ordered: list[str] = []
+    while deps:
+        ready = [n for n, d in deps.items() if not (d - set(ordered))]
+        if not ready:
+            loop = " -> ".join(sorted(deps))
+            raise ScenarioError([f"{scenario.path}: connections: algebraic loop among "
+                                 f"direct-feedthrough components: {loop}"])
+        for n in ready:
+            ordered.append(n)
+            del deps[n]
+    return ordered, others
+
+
+Progress = Callable[[int, int, float], None]
+
+
+def run(scenario: Scenario, progress: Progress | None = None,
+        pacer=None, progress_every: int = 100) -> RunResult:
+    """Run ``scenario`` headless.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    progress : callable, optional
+        ``progress(n, steps, wall_seconds)`` every ``progress_every`` steps.
+    pacer : object, optional
+        Real-time pacing (``start()``, ``wait(n)`` before each step n, ``done(n)`` after
+        it, ``summary()``; see hardware/realtime.py). None: as fast as possible.
+    """
+    feed, others = stepping_order(scenario)
+    names = list(scenario.components)
+    index = {n: i for i, n in enumerate(names)}
+    log: list[str] = []
+    workdir = Path(tempfile.mkdtemp(prefix="gimbal_run_"))
+    instances: list[Instance] = []
+    columns = ["time"] + [f"{c}.{v}" for c, v in scenario.record]
+    rows = np.full((scenario.steps + 1, len(columns)), np.nan)
+    reached = 0
+    error = failed = None
+    wall = 0.0
+    try:
+        instances = _instantiate(scenario, names, workdir, log)
+        slot = _wire(scenario, instances, index)
+        readers = _recorders(scenario, instances, index, slot)
+        h = scenario.step
+        feed_i = [index[n] for n in feed]
+        other_i = [index[n] for n in others]
+        ratios = [scenario.components[n].step_ratio for n in names]
+        if pacer is not None:
+            pacer.start()
+        t_wall0 = time.perf_counter()
+        for n in range(scenario.steps + 1):
+            t = scenario.time(n)
+            last = n == scenario.steps
+            if pacer is not None and not last:
+                pacer.wait(n)
+            if not last:
+                _step_group(instances, feed_i, ratios, n, t, h)
+            rows[n, 0] = t
+            rows[n, 1:] = [read() for read in readers]
+            reached = n + 1
+            if not last:
+                _step_group(instances, other_i, ratios, n, t, h)
+                if pacer is not None:
+                    pacer.done(n)
+            if progress is not None and (n % progress_every == 0 or last):
+                progress(n, scenario.steps, time.perf_counter() - t_wall0)
+        wall = time.perf_counter() - t_wall0
+    except StepFailedError as exc:
+        wall = time.perf_counter() - t_wall0 if "t_wall0" in locals() else 0.0
+        failed = exc.component
+        error = f"{exc.component}: {exc}"
+    finally:
+        for inst in reversed(instances):
+            log.extend(inst.close())
+        shutil.rmtree(workdir, ignore_errors=True)
+    timing = pacer.summary() if pacer is not None else {}
+    if error is not None:
+        error += _reason(log, failed)
+    return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing)
+
+
+def _reason(log: list[str], component: str) -> str:
+    """The most telling message the failed component logged (its own text, not the
+    loader's generic 'Fatal py exception' line), as a suffix for the error."""
+    messages = [m.split(": ", 1)[1].strip() for m in log if m.startswith(f"{component}:")]
+    own = [m for m in messages if m and not m.startswith("Fatal py exception")]
+    chosen = own[0] if own else (messages[-1] if messages else "")
+    return f" — {chosen.splitlines()[0]}" if chosen else ""
+
+
+def _instantiate(scenario: Scenario, names: list[str], workdir: Path, log: list[str]
+                 ) -> list[Instance]:
+    from fmpy import extract
+
+    instances = []
+    unzipped: dict[Path, Path] = {}
+    for name in names:
+        comp = scenario.components[name]
+        if comp.fmu not in unzipped:
+            unzipped[comp.fmu] = Path(extract(str(comp.fmu), str(workdir / name)))
+        inst = Instance(comp, unzipped[comp.fmu], log)
+        instances.append(inst)
+        _call(inst, inst.instantiate)
+    for inst in instances:
+        comp = inst.component
+        _call(inst, lambda i=inst: i.fmu.setupExperiment(startTime=scenario.start_time,
+                                                        stopTime=scenario.stop_time))
+        _call(inst, inst.fmu.enterInitializationMode)
+        inst.initialized = True
+        _call(inst, lambda i=inst, c=comp: i.set_start_values({**c.parameters, **c.start}))
+        _call(inst, inst.fmu.exitInitializationMode)
+    return instances
+
+
+def _call(inst: Instance, function) -> None:
+    try:
+        function()
+    except Exception as exc:
+        raise StepFailedError(inst.name, f"{getattr(exc, 'function', 'FMI call')} failed "
+                         f"({exc})") from None
+
+
+def _wire(scenario: Scenario, instances: list[Instance], index: dict[str, int]
+          ) -> dict[tuple[str, str], tuple[int, int]]:
+    """Prepare every instance's input/output arrays; returns (comp, output) -> slot."""
+    read = {n: [] for n in index}
+    for c in scenario.connections:
+        if c.output not in read[c.source]:
+            read[c.source].append(c.output)
+    for comp, var in scenario.record:
+        if scenario.components[comp].variables[var].causality == "output" and \
+                var not in read[comp]:
+            read[comp].append(var)
+    slot = {}
+    for name, outs in read.items():
+        for j, var in enumerate(outs):
+            slot[(name, var)] = (index[name], j)
+    for inst in instances:
+        conns = [c for c in scenario.connections if c.target == inst.name]
+        inst.prepare([c.input for c in conns], read[inst.name])
+        inst.inputs = [slot[(c.source, c.output)] for c in conns]
+        _call(inst, inst.read_outputs)
+    return slot
+
+
+def _recorders(scenario: Scenario, instances: list[Instance], index: dict[str, int],
+               slot: dict) -> list[Callable[[], float]]:
+    readers = []
+    for comp, var in scenario.record:
+        info = scenario.components[comp].variables[var]
+        if info.causality == "output":
+            i, j = slot[(comp, var)]
+            readers.append(lambda i=i, j=j: instances[i].values[j])
+        else:  # an input: the value the master feeds it (connection or start value)
+            source = next((c for c in scenario.connections
+                           if c.target == comp and c.input == var), None)
+            if source is not None:
+                i, j = slot[(source.source, source.output)]
+                readers.append(lambda i=i, j=j: instances[i].values[j])
+            else:
+                value = float(scenario.components[comp].start.get(var, np.nan))
+                readers.append(lambda value=value: value)
+    return readers
+
+
+def _step_group(instances: list[Instance], members: list[int], ratios: list[int], n: int,
+                t: float, h: float) -> None:
+    for i in members:
+        ratio = ratios[i]
+        if n % ratio:
+            continue
+        inst = instances[i]
+        try:
+            inst.set_inputs([instances[a].values[b] for a, b in inst.inputs])
+            inst.do_step(t, ratio * h)
+            inst.read_outputs()
+        except Exception as exc:
+            status = getattr(exc, "status", None)
+            kind = {1: "warning", 2: "discard", 3: "error", 4: "fatal"}.get(status, "failure")
+            raise StepFailedError(inst.name, f"step at t = {t:.6g} s failed ({kind})") from None

@@ -1,0 +1,174 @@
+"""What ``gimbal run`` writes: results.csv, metrics.json and one PNG per gimbal."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms
+from cosim.master import RunResult
+
+MRMS_WINDOW_S = MRMS_WINDOW * MRMS_SAMPLE_TIME  # 0.5 s, (4.3)
+
+
+def mrms_window(step: float) -> int:
+    """Samples in the (4.3) window at a recording step ``step`` (50 at 10 ms)."""
+    return max(1, round(MRMS_WINDOW_S / step))
+
+
+def gimbal_errors(result: RunResult) -> dict[str, np.ndarray]:
+    """Position error set point - position per gimbal, samples n = 1..N (t = t0 is the
+    initial condition, as in the thesis's count from k = 1)."""
+    out = {}
+    for name, (sp, pos) in result.scenario.gimbals.items():
+        e = result.column(".".join(sp)) - result.column(".".join(pos))
+        out[name] = e[1:]
+    return out
+
+
+def gimbal_metrics(result: RunResult) -> dict[str, dict[str, float | None]]:
+    """max mRMS (4.3), RMS and max |error| per gimbal (rad)."""
+    window = mrms_window(result.scenario.step)
+    metrics = {}
+    for name, e in gimbal_errors(result).items():
+        if e.size == 0:
+            metrics[name] = {"max_mrms": None, "rms_error": None, "max_abs_error": None}
+            continue
+        metrics[name] = {"max_mrms": float(np.max(moving_rms(e, window))),
+                         "rms_error": float(np.sqrt(np.mean(e * e))),
+                         "max_abs_error": float(np.max(np.abs(e)))}
+    return metrics
+
+
+def metric_value(name: str, gimbals: dict, result: RunResult) -> float | None:
+    head, _, gimbal = name.partition(".")
+    if gimbal:
+        return gimbals.get(gimbal, {}).get(head)
+    return {"real_time_factor": result.real_time_factor, "wall_time_s": result.wall_time_s}[name]
+
+
+def evaluate(result: RunResult) -> dict:
+    """The metrics.json content; ``passed`` is False when the run failed or a criterion
+    does not hold."""
+    gimbals = gimbal_metrics(result)
+    criteria = []
+    for c in result.scenario.criteria:
+        value = metric_value(c.metric, gimbals, result) if result.completed else None
+        criteria.append({"criterion": c.text, "metric": c.metric, "value": value,
+                         "limit": c.limit, "op": c.op, "pass": c.evaluate(value)})
+    scenario = result.scenario
+    return {
+        "scenario": scenario.name,
+        "scenario_file": str(scenario.path),
+        "status": "completed" if result.completed else "failed",
+        "error": result.error,
+        "failed_component": result.failed_component,
+        "start_time_s": scenario.start_time,
+        "stop_time_s": scenario.stop_time,
+        "step_s": scenario.step,
+        "steps_completed": max(len(result.data) - 1, 0),
+        "steps_planned": scenario.steps,
+        "max_mrms": {g: m["max_mrms"] for g, m in gimbals.items()},
+        "gimbals": gimbals,
+        "mrms_window_samples": mrms_window(scenario.step),
+        "criteria": criteria,
+        "passed": result.completed and all(c["pass"] for c in criteria),
+        "wall_time_s": result.wall_time_s,
+        "real_time_factor": result.real_time_factor,
+        "components": {n: {"fmu": str(c.fmu), "step_ratio": c.step_ratio,
+                           "feedthrough": c.feedthrough}
+                       for n, c in scenario.components.items()},
+        **({"timing": result.timing} if result.timing else {}),
+    }
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def write_csv(result: RunResult, path: Path) -> None:
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(result.columns)
+        for row in result.data:
+            writer.writerow([repr(float(v)) for v in row])
+
+
+def write_measured_log(result: RunResult, path: Path) -> None:
+    """The scenario's [log] columns as a measured-data CSV: time,voltage,position,rate,current
+    (DESIGN.md), uniform sampling at the scenario step."""
+    log = result.scenario.log
+    names = ["time", *log]
+    columns = [result.column("time")] + [result.column(".".join(ref)) for ref in log.values()]
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for row in zip(*columns, strict=True):
+            writer.writerow([repr(float(v)) for v in row])
+
+
+def write_outputs(result: RunResult, out: Path) -> tuple[dict, list[Path]]:
+    """Write results.csv, metrics.json and the plots into ``out``; returns (metrics, paths)."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    csv_path = out / "results.csv"
+    write_csv(result, csv_path)
+    paths.append(csv_path)
+    if result.scenario.log:
+        log_path = out / "log.csv"
+        write_measured_log(result, log_path)
+        paths.append(log_path)
+    metrics = evaluate(result)
+    json_path = out / "metrics.json"
+    json_path.write_text(json.dumps(_json_safe(metrics), indent=2) + "\n", encoding="utf-8")
+    paths.append(json_path)
+    if len(result.data) > 1:
+        paths += plot_gimbals(result, out)
+    return metrics, paths
+
+
+def plot_gimbals(result: RunResult, out: Path) -> list[Path]:
+    """One PNG per gimbal: set point and position, error, and mRMS over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    t = result.column("time")
+    window = mrms_window(result.scenario.step)
+    for name, (sp, pos) in result.scenario.gimbals.items():
+        setpoint, position = result.column(".".join(sp)), result.column(".".join(pos))
+        error = setpoint - position
+        fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+        axes[0].plot(t, setpoint, "k--", label=f"set point ({'.'.join(sp)})")
+        axes[0].plot(t, position, label=f"position ({'.'.join(pos)})")
+        axes[0].set_ylabel("rad")
+        axes[0].legend(fontsize=8)
+        axes[1].plot(t, error * 1e3)
+        axes[1].set_ylabel("error (mrad)")
+        axes[2].plot(t[1:], moving_rms(error[1:], window) * 1e3)
+        axes[2].axhline(ACCURACY_GOAL * 1e3, color="r", ls=":", label="goal 2.00 mrad")
+        axes[2].set_ylabel("mRMS (mrad)")
+        axes[2].set_xlabel("time (s)")
+        axes[2].legend(fontsize=8)
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        status = "" if result.completed else f" - STOPPED: {result.error}"
+        fig.suptitle(f"{result.scenario.name}: {name} gimbal{status}", fontsize=10)
+        fig.tight_layout()
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -1,0 +1,245 @@
+"""The pythonfmu slave every FMU of the set derives from: variables registered from an
+:class:`~fmus.variables.FmuSpec`, a model description that passes ``fmpy.validate_fmu``
+(units, output dependencies, initial unknowns), internal state in get/set FMU state, and a
+``do_step`` that reports failure instead of raising.
+
+Subclasses only say how to build the wrapped object from the parameter values
+(``create``), how to step it (``advance``) and how to read the outputs (``outputs``).
+"""
+
+from __future__ import annotations
+
+import traceback
+from abc import abstractmethod
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+from fmus.variables import FmuSpec, Variable
+
+AUTHOR = "Gimbal HILS FMU set"
+TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+CONVERT = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+
+class ModelError(Exception):
+    """A failure inside the wrapped model that the FMU reports as a discarded step."""
+
+
+class DeclaredSlave(Fmi2Slave):
+    """A pythonfmu slave whose interface is an :class:`FmuSpec`.
+
+    Values live in ``self.values`` (by variable name); the wrapped object is built in
+    ``exit_initialization_mode`` from the parameter values, so a host may set parameters
+    after instantiation.
+    """
+
+    SPEC: ClassVar[FmuSpec]
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        spec = self.SPEC
+        self.modelName = spec.name
+        self.description = spec.description
+        self.author = AUTHOR
+        self.values: dict[str, Any] = {v.name: v.start for v in spec.variables}
+        self.explicitly_set: set[str] = set()
+        self.model: Any = None
+        self.failed: str | None = None
+        if spec.fixed_step is not None:  # tells hosts (and the scenario loader) the step
+            self.default_experiment = DefaultExperiment(step_size=spec.fixed_step)
+        for var in spec.variables:
+            self._register(var)
+
+    # -- registration ----------------------------------------------------------------
+    def _register(self, var: Variable) -> None:
+        convert = CONVERT[var.type]
+        name = var.name
+
+        def getter():
+            return self.values[name]
+
+        def setter(value):
+            self.values[name] = convert(value)
+            self.explicitly_set.add(name)
+            self.on_set(name)
+
+        kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
+                      variability=getattr(Fmi2Variability, var.variability),
+                      description=var.description, getter=getter)
+        if var.causality == "output":
+            kwargs["initial"] = Fmi2Initial.calculated
+        else:
+            kwargs["setter"] = setter
+        if var.causality != "output":
+            kwargs["start"] = var.start
+        self.register_variable(TYPES[var.type](name, **kwargs), nested=False)
+
+    def on_set(self, name: str) -> None:
+        """Called after the host sets ``name`` (tunable parameters act on it)."""
+
+    # -- model description -----------------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        root = super().to_xml(model_options or {})
+        _add_units(root, self.SPEC)
+        _write_model_structure(root, self.SPEC)
+        return root
+
+    # -- life cycle ------------------------------------------------------------------
+    def exit_initialization_mode(self):
+        try:
+            self.model = self.create()
+        except Exception as exc:
+            # pythonfmu turns an exception here into fmi2Fatal with no message; log why
+            self.log(f"{self.SPEC.name}: initialisation failed: {exc}", Fmi2Status.error)
+            raise
+        self.refresh_outputs()
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.failed is not None:
+            self.log(f"{self.SPEC.name}: stopped after an earlier failure: {self.failed}",
+                     Fmi2Status.discard)
+            return False
+        fixed = self.SPEC.fixed_step
+        if fixed is not None and abs(step_size - fixed) > 1e-9 * fixed:
+            return self._fail(f"communication step {step_size:g} s differs from the sample "
+                              f"period {fixed:g} s this FMU runs at")
+        try:
+            self.advance(current_time, step_size)
+        except Exception as exc:
+            # An exception would become fmi2Fatal and the host would never call terminate;
+            # a discarded step lets the master stop cleanly and terminate every FMU.
+            return self._fail(f"{type(exc).__name__}: {exc}", traceback.format_exc())
+        self.refresh_outputs()
+        return True
+
+    def terminate(self):
+        self.log(f"{self.SPEC.name}: terminated", Fmi2Status.ok, category="logAll")
+
+    def _fail(self, message: str, details: str = "") -> bool:
+        self.failed = message
+        self.log(f"{self.SPEC.name} at step failure: {message}", Fmi2Status.discard)
+        if details:
+            self.log(details, Fmi2Status.discard, category="logAll")
+        return False
+
+    def refresh_outputs(self) -> None:
+        self.values.update(self.outputs())
+
+    # -- FMU state: registered values and the wrapped object's internal state ----------
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return {"values": dict(self.values),
+                "model": list(self.model.get_state()) if self.model is not None else None,
+                "extra": self.extra_state()}
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        self.values.update(state["values"])
+        if state["model"] is not None:
+            if self.model is None:
+                self.model = self.create()
+            self.model.set_state(tuple(state["model"]))
+        self.restore_extra_state(state["extra"])
+
+    def extra_state(self) -> dict[str, Any]:
+        """Wrapper state beyond the values and the model (JSON-serialisable)."""
+        return {}
+
+    def restore_extra_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`extra_state` returned."""
+
+    # -- what subclasses provide -----------------------------------------------------
+    def parameter(self, name: str) -> Any:
+        return self.values[name]
+
+    @abstractmethod
+    def create(self) -> Any:
+        """Build the wrapped object from the parameter values."""
+
+    @abstractmethod
+    def advance(self, current_time: float, step_size: float) -> None:
+        """Advance the wrapped object over one communication step, inputs in ``values``."""
+
+    @abstractmethod
+    def outputs(self) -> dict[str, Any]:
+        """Current output values by name."""
+
+
+def pin_script_globals(namespace: dict) -> None:
+    """Give the FMU script's module dict the reference pythonfmu 0.7's loader takes away.
+
+    Its ``findClass`` (PySlaveInstance.cpp) imports the script, re-executes it with the
+    module dict as globals, and then ``Py_DECREF``s that dict although ``PyModule_GetDict``
+    returned a borrowed reference: once per instantiation. With nothing else holding the
+    dict it is freed on the first instance, and the second instance of the FMU in one
+    process fails ("module has no attribute ...") or corrupts the heap. The generated
+    script calls this at module level, which runs on import and again at every
+    re-execution, just before each decref, so the count stays balanced.
+    """
+    import ctypes
+
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
+
+
+# -- model description helpers --------------------------------------------------------
+
+# Unit definitions in SI base-unit exponents (FMI 2.0 section 2.2.2); every unit a variable
+# uses must be defined. Units without a clean base-unit form are declared by name only.
+BASE_UNITS = {
+    "s": {"s": 1}, "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "A": {"A": 1},
+    "Hz": {"s": -1}, "1/s": {"s": -1}, "ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "H": {"kg": 1, "m": 2, "s": -2, "A": -2}, "kg.m2": {"kg": 1, "m": 2},
+    "N.m": {"kg": 1, "m": 2, "s": -2}, "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "deg": {"rad": 1},
+    "V/rad": {"kg": 1, "m": 2, "s": -3, "A": -1, "rad": -1},
+    "V.s/rad": {"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}, "V/V": {}, "1": {},
+}
+BASE_FACTORS = {"deg": 0.017453292519943295}
+
+
+def _add_units(root: Element, spec: FmuSpec) -> None:
+    units = sorted({v.unit for v in spec.variables if v.type == "Real" and v.unit})
+    if not units:
+        return
+    definitions = Element("UnitDefinitions")
+    for unit in units:
+        node = SubElement(definitions, "Unit", {"name": unit})
+        if unit in BASE_UNITS:
+            attrs = {k: str(e) for k, e in BASE_UNITS[unit].items()}
+            if unit in BASE_FACTORS:
+                attrs["factor"] = repr(BASE_FACTORS[unit])
+            SubElement(node, "BaseUnit", attrs)
+    # FMI 2.0 element order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories...
+    children = list(root)
+    index = next(i for i, c in enumerate(children) if c.tag == "CoSimulation") + 1
+    root.insert(index, definitions)
+    by_name = {v.name: v for v in spec.variables}
+    for sv in root.find("ModelVariables"):
+        var = by_name[sv.get("name")]
+        if var.type == "Real" and var.unit:
+            sv.find("Real").set("unit", var.unit)
+
+
+def _write_model_structure(root: Element, spec: FmuSpec) -> None:
+    """Outputs with their dependencies and the InitialUnknowns fmpy's validator expects."""
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    index = {v.name: i + 1 for i, v in enumerate(spec.variables)}
+    inputs = " ".join(str(index[v.name]) for v in spec.by_causality("input"))
+    outputs = spec.by_causality("output")
+    if not outputs:
+        return
+    node = SubElement(structure, "Outputs")
+    for var in outputs:
+        attrs = {"index": str(index[var.name]), "dependencies": inputs if spec.feedthrough else ""}
+        if spec.feedthrough and inputs:
+            attrs["dependenciesKind"] = " ".join("dependent" for _ in inputs.split())
+        SubElement(node, "Unknown", attrs)
+    initial = SubElement(structure, "InitialUnknowns")
+    for var in outputs:
+        SubElement(initial, "Unknown", {"index": str(index[var.name])})

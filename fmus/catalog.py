@@ -1,0 +1,183 @@
+"""The catalog: every FMU of the set declared once. Names, variables, units, descriptions
+and start values come from here and from the parameter files; build.py, the FMU classes,
+the scenario loader's checks and docs/fmus.md all read them from this module."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+from controllers import STRATEGIES, load_controller_params, tuned_values
+from fmus.base import DeclaredSlave
+from fmus.controller import ControllerSlave
+from fmus.excitation import StepTestSlave
+from fmus.plant import PlantSlave, base_parameter_set
+from fmus.setpoint import SetpointSlave
+from fmus.variables import FmuSpec, Variable, parameter, real_input, real_output
+from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
+from models.params import load_builtin
+
+KIND_TITLES = {"nonlinear": "Nonlinear", "simplified": "Simplified", "linear": "Linear"}
+STRATEGY_TITLES = {"linear": "Linear", "gain_scheduling": "GainScheduling", "final": "Final"}
+KIND_EQUATIONS = {
+    ("inner", "nonlinear"): "(3.11)-(3.19), Fig. 3.6", ("inner", "simplified"): "(3.20)-(3.22)",
+    ("inner", "linear"): "(3.23)", ("outer", "nonlinear"): "(3.11), (3.24)-(3.29), Fig. 3.17",
+    ("outer", "simplified"): "(3.30)-(3.32)", ("outer", "linear"): "(3.33)",
+}
+STRATEGY_EQUATIONS = {
+    ("inner", "linear"): "P control (4.2)", ("outer", "linear"): "lead-lag (4.5)",
+    ("inner", "gain_scheduling"): "PD + inverse gain (4.8)-(4.11)",
+    ("outer", "gain_scheduling"): "PD + inverse gain (4.12)-(4.15)",
+    ("inner", "final"): "feed-forward + PD (4.16)-(4.20)",
+    ("outer", "final"): "feed-forward + PD + inverse gain (4.21)-(4.25)",
+}
+GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF": "V/rad",
+              "ff_corner_hz": "Hz"}
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One FMU: its spec and the slave class that implements it."""
+
+    spec: FmuSpec
+    base: type[DeclaredSlave]
+    attributes: dict
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+def plant_name(axis: str, kind: str) -> str:
+    return f"{axis.capitalize()}{KIND_TITLES[kind]}Plant"
+
+
+def controller_name(axis: str, strategy: str) -> str:
+    return f"{axis.capitalize()}{STRATEGY_TITLES[strategy]}Controller"
+
+
+PLANT_OUTPUTS = (
+    real_output("position", "rad", "Gimbal position theta_m (encoder angle)"),
+    real_output("rate", "rad/s", "Gimbal rate omega_m"),
+    real_output("current", "A", "Armature current i_a (quasi-static (u_a - K w)/R where the "
+                "model has no armature, see docs/models.md)"),
+    real_output("applied_voltage", "V", "Voltage after the input filter and the dead zone, u_a"),
+)
+
+
+def used_model_parameters(axis: str, kind: str, baked: str | None = None) -> list[str]:
+    """Scalar parameters the model reads (building it once records them)."""
+    params = base_parameter_set(axis, baked)
+    make_plant(axis, kind, params)
+    return [name for name in params if name in params.accessed
+            and not isinstance(params[name].value, list)]
+
+
+def plant_entry(axis: str, kind: str, name: str | None = None, baked: str | None = None,
+                note: str = "") -> Entry:
+    """The plant FMU of ``axis``/``kind`` (optionally with baked calibrated parameters)."""
+    params = base_parameter_set(axis, baked)
+    model_parameters = used_model_parameters(axis, kind, baked)
+    variables: list[Variable] = [
+        real_input("voltage", "V", "Commanded input voltage u_i, clamped to +-24 V (Sect. 2.2)"),
+        *PLANT_OUTPUTS,
+        parameter("initial_position", params.value("travel.lower"), "rad",
+                  "Position at rest at the start (default: the lower end of the travel, "
+                  "where the thesis flare set point starts)"),
+        parameter("max_step", DEFAULT_MAX_STEP, "s", "Largest internal integration step "
+                  "(docs/performance.md)"),
+        parameter("parameter_file", "", "", "Path of a parameter file (e.g. from gimbal "
+                  "calibrate) to use instead of the built-in values; empty: built in"),
+    ]
+    for pname in model_parameters:
+        p = params[pname]
+        description = p.source + (" [reconstructed, see docs/models.md]" if p.reconstructed
+                                  else "")
+        variables.append(parameter(pname, p.value, p.unit, description))
+    title = f"{axis} gimbal, {kind} model {KIND_EQUATIONS[(axis, kind)]}"
+    spec = FmuSpec(name or plant_name(axis, kind), f"Flare motion simulator: {title}{note}",
+                   tuple(variables), feedthrough=False)
+    return Entry(spec, PlantSlave, {"AXIS": axis, "KIND": kind, "BAKED_PARAMETERS": baked,
+                                    "MODEL_PARAMETERS": tuple(model_parameters)})
+
+
+def controller_entry(axis: str, strategy: str) -> Entry:
+    params = load_controller_params(axis)
+    gains = tuned_values(axis, strategy, "nonlinear", params)
+    tuning = {"linear": "linear.tuned_gain.nonlinear",
+              "gain_scheduling": "gain_scheduling.nonlinear", "final": "final.nonlinear"}[strategy]
+    variables = [
+        real_input("setpoint", "rad", "Position set point theta_sp"),
+        real_input("position", "rad", "Measured position theta_m"),
+        real_output("voltage", "V", "Commanded voltage u_i, clamped to +-24 V", discrete=True),
+    ]
+    for gain, value in gains.items():
+        key = tuning if strategy == "linear" else f"{tuning}.{gain}"
+        variables.append(parameter(gain, value, GAIN_UNITS[gain],
+                                   f"{params[key].source} (tuned on the non-linear model)",
+                                   tunable=True))
+    period = params.value("sample.period")
+    spec = FmuSpec(controller_name(axis, strategy),
+                   f"Flare motion simulator: {axis} gimbal {STRATEGY_EQUATIONS[(axis, strategy)]}"
+                   f", sampled at {period * 1e3:g} ms (Tustin)",
+                   tuple(variables), feedthrough=True, fixed_step=period)
+    return Entry(spec, ControllerSlave, {"AXIS": axis, "STRATEGY": strategy,
+                                         "GAINS": tuple(gains)})
+
+
+def setpoint_entry() -> Entry:
+    flare = load_builtin("flare")
+    ej = flare.section("ejection")
+    variables = (
+        real_output("inner", "rad", "Inner gimbal set point (2.9), clipped to the travel"),
+        real_output("outer", "rad", "Outer gimbal set point (2.10), clipped to the travel"),
+        parameter("physical", False, "", "false: the thesis polynomials (2.9)/(2.10); true: "
+                  "simulate the flare (2.1)-(2.6) for the ejection below and fit them"),
+        parameter("height", ej["height"], "m", flare["ejection.height"].source),
+        parameter("angle", ej["angle"], "deg", flare["ejection.angle"].source),
+        parameter("speed", ej["speed"], "m/s", flare["ejection.speed"].source),
+        parameter("duration", ej["duration"], "s", "Flare duration; the set point holds after it "
+                  "(" + flare["ejection.duration"].source + ")"),
+        parameter("drag", True, "", "Air drag (2.2) in the physical flare model"),
+    )
+    spec = FmuSpec("FlareSetpoint", "Flare motion simulator: flare set points of both gimbals "
+                   "(Ch. 2)", variables, feedthrough=False)
+    return Entry(spec, SetpointSlave, {})
+
+
+def step_test_entry() -> Entry:
+    variables = (
+        real_output("voltage", "V", "Step-test voltage: +amplitude, 0, -amplitude, 0 per cycle "
+                    "(the thesis step tests, Sect. 3.3, Figs 3.7, 3.18)", discrete=True),
+        parameter("amplitude", 0.3, "V", "Step voltage"),
+        parameter("on_time", 0.25, "s", "Duration of each step"),
+        parameter("off_time", 0.5, "s", "Pause after each step (the voltage removed)"),
+        parameter("delay", 0.1, "s", "Rest before the first step"),
+        parameter("cycles", 1, "", "Number of step cycles"),
+        parameter("alternate", True, "", "Follow each step by the opposite one"),
+    )
+    spec = FmuSpec("VoltageSteps", "Flare motion simulator: voltage step tests for "
+                   "identification (Sect. 3.3)", variables, feedthrough=False)
+    return Entry(spec, StepTestSlave, {})
+
+
+@cache
+def entries() -> dict[str, Entry]:
+    """Every FMU of the set by name."""
+    out = [setpoint_entry(), step_test_entry()]
+    out += [plant_entry(a, k) for a in AXES for k in PLANT_KINDS]
+    out += [controller_entry(a, s) for a in AXES for s in STRATEGIES]
+    return {e.name: e for e in out}
+
+
+def entry(name: str) -> Entry:
+    try:
+        return entries()[name]
+    except KeyError:
+        raise KeyError(f"no FMU named {name!r}; known: {', '.join(entries())}") from None
+
+
+def slave_base(name: str) -> type[DeclaredSlave]:
+    """The base class the generated script of FMU ``name`` derives from (see build.py)."""
+    e = entry(name)
+    return type(f"{name}Base", (e.base,), {"SPEC": e.spec, **e.attributes})

@@ -1,0 +1,60 @@
+"""Controller FMUs: one per gimbal and strategy; set point and measured position in,
+voltage out; gains are tunable parameters with the thesis values as start values."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from controllers import make_controller
+from fmus.base import DeclaredSlave
+
+
+class ControllerSlave(DeclaredSlave):
+    """Wraps a :class:`controllers.Controller`. ``AXIS``, ``STRATEGY`` and ``GAINS`` (the
+    tunable gain names) are set by the catalog. One sample per communication step (the
+    step must equal the sample period): the voltage computed from the inputs at the start
+    of the step is the output held over it."""
+
+    AXIS = ""
+    STRATEGY = ""
+    GAINS: tuple[str, ...] = ()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._retune = False
+        self._started = False
+
+    def on_set(self, name: str) -> None:
+        if name in self.GAINS and self.model is not None:
+            self._retune = True
+
+    def _build(self):
+        return make_controller(self.AXIS, self.STRATEGY, "nonlinear",
+                               values={g: self.values[g] for g in self.GAINS})
+
+    def create(self):
+        self._started = False
+        return self._build()
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        if not self._started:
+            # bumpless start on the first sample's inputs (the inputs at initialisation
+            # may still be their start values, before the master propagated outputs)
+            self.model.reset(self.values["setpoint"], self.values["position"])
+            self._started = True
+        if self._retune:
+            # new gains, same filter states: the law changes from this sample on
+            state = self.model.get_state()
+            self.model = self._build()
+            self.model.set_state(state)
+            self._retune = False
+        self.model.update(self.values["setpoint"], self.values["position"])
+
+    def extra_state(self) -> dict[str, Any]:
+        return {"started": self._started}
+
+    def restore_extra_state(self, state: dict[str, Any]) -> None:
+        self._started = state["started"]
+
+    def outputs(self) -> dict[str, Any]:
+        return {"voltage": self.model.last_output}

@@ -1,0 +1,244 @@
+"""The co-simulation master: the same trajectories as the direct Python simulation,
+communication points t0 + n h, multi-rate stepping, failures that stop cleanly, and the
+`gimbal run` outputs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.closed_loop import simulate_closed_loop
+from analysis.results import compute_cases, thesis_setpoint
+from cli.main import main
+from controllers import make_controller
+from cosim import thesis
+from cosim.master import run, stepping_order
+from cosim.report import evaluate, gimbal_metrics
+from cosim.scenario import load_scenario
+from models import make_plant
+
+ROOT = Path(__file__).resolve().parents[1]
+FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+
+
+def test_fmu_run_equals_the_direct_python_simulation(fmu_dir):
+    """flare_final_mil through the FMUs and the same models directly in Python."""
+    result = run(load_scenario(FLARE))
+    assert result.completed
+    for axis in ("inner", "outer"):
+        direct = simulate_closed_loop(make_plant(axis, "nonlinear"),
+                                      make_controller(axis, "final", "nonlinear"),
+                                      thesis_setpoint(axis), 2.5)
+        for column, want in ((f"{axis}_plant.position", direct.position),
+                             (f"{axis}_plant.rate", direct.rate),
+                             (f"{axis}_controller.voltage", direct.voltage),
+                             (f"setpoint.{axis}", direct.setpoint)):
+            got = result.column(column)
+            assert got.shape == want.shape
+            assert np.max(np.abs(got - want)) < 1e-9, column
+        assert np.ptp(direct.position) > 0.1
+
+
+@pytest.mark.slow
+def test_thesis_scenarios_reproduce_the_results_table(fmu_dir, tmp_path):
+    """The 18 scenarios of scenarios/thesis/ give the max mRMS of docs/results.md."""
+    direct = {(c.axis, c.strategy, c.model): c.max_mrms for c in compute_cases()}
+    for axis in ("inner", "outer"):
+        for strategy in ("linear", "gain_scheduling", "final"):
+            for model in thesis.MODELS:
+                path = ROOT / "scenarios" / "thesis" / \
+                    f"{thesis.scenario_name(axis, strategy, model)}.toml"
+                result = run(load_scenario(path))
+                value = gimbal_metrics(result)[axis]["max_mrms"]
+                assert value == pytest.approx(direct[(axis, strategy, model)], abs=1e-9), path
+
+
+def test_communication_points_are_t0_plus_n_h(fmu_dir, tmp_path):
+    text = FLARE.read_text().replace("start_time = 0.0", "start_time = 0.3").replace(
+        "stop_time = 2.5", "stop_time = 1.3")
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    result = run(load_scenario(path))
+    t = result.column("time")
+    assert np.array_equal(t, 0.3 + np.arange(101) * 0.01)
+
+
+def test_feedthrough_components_step_first(fmu_dir):
+    feed, others = stepping_order(load_scenario(FLARE))
+    assert feed == ["inner_controller", "outer_controller"]
+    assert others == ["setpoint", "inner_plant", "outer_plant"]
+
+
+def test_multi_rate_controller_at_10_ms_plant_at_1_ms(fmu_dir, tmp_path):
+    """Base step 1 ms: the controller (DefaultExperiment step 10 ms) samples every tenth
+    point and holds its voltage; the plant steps every millisecond. Equals the direct
+    simulation with the plant stepped ten times per sample."""
+    text = FLARE.read_text().replace("step = 0.01", "step = 0.001")
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    scenario = load_scenario(path)
+    assert scenario.components["inner_controller"].step_ratio == 10
+    assert scenario.components["inner_plant"].step_ratio == 1
+    result = run(scenario)
+    volts = result.column("outer_controller.voltage")
+    assert np.all(volts[1:10] == volts[0]) and volts[10] != volts[9]
+
+    plant, controller = make_plant("outer", "nonlinear"), make_controller("outer", "final")
+    setpoint = thesis_setpoint("outer")
+    plant.reset(2.08)
+    positions = [plant.position]
+    for k in range(250):
+        sp = setpoint(k * 0.01)
+        if k == 0:
+            controller.reset(sp, plant.position)
+        u = controller.update(sp, plant.position)
+        for _ in range(10):
+            plant.step(u, 0.001)
+            positions.append(plant.position)
+    assert np.max(np.abs(result.column("outer_plant.position") - positions)) < 1e-9
+
+
+def test_a_failing_step_stops_the_run_names_the_component_and_keeps_the_rows(fmu_dir,
+                                                                             tmp_path):
+    """The inner controller is forced to a 20 ms step it rejects (its period is 10 ms): the
+    first step fails, the run stops, every FMU is terminated, the rows so far are kept."""
+    text = FLARE.read_text().replace('fmu = "InnerFinalController"',
+                                     'fmu = "InnerFinalController"\nstep = 0.02')
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    result = run(load_scenario(path))
+    assert not result.completed
+    assert result.failed_component == "inner_controller"
+    assert "inner_controller: step at t = 0 s failed (discard)" in result.error
+    assert "differs from the sample period" in result.error
+    assert len(result.data) == 0  # it failed before the first row
+    out = tmp_path / "out"
+    code = main(["run", str(path), "--out", str(out)])
+    assert code == 1
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "failed" and metrics["passed"] is False
+    assert (out / "results.csv").read_text().startswith("time,")
+
+
+FAILER = """
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+
+class Failer(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.y = 0.0
+        self.fail_at = 0.5
+        self.register_variable(Real("u", causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous))
+        self.register_variable(Real("y", causality=Fmi2Causality.output,
+                                    variability=Fmi2Variability.continuous,
+                                    initial=Fmi2Initial.exact))
+        self.register_variable(Real("fail_at", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.fixed))
+
+    def do_step(self, t, h):
+        if t >= self.fail_at - 1e-9:
+            self.log("deliberate failure for the test", Fmi2Status.discard)
+            return False
+        self.y = self.u
+        return True
+
+    def terminate(self):
+        self.log("Failer: terminated")
+"""
+
+
+def test_a_failure_mid_run_keeps_what_was_recorded(fmu_dir, tmp_path):
+    """A third-party FMU (built here with pythonfmu) fails its step at t = 0.5 s: the run
+    stops there naming it, keeps the rows recorded so far, and terminates every FMU. Its
+    model description gives no output dependencies, so the master steps it with the
+    controllers, before the row of t = 0.5 s: the last complete row is t = 0.49 s."""
+    from pythonfmu.builder import FmuBuilder
+
+    script = tmp_path / "Failer.py"
+    script.write_text(FAILER)
+    FmuBuilder.build_FMU(script, dest=tmp_path, needsExecutionTool=False)
+    text = FLARE.read_text().replace(
+        "[components.setpoint]", '[components.failer]\nfmu = "Failer.fmu"\n'
+        'parameters = { fail_at = 0.5 }\n\n[components.setpoint]').replace(
+        '    "outer_controller.voltage -> outer_plant.voltage",',
+        '    "outer_controller.voltage -> outer_plant.voltage",\n'
+        '    "setpoint.inner -> failer.u",')
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    result = run(load_scenario(path))
+    assert not result.completed and result.failed_component == "failer"
+    assert "failer: step at t = 0.5 s failed (discard)" in result.error
+    assert "deliberate failure for the test" in result.error
+    assert result.scenario.components["failer"].feedthrough
+    assert len(result.data) == 50 and result.data[-1, 0] == pytest.approx(0.49)
+    assert np.all(np.isfinite(result.data))
+    for name in ("failer", "setpoint", "inner_controller", "outer_controller",
+                 "inner_plant", "outer_plant"):
+        assert any(m.startswith(f"{name}:") and m.endswith("terminated") for m in result.log), \
+            name
+
+
+def test_an_fmu_failing_at_initialisation_is_named_with_its_reason(fmu_dir, tmp_path):
+    text = FLARE.read_text().replace('fmu = "FlareSetpoint"',
+                                     'fmu = "FlareSetpoint"\nparameters = { physical = true, '
+                                     'height = 50000.0 }')
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    result = run(load_scenario(path))
+    assert not result.completed and result.failed_component == "setpoint"
+    assert "height" in result.error
+
+
+def test_criteria_failing_gives_exit_code_1(fmu_dir, tmp_path):
+    text = FLARE.read_text().replace('criteria = ["max_mrms.outer < 2.0e-3"]',
+                                     'criteria = ["max_mrms.outer < 1.0e-4"]')
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 1
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    crit = metrics["criteria"][0]
+    assert crit["pass"] is False and crit["limit"] == 1e-4 and crit["value"] > 1e-4
+
+
+def test_gimbal_run_writes_results_metrics_and_plots(fmu_dir, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(FLARE), "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("scenario", "max_mrms", "criteria", "wall_time_s", "real_time_factor"):
+        assert key in metrics
+    assert metrics["scenario"] == "flare_final_mil"
+    assert metrics["criteria"][0]["pass"] is True
+    assert 0 < metrics["max_mrms"]["outer"] < 2e-3
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and "outer_plant.position" in header
+    assert (out / "inner.png").stat().st_size > 10_000
+    assert (out / "outer.png").stat().st_size > 10_000
+    assert "PASS  max_mrms.outer < 2.0e-3" in capsys.readouterr().out
+
+
+def test_step_test_log_is_in_the_measured_data_format(fmu_dir, tmp_path):
+    out = tmp_path / "o"
+    assert main(["run", str(ROOT / "scenarios" / "step_test_inner.toml"), "--out", str(out),
+                 "--set", "steps.amplitude=0.3"]) == 0
+    lines = (out / "log.csv").read_text().splitlines()
+    assert lines[0] == "time,voltage,position,rate,current"
+    data = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+    assert np.allclose(np.diff(data[:, 0]), 0.01)
+    assert set(np.round(data[:, 1], 9)) == {0.0, 0.3, -0.3}
+    assert np.ptp(data[:, 2]) > 1e-3
+
+
+def test_metrics_are_the_thesis_definitions(fmu_dir):
+    result = run(load_scenario(FLARE))
+    metrics = evaluate(result)
+    direct = simulate_closed_loop(make_plant("outer", "nonlinear"),
+                                  make_controller("outer", "final", "nonlinear"),
+                                  thesis_setpoint("outer"), 2.5)
+    assert metrics["max_mrms"]["outer"] == pytest.approx(direct.max_mrms, abs=1e-12)
