@@ -240,8 +240,19 @@ class NonlinearPlant(Plant):
     def _voltage_levels(self) -> tuple[float, ...]:
         return (*super()._voltage_levels(), *getattr(self.load, "voltage_levels", ()))
 
+    def _check_model_parameters(self) -> list[str]:
+        problems = [f"motor.{name} = {value!r} must be positive"
+                    for name, value in (("R", self.R), ("L", self.L), ("K", self.K),
+                                        ("J", self.J)) if not value > 0]
+        problems += [f"{name} = {value!r} must be >= 0"
+                     for name, value in (("motor.B", self.B),
+                                         ("limit_stop.stiffness", self.stop_stiffness),
+                                         ("limit_stop.damping", self.stop_damping))
+                     if not value >= 0]
+        return problems
+
     def reset(self, position: float) -> None:
-        self.x = [0.0, 0.0, 0.0, float(position)]
+        self.x = [0.0, 0.0, 0.0, self._check_start(position)]
         self._u = 0.0
         self.load.reset()
 

@@ -97,6 +97,7 @@ class Plant(ABC):
         self.dead_zone = self._dead_zone()
         self.lower = params.value("travel.lower")
         self.upper = params.value("travel.upper")
+        self._check_parameters()
         self.integrator = ExponentialIntegrator(
             self._linear_parts(), self._input_vector(), self._forcing_index(), max_step)
         self._levels = self._voltage_levels()
@@ -108,6 +109,36 @@ class Plant(ABC):
         self._region: tuple[int, ...] = ()
         self.x: list[float] = []
         self.reset(self.lower)
+
+    #: how far beyond the travel a plant may start (rad): pressed against an end stop
+    START_MARGIN = 0.01
+
+    def _check_parameters(self) -> None:
+        """Reject values no gimbal can have, naming the parameter file and key."""
+        problems = []
+        if not self.voltage_limit > 0:
+            problems.append(f"drive.voltage_limit = {self.voltage_limit!r} must be positive")
+        if not self.filter_pole > 0:
+            problems.append("input.filter_hz must be positive")
+        if not self.dead_zone >= 0:
+            problems.append(f"input.dead_zone = {self.dead_zone!r} must be >= 0")
+        if not self.lower < self.upper:
+            problems.append(f"travel.lower = {self.lower!r} must be below "
+                            f"travel.upper = {self.upper!r}")
+        problems += self._check_model_parameters()
+        if problems:
+            raise ValueError(f"{self.params.origin}: " + "; ".join(problems))
+
+    def _check_model_parameters(self) -> list[str]:
+        """Problems with the parameters of a subclass's own equations."""
+        return []
+
+    def _check_start(self, position: float) -> float:
+        position = float(position)
+        if not (self.lower - self.START_MARGIN <= position <= self.upper + self.START_MARGIN):
+            raise ValueError(f"initial position {position!r} rad is outside the travel "
+                             f"[{self.lower}, {self.upper}] rad of the {self.axis} gimbal")
+        return position
 
     # -- what subclasses define ------------------------------------------------------
     def _dead_zone(self) -> float:

@@ -45,8 +45,13 @@ class _FilteredIntegratorPlant(Plant):
             return [x[0], 0.0, self.upper]
         return x
 
+    def _check_model_parameters(self) -> list[str]:
+        return [f"{name} = {value!r} must be positive"
+                for name, value in (("motor.R", self.R), (f"{self.section}.lowpass_hz",
+                                                          self.lowpass_pole)) if not value > 0]
+
     def reset(self, position: float) -> None:
-        self.x = [0.0, 0.0, float(position)]
+        self.x = [0.0, 0.0, self._check_start(position)]
         self._u = 0.0
 
     @property

@@ -340,3 +340,24 @@ def test_linear_plant_frequency_response_matches_scipy():
     mid = 0.5 * (plant.lower + plant.upper)
     got = run(plant, u, start=mid)[:, 0] - mid
     np.testing.assert_allclose(got[:-1], np.squeeze(y)[1:], atol=1e-11)
+
+
+@pytest.mark.parametrize(("kind", "name", "value", "match"), [
+    ("nonlinear", "motor.R", 0.0, "motor.R = 0.0 must be positive"),
+    ("nonlinear", "motor.J", -1.0, "motor.J = -1.0 must be positive"),
+    ("nonlinear", "motor.B", -0.1, "motor.B = -0.1 must be >= 0"),
+    ("simplified", "simplified.lowpass_hz", 0.0, "must be positive"),
+    ("linear", "travel.upper", 4.0, "must be below travel.upper"),
+])
+def test_impossible_parameters_are_rejected_naming_the_key(kind, name, value, match):
+    params = load_builtin("inner").with_values({name: value}, "test")
+    with pytest.raises(ValueError, match=match):
+        make_plant("inner", kind, params)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_start_outside_the_travel_is_rejected(kind):
+    plant = make_plant("outer", kind)
+    plant.reset(plant.upper + 0.005)  # pressed against the stop: allowed
+    with pytest.raises(ValueError, match="outside the travel"):
+        plant.reset(100.0)

@@ -1,0 +1,1 @@
+"""Hardware in the loop: the serial protocol, the virtual gimbal device, real-time pacing."""
