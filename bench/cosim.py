@@ -124,7 +124,7 @@ def direct_rtf(repeats: int) -> float:
         t0 = time.perf_counter()
         for axis in ("inner", "outer"):
             simulate_closed_loop(make_plant(axis, "nonlinear"),
-                                 make_controller(axis, "final", "nonlinear"),
+                                 make_controller(axis, "final", "gimbal"),
                                  thesis_setpoint(axis), 2.5)
         best = min(best, time.perf_counter() - t0)
     return 2.5 / best

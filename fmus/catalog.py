@@ -111,11 +111,17 @@ def controller_entry(axis: str, strategy: str) -> Entry:
         real_input("position", "rad", "Measured position theta_m"),
         real_output("voltage", "V", "Commanded voltage u_i, clamped to +-24 V", discrete=True),
     ]
+    variables.append(parameter(
+        "tuning", "nonlinear", "", "Which thesis table the gains come from: linear, "
+        "simplified, nonlinear or gimbal (the actual gimbal)" + (", or design (the design "
+        "gain of (4.2)/(4.5))" if strategy == "linear" else "") + "; a gain parameter set to "
+        "another value than its start value overrides it (see TUNING_FOR_TARGET for models "
+        "the thesis did not tune this strategy on)"))
     for gain, value in gains.items():
         key = tuning if strategy == "linear" else f"{tuning}.{gain}"
         variables.append(parameter(gain, value, GAIN_UNITS[gain],
-                                   f"{params[key].source} (tuned on the non-linear model)",
-                                   tunable=True))
+                                   f"{params[key].source} (start value: tuned on the "
+                                   "non-linear model)", tunable=True))
     period = params.value("sample.period")
     spec = FmuSpec(controller_name(axis, strategy),
                    f"Flare motion simulator: {axis} gimbal {STRATEGY_EQUATIONS[(axis, strategy)]}"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from controllers import make_controller
+from controllers import TARGETS, make_controller
 from fmus.base import DeclaredSlave
 
 
@@ -29,8 +29,18 @@ class ControllerSlave(DeclaredSlave):
             self._retune = True
 
     def _build(self):
-        return make_controller(self.AXIS, self.STRATEGY, "nonlinear",
-                               values={g: self.values[g] for g in self.GAINS})
+        # `tuning` picks the thesis table; a gain parameter acts when it differs from its
+        # start value (the non-linear model's table) or was changed during the run
+        starts = {v.name: v.start for v in self.SPEC.variables}
+        values = {g: self.values[g] for g in self.GAINS
+                  if self.values[g] != starts[g] or self._retune}
+        tuning = self.values["tuning"]
+        if tuning not in TARGETS and not (tuning == "design" and self.STRATEGY == "linear"):
+            raise ValueError(f"tuning {tuning!r} is not one of {', '.join(TARGETS)}"
+                             + (" or design" if self.STRATEGY == "linear" else ""))
+        if self._retune:
+            values = {g: self.values[g] for g in self.GAINS}
+        return make_controller(self.AXIS, self.STRATEGY, tuning, values=values)
 
     def create(self):
         self._started = False

@@ -30,7 +30,7 @@ def test_fmu_run_equals_the_direct_python_simulation(fmu_dir):
     assert result.completed
     for axis in ("inner", "outer"):
         direct = simulate_closed_loop(make_plant(axis, "nonlinear"),
-                                      make_controller(axis, "final", "nonlinear"),
+                                      make_controller(axis, "final", "gimbal"),
                                       thesis_setpoint(axis), 2.5)
         for column, want in ((f"{axis}_plant.position", direct.position),
                              (f"{axis}_plant.rate", direct.rate),
@@ -86,7 +86,8 @@ def test_multi_rate_controller_at_10_ms_plant_at_1_ms(fmu_dir, tmp_path):
     volts = result.column("outer_controller.voltage")
     assert np.all(volts[1:10] == volts[0]) and volts[10] != volts[9]
 
-    plant, controller = make_plant("outer", "nonlinear"), make_controller("outer", "final")
+    plant = make_plant("outer", "nonlinear")
+    controller = make_controller("outer", "final", "gimbal")
     setpoint = thesis_setpoint("outer")
     plant.reset(2.08)
     positions = [plant.position]
@@ -239,6 +240,6 @@ def test_metrics_are_the_thesis_definitions(fmu_dir):
     result = run(load_scenario(FLARE))
     metrics = evaluate(result)
     direct = simulate_closed_loop(make_plant("outer", "nonlinear"),
-                                  make_controller("outer", "final", "nonlinear"),
+                                  make_controller("outer", "final", "gimbal"),
                                   thesis_setpoint("outer"), 2.5)
     assert metrics["max_mrms"]["outer"] == pytest.approx(direct.max_mrms, abs=1e-12)

@@ -96,6 +96,34 @@ def test_controller_fmu_equals_the_python_controller(fmu_dir):
         fmu.close()
 
 
+@pytest.mark.parametrize(("tuning", "kP"), [("nonlinear", 175.0), ("gimbal", 55.0),
+                                            ("simplified", 25.0)])
+def test_the_tuning_parameter_selects_the_thesis_table(fmu_dir, tuning, kP):
+    """Tables 4.5 (non-linear model), 4.6 (gimbal, from (4.15a)) and 4.4 (simplified): with
+    kD = 0 the first sample is kP e times the inverse gain r_inv(kP e)."""
+    from controllers import load_controller_params
+    from controllers.schedules import OuterInverseGain
+
+    fmu = _Slave(fmu_dir, "OuterGainSchedulingController", tuning=tuning, kD=1e-12)
+    try:
+        fmu.set(setpoint=2.0 + 1e-3, position=2.0)
+        fmu.step(0.0, DT)
+        c = kP * 1e-3
+        r_inv = OuterInverseGain(load_controller_params("outer"))(c)
+        assert fmu.get("voltage") == pytest.approx(c * r_inv, rel=1e-6)
+    finally:
+        fmu.close()
+
+
+def test_an_unknown_tuning_fails_initialisation(fmu_dir):
+    from fmpy.fmi1 import FMICallException
+
+    log: list[str] = []
+    with pytest.raises(FMICallException):
+        _Slave(fmu_dir, "InnerFinalController", tuning="bench", log=log)
+    assert any("tuning 'bench' is not one of" in m for m in log), log
+
+
 def test_tuning_a_gain_mid_run_changes_the_law(fmu_dir):
     """kP is tunable: doubling it doubles the proportional part from the next sample on."""
     fmu = _Slave(fmu_dir, "InnerGainSchedulingController")

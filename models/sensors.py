@@ -1,0 +1,80 @@
+"""The rig's sensors (Sect. 2.2): the position encoder, the current sensor and the
+alpha-beta filter the microprocessor computes the rate with. Used by the virtual gimbal
+and, for a like-for-like comparison, optionally by the plant FMUs."""
+
+from __future__ import annotations
+
+import math
+
+from models.params import ParameterSet
+
+
+class Encoder:
+    """Absolute encoder: position (rad) to counts and back."""
+
+    def __init__(self, counts_per_rev: int):
+        if counts_per_rev < 1:
+            raise ValueError(f"encoder counts per revolution must be >= 1, got {counts_per_rev}")
+        self.counts_per_rev = int(counts_per_rev)
+        self.resolution = 2.0 * math.pi / self.counts_per_rev  # rad per count
+
+    def counts(self, position: float) -> int:
+        return round(position / self.resolution)
+
+    def position(self, counts: int) -> float:
+        return counts * self.resolution
+
+    def quantize(self, position: float) -> float:
+        return self.position(self.counts(position))
+
+
+class CurrentSensor:
+    """Signed converter: ``lsb`` amperes per count, saturating at +-``limit``."""
+
+    def __init__(self, lsb: float, limit: float):
+        if not (lsb > 0 and limit > 0):
+            raise ValueError(f"current sensor needs lsb > 0 and limit > 0, got {lsb}, {limit}")
+        self.lsb = lsb
+        self.limit = limit
+        self.max_counts = math.floor(limit / lsb + 1e-9)
+
+    def counts(self, current: float) -> int:
+        c = round(current / self.lsb)
+        return max(-self.max_counts, min(self.max_counts, c))
+
+    def current(self, counts: int) -> float:
+        return counts * self.lsb
+
+    def saturated(self, current: float) -> bool:
+        return abs(current) > self.limit
+
+
+class AlphaBetaFilter:
+    """Rate from sampled positions (Sect. 2.2): predict x += T v, correct with the residual,
+    x += alpha r, v += beta r / T."""
+
+    def __init__(self, alpha: float, beta: float, period: float):
+        if not (0 < alpha <= 1 and 0 <= beta < 2 and period > 0):
+            raise ValueError(f"alpha-beta filter needs 0 < alpha <= 1, 0 <= beta < 2, "
+                             f"period > 0; got {alpha}, {beta}, {period}")
+        self.alpha, self.beta, self.period = alpha, beta, period
+        self.x = 0.0
+        self.v = 0.0
+
+    def reset(self, position: float) -> None:
+        self.x, self.v = position, 0.0
+
+    def update(self, measured: float) -> float:
+        """Feed one measured position (rad); returns the rate estimate (rad/s)."""
+        predicted = self.x + self.period * self.v
+        residual = measured - predicted
+        self.x = predicted + self.alpha * residual
+        self.v += self.beta * residual / self.period
+        return self.v
+
+
+def sensors_of(params: ParameterSet) -> tuple[Encoder, CurrentSensor]:
+    """The encoder and current sensor of a gimbal parameter file."""
+    return (Encoder(int(params.value("sensors.encoder_counts"))),
+            CurrentSensor(params.value("sensors.current_lsb"),
+                          params.value("drive.current_sensor_limit")))
