@@ -10,7 +10,8 @@ from pathlib import Path
 from cli.main import EXIT_FAILED, EXIT_OK, UserError
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
-from cosim.scenario import ScenarioError, load_scenario
+from cosim.scenario import HARDWARE_COMPONENT, ScenarioError, load_scenario
+from hardware.realtime import Pacer
 
 PROGRESS_AFTER_S = 2.0  # show progress only for runs longer than this
 
@@ -29,15 +30,26 @@ def add_parser(subparsers) -> None:
                         metavar="COMPONENT.VARIABLE=VALUE",
                         help="set a parameter or input start value (repeatable), e.g. "
                              "--set steps.amplitude=0.4")
+    hw = parser.add_argument_group("hardware in the loop")
+    hw.add_argument("--hardware", metavar="URL", default=None,
+                    help="replace the scenario's [hardware] components by the gimbals at this "
+                         "pyserial URL (a device path such as the virtual gimbal's /dev/pts/N, "
+                         "socket://host:port); the run is then paced in real time")
+    hw.add_argument("--baudrate", type=int, default=None, help="line speed (default: the "
+                    "hardware FMU's, 1000000)")
+    hw.add_argument("--no-pace", action="store_true",
+                    help="do not pace against wall time (a lockstep virtual gimbal)")
+    hw.add_argument("--max-overruns", type=int, default=0, metavar="N",
+                    help="stop safely after more than N steps overrun their period (default 0)")
     parser.set_defaults(run=run)
 
 
 class TerminalProgress:
     """Progress on standard error for runs that take more than a few seconds."""
 
-    def __init__(self, stream=sys.stderr):
-        self.stream = stream
-        self.enabled = stream.isatty()
+    def __init__(self, stream=None):
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = self.stream.isatty()
         self.shown = False
         self.started = time.perf_counter()
 
@@ -59,7 +71,9 @@ class TerminalProgress:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        scenario = load_scenario(args.scenario, args.overrides)
+        extra = {"baudrate": args.baudrate} if args.baudrate else None
+        scenario = load_scenario(args.scenario, args.overrides, hardware=args.hardware,
+                                 hardware_parameters=extra)
     except ScenarioError as exc:
         raise UserError(f"{len(exc.problems)} problem(s) in the scenario:\n  " +
                         "\n  ".join(exc.problems)) from None
@@ -67,7 +81,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"running {scenario.name}: {len(scenario.components)} FMUs, {scenario.steps} steps "
           f"of {scenario.step:g} s", flush=True)
     progress = TerminalProgress()
-    result = run_scenario(scenario, progress=progress)
+    pacer = None
+    timed: tuple[str, ...] = ()
+    if args.hardware is not None:
+        timed = (HARDWARE_COMPONENT,)
+        if not args.no_pace:
+            pacer = Pacer(scenario.step, args.max_overruns)
+        print(f"  hardware at {args.hardware} replaces {', '.join(scenario.hardware)}"
+              + ("" if pacer is None else f"; paced at {1 / scenario.step:g} Hz"), flush=True)
+    result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed)
     progress.finish()
     metrics, paths = write_outputs(result, out)
     report(metrics)
@@ -90,3 +112,16 @@ def report(metrics: dict) -> None:
     rtf = metrics["real_time_factor"]
     print(f"  simulation loop {metrics['wall_time_s']:.3f} s"
           + (f", {rtf:.1f}x real time" if rtf else ""))
+    timing = metrics.get("timing", {})
+    if "lateness" in timing:
+        late, step = timing["lateness"], timing["step_time"]
+        print(f"  real time: {timing['overruns']} overrun(s); lateness median "
+              f"{_ms(late['median_s'])}, p99 {_ms(late['p99_s'])}, max {_ms(late['max_s'])}; "
+              f"step time p99 {_ms(step['p99_s'])} of {timing['period_s'] * 1e3:g} ms")
+    for name, rt in timing.get("round_trip", {}).items():
+        print(f"  {name} round trip: median {_ms(rt['median_s'])}, p99 {_ms(rt['p99_s'])}, "
+              f"max {_ms(rt['max_s'])}")
+
+
+def _ms(seconds: float | None) -> str:
+    return "n/a" if seconds is None else f"{seconds * 1e3:.3f} ms"

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.scenario import Component, Scenario, ScenarioError
+from hardware.realtime import PacingError, summarize
 
 
 @dataclass
@@ -211,7 +212,7 @@ Progress = Callable[[int, int, float], None]
 
 
 def run(scenario: Scenario, progress: Progress | None = None,
-        pacer=None, progress_every: int = 100) -> RunResult:
+        pacer=None, progress_every: int = 100, timed: tuple[str, ...] = ()) -> RunResult:
     """Run ``scenario`` headless.
 
     Parameters
@@ -222,6 +223,9 @@ def run(scenario: Scenario, progress: Progress | None = None,
     pacer : object, optional
         Real-time pacing (``start()``, ``wait(n)`` before each step n, ``done(n)`` after
         it, ``summary()``; see hardware/realtime.py). None: as fast as possible.
+    timed : tuple of str
+        Components whose every step (inputs, doStep, outputs) is timed: the round trip of
+        a hardware FMU. Median, 99th percentile and maximum go into ``timing``.
     """
     feed, others = stepping_order(scenario)
     names = list(scenario.components)
@@ -242,6 +246,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
         feed_i = [index[n] for n in feed]
         other_i = [index[n] for n in others]
         ratios = [scenario.components[n].step_ratio for n in names]
+        timers = {index[n]: [] for n in timed}
         if pacer is not None:
             pacer.start()
         t_wall0 = time.perf_counter()
@@ -251,12 +256,12 @@ def run(scenario: Scenario, progress: Progress | None = None,
             if pacer is not None and not last:
                 pacer.wait(n)
             if not last:
-                _step_group(instances, feed_i, ratios, n, t, h)
+                _step_group(instances, feed_i, ratios, n, t, h, timers)
             rows[n, 0] = t
             rows[n, 1:] = [read() for read in readers]
             reached = n + 1
             if not last:
-                _step_group(instances, other_i, ratios, n, t, h)
+                _step_group(instances, other_i, ratios, n, t, h, timers)
                 if pacer is not None:
                     pacer.done(n)
             if progress is not None and (n % progress_every == 0 or last):
@@ -266,11 +271,16 @@ def run(scenario: Scenario, progress: Progress | None = None,
         wall = time.perf_counter() - t_wall0 if "t_wall0" in locals() else 0.0
         failed = exc.component
         error = f"{exc.component}: {exc}"
+    except PacingError as exc:
+        wall = time.perf_counter() - t_wall0
+        error = f"stopped safely: {exc}"
     finally:
         for inst in reversed(instances):
             log.extend(inst.close())
         shutil.rmtree(workdir, ignore_errors=True)
     timing = pacer.summary() if pacer is not None else {}
+    if timed and "timers" in locals():
+        timing["round_trip"] = {n: summarize(timers[index[n]]) for n in timed}
     if error is not None:
         error += _reason(log, failed)
     return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing)
@@ -361,16 +371,20 @@ def _recorders(scenario: Scenario, instances: list[Instance], index: dict[str, i
 
 
 def _step_group(instances: list[Instance], members: list[int], ratios: list[int], n: int,
-                t: float, h: float) -> None:
+                t: float, h: float, timers: dict[int, list[float]]) -> None:
     for i in members:
         ratio = ratios[i]
         if n % ratio:
             continue
         inst = instances[i]
+        timer = timers.get(i)
+        t_start = time.perf_counter() if timer is not None else 0.0
         try:
             inst.set_inputs([instances[a].values[b] for a, b in inst.inputs])
             inst.do_step(t, ratio * h)
             inst.read_outputs()
+            if timer is not None:
+                timer.append(time.perf_counter() - t_start)
         except Exception as exc:
             status = getattr(exc, "status", None)
             kind = {1: "warning", 2: "discard", 3: "error", 4: "fatal"}.get(status, "failure")

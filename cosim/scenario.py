@@ -375,7 +375,75 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return comp, var, value
 
 
-def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+HARDWARE_COMPONENT = "hardware"
+HARDWARE_FMU = "GimbalHardware"
+
+
+def swap_in_hardware(raw: dict, url: str, problems: _Problems,
+                     parameters: dict[str, Any] | None = None) -> dict:
+    """Replace the components of ``[hardware]`` by one GimbalHardware FMU at ``url``.
+
+    References ``comp.var`` to a replaced component become ``hardware.<channel>.var``
+    everywhere (connections, record, gimbals, log); the replaced components' own
+    parameters do not carry over (the gimbals are where they are).
+    """
+    table = raw.get("hardware")
+    comps = raw.get("components")
+    if not isinstance(table, dict) or not table:
+        problems.add("hardware", "--hardware needs a [hardware] table saying which components "
+                     "the hardware replaces (component = \"inner\" | \"outer\")")
+        return raw
+    if not isinstance(comps, dict):
+        return raw
+    if HARDWARE_COMPONENT in comps:
+        problems.add(f"components.{HARDWARE_COMPONENT}", "the name is taken by the hardware "
+                     "swap; rename the component")
+        return raw
+    replaced = {c: ch for c, ch in table.items() if c in comps}
+    steps = {comps[c].get("step") for c in replaced if isinstance(comps[c], dict)}
+    head = raw.get("scenario", {})
+    step = next(iter(steps)) if len(steps) == 1 and None not in steps else head.get("step")
+    hardware = {"fmu": HARDWARE_FMU,
+                "parameters": {"port": url, **({"period": step} if step else {}),
+                               **(parameters or {})}}
+    if step is not None and step != head.get("step"):
+        hardware["step"] = step
+
+    def rewrite(ref: Any) -> Any:
+        if not isinstance(ref, str):
+            return ref
+        comp, dot, var = ref.strip().partition(".")
+        return f"{HARDWARE_COMPONENT}.{replaced[comp]}.{var}" if dot and comp in replaced \
+            else ref
+
+    def rewrite_connection(text: Any) -> Any:
+        match = _CONNECTION.match(text) if isinstance(text, str) else None
+        if match is None:
+            return text
+        src, out, dst, inp = match.groups()
+        return f"{rewrite(src + '.' + out)} -> {rewrite(dst + '.' + inp)}"
+
+    new = dict(raw)
+    new["components"] = {**{n: t for n, t in comps.items() if n not in replaced},
+                         HARDWARE_COMPONENT: hardware}
+    new_head = dict(head)
+    if isinstance(head.get("connections"), list):
+        new_head["connections"] = [rewrite_connection(c) for c in head["connections"]]
+    if isinstance(head.get("record"), list):
+        new_head["record"] = [rewrite(r) for r in head["record"]]
+    new["scenario"] = new_head
+    if isinstance(raw.get("gimbals"), dict):
+        new["gimbals"] = {g: {k: rewrite(v) for k, v in t.items()} if isinstance(t, dict) else t
+                          for g, t in raw["gimbals"].items()}
+    if isinstance(raw.get("log"), dict):
+        new["log"] = {k: rewrite(v) for k, v in raw["log"].items()}
+    new["hardware"] = {}
+    return new
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None,
+                  hardware: str | None = None,
+                  hardware_parameters: dict[str, Any] | None = None) -> Scenario:
     """Read and validate a scenario file; raises :class:`ScenarioError` with every problem.
 
     Parameters
@@ -384,6 +452,11 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
         The scenario file.
     overrides : list of str, optional
         ``component.variable=value`` settings applied on top of the file (``--set``).
+    hardware : str, optional
+        A pyserial URL: replace the components of ``[hardware]`` by the GimbalHardware FMU
+        talking to it (``--hardware``).
+    hardware_parameters : dict, optional
+        Extra parameters of the GimbalHardware FMU (baudrate, timeout...).
     """
     path = Path(path)
     by_component: dict[str, dict[str, Any]] = {}
@@ -406,6 +479,12 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
         raise ScenarioError([f"{path}: not valid TOML ({exc})"]) from None
     problems.items.extend(bad)
     _check_keys(problems, "", raw, TOP_KEYS)
+    original_hardware = raw.get("hardware", {})
+    if hardware is not None:
+        raw = swap_in_hardware(raw, hardware, problems, hardware_parameters)
+        for comp in list(by_component):
+            if isinstance(original_hardware, dict) and comp in original_hardware:
+                problems.add(f"--set {comp}", "this component is replaced by the hardware")
     head = raw.get("scenario", {})
     if not isinstance(head, dict):
         problems.add("scenario", "expected a table")
@@ -449,7 +528,9 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
             criteria.append(parse_criterion(text, set(gimbals)))
         except ValueError as exc:
             problems.add(f"scenario.criteria[{i}]", str(exc))
-    hardware = _load_hardware(problems, raw.get("hardware", {}), components)
+    hardware_table = _load_hardware(problems, raw.get("hardware", {}), components)
+    if hardware is not None and isinstance(original_hardware, dict):
+        hardware_table = dict(original_hardware)
     log = _load_log(problems, raw.get("log", {}), components)
     for ref in log.values():
         if ref not in record:
@@ -457,8 +538,8 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     if problems.items:
         raise ScenarioError(problems.items)
     return Scenario(path, head.get("name", path.stem), head.get("description", ""), start,
-                    stop, step, components, connections, record, gimbals, criteria, hardware,
-                    log)
+                    stop, step, components, connections, record, gimbals, criteria,
+                    hardware_table, log)
 
 
 LOG_COLUMNS = ("voltage", "position", "rate", "current")  # the measured-data CSV, DESIGN.md

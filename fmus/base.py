@@ -45,7 +45,9 @@ class DeclaredSlave(Fmi2Slave):
         self.modelName = spec.name
         self.description = spec.description
         self.author = AUTHOR
-        self.values: dict[str, Any] = {v.name: v.start for v in spec.variables}
+        # outputs read NaN until the model exists (a getter must never raise, see below)
+        self.values: dict[str, Any] = {v.name: (v.start if v.causality != "output" else
+                                                float("nan")) for v in spec.variables}
         self.explicitly_set: set[str] = set()
         self.model: Any = None
         self.failed: str | None = None
@@ -90,18 +92,22 @@ class DeclaredSlave(Fmi2Slave):
 
     # -- life cycle ------------------------------------------------------------------
     def exit_initialization_mode(self):
+        # No exception may leave a method of this class: pythonfmu 0.7's handler
+        # (handle_py_exception) releases the instance's Python objects without clearing its
+        # pointers, so freeing the instance afterwards releases them twice and corrupts the
+        # interpreter (a later FMU load segfaults). A failed initialisation is logged and
+        # reported by the first doStep as a discarded step, with this message.
         try:
             self.model = self.create()
         except Exception as exc:
-            # pythonfmu turns an exception here into fmi2Fatal with no message; log why
-            self.log(f"{self.SPEC.name}: initialisation failed: {exc}", Fmi2Status.error)
-            raise
+            self.failed = f"initialisation failed: {exc}"
+            self.log(f"{self.SPEC.name}: {self.failed}", Fmi2Status.error)
+            return
         self.refresh_outputs()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.failed is not None:
-            self.log(f"{self.SPEC.name}: stopped after an earlier failure: {self.failed}",
-                     Fmi2Status.discard)
+            self.log(f"{self.SPEC.name}: {self.failed}", Fmi2Status.discard)
             return False
         fixed = self.SPEC.fixed_step
         if fixed is not None and abs(step_size - fixed) > 1e-9 * fixed:

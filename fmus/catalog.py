@@ -4,7 +4,7 @@ the scenario loader's checks and docs/fmus.md all read them from this module."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 
 from controllers import STRATEGIES, load_controller_params, tuned_values
@@ -37,11 +37,13 @@ GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF
 
 @dataclass(frozen=True)
 class Entry:
-    """One FMU: its spec and the slave class that implements it."""
+    """One FMU: its spec, the slave class that implements it, and build options that
+    differ from build.py's defaults."""
 
     spec: FmuSpec
     base: type[DeclaredSlave]
     attributes: dict
+    options: dict = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -167,12 +169,62 @@ def step_test_entry() -> Entry:
     return Entry(spec, StepTestSlave, {})
 
 
+def hardware_entry() -> Entry:
+    """GimbalHardware: the two plants replaced by the serial link to the gimbals."""
+    from fmus.hardware import CHANNELS, HardwareSlave
+
+    variables: list[Variable] = []
+    for channel in CHANNELS:
+        variables.append(real_input(f"{channel}.voltage", "V", f"Commanded voltage of the "
+                                    f"{channel} gimbal, as the plant FMU's 'voltage'"))
+    for channel in CHANNELS:
+        for out in PLANT_OUTPUTS:
+            variables.append(real_output(f"{channel}.{out.name}", out.unit,
+                                         f"{channel} gimbal: {out.description} (measured: "
+                                         "encoder counts, current sensor counts, alpha-beta "
+                                         "rate)"))
+    variables += [
+        parameter("port", "", "", "pyserial URL of the gimbal microprocessor: a device path "
+                  "(/dev/ttyUSB0, the virtual gimbal's /dev/pts/N), socket://host:port or "
+                  "loop:// (tests)"),
+        parameter("baudrate", 1_000_000, "", "Line speed (baud); docs/protocol.md gives the "
+                  "wire time per exchange"),
+        parameter("period", 0.01, "s", "Control period sent in CONFIGURE; the communication "
+                  "step must equal it"),
+        parameter("watchdog", 0.1, "s", "Device watchdog: drives off when set-points stop "
+                  "for this long"),
+        parameter("timeout", 0.05, "s", "Wait for a reply before retransmitting, then failing"),
+        parameter("retries", 1, "", "Retransmissions of an unanswered set-point"),
+        parameter("max_bad_frames", 10, "", "CRC/framing errors tolerated in a run"),
+        parameter("voltage_limit", 24.0, "V", "Device voltage clamp (Sect. 2.2)"),
+    ]
+    for channel in CHANNELS:
+        travel = load_builtin(channel).section("travel")
+        variables += [
+            parameter(f"{channel}.soft_lower", travel["lower"], "rad",
+                      f"{channel} soft limit: no voltage driving it further below "
+                      "(Sect. 2.4.2 travel)"),
+            parameter(f"{channel}.soft_upper", travel["upper"], "rad",
+                      f"{channel} soft limit: no voltage driving it further above "
+                      "(Sect. 2.4.2 travel)"),
+        ]
+    spec = FmuSpec("GimbalHardware", "Flare motion simulator: both gimbals over the serial "
+                   "link (docs/protocol.md). It cannot roll back (no FMU state), runs at a "
+                   "fixed step equal to its period, and only one instance per process "
+                   "(one port)", tuple(variables), feedthrough=False)
+    options = {"canHandleVariableCommunicationStepSize": False,
+               "canGetAndSetFMUstate": False, "canSerializeFMUstate": False,
+               "canBeInstantiatedOnlyOncePerProcess": True}
+    return Entry(spec, HardwareSlave, {}, options)
+
+
 @cache
 def entries() -> dict[str, Entry]:
     """Every FMU of the set by name."""
     out = [setpoint_entry(), step_test_entry()]
     out += [plant_entry(a, k) for a in AXES for k in PLANT_KINDS]
     out += [controller_entry(a, s) for a in AXES for s in STRATEGIES]
+    out.append(hardware_entry())
     return {e.name: e for e in out}
 
 

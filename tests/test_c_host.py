@@ -111,11 +111,14 @@ def test_c_host_matches_fmpy(host, unzipped):
     assert printed[-1, 1] - printed[0, 1] > 1e-3  # rad: the gimbal moved
 
 
-def test_c_host_reports_a_python_exception_as_fatal(host, unzipped):
-    # a negative max_step makes the model raise in fmi2ExitInitializationMode
+def test_c_host_gets_the_models_reason_when_initialisation_fails(host, unzipped):
+    """A negative max_step makes the model raise while it is built. The FMU logs the reason
+    and discards the first step (no exception may reach pythonfmu's handler, fmus/base.py):
+    the host sees fmi2Discard and the message, and can still terminate and free."""
     result = run_host(host, unzipped, "max_step", -1.0, "position")
     assert result.returncode == 1
-    assert "fmi2ExitInitializationMode returned Fatal" in result.stderr
+    assert "initialisation failed: max_step must be positive" in result.stderr
+    assert "fmi2DoStep returned Discard" in result.stderr
     assert "max_step must be positive" in result.stderr  # the FMU's log reached the host
 
 

@@ -45,8 +45,10 @@ def test_plant_start_values_are_the_parameter_file_values(fmu_dir):
         assert float(starts[name]) == params.value(name)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [n for n in NAMES if n != "GimbalHardware"])
 def test_fmu_simulates_standalone_with_fmpy(fmu_dir, name):
+    """(GimbalHardware needs a device: tests/test_hardware.py runs it against the virtual
+    gimbal.)"""
     md = read_model_description(str(fmu_dir / f"{name}.fmu"))
     inputs = {v.name for v in md.modelVariables if v.causality == "input"}
     start = {"voltage": 0.4} if "voltage" in inputs else {}
@@ -119,8 +121,12 @@ def test_an_unknown_tuning_fails_initialisation(fmu_dir):
     from fmpy.fmi1 import FMICallException
 
     log: list[str] = []
-    with pytest.raises(FMICallException):
-        _Slave(fmu_dir, "InnerFinalController", tuning="bench", log=log)
+    fmu = _Slave(fmu_dir, "InnerFinalController", tuning="bench", log=log)
+    try:
+        with pytest.raises(FMICallException):
+            fmu.step(0.0, DT)
+    finally:
+        fmu.close()
     assert any("tuning 'bench' is not one of" in m for m in log), log
 
 
@@ -187,8 +193,13 @@ def test_bad_parameter_file_fails_initialisation_with_its_reason(fmu_dir, tmp_pa
     bad = tmp_path / "outer.toml"
     bad.write_text(load_builtin("outer").to_toml())
     log: list[str] = []
-    with pytest.raises(FMICallException):
-        _Slave(fmu_dir, "InnerNonlinearPlant", parameter_file=str(bad), log=log)
+    fmu = _Slave(fmu_dir, "InnerNonlinearPlant", parameter_file=str(bad), log=log)
+    try:  # initialisation reports OK (see fmus/base.py); the first step is discarded
+        with pytest.raises(FMICallException) as info:
+            fmu.step(0.0, DT)
+        assert info.value.status == 2
+    finally:
+        fmu.close()
     assert any("parameter file is for axis 'outer'" in m for m in log), log
 
 

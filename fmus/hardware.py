@@ -1,0 +1,103 @@
+"""GimbalHardware: the FMU that replaces both plant FMUs by the real gimbals (or the virtual
+gimbal) over the serial link. Same variable names as the plants, one channel per gimbal:
+``inner.voltage`` in, ``inner.position``, ``inner.rate``, ``inner.current``,
+``inner.applied_voltage`` out, and the same for ``outer``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pythonfmu.enums import Fmi2Status
+
+from fmus.base import DeclaredSlave
+from hardware import protocol as p
+from hardware.link import GimbalLink, LinkError
+
+CHANNELS = ("inner", "outer")
+
+
+class HardwareSlave(DeclaredSlave):
+    """Opens and handshakes in initialisation (never in the constructor); each step sends
+    the set-points and reads the telemetry; any fault disables the drives, logs why and
+    fails the step; terminate always disables the drives and closes the port."""
+
+    link: GimbalLink | None = None
+
+    def create(self):
+        v = self.values
+        link = GimbalLink(v["port"], v["baudrate"], v["timeout"], v["retries"],
+                          v["max_bad_frames"])
+        try:
+            link.open()
+            info = link.handshake()
+            link.disable()
+            link.configure(p.Configuration(
+                round(v["period"] * 1e6), round(v["watchdog"] * 1e6), v["voltage_limit"],
+                v["inner.soft_lower"], v["inner.soft_upper"], v["outer.soft_lower"],
+                v["outer.soft_upper"]))
+            link.clear_fault()
+            link.enable()
+            telemetry = link.exchange(0.0, 0.0)  # first sample, drives on at 0 V
+        except LinkError as exc:
+            link.disable(best_effort=True)
+            link.close()
+            raise RuntimeError(f"{self.SPEC.name}: {v['port']}: {exc}") from None
+        self.log(f"{self.SPEC.name}: connected to device {info.device_id} (firmware "
+                 f"{info.firmware}) on {v['port']}", Fmi2Status.ok, category="logAll")
+        self.link = link
+        self.telemetry = telemetry
+        return _Session(link)
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        period = self.values["period"]
+        if abs(step_size - period) > 1e-9 * period:
+            raise LinkError("protocol", f"communication step {step_size:g} s differs from "
+                            f"the configured period {period:g} s")
+        try:
+            self.telemetry = self.link.exchange(self.values["inner.voltage"],
+                                                self.values["outer.voltage"])
+        except LinkError:
+            self.link.disable(best_effort=True)
+            raise
+
+    def outputs(self) -> dict[str, Any]:
+        info, t = self.link.info, self.telemetry
+        resolution = 2.0 * 3.141592653589793 / info.counts_per_rev
+        out = {}
+        for name, g in (("inner", t.inner), ("outer", t.outer)):
+            out[f"{name}.position"] = g.position_counts * resolution
+            out[f"{name}.rate"] = g.rate
+            out[f"{name}.current"] = g.current_counts * info.amps_per_count
+            out[f"{name}.applied_voltage"] = g.applied_voltage
+        return out
+
+    def terminate(self):
+        if self.link is not None:
+            self.link.disable(best_effort=True)
+            self.link.close()
+            self.link = None
+        super().terminate()
+
+    def _get_fmu_state(self):
+        # canGetAndSetFMUstate is false; a host that calls anyway gets an error log, not an
+        # exception (which pythonfmu would turn into a corrupted interpreter, fmus/base.py)
+        self.log("GimbalHardware cannot save or restore its state (no rollback)",
+                 Fmi2Status.error)
+        return {}
+
+    def _set_fmu_state(self, state):
+        self.log("GimbalHardware cannot save or restore its state (no rollback)",
+                 Fmi2Status.error)
+
+
+class _Session:
+    """The base class keeps a 'model'; for the hardware it is the session (no state)."""
+
+    def __init__(self, link: GimbalLink):
+        self.link = link
+
+    def get_state(self) -> tuple[float, ...]:
+        return ()
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        pass

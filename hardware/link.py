@@ -1,0 +1,273 @@
+"""The PC side of the serial protocol (docs/protocol.md): open a pyserial URL, handshake,
+configure, and exchange set-points for telemetry, detecting every fault the specification
+lists. The hardware FMU is a thin wrapper over this class.
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from dataclasses import dataclass, field
+
+from hardware import protocol as p
+
+
+class LinkError(Exception):
+    """The link cannot go on; ``reason`` is a short code (``timeout``, ``crc``, ``stale``,
+    ``repeated``, ``gap``, ``fault``, ``reset``, ``disabled``, ``port``, ``protocol``)."""
+
+    def __init__(self, reason: str, message: str):
+        self.reason = reason
+        super().__init__(message)
+
+
+@dataclass
+class DeviceInfo:
+    """What HELLO_REPLY says about the device."""
+
+    version: int
+    firmware: int
+    counts_per_rev: int
+    amps_per_count: float
+    device_id: int
+
+
+@dataclass
+class LinkStats:
+    """Counters of one session."""
+
+    exchanges: int = 0
+    bad_frames: int = 0
+    retransmissions: int = 0
+    events: list[tuple[int, str]] = field(default_factory=list)
+
+
+class GimbalLink:
+    """One session with the gimbal microprocessor.
+
+    Parameters
+    ----------
+    port : str
+        A pyserial URL: a device path (``/dev/ttyUSB0``, a pseudo-terminal), ``socket://``
+        or ``loop://``.
+    baudrate : int
+        Line speed (ignored by socket:// and loop://).
+    timeout : float
+        Seconds to wait for a reply before retransmitting (then failing).
+    retries : int
+        Retransmissions of an unanswered frame (same seq) before failing.
+    max_bad_frames : int
+        CRC or framing errors tolerated in one session; more is a failure.
+    """
+
+    def __init__(self, port: str, baudrate: int = 1_000_000, timeout: float = 0.05,
+                 retries: int = 1, max_bad_frames: int = 10):
+        self.port_url = port
+        self.baudrate = baudrate
+        self.timeout = timeout
+        self.retries = retries
+        self.max_bad_frames = max_bad_frames
+        self.serial = None
+        self.decoder = p.FrameDecoder()
+        self.seq = random.Random().randrange(0x10000)  # any start: HELLO resets the device's view
+        self.device_seq: int | None = None
+        self.info: DeviceInfo | None = None
+        self.stats = LinkStats()
+        self._dropped_since_good = 0
+        self.last_telemetry: p.Telemetry | None = None
+
+    # -- opening and closing ---------------------------------------------------------
+    def open(self) -> None:
+        import serial
+
+        try:
+            self.serial = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
+                                                timeout=0, write_timeout=self.timeout * 4)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise LinkError("port", f"cannot open {self.port_url!r}: {exc}") from None
+
+    def close(self) -> None:
+        if self.serial is not None:
+            try:
+                self.serial.close()
+            finally:
+                self.serial = None
+
+    # -- the session -------------------------------------------------------------------
+    def handshake(self) -> DeviceInfo:
+        """HELLO: check the protocol version; remember the device's sensor scales."""
+        nonce = random.Random().randrange(1 << 32)
+        frame = self._request(p.MessageType.HELLO, p.HELLO.pack(p.PROTOCOL_VERSION, nonce),
+                              p.MessageType.HELLO_REPLY, first=True)
+        version, echoed, firmware, counts, amps, device_id = p.HELLO_REPLY.unpack(frame.payload)
+        if version != p.PROTOCOL_VERSION:
+            raise LinkError("protocol", f"device speaks protocol {version}, "
+                            f"this PC {p.PROTOCOL_VERSION}")
+        if echoed != nonce:
+            raise LinkError("protocol", "HELLO_REPLY does not echo our nonce")
+        self.info = DeviceInfo(version, firmware, counts, amps, device_id)
+        return self.info
+
+    def configure(self, config: p.Configuration) -> int:
+        return self._command(p.MessageType.CONFIGURE, config.pack())
+
+    def clear_fault(self) -> int:
+        return self._command(p.MessageType.CLEAR_FAULT)
+
+    def enable(self) -> int:
+        return self._command(p.MessageType.ENABLE)
+
+    def estop(self) -> int:
+        return self._command(p.MessageType.ESTOP)
+
+    def disable(self, best_effort: bool = False) -> None:
+        """Drives off. ``best_effort``: never raise (used on every failure path)."""
+        try:
+            self._command(p.MessageType.DISABLE)
+        except LinkError:
+            if not best_effort:
+                raise
+            if self.serial is not None:  # at least put the frame on the wire once more
+                try:
+                    self.serial.write(p.encode_frame(p.MessageType.DISABLE, self._next_seq(),
+                                                     self.device_seq or 0))
+                except Exception:  # the port may be gone; nothing more to do
+                    pass
+
+    def exchange(self, inner_voltage: float, outer_voltage: float) -> p.Telemetry:
+        """One SETPOINT and its TELEMETRY; raises LinkError on any fault."""
+        frame = self._request(p.MessageType.SETPOINT, p.SETPOINT.pack(inner_voltage,
+                                                                      outer_voltage),
+                              p.MessageType.TELEMETRY)
+        telemetry = p.Telemetry.unpack(frame.payload)
+        self.stats.exchanges += 1
+        self.last_telemetry = telemetry
+        self._check_status(telemetry.status, telemetry.fault)
+        return telemetry
+
+    def _check_status(self, status: int, fault: int) -> None:
+        if not status & p.Status.CONFIGURED:
+            raise LinkError("reset", "device reset: it is no longer configured (its "
+                            "configuration was lost; drives off)")
+        if status & p.Status.FAULT:
+            name = p.Fault(fault).name if fault in p.Fault._value2member_map_ else str(fault)
+            detail = f" ({self.stats.events[-1][1]})" if self.stats.events else ""
+            raise LinkError("fault", f"device fault {name}{detail}: drives off")
+        if not status & p.Status.ENABLED:
+            raise LinkError("disabled", "device reports the drives disabled")
+
+    # -- frames ------------------------------------------------------------------------
+    def _next_seq(self) -> int:
+        self.seq = (self.seq + 1) & 0xFFFF
+        return self.seq
+
+    def _command(self, type_: p.MessageType, payload: bytes = b"") -> int:
+        frame = self._request(type_, payload, p.MessageType.ACK)
+        acked, result, status = p.ACK.unpack(frame.payload)
+        if acked != type_:
+            raise LinkError("protocol", f"ACK for {acked:#x}, expected {int(type_):#x}")
+        if result != p.ErrorCode.OK:
+            name = p.ErrorCode(result).name if result in p.ErrorCode._value2member_map_ else result
+            raise LinkError("protocol", f"device refused {type_.name}: {name}")
+        return status
+
+    def _request(self, type_: p.MessageType, payload: bytes, reply: p.MessageType,
+                 first: bool = False) -> p.Frame:
+        if self.serial is None:
+            raise LinkError("port", "the port is not open")
+        seq = self._next_seq()
+        wire = p.encode_frame(type_, seq, self.device_seq or 0, payload)
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.stats.retransmissions += 1
+            self._write(wire)
+            frame = self._await(seq, reply, first)
+            if frame is not None:
+                return frame
+        raise LinkError("timeout", f"no reply to {type_.name} (seq {seq}) within "
+                        f"{self.timeout:g} s, {self.retries} retransmission(s)")
+
+    def _write(self, data: bytes) -> None:
+        import serial
+
+        try:
+            self.serial.write(data)
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError("port", f"lost port {self.port_url!r}: {exc}") from None
+
+    def _read(self) -> bytes:
+        import serial
+
+        try:
+            waiting = self.serial.in_waiting
+            return self.serial.read(waiting or 1)
+        except (serial.SerialException, OSError, TypeError) as exc:
+            raise LinkError("port", f"lost port {self.port_url!r}: {exc}") from None
+
+    def _await(self, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
+        deadline = time.monotonic() + self.timeout
+        while True:
+            data = self._read()
+            for item in self.decoder.feed(data):
+                frame = self._accept(item, seq, reply, first)
+                if frame is not None:
+                    return frame
+            if time.monotonic() >= deadline:
+                return None
+            if not data:
+                time.sleep(min(0.0002, max(0.0, deadline - time.monotonic())))
+
+    def _accept(self, item, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
+        """Check one decoded item; returns the awaited reply, None to keep waiting."""
+        if isinstance(item, p.DecodeError):
+            self.stats.bad_frames += 1
+            self._dropped_since_good += 1
+            if self.stats.bad_frames > self.max_bad_frames:
+                raise LinkError("crc", f"{self.stats.bad_frames} corrupted frames (CRC or "
+                                f"framing errors), more than the {self.max_bad_frames} "
+                                f"tolerated; last: {item}")
+            return None
+        if item.type == p.MessageType.EVENT and len(item.payload) == p.EVENT.size and \
+                p.EVENT.unpack(item.payload)[1] == p.Event.RESET and not first:
+            raise LinkError("reset", "device reset (it sent EVENT RESET): configuration lost, "
+                            "drives off")
+        self._check_device_seq(item, first)
+        if item.type == p.MessageType.EVENT:
+            self._record_event(item)
+            return None
+        if item.type == p.MessageType.ERROR:
+            code, rejected = p.ERROR.unpack(item.payload)
+            name = p.ErrorCode(code).name if code in p.ErrorCode._value2member_map_ else code
+            raise LinkError("protocol", f"device error {name} for frame type {rejected:#x}")
+        if item.ack != seq:
+            kind = "stale" if p.seq_after(item.ack, seq) < 0 else "protocol"
+            raise LinkError(kind, f"reply acknowledges seq {item.ack}, expected {seq} "
+                            f"({'a stale reply' if kind == 'stale' else 'unexpected ack'})")
+        if item.type != reply:
+            raise LinkError("protocol", f"reply of type {item.type:#x}, expected {reply.name}")
+        if p.check_length(item) != p.ErrorCode.OK:
+            raise LinkError("protocol", f"{reply.name} payload of {len(item.payload)} bytes")
+        return item
+
+    def _check_device_seq(self, frame: p.Frame, first: bool) -> None:
+        previous = self.device_seq
+        if previous is not None and not first:
+            step = p.seq_after(frame.seq, previous)
+            if step == 0:
+                raise LinkError("repeated", f"device repeated sequence number {frame.seq}")
+            if step < 0:
+                raise LinkError("stale", f"device sequence number went back from {previous} "
+                                f"to {frame.seq}")
+            if step > 1 + self._dropped_since_good:
+                raise LinkError("gap", f"sequence gap: device seq {previous} -> {frame.seq}, "
+                                f"{step - 1} frame(s) missing, {self._dropped_since_good} "
+                                "corrupted frame(s) seen")
+        self.device_seq = frame.seq
+        self._dropped_since_good = 0
+
+    def _record_event(self, frame: p.Frame) -> None:
+        t, code, gimbal, value = p.EVENT.unpack(frame.payload)
+        name = p.Event(code).name if code in p.Event._value2member_map_ else str(code)
+        where = {0: " inner", 1: " outer"}.get(gimbal, "")
+        self.stats.events.append((t, f"{name}{where} at device time {t / 1e6:.3f} s"
+                                     + (f", value {value:.6g}" if value else "")))
