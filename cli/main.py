@@ -16,6 +16,7 @@ from collections.abc import Sequence
 SUBCOMMANDS = (
     "cli.analyze",
     "cli.docs",
+    "cli.emulate",
     "cli.results",
     "cli.run",
 )

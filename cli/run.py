@@ -38,7 +38,9 @@ def add_parser(subparsers) -> None:
     hw.add_argument("--baudrate", type=int, default=None, help="line speed (default: the "
                     "hardware FMU's, 1000000)")
     hw.add_argument("--no-pace", action="store_true",
-                    help="do not pace against wall time (a lockstep virtual gimbal)")
+                    help="do not pace against wall time, and let the hardware FMU take the "
+                         "SETPOINT reply as the state a step later (a lockstep virtual "
+                         "gimbal)")
     hw.add_argument("--max-overruns", type=int, default=0, metavar="N",
                     help="stop safely after more than N steps overrun their period (default 0)")
     parser.set_defaults(run=run)
@@ -71,7 +73,9 @@ class TerminalProgress:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        extra = {"baudrate": args.baudrate} if args.baudrate else None
+        extra = {"baudrate": args.baudrate} if args.baudrate else {}
+        if args.no_pace:
+            extra["realtime"] = False
         scenario = load_scenario(args.scenario, args.overrides, hardware=args.hardware,
                                  hardware_parameters=extra)
     except ScenarioError as exc:
@@ -92,6 +96,10 @@ def run(args: argparse.Namespace) -> int:
     result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed)
     progress.finish()
     metrics, paths = write_outputs(result, out)
+    for line in result.log:  # what the hardware FMU said (first lines: no tracebacks)
+        message = line.split(": ", 1)[1] if ": " in line else line
+        if line.startswith(f"{HARDWARE_COMPONENT}: ") and not message.startswith("Traceback"):
+            print(f"  {line.splitlines()[0]}")
     report(metrics)
     for path in paths:
         print(f"wrote {path}")

@@ -118,6 +118,8 @@ class Instance:
         def logger(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
             log.append(f"{name}: {text}")
+            if status >= 2:  # discard, error, fatal: candidates for the failure reason
+                self.problems.append(text)
 
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(logger)
@@ -125,6 +127,7 @@ class Instance:
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         callbacks.stepFinished = fmi2StepFinishedTYPE()
         self._callbacks = callbacks  # must outlive the instance (ctypes callbacks)
+        self.problems: list[str] = []  # messages the FMU logged with status >= discard
         self.instantiated = False
         self.initialized = False
         self.inputs: list[tuple[int, int]] = []   # (source instance index, source slot)
@@ -282,16 +285,22 @@ def run(scenario: Scenario, progress: Progress | None = None,
     if timed and "timers" in locals():
         timing["round_trip"] = {n: summarize(timers[index[n]]) for n in timed}
     if error is not None:
-        error += _reason(log, failed)
+        error += _reason(log, failed, next((i for i in instances if i.name == failed), None))
     return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing)
 
 
-def _reason(log: list[str], component: str) -> str:
-    """The most telling message the failed component logged (its own text, not the
-    loader's generic 'Fatal py exception' line), as a suffix for the error."""
-    messages = [m.split(": ", 1)[1].strip() for m in log if m.startswith(f"{component}:")]
-    own = [m for m in messages if m and not m.startswith("Fatal py exception")]
-    chosen = own[0] if own else (messages[-1] if messages else "")
+def _reason(log: list[str], component: str | None, instance: Instance | None) -> str:
+    """The most telling message the failed component logged, as a suffix for the error:
+    its first error-level message that is its own text (not the loader's generic 'Fatal py
+    exception' line)."""
+    if component is None:
+        return ""
+    candidates = instance.problems if instance is not None else []
+    if not candidates:
+        candidates = [m.split(": ", 1)[1] for m in log if m.startswith(f"{component}:")]
+    own = [m.strip() for m in candidates if m.strip() and
+           not m.startswith("Fatal py exception")]
+    chosen = own[0] if own else ""
     return f" — {chosen.splitlines()[0]}" if chosen else ""
 
 

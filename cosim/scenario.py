@@ -403,9 +403,12 @@ def swap_in_hardware(raw: dict, url: str, problems: _Problems,
     steps = {comps[c].get("step") for c in replaced if isinstance(comps[c], dict)}
     head = raw.get("scenario", {})
     step = next(iter(steps)) if len(steps) == 1 and None not in steps else head.get("step")
+    idle = [ch for ch in HARDWARE_CHANNELS if ch not in replaced.values()]
     hardware = {"fmu": HARDWARE_FMU,
                 "parameters": {"port": url, **({"period": step} if step else {}),
-                               **(parameters or {})}}
+                               **(parameters or {})},
+                # a gimbal the scenario does not use is held at 0 V
+                "start": {f"{ch}.voltage": 0.0 for ch in idle}}
     if step is not None and step != head.get("step"):
         hardware["step"] = step
 

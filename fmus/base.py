@@ -127,7 +127,7 @@ class DeclaredSlave(Fmi2Slave):
 
     def _fail(self, message: str, details: str = "") -> bool:
         self.failed = message
-        self.log(f"{self.SPEC.name} at step failure: {message}", Fmi2Status.discard)
+        self.log(f"{self.SPEC.name}: step failed: {message}", Fmi2Status.discard)
         if details:
             self.log(details, Fmi2Status.discard, category="logAll")
         return False

@@ -90,6 +90,9 @@ def plant_entry(axis: str, kind: str, name: str | None = None, baked: str | None
                   "(docs/performance.md)"),
         parameter("parameter_file", "", "", "Path of a parameter file (e.g. from gimbal "
                   "calibrate) to use instead of the built-in values; empty: built in"),
+        parameter("encoder_counts", 0, "", "Quantise the position output like an encoder of "
+                  "this many counts per revolution (0: exact); the virtual gimbal's is "
+                  "sensors.encoder_counts"),
     ]
     for pname in model_parameters:
         p = params[pname]
@@ -197,6 +200,13 @@ def hardware_entry() -> Entry:
         parameter("retries", 1, "", "Retransmissions of an unanswered set-point"),
         parameter("max_bad_frames", 10, "", "CRC/framing errors tolerated in a run"),
         parameter("voltage_limit", 24.0, "V", "Device voltage clamp (Sect. 2.2)"),
+        parameter("realtime", True, "", "The rig runs in real time: each step waits and "
+                  "takes a SAMPLE sample_lead before its end (false: a lockstep device, whose "
+                  "SETPOINT reply is the state a step later)"),
+        parameter("sample_lead", 0.004, "s", "How long before the end of a step the "
+                  "real-time SAMPLE is taken: covers its round trip (p99.9 ~2 ms over a "
+                  "pseudo-terminal here) and the controllers; 0: no SAMPLE, the SETPOINT "
+                  "reply (a measurement a step old) is the output (for short steps, 1 kHz)"),
     ]
     for channel in CHANNELS:
         travel = load_builtin(channel).section("travel")

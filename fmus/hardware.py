@@ -5,6 +5,7 @@ gimbal) over the serial link. Same variable names as the plants, one channel per
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from pythonfmu.enums import Fmi2Status
@@ -22,6 +23,7 @@ class HardwareSlave(DeclaredSlave):
     fails the step; terminate always disables the drives and closes the port."""
 
     link: GimbalLink | None = None
+    _anchor: float | None = None  # wall time of simulated time 0 (s, perf_counter)
 
     def create(self):
         v = self.values
@@ -49,6 +51,18 @@ class HardwareSlave(DeclaredSlave):
         return _Session(link)
 
     def advance(self, current_time: float, step_size: float) -> None:
+        """Apply the voltages now; return the gimbals' state at the end of the step.
+
+        Real time passes on the rig: with ``realtime`` the step sends the set-points at
+        once, waits until ``sample_lead`` before the step's end and then takes a SAMPLE,
+        so the controller at the next point sees a measurement ``sample_lead`` old (one
+        exchange per step would hand it one a whole step old: a period of delay in every
+        loop, which the thesis's inner gimbal gains do not tolerate). With
+        ``sample_lead = 0`` the SETPOINT reply is the output (short steps: at 1 kHz a step
+        of delay is 1 ms). Against a lockstep device the SETPOINT reply already is the
+        state a period later."""
+        if self._anchor is None:  # the rig's absolute schedule starts with the first step
+            self._anchor = time.perf_counter() - current_time
         period = self.values["period"]
         if abs(step_size - period) > 1e-9 * period:
             raise LinkError("protocol", f"communication step {step_size:g} s differs from "
@@ -56,6 +70,14 @@ class HardwareSlave(DeclaredSlave):
         try:
             self.telemetry = self.link.exchange(self.values["inner.voltage"],
                                                 self.values["outer.voltage"])
+            if self.values["realtime"] and self.values["sample_lead"] > 0:
+                # on an absolute schedule, not relative to this call: a step that starts
+                # late still samples on time
+                wake = self._anchor + current_time + step_size - self.values["sample_lead"]
+                remaining = wake - time.perf_counter()
+                if remaining > 0:
+                    time.sleep(remaining)
+                self.telemetry = self.link.sample()
         except LinkError:
             self.link.disable(best_effort=True)
             raise
@@ -74,6 +96,13 @@ class HardwareSlave(DeclaredSlave):
     def terminate(self):
         if self.link is not None:
             self.link.disable(best_effort=True)
+            stats = self.link.stats
+            self.log(f"{self.SPEC.name}: link: {stats.exchanges} exchanges, {stats.bad_frames} "
+                     f"corrupted frames, {stats.retransmissions} retransmissions; drives "
+                     "disabled, port closed", Fmi2Status.ok, category="logAll")
+            for _, text in stats.events:
+                self.log(f"{self.SPEC.name}: device event {text}", Fmi2Status.ok,
+                         category="logAll")
             self.link.close()
             self.link = None
         super().terminate()

@@ -9,6 +9,7 @@ from typing import Any
 from fmus.base import DeclaredSlave, ModelError
 from models import make_plant
 from models.params import ParameterFileError, ParameterSet, load, load_builtin
+from models.sensors import Encoder
 
 
 class PlantSlave(DeclaredSlave):
@@ -21,6 +22,7 @@ class PlantSlave(DeclaredSlave):
     BAKED_PARAMETERS: str | None = None
     #: scalar model parameters exposed as FMU parameters (dotted names)
     MODEL_PARAMETERS: tuple[str, ...] = ()
+    encoder: Encoder | None = None
 
     def base_parameters(self) -> ParameterSet:
         """The parameter set before the FMU's own parameter values are applied."""
@@ -48,6 +50,8 @@ class PlantSlave(DeclaredSlave):
             params = params.with_values(changed, f"FMU parameter of {self.SPEC.name}")
         plant = make_plant(self.AXIS, self.KIND, params, self.values["max_step"])
         plant.reset(self.values["initial_position"])
+        counts = self.values["encoder_counts"]
+        self.encoder = Encoder(counts) if counts else None
         return plant
 
     def advance(self, current_time: float, step_size: float) -> None:
@@ -55,7 +59,9 @@ class PlantSlave(DeclaredSlave):
 
     def outputs(self) -> dict[str, Any]:
         plant = self.model
-        return {"position": plant.position, "rate": plant.rate, "current": plant.current,
+        position = plant.position if self.encoder is None else \
+            self.encoder.quantize(plant.position)
+        return {"position": position, "rate": plant.rate, "current": plant.current,
                 "applied_voltage": plant.applied_voltage}
 
 

@@ -324,8 +324,8 @@ def load_device_config(path: str | Path) -> DeviceConfig:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise DeviceConfigError(f"{path}: cannot read device settings ({exc.strerror})") \
-            from None
+        message = f"{path}: cannot read device settings ({exc.strerror})"
+        raise DeviceConfigError(message) from None
     return parse_device_config(text, str(path), path.parent)
 
 
@@ -432,13 +432,14 @@ class Gimbal:
         self.filter.x, self.filter.v = old.x, old.v
 
     def step(self, voltage: float, period: float) -> None:
-        """Advance the plant one period (s) with ``voltage`` (V) held."""
+        """Advance the plant by ``period`` (s) with ``voltage`` (V) held."""
         self.plant.step(voltage, period)
 
-    def sample(self) -> None:
-        """Read the encoder and the current sensor; update the rate filter."""
+    def sample(self, dt: float | None = None) -> None:
+        """Read the encoder and the current sensor; update the rate filter (``dt``: seconds
+        since the previous sample, default the period)."""
         self.counts = self.encoder.counts(self.plant.position)
-        self.rate = self.filter.update(self.encoder.position(self.counts))
+        self.rate = self.filter.update(self.encoder.position(self.counts), dt)
         self.current_counts = self.sensor.counts(self.plant.current)
 
     def switch_pressed(self) -> bool:
@@ -524,6 +525,7 @@ class VirtualGimbal:
             p.MessageType.ESTOP: self._on_estop,
             p.MessageType.CLEAR_FAULT: self._on_clear_fault,
             p.MessageType.SETPOINT: self._on_setpoint,
+            p.MessageType.SAMPLE: self._on_sample,
         }
         self._boot(now)
 
@@ -551,6 +553,7 @@ class VirtualGimbal:
         self._forget_pc_seq()
         self._boot_wall = now
         self._anchor_wall, self._anchor_us, self._k = now, 0, 0
+        self._physics_wall = now   # realtime: wall time the plants are integrated to
         self._sim_us = 0
         self.sample_us = 0
         self._last_setpoint_wall = now
@@ -669,7 +672,13 @@ class VirtualGimbal:
                                             f"was {lag:.3f} s behind its schedule)")
 
     def _tick(self, t_us: int) -> None:
-        """One control period: step both plants with the drive voltages, then sample."""
+        """One control period: step both plants with the drive voltages, then sample.
+
+        In realtime mode the plants are integrated up to the tick's wall time (the time
+        since the last sample, which a set-point may have taken in between)."""
+        if self.realtime:
+            self._sample_at(self._anchor_wall + self._k * self.period, t_us)
+            return
         voltages = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
         for axis, g in self.gimbals.items():
             g.step(voltages[axis], self.period)
@@ -678,6 +687,33 @@ class VirtualGimbal:
         self.ticks += 1
         self.sample_us = t_us
         self._check_sample(t_us)
+
+    def _sample_at(self, wall: float, t_us: int) -> None:
+        """Realtime: integrate the plants to wall time ``wall`` with the drive voltages
+        held, sample, check the protections."""
+        dt = wall - self._physics_wall
+        if dt <= 0.0:
+            return
+        voltages = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
+        for axis, g in self.gimbals.items():
+            g.step(voltages[axis], dt)
+        for g in self.gimbals.values():
+            g.sample(dt)
+        self._physics_wall = wall
+        self.ticks += 1
+        self.sample_us = t_us
+        self._check_sample(t_us)
+
+    def _sample_on_setpoint(self, now: float) -> None:
+        """Realtime: a set-point is the control interrupt. The plants are integrated to its
+        arrival and sampled there, so the reply carries a fresh measurement and the new
+        voltage acts from now on (a sample up to a period old, and a voltage waiting for
+        the next tick, would add a period of delay to every loop). The free-running tick
+        restarts 1.5 periods later: it only runs when set-points stop coming."""
+        self._sample_at(now, self.device_us(now))
+        self._anchor_wall = now + 0.5 * self.period
+        self._anchor_us = self.device_us(now) + self.period_us // 2
+        self._k = 0
 
     def _drive_voltage(self, g: Gimbal) -> float:
         """What the drive of ``g`` outputs now (V): its set-point through the drive state
@@ -703,6 +739,9 @@ class VirtualGimbal:
 
     def _trip_watchdog(self, at_wall: float) -> None:
         t_us = self.device_us(at_wall)
+        last = self.device_us(self._last_setpoint_wall)
+        self._note(t_us, f"watchdog: no set-point since device time {last / 1e6:.6f} s "
+                         f"({(t_us - last) / 1e3:.1f} ms, timeout {self.watchdog_us / 1e3:g} ms)")
         self._event(p.Event.WATCHDOG, NO_GIMBAL, 0.0, t_us)
         self._latch(p.Fault.WATCHDOG, t_us)
 
@@ -888,22 +927,38 @@ class VirtualGimbal:
             self._note(self.device_us(now), f"fault injection: exchange {n} dropped")
             return
         self._last_setpoint_wall = now
+        if self.realtime:
+            self._sample_on_setpoint(now)
         inner, outer = p.SETPOINT.unpack(frame.payload)
         for g, voltage in ((self.gimbals["inner"], inner), (self.gimbals["outer"], outer)):
-            g.setpoint = clamp(voltage, min(self.voltage_limit, g.voltage_limit)) \
-                if self.enabled else 0.0
+            limit = min(self.voltage_limit, g.voltage_limit)
+            g.setpoint = clamp(voltage, limit) if self.enabled else 0.0
         applied = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
         if not self.realtime:
             self._sim_us += self.period_us
             self._tick(self._sim_us)
         self._send_telemetry(frame, prior, applied, n)
 
-    def _retransmission(self, now: float) -> None:
+    def _on_sample(self, frame: p.Frame, prior: int | None, now: float) -> None:
+        """SAMPLE: a fresh TELEMETRY without changing the set-points (realtime: integrated
+        to the arrival; lockstep: the current sample, no step). Does not feed the watchdog."""
+        if frame.seq == self._last_setpoint_seq:
+            self._retransmission(now, feeds_watchdog=False)
+            return
+        self._last_setpoint_seq = frame.seq
+        self._dropped = False
+        if self.realtime:
+            self._sample_on_setpoint(now)
+        applied = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
+        self._send_telemetry(frame, prior, applied, 0)
+
+    def _retransmission(self, now: float, feeds_watchdog: bool = True) -> None:
         self.retransmissions += 1
         if self._dropped:
             self._note(self.device_us(now), "fault injection: retransmission dropped too")
             return
-        self._last_setpoint_wall = now
+        if feeds_watchdog:
+            self._last_setpoint_wall = now
         self._out += self._last_telemetry
 
     def _send_telemetry(self, frame: p.Frame, prior: int | None, applied: dict[str, float],
@@ -948,6 +1003,6 @@ def configuration_problem(cfg: p.Configuration) -> str:
     for axis, lower, upper in (("inner", cfg.inner_lower, cfg.inner_upper),
                                ("outer", cfg.outer_lower, cfg.outer_upper)):
         if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper):
-            return f"{axis} soft limits [{lower!r}, {upper!r}] rad are not finite with " \
-                   f"lower < upper"
+            return (f"{axis} soft limits [{lower!r}, {upper!r}] rad are not finite with "
+                    f"lower < upper")
     return ""

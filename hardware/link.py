@@ -75,6 +75,7 @@ class GimbalLink:
         self.stats = LinkStats()
         self._dropped_since_good = 0
         self.last_telemetry: p.Telemetry | None = None
+        self._pending: list = []  # decoded items after an awaited reply, for the next wait
 
     # -- opening and closing ---------------------------------------------------------
     def open(self) -> None:
@@ -145,6 +146,14 @@ class GimbalLink:
         self._check_status(telemetry.status, telemetry.fault)
         return telemetry
 
+    def sample(self) -> p.Telemetry:
+        """SAMPLE: a fresh TELEMETRY, set-points unchanged; raises LinkError on any fault."""
+        frame = self._request(p.MessageType.SAMPLE, b"", p.MessageType.TELEMETRY)
+        telemetry = p.Telemetry.unpack(frame.payload)
+        self.last_telemetry = telemetry
+        self._check_status(telemetry.status, telemetry.fault)
+        return telemetry
+
     def _check_status(self, status: int, fault: int) -> None:
         if not status & p.Status.CONFIGURED:
             raise LinkError("reset", "device reset: it is no longer configured (its "
@@ -207,9 +216,12 @@ class GimbalLink:
     def _await(self, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
         deadline = time.monotonic() + self.timeout
         while True:
-            data = self._read()
-            for item in self.decoder.feed(data):
-                frame = self._accept(item, seq, reply, first)
+            data = b""
+            if not self._pending:
+                data = self._read()
+                self._pending = list(self.decoder.feed(data))
+            while self._pending:
+                frame = self._accept(self._pending.pop(0), seq, reply, first)
                 if frame is not None:
                     return frame
             if time.monotonic() >= deadline:

@@ -35,6 +35,7 @@ class MessageType(enum.IntEnum):
     ESTOP = 0x05
     CLEAR_FAULT = 0x06
     SETPOINT = 0x10
+    SAMPLE = 0x11
     HELLO_REPLY = 0x81
     ACK = 0x82
     TELEMETRY = 0x90
@@ -202,20 +203,28 @@ class FrameDecoder:
         self._overflow = False
 
     def feed(self, data: bytes) -> Iterator[Frame | DecodeError]:
-        """Yield a Frame or a DecodeError for every delimited candidate in ``data``."""
+        """Yield a Frame or a DecodeError for every delimited candidate in ``data``.
+
+        Consume the whole iterator (``list(...)``): bytes after the point where iteration
+        stops are not buffered.
+        """
         for byte in data:
             if byte == DELIMITER:
-                if self._synced and (self._buffer or self._overflow):
-                    if self._overflow:
-                        yield DecodeError("long", "no delimiter within a frame's length")
-                    else:
-                        try:
-                            yield decode_body(bytes(self._buffer))
-                        except DecodeError as exc:
-                            yield exc
+                candidate, overflow = bytes(self._buffer), self._overflow
+                # reset before yielding: a consumer that stops iterating must not see this
+                # candidate again when it feeds the next chunk
                 self._buffer.clear()
                 self._overflow = False
-                self._synced = True
+                was_synced, self._synced = self._synced, True
+                if not was_synced or not (candidate or overflow):
+                    continue
+                if overflow:
+                    yield DecodeError("long", "no delimiter within a frame's length")
+                    continue
+                try:
+                    yield decode_body(candidate)
+                except DecodeError as exc:
+                    yield exc
             elif self._synced:
                 if len(self._buffer) > MAX_BODY + 2:
                     self._overflow = True
@@ -239,7 +248,7 @@ ERROR = struct.Struct("<BB")                  # code, rejected type
 PAYLOADS = {
     MessageType.HELLO: HELLO.size, MessageType.CONFIGURE: CONFIGURE.size,
     MessageType.ENABLE: 0, MessageType.DISABLE: 0, MessageType.ESTOP: 0,
-    MessageType.CLEAR_FAULT: 0, MessageType.SETPOINT: SETPOINT.size,
+    MessageType.CLEAR_FAULT: 0, MessageType.SETPOINT: SETPOINT.size, MessageType.SAMPLE: 0,
     MessageType.HELLO_REPLY: HELLO_REPLY.size, MessageType.ACK: ACK.size,
     MessageType.TELEMETRY: TELEMETRY_HEAD.size + 2 * GIMBAL.size,
     MessageType.EVENT: EVENT.size, MessageType.ERROR: ERROR.size,
@@ -329,7 +338,10 @@ def wire_bytes(type_: MessageType) -> int:
     return body + 1 + 2  # one COBS overhead byte below 254, two delimiters
 
 
-def exchange_time(baud: int, bits_per_byte: int = 10) -> float:
-    """Seconds on the wire for one SETPOINT and its TELEMETRY at ``baud`` (8N1: 10 bits)."""
+def exchange_time(baud: int, bits_per_byte: int = 10, sample: bool = False) -> float:
+    """Seconds on the wire for one SETPOINT and its TELEMETRY at ``baud`` (8N1: 10 bits),
+    plus a SAMPLE and its TELEMETRY when ``sample`` (a real-time step, docs/protocol.md)."""
     nbytes = wire_bytes(MessageType.SETPOINT) + wire_bytes(MessageType.TELEMETRY)
+    if sample:
+        nbytes += wire_bytes(MessageType.SAMPLE) + wire_bytes(MessageType.TELEMETRY)
     return nbytes * bits_per_byte / baud

@@ -64,12 +64,14 @@ class AlphaBetaFilter:
     def reset(self, position: float) -> None:
         self.x, self.v = position, 0.0
 
-    def update(self, measured: float) -> float:
-        """Feed one measured position (rad); returns the rate estimate (rad/s)."""
-        predicted = self.x + self.period * self.v
+    def update(self, measured: float, dt: float | None = None) -> float:
+        """Feed one measured position (rad), ``dt`` seconds after the previous one (default:
+        the period); returns the rate estimate (rad/s)."""
+        dt = self.period if dt is None else dt
+        predicted = self.x + dt * self.v
         residual = measured - predicted
         self.x = predicted + self.alpha * residual
-        self.v += self.beta * residual / self.period
+        self.v += self.beta * residual / dt
         return self.v
 
 

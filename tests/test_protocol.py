@@ -162,9 +162,13 @@ def test_the_specification_matches_the_reference_implementation():
     for code, name, size in rows:
         assert p.MessageType[name] == int(code, 16)
         assert p.PAYLOADS[p.MessageType[name]] == int(size), name
-    for baud, ms in re.findall(r"^\| ([\d ]+) \| ([\d.]+) ms \|", doc, re.M):
-        assert p.exchange_time(int(baud.replace(" ", ""))) * 1e3 == pytest.approx(float(ms),
-                                                                                abs=0.005)
+    rows = re.findall(r"^\| ([\d ]+) \| ([\d.]+) ms \| ([\d.]+) ms \|", doc, re.M)
+    assert len(rows) == 2
+    for baud, single, double in rows:
+        baud = int(baud.replace(" ", ""))
+        assert p.exchange_time(baud) * 1e3 == pytest.approx(float(single), abs=0.005)
+        assert p.exchange_time(baud, sample=True) * 1e3 == pytest.approx(float(double),
+                                                                         abs=0.005)
     example = re.search(r"^wire  ([0-9a-f ]+)$", doc, re.M).group(1)
     wire = p.encode_frame(p.MessageType.SETPOINT, 0x0102, 0x0101, p.SETPOINT.pack(0.5, -0.25))
     assert bytes.fromhex(example) == wire

@@ -1,0 +1,90 @@
+"""``gimbal emulate [--config FILE] [--clock realtime|lockstep] [--listen pty|tcp] [--port N]``:
+run the virtual gimbal device (hardware/device.py) behind a pseudo-terminal or a TCP port.
+
+The first line on standard output is the device path (``/dev/pts/N``) or URL
+(``socket://127.0.0.1:PORT``) to give the hardware FMU; the device's events follow on
+standard error. SIGTERM or Ctrl-C stop it (exit code 0).
+
+Also runnable as ``python -m cli.emulate`` (same options).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from cli.main import EXIT_USAGE, UserError
+from hardware.device import CLOCKS, DeviceConfig, DeviceConfigError, load_device_config
+from hardware.emulator import LISTEN_MODES, LinkError, run_emulator
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "emulate", help="run the virtual gimbal device on a pseudo-terminal or TCP port",
+        description="Emulate the gimbal microprocessor (docs/protocol.md) with the non-linear "
+                    "plants behind it. Prints the device path or socket:// URL as the first "
+                    "line of standard output, then runs until SIGTERM or Ctrl-C; events go "
+                    "to standard error.")
+    add_arguments(parser)
+    parser.set_defaults(run=run)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``gimbal emulate``."""
+    parser.add_argument("--config", type=Path, default=None, metavar="FILE",
+                        help="device settings (TOML: [device], [gimbals.inner], "
+                             "[gimbals.outer], [faults]); default: built-in settings")
+    parser.add_argument("--clock", choices=CLOCKS, default=None,
+                        help="realtime: physics on the wall clock; lockstep: one period per "
+                             "SETPOINT (overrides the settings file)")
+    parser.add_argument("--listen", choices=LISTEN_MODES, default="pty",
+                        help="pty: a pseudo-terminal (default); tcp: a server on 127.0.0.1")
+    parser.add_argument("--port", type=int, default=None, metavar="N",
+                        help="TCP port for --listen tcp (default: any free port)")
+
+
+def settings(args: argparse.Namespace) -> DeviceConfig:
+    """The device settings from the options; raises UserError."""
+    try:
+        config = DeviceConfig() if args.config is None else load_device_config(args.config)
+        if args.clock is not None:
+            config = dataclasses.replace(config, clock=args.clock)
+    except DeviceConfigError as exc:
+        raise UserError(str(exc)) from None
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.port is not None and args.listen != "tcp":
+        raise UserError("--port applies to --listen tcp only")
+    port = 0 if args.port is None else args.port
+    if not 0 <= port <= 65535:
+        raise UserError(f"--port {port} is not a TCP port (0 to 65535)")
+    config = settings(args)
+    try:
+        return run_emulator(config, listen=args.listen, port=port)
+    except (DeviceConfigError, LinkError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m cli.emulate``: the subcommand on its own; returns the exit code."""
+    parser = argparse.ArgumentParser(prog="gimbal emulate",
+                                     description="Run the virtual gimbal device.")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except UserError as exc:
+        print(f"gimbal: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:  # before the emulator's own handler is installed
+        print("gimbal: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,271 @@
+"""Hardware in the loop against the virtual gimbal (`gimbal emulate` in its own process,
+talking over a pseudo-terminal): the swap equivalence, a real-time run, and every fault of
+the issue, each ending with no hang, a clear message, the drives off and the results so
+far on disk."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import re
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli.main import main
+from cosim.master import run
+from cosim.report import evaluate
+from cosim.scenario import load_scenario
+from hardware.link import GimbalLink, LinkError
+from hardware.realtime import Pacer
+from models.params import load_builtin
+from models.sensors import sensors_of
+
+ROOT = Path(__file__).resolve().parents[1]
+FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+STEP_TEST = ROOT / "scenarios" / "step_test_inner.toml"
+COUNTS = int(load_builtin("inner").value("sensors.encoder_counts"))
+QUANTUM = sensors_of(load_builtin("inner"))[0].resolution
+START = "[gimbals.inner]\ninitial_position = 4.805\n[gimbals.outer]\ninitial_position = 2.08\n"
+# soft limits wide open, so the device treats a gimbal resting on its end stop as the model
+# does (the soft-limit gate is a device protection the models do not have)
+WIDE = {"inner.soft_lower": 4.7, "inner.soft_upper": 5.2, "outer.soft_lower": 1.8,
+        "outer.soft_upper": 2.2}
+
+
+class Emulator:
+    """`gimbal emulate` in a subprocess; the device log (its stderr) goes to a file."""
+
+    def __init__(self, tmp_path: Path, config: str):
+        self.config = tmp_path / "device.toml"
+        self.config.write_text(config)
+        self.log_path = tmp_path / "device.log"
+        self._log = self.log_path.open("w")
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "cli.emulate", "--config", str(self.config)],
+            stdout=subprocess.PIPE, stderr=self._log, text=True, cwd=ROOT)
+        ready, _, _ = select.select([self.process.stdout], [], [], 20.0)
+        if not ready:
+            self.stop()
+            raise AssertionError("the emulator did not print its device path within 20 s")
+        self.path = self.process.stdout.readline().strip()
+        assert self.path.startswith("/dev/"), self.path
+
+    def log(self) -> str:
+        if not self._log.closed:
+            self._log.flush()
+        return self.log_path.read_text()
+
+    def stop(self) -> int | None:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(10)
+        self._log.close()
+        return self.process.returncode
+
+
+@contextlib.contextmanager
+def emulator(tmp_path: Path, clock: str = "lockstep", extra: str = "", gimbals: str = START):
+    device = Emulator(tmp_path, f'[device]\nclock = "{clock}"\nwatchdog = 0.0\n{extra}\n'
+                                f'{gimbals}')
+    try:
+        yield device
+    finally:
+        device.stop()
+
+
+def hil(path: str, scenario: Path = FLARE, realtime: bool = False, **extra):
+    return load_scenario(scenario, hardware=path,
+                         hardware_parameters={**WIDE, "realtime": realtime, **extra})
+
+
+def test_link_session_against_the_emulator(fmu_dir, tmp_path):
+    with emulator(tmp_path) as device:
+        link = GimbalLink(device.path, timeout=1.0)
+        link.open()
+        try:
+            info = link.handshake()
+            assert info.counts_per_rev == COUNTS and info.amps_per_count == pytest.approx(0.002)
+            link.disable()
+            telemetry = link.exchange(0.0, 0.0)  # not enabled: drives off, a clear error
+        except LinkError as exc:
+            assert exc.reason == "reset"  # not configured yet: reported as a reset
+        else:
+            raise AssertionError(f"an unconfigured device answered {telemetry}")
+        finally:
+            link.close()
+
+
+def test_swap_equivalence_lockstep(fmu_dir, tmp_path):
+    """flare_final_mil model-in-the-loop (plants quantising their position like the encoder)
+    and against the virtual gimbal in lockstep with the same models: the trajectories are
+    equal within encoder quantisation."""
+    mil = run(load_scenario(FLARE, [f"inner_plant.encoder_counts={COUNTS}",
+                                    f"outer_plant.encoder_counts={COUNTS}"]))
+    with emulator(tmp_path) as device:
+        result = run(hil(device.path), timed=("hardware",))
+    assert mil.completed and result.completed, result.error
+    for axis in ("inner", "outer"):
+        a = mil.column(f"{axis}_plant.position")
+        b = result.column(f"hardware.{axis}.position")
+        assert np.ptp(a) > 0.1
+        assert np.max(np.abs(a - b)) <= QUANTUM * (1 + 1e-9), axis
+        v_mil, v_hil = mil.column(f"{axis}_controller.voltage"), \
+            result.column(f"{axis}_controller.voltage")
+        assert np.max(np.abs(v_mil - v_hil)) < 1e-9
+    assert result.timing["round_trip"]["hardware"]["count"] == 250
+
+
+@pytest.mark.slow
+def test_real_time_run_holds_the_thesis_criterion(fmu_dir, tmp_path):
+    """flare_final_mil paced in real time at 100 Hz against the realtime virtual gimbal:
+    the outer gimbal stays below 2.00 mrad. (Overruns are measured, not asserted: speed is
+    a benchmark's business, bench/realtime.py and docs/performance.md.)"""
+    with emulator(tmp_path, clock="realtime") as device:
+        scenario = hil(device.path, realtime=True)
+        result = run(scenario, pacer=Pacer(scenario.step, max_overruns=250),
+                     timed=("hardware",))
+    assert result.completed, result.error
+    metrics = evaluate(result)
+    assert metrics["criteria"][0]["pass"], metrics["max_mrms"]
+    assert metrics["timing"]["lateness"]["median_s"] is not None
+    assert metrics["timing"]["steps"] == 250
+
+
+def run_cli(tmp_path: Path, device: Emulator, *args: str, scenario: Path = FLARE):
+    out = tmp_path / "out"
+    code = main(["run", str(scenario), "--hardware", device.path, "--no-pace", "--out",
+                 str(out), *(f"--set=hardware.{k}={v}" for k, v in WIDE.items()), *args])
+    metrics = json.loads((out / "metrics.json").read_text())
+    rows = (out / "results.csv").read_text().splitlines()
+    return code, metrics, rows
+
+
+def assert_failed_safely(code, metrics, rows, device: Emulator, words: str, steps: int = 0):
+    assert code == 1
+    assert metrics["status"] == "failed"
+    assert words in metrics["error"], metrics["error"]
+    assert metrics["failed_component"] == "hardware"
+    assert len(rows) - 1 >= steps  # the rows recorded before the fault, kept on disk
+    log = device.log()
+    assert "DISABLE" in log.split(words.split()[0])[-1] or "DISABLE" in log
+
+
+@pytest.mark.parametrize(("fault", "expect"), [
+    ("garbage_before = [10, 20]", 2),
+    ("flip_bit = [30]", 1),
+    ("truncate = [40]", 1),
+])
+def test_a_few_corrupted_frames_are_survived(fmu_dir, tmp_path, capsys, fault, expect):
+    """Garbage between frames, a flipped bit, a truncated frame: the decoder resynchronises,
+    the lost reply is retransmitted, the run completes and says what it met."""
+    with emulator(tmp_path, extra=f"[faults]\n{fault}") as device:
+        code, metrics, rows = run_cli(tmp_path, device)
+    assert code == 0 and metrics["status"] == "completed"
+    assert len(rows) == 252
+    out = capsys.readouterr().out
+    link = next(line for line in out.splitlines() if "link:" in line)
+    counted = [int(w) for w in link.replace(",", "").split() if w.isdigit()]
+    assert counted[1] >= 1 or counted[2] >= 1, link  # corrupted frames or retransmissions
+    assert sum(counted[1:3]) >= expect
+
+
+@pytest.mark.parametrize(("fault", "words", "steps"), [
+    ("garbage_before = " + str(list(range(5, 200))), "corrupted frames", 5),
+    ("drop = [50]", "no reply to SETPOINT", 49),
+    ("reset_at = 60", "device reset", 59),
+    ("repeat_seq = [70]", "repeated sequence number", 69),
+    ("stale_ack = [80]", "acknowledges seq", 79),
+])
+def test_link_faults_stop_the_run_safely(fmu_dir, tmp_path, fault, words, steps):
+    with emulator(tmp_path, extra=f"[faults]\n{fault}") as device:
+        code, metrics, rows = run_cli(tmp_path, device)
+    assert_failed_safely(code, metrics, rows, device, words, steps)
+
+
+def test_limit_switch_stops_the_run_with_the_drives_off(fmu_dir, tmp_path):
+    """A step test that drives the inner gimbal into its stop: the device's limit switch
+    cuts the drives and the run stops naming it. (A 30 A current sensor, so that the stall
+    current does not trip the over-current protection first.)"""
+    params = load_builtin("inner").with_values({"drive.current_sensor_limit": 30.0}, "test")
+    (tmp_path / "inner.toml").write_text(params.to_toml())
+    gimbals = ('[gimbals.inner]\nparameter_file = "inner.toml"\ninitial_position = 5.0\n'
+               "[gimbals.outer]\ninitial_position = 2.0\n")
+    with emulator(tmp_path, gimbals=gimbals) as device:
+        code, metrics, rows = run_cli(tmp_path, device, "--set", "steps.amplitude=3.0",
+                                      "--set", "steps.on_time=1.0", scenario=STEP_TEST)
+    assert_failed_safely(code, metrics, rows, device, "LIMIT_SWITCH", 5)
+    assert "EVENT LIMIT_SWITCH inner" in device.log()
+
+
+def test_device_killed_mid_run(fmu_dir, tmp_path):
+    """The device process dies at 0.5 s of a real-time run: the next exchange gets no reply
+    (or the port is gone); the run stops within the timeouts, naming it."""
+    with emulator(tmp_path, clock="realtime") as device:
+        scenario = hil(device.path, realtime=True)
+        killer = threading.Timer(0.5, device.process.kill)
+        killer.start()
+        started = time.monotonic()
+        result = run(scenario, pacer=Pacer(scenario.step, max_overruns=250))
+        killer.join()
+    assert not result.completed and result.failed_component == "hardware"
+    assert any(w in result.error for w in ("no reply", "lost port")), result.error
+    assert 10 < len(result.data) < 250
+    assert time.monotonic() - started < 30
+
+
+def test_pc_killed_mid_run_the_device_watchdog_turns_the_drives_off(fmu_dir, tmp_path):
+    """The PC process is killed (SIGKILL: no terminate, no DISABLE): the device's own
+    watchdog turns the drives off within its timeout, measured on the device's clock."""
+    with emulator(tmp_path, clock="realtime") as device:
+        pc = subprocess.Popen([sys.executable, "-m", "cli.main", "run", str(FLARE),
+                               "--hardware", device.path, "--set", "hardware.watchdog=0.1",
+                               "--out", str(tmp_path / "out")], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            deadline = time.monotonic() + 30
+            while "ENABLE OK" not in device.log() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.5)  # mid-run
+            pc.send_signal(signal.SIGKILL)
+            pc.wait(10)
+            deadline = time.monotonic() + 10
+            while "watchdog:" not in device.log() and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            if pc.poll() is None:
+                pc.kill()
+                pc.wait(10)
+        log = device.log()
+    line = next(line for line in log.splitlines() if "watchdog:" in line)
+    gap_ms = float(re.search(r"\(([\d.]+) ms, timeout", line).group(1))
+    assert gap_ms <= 100.0 + 10.0  # the timeout plus one period of the device's loop
+    assert "fault WATCHDOG latched, drives off" in log
+
+
+def test_loop_url_fails_cleanly_without_a_device(fmu_dir, tmp_path):
+    """loop:// echoes the PC's own frames: the handshake sees its HELLO come back and the
+    hardware FMU reports it as a protocol error at the first step, without hanging."""
+    scenario = load_scenario(FLARE, hardware="loop://")
+    result = run(scenario)
+    assert not result.completed and result.failed_component == "hardware"
+    assert "initialisation failed" in result.error and "loop://" in result.error
+
+
+def test_gimbal_emulate_cli_reports_a_bad_config(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[device]\nclock = "sometimes"\n')
+    assert main(["emulate", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "clock" in err and "Traceback" not in err
