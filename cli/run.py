@@ -126,8 +126,9 @@ def report(metrics: dict) -> None:
         print(f"  real time: {timing['overruns']} overrun(s); lateness median "
               f"{_ms(late['median_s'])}, p99 {_ms(late['p99_s'])}, max {_ms(late['max_s'])}; "
               f"step time p99 {_ms(step['p99_s'])} of {timing['period_s'] * 1e3:g} ms")
-    for name, rt in timing.get("round_trip", {}).items():
-        print(f"  {name} round trip: median {_ms(rt['median_s'])}, p99 {_ms(rt['p99_s'])}, "
+    if "round_trip" in timing:
+        rt = timing["round_trip"]
+        print(f"  link round trip: median {_ms(rt['median_s'])}, p99 {_ms(rt['p99_s'])}, "
               f"max {_ms(rt['max_s'])}")
 
 

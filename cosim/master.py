@@ -227,8 +227,8 @@ def run(scenario: Scenario, progress: Progress | None = None,
         Real-time pacing (``start()``, ``wait(n)`` before each step n, ``done(n)`` after
         it, ``summary()``; see hardware/realtime.py). None: as fast as possible.
     timed : tuple of str
-        Components whose every step (inputs, doStep, outputs) is timed: the round trip of
-        a hardware FMU. Median, 99th percentile and maximum go into ``timing``.
+        Components whose every step (inputs, doStep, outputs) is timed (a hardware FMU).
+        Median, 99th percentile and maximum go into ``timing["component_step_time"]``.
     """
     feed, others = stepping_order(scenario)
     names = list(scenario.components)
@@ -283,7 +283,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
         shutil.rmtree(workdir, ignore_errors=True)
     timing = pacer.summary() if pacer is not None else {}
     if timed and "timers" in locals():
-        timing["round_trip"] = {n: summarize(timers[index[n]]) for n in timed}
+        timing["component_step_time"] = {n: summarize(timers[index[n]]) for n in timed}
     if error is not None:
         error += _reason(log, failed, next((i for i in instances if i.name == failed), None))
     return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing)

@@ -11,6 +11,7 @@ import numpy as np
 
 from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms
 from cosim.master import RunResult
+from hardware.realtime import summarize
 
 MRMS_WINDOW_S = MRMS_WINDOW * MRMS_SAMPLE_TIME  # 0.5 s, (4.3)
 
@@ -55,6 +56,9 @@ def evaluate(result: RunResult) -> dict:
     """The metrics.json content; ``passed`` is False when the run failed or a criterion
     does not hold."""
     gimbals = gimbal_metrics(result)
+    timing = dict(result.timing)
+    if "hardware.round_trip" in result.columns and len(result.data) > 1:
+        timing["round_trip"] = summarize(list(result.column("hardware.round_trip")[1:]))
     criteria = []
     for c in result.scenario.criteria:
         value = metric_value(c.metric, gimbals, result) if result.completed else None
@@ -82,7 +86,7 @@ def evaluate(result: RunResult) -> dict:
         "components": {n: {"fmu": str(c.fmu), "step_ratio": c.step_ratio,
                            "feedthrough": c.feedthrough}
                        for n, c in scenario.components.items()},
-        **({"timing": result.timing} if result.timing else {}),
+        **({"timing": timing} if timing else {}),
     }
 
 

@@ -433,7 +433,8 @@ def swap_in_hardware(raw: dict, url: str, problems: _Problems,
     if isinstance(head.get("connections"), list):
         new_head["connections"] = [rewrite_connection(c) for c in head["connections"]]
     if isinstance(head.get("record"), list):
-        new_head["record"] = [rewrite(r) for r in head["record"]]
+        new_head["record"] = [rewrite(r) for r in head["record"]] + \
+            [f"{HARDWARE_COMPONENT}.round_trip"]
     new["scenario"] = new_head
     if isinstance(raw.get("gimbals"), dict):
         new["gimbals"] = {g: {k: rewrite(v) for k, v in t.items()} if isinstance(t, dict) else t

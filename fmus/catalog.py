@@ -186,6 +186,8 @@ def hardware_entry() -> Entry:
                                          f"{channel} gimbal: {out.description} (measured: "
                                          "encoder counts, current sensor counts, alpha-beta "
                                          "rate)"))
+    variables.append(real_output("round_trip", "s", "Time from sending this step's SETPOINT "
+                                 "to its TELEMETRY (the link's round trip)", discrete=True))
     variables += [
         parameter("port", "", "", "pyserial URL of the gimbal microprocessor: a device path "
                   "(/dev/ttyUSB0, the virtual gimbal's /dev/pts/N), socket://host:port or "

@@ -91,6 +91,7 @@ class HardwareSlave(DeclaredSlave):
             out[f"{name}.rate"] = g.rate
             out[f"{name}.current"] = g.current_counts * info.amps_per_count
             out[f"{name}.applied_voltage"] = g.applied_voltage
+        out["round_trip"] = self.link.last_round_trip
         return out
 
     def terminate(self):

@@ -76,6 +76,7 @@ class GimbalLink:
         self._dropped_since_good = 0
         self.last_telemetry: p.Telemetry | None = None
         self._pending: list = []  # decoded items after an awaited reply, for the next wait
+        self.last_round_trip = 0.0
 
     # -- opening and closing ---------------------------------------------------------
     def open(self) -> None:
@@ -136,10 +137,13 @@ class GimbalLink:
                     pass
 
     def exchange(self, inner_voltage: float, outer_voltage: float) -> p.Telemetry:
-        """One SETPOINT and its TELEMETRY; raises LinkError on any fault."""
+        """One SETPOINT and its TELEMETRY; raises LinkError on any fault. The time from
+        sending to the reply is kept in ``last_round_trip`` (s)."""
+        started = time.perf_counter()
         frame = self._request(p.MessageType.SETPOINT, p.SETPOINT.pack(inner_voltage,
                                                                       outer_voltage),
                               p.MessageType.TELEMETRY)
+        self.last_round_trip = time.perf_counter() - started
         telemetry = p.Telemetry.unpack(frame.payload)
         self.stats.exchanges += 1
         self.last_telemetry = telemetry

@@ -124,7 +124,8 @@ def test_swap_equivalence_lockstep(fmu_dir, tmp_path):
         v_mil, v_hil = mil.column(f"{axis}_controller.voltage"), \
             result.column(f"{axis}_controller.voltage")
         assert np.max(np.abs(v_mil - v_hil)) < 1e-9
-    assert result.timing["round_trip"]["hardware"]["count"] == 250
+    assert result.timing["component_step_time"]["hardware"]["count"] == 250
+    assert np.all(result.column("hardware.round_trip")[1:] > 0)
 
 
 @pytest.mark.slow
