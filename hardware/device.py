@@ -33,6 +33,7 @@ from typing import Any
 
 from hardware import protocol as p
 from models import make_plant
+from models.effects import Effects, with_effects
 from models.params import ParameterFileError, ParameterSet, load, load_builtin
 from models.plant import Plant
 from models.sensors import AlphaBetaFilter, sensors_of
@@ -82,7 +83,8 @@ class GimbalConfig:
     initial_position : float or None
         Position at power-on (rad); None: the middle of the travel.
     effects : mapping
-        Reserved for physical effects (a later issue); must be empty.
+        Physical effects the PC-side models do not know, ``{name: {parameter: value}}``
+        (names and parameters of models/effects.py), added on top of the parameter file's.
     """
 
     parameter_file: Path | None = None
@@ -226,12 +228,10 @@ def _gimbal_problems(prefix: str, g: GimbalConfig) -> list[str]:
     if g.initial_position is not None and not _is_number(g.initial_position):
         problems.append(f"key '{prefix}.initial_position' is {g.initial_position!r}; "
                         f"expected a position in rad")
-    if not isinstance(g.effects, Mapping):
-        problems.append(f"key '{prefix}.effects' must be a table")
-    elif g.effects:
-        problems.append(f"key '{prefix}.effects' ({', '.join(map(str, g.effects))}) is not "
-                        f"supported yet: physical effects come with a later version; "
-                        f"leave it empty (effects = {{}}) or remove it")
+    if not (isinstance(g.effects, Mapping) and all(isinstance(v, Mapping)
+                                                   for v in g.effects.values())):
+        problems.append(f"key '{prefix}.effects' is {g.effects!r}; expected a table of "
+                        f"effect tables, e.g. [{prefix}.effects.torque_bias] torque = 0.01")
     return problems
 
 
@@ -367,6 +367,14 @@ def _load_gimbal(config: DeviceConfig, axis: str) -> ParameterSet:
         params = load_builtin(axis) if g.parameter_file is None else load(g.parameter_file)
     except ParameterFileError as exc:
         raise DeviceConfigError(f"{config.origin}: key '{key}': {exc}") from None
+    if g.effects:
+        try:
+            params = with_effects(params, {k: dict(v) for k, v in g.effects.items()},
+                                  f"{config.origin} [gimbals.{axis}.effects]")
+            Effects.of(params)
+        except ParameterFileError as exc:
+            raise DeviceConfigError(f"{config.origin}: key 'gimbals.{axis}.effects': "
+                                    f"{exc}") from None
     if params.meta.get("axis") != axis:
         raise DeviceConfigError(f"{config.origin}: key '{key}': {params.origin} is for the "
                                 f"{params.meta.get('axis', 'unknown')!s} gimbal, not {axis}")

@@ -178,6 +178,7 @@ class NonlinearPlant(Plant):
     """
 
     kind = "nonlinear"
+    has_torque_balance = True
 
     def __init__(self, params: ParameterSet, max_step: float = DEFAULT_MAX_STEP,
                  load_torque=None):
@@ -193,6 +194,9 @@ class NonlinearPlant(Plant):
         if self.load.has_memory:
             self.on_substep = self._update_load_memory
         super().__init__(params, max_step)
+        # the effects of models/effects.py the parameter file switches on (none: thesis)
+        self.torque_effects = self.effects.torque if self.effects.has_torque else None
+        self.current_offset = self.effects.current_offset
 
     def _linear_parts(self) -> dict[bool, list[list[float]]]:
         a, R, L, K, J, B = self.filter_pole, self.R, self.L, self.K, self.J, self.B
@@ -230,7 +234,10 @@ class NonlinearPlant(Plant):
             stop = limit_stop_torque(theta, omega, self.lower, self.upper,
                                      self.stop_stiffness, self.stop_damping,
                                      engaged_below=stop_band == 0)
-        return (self.load(u_a, omega, rate_band) - stop) / self.J
+        torque = self.load(u_a, omega, rate_band) - stop
+        if self.torque_effects is not None:
+            torque += self.torque_effects(theta, omega)
+        return torque / self.J
 
     def _update_load_memory(self, x: list[float]) -> None:
         # The band is that of the segment (its voltage range is fixed, see Plant.step); the
@@ -251,8 +258,8 @@ class NonlinearPlant(Plant):
                      if not value >= 0]
         return problems
 
-    def reset(self, position: float) -> None:
-        self.x = [0.0, 0.0, 0.0, self._check_start(position)]
+    def _reset_state(self, position: float) -> None:
+        self.x = [0.0, 0.0, 0.0, position]
         self._u = 0.0
         self.load.reset()
 
@@ -266,12 +273,12 @@ class NonlinearPlant(Plant):
 
     @property
     def current(self) -> float:
-        return self.x[1]
+        """Armature current (A) as the current sensor reports it (with the current_offset
+        effect, offset)."""
+        return self.x[1] + self.current_offset
 
-    def get_state(self) -> tuple[float, ...]:
-        return (*super().get_state(), *self.load.get_state())
+    def _extra_state(self) -> tuple[float, ...]:
+        return self.load.get_state()
 
-    def set_state(self, state: tuple[float, ...]) -> None:
-        n = len(self.x) + 1
-        super().set_state(tuple(state[:n]))
-        self.load.set_state(tuple(state[n:]))
+    def _set_extra_state(self, state: tuple[float, ...]) -> None:
+        self.load.set_state(state)

@@ -209,6 +209,16 @@ class ParameterSet(Mapping[str, Parameter]):
             updated[name] = Parameter(name, value, old.unit, source, None, old.domain)
         return ParameterSet(updated, self.meta, self.origin)
 
+    def with_parameters(self, added: Mapping[str, Parameter]) -> ParameterSet:
+        """Return a copy with parameters added (or replaced whole), e.g. effects."""
+        return ParameterSet({**self._parameters, **added}, self.meta, self.origin)
+
+    def without(self, prefix: str) -> ParameterSet:
+        """Return a copy without the parameters under ``prefix.``."""
+        head = f"{prefix}."
+        kept = {k: v for k, v in self._parameters.items() if not k.startswith(head)}
+        return ParameterSet(kept, self.meta, self.origin)
+
     def to_toml(self) -> str:
         """Serialise back to the parameter-file format (round-trips through :func:`load`)."""
         lines = [f'{key} = {_toml_value(val)}' for key, val in self.meta.items()]

@@ -15,7 +15,9 @@ from __future__ import annotations
 import bisect
 import math
 from abc import ABC, abstractmethod
+from collections import deque
 
+from models.effects import Effects
 from models.functions import dead_zone_gate
 from models.integrator import ExponentialIntegrator
 from models.params import ParameterSet
@@ -97,6 +99,8 @@ class Plant(ABC):
         self.dead_zone = self._dead_zone()
         self.lower = params.value("travel.lower")
         self.upper = params.value("travel.upper")
+        self.effects = Effects.of(params)
+        self.input_delay = self.effects.input_delay
         self._check_parameters()
         self.integrator = ExponentialIntegrator(
             self._linear_parts(), self._input_vector(), self._forcing_index(), max_step)
@@ -112,6 +116,8 @@ class Plant(ABC):
 
     #: how far beyond the travel a plant may start (rad): pressed against an end stop
     START_MARGIN = 0.01
+    #: whether the model sums torques (the torque effects of models/effects.py need it)
+    has_torque_balance = False
 
     def _check_parameters(self) -> None:
         """Reject values no gimbal can have, naming the parameter file and key."""
@@ -125,6 +131,11 @@ class Plant(ABC):
         if not self.lower < self.upper:
             problems.append(f"travel.lower = {self.lower!r} must be below "
                             f"travel.upper = {self.upper!r}")
+        if self.effects.has_torque and not self.has_torque_balance:
+            problems.append(f"the torque effects {', '.join(self.effects.names)} need a model "
+                            f"with a torque balance; the {self.kind} model has none")
+        if self.input_delay < 0:
+            problems.append(f"effects.input_delay.delay = {self.input_delay!r} must be >= 0")
         problems += self._check_model_parameters()
         if problems:
             raise ValueError(f"{self.params.origin}: " + "; ".join(problems))
@@ -165,9 +176,15 @@ class Plant(ABC):
         """The scalar non-linear forcing at state ``x`` (gate mode ``_gate_open``, branches
         of ``_region``)."""
 
-    @abstractmethod
     def reset(self, position: float) -> None:
-        """Put the plant at rest at ``position`` (rad) with no voltage applied."""
+        """Put the plant at rest at ``position`` (rad) with no voltage applied (and no
+        delayed voltage on its way)."""
+        self._reset_delay()
+        self._reset_state(self._check_start(position))
+
+    @abstractmethod
+    def _reset_state(self, position: float) -> None:
+        """Set the model's states to rest at ``position`` (rad, already checked)."""
 
     #: ``h(x)`` called at the start of each internal step, or None (models with memory
     #: update it there)
@@ -240,6 +257,9 @@ class Plant(ABC):
     def step(self, voltage: float, dt: float) -> None:
         """Advance by ``dt`` seconds with ``voltage`` held (clamped to +-24 V).
 
+        With the ``input_delay`` effect the voltage reaches the input filter ``d`` seconds
+        later: the interval is split where a delayed command takes over.
+
         Parameters
         ----------
         voltage : float
@@ -249,7 +269,33 @@ class Plant(ABC):
         """
         if not dt > 0.0:
             raise ValueError(f"step length must be positive, got {dt!r}")
-        u = self._u = self.clamp_voltage(voltage)
+        u = self.clamp_voltage(voltage)
+        if self.input_delay <= 0.0:
+            self._step_held(u, dt)
+            return
+        t, end = self._clock, self._clock + dt
+        self._pending.append((t + self.input_delay, u))
+        while t < end:
+            change = self._pending[0][0] if self._pending else end
+            stop = min(change, end)
+            if stop - t > 1e-12 * max(1.0, end):
+                self._step_held(self._delayed, stop - t)
+                t = stop
+            if self._pending and self._pending[0][0] <= t + 1e-12 * max(1.0, end):
+                self._delayed = self._pending.popleft()[1]
+            elif stop >= end:
+                break
+        self._clock = end
+        self._u = u
+
+    def _reset_delay(self) -> None:
+        self._clock = 0.0
+        self._delayed = 0.0
+        self._pending: deque[tuple[float, float]] = deque()
+
+    def _step_held(self, u: float, dt: float) -> None:
+        """Advance by ``dt`` with the input filter fed ``u`` (already clamped)."""
+        self._u = u
         a, dz = self.filter_pole, self.dead_zone
         u_f0 = self.x[0]
         _, tau = self.integrator.substeps(dt)
@@ -268,13 +314,30 @@ class Plant(ABC):
 
     # -- state (for FMU get/set state and for tests) ------------------------------------
     def get_state(self) -> tuple[float, ...]:
-        """The full internal state as a tuple of floats (see ``state_names``)."""
-        return (*self.x, self._u)
+        """The full internal state as a tuple of floats: the states (``state_names``),
+        the held voltage and, with an input delay, its clock and pending commands."""
+        delay = ()
+        if self.input_delay > 0.0:
+            delay = (self._clock, self._delayed, float(len(self._pending)),
+                     *(v for item in self._pending for v in item))
+        return (*self.x, self._u, *delay, *self._extra_state())
 
     def set_state(self, state: tuple[float, ...]) -> None:
         """Restore a state returned by :meth:`get_state`."""
+        state = [float(v) for v in state]
         n = len(self.x)
-        if len(state) != n + 1:
-            raise ValueError(f"{type(self).__name__} state has {n + 1} entries, got {len(state)}")
-        self.x = [float(v) for v in state[:n]]
-        self._u = float(state[n])
+        self.x, self._u, rest = state[:n], state[n], state[n + 1:]
+        if self.input_delay > 0.0:
+            self._clock, self._delayed, count = rest[0], rest[1], int(rest[2])
+            items = rest[3:3 + 2 * count]
+            self._pending = deque(zip(items[::2], items[1::2], strict=True))
+            rest = rest[3 + 2 * count:]
+        self._set_extra_state(tuple(rest))
+
+    def _extra_state(self) -> tuple[float, ...]:
+        """State of subclass parts (e.g. the outer gimbal's schedule memory)."""
+        return ()
+
+    def _set_extra_state(self, state: tuple[float, ...]) -> None:
+        if state:
+            raise ValueError(f"{type(self).__name__}: {len(state)} unexpected state entries")

@@ -50,8 +50,8 @@ class _FilteredIntegratorPlant(Plant):
                 for name, value in (("motor.R", self.R), (f"{self.section}.lowpass_hz",
                                                           self.lowpass_pole)) if not value > 0]
 
-    def reset(self, position: float) -> None:
-        self.x = [0.0, 0.0, self._check_start(position)]
+    def _reset_state(self, position: float) -> None:
+        self.x = [0.0, 0.0, position]
         self._u = 0.0
 
     @property
@@ -64,8 +64,10 @@ class _FilteredIntegratorPlant(Plant):
 
     @property
     def current(self) -> float:
-        """Quasi-static armature current (A), see the module notes."""
-        return (self.applied_voltage - self.K * self.x[1]) / self.R
+        """Quasi-static armature current (A), see the module notes (plus the current_offset
+        effect)."""
+        return (self.applied_voltage - self.K * self.x[1]) / self.R + \
+            self.effects.current_offset
 
 
 class SimplifiedPlant(_FilteredIntegratorPlant):

@@ -59,8 +59,9 @@ def stop_torque(p: ParameterSet, theta: float, omega: float) -> float:
     return 0.0
 
 
-def nonlinear_rhs(p: ParameterSet, load):
-    """(3.1)-(3.3) with the input filter and T_LG acting with the motor torque."""
+def nonlinear_rhs(p: ParameterSet, load, extra=None):
+    """(3.1)-(3.3) with the input filter and T_LG acting with the motor torque; ``extra``,
+    if given, is a further torque ``extra(theta, omega)`` (N.m) acting like the motor's."""
     R, L, K = p.value("motor.R"), p.value("motor.L"), p.value("motor.K")
     J, B = p.value("motor.J"), p.value("motor.B")
     a = 2 * math.pi * p.value("input.filter_hz")
@@ -69,6 +70,8 @@ def nonlinear_rhs(p: ParameterSet, load):
         u_f, i, omega, theta = y
         u_a = u_f if gate else 0.0
         torque = load(p, u_a, omega) - stop_torque(p, theta, omega)
+        if extra is not None:
+            torque += extra(theta, omega)
         return [a * (u_i - u_f), (u_a - R * i - K * omega) / L,
                 (K * i - B * omega + torque) / J, omega]
 

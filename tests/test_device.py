@@ -656,11 +656,6 @@ def test_bad_settings_name_the_file_and_the_key(tmp_path, text, key):
     assert str(path) in str(info.value) and f"'{key}'" in str(info.value)
 
 
-def test_effects_are_reserved_for_later(tmp_path):
-    with pytest.raises(DeviceConfigError, match="not supported yet"):
-        load_device_config(write(tmp_path, "[gimbals.inner]\neffects = { backlash = 0.001 }"))
-
-
 def test_parameter_file_of_the_wrong_axis_is_refused(tmp_path):
     outer = tmp_path / "outer.toml"
     outer.write_text(load_builtin("outer").to_toml(), encoding="utf-8")

@@ -226,6 +226,42 @@ def test_plant_loads_a_parameter_file(fmu_dir, tmp_path):
     assert abs(runs[0] - runs[1]) > 1e-3  # ten times the inertia moves much less
 
 
+def test_plant_fmu_runs_a_parameter_file_with_effects(fmu_dir, tmp_path):
+    """A calibrated file switches effects on; the FMU equals the Python model with them,
+    and its state (with the commands still in the delay line) round-trips."""
+    from models.effects import with_effects
+
+    params = with_effects(load_builtin("inner"), {
+        "harness_spring": {"stiffness": 0.02, "rest_position": 4.9},
+        "input_delay": {"delay": 0.015}}, "test")
+    path = tmp_path / "calibrated.toml"
+    path.write_text(params.to_toml())
+    volts = [0.45] * 15 + [0.0] * 10 + [-0.45] * 15
+    plant = make_plant("inner", "nonlinear", params)
+    plant.reset(4.9)
+    want = [(plant.step(v, DT), plant.position)[1] for v in volts]
+    fmu = _Slave(fmu_dir, "InnerNonlinearPlant", initial_position=4.9,
+                 parameter_file=str(path))
+    try:
+        got = []
+        for k, v in enumerate(volts):
+            fmu.set(voltage=v)
+            fmu.step(k * DT, DT)
+            got.append(fmu.get("position"))
+            if k == 20:
+                state = fmu.fmu.serializeFMUstate(fmu.fmu.getFMUstate())
+        fmu.fmu.setFMUstate(fmu.fmu.deSerializeFMUstate(state))
+        again = []
+        for k, v in enumerate(volts[21:], 21):
+            fmu.set(voltage=v)
+            fmu.step(k * DT, DT)
+            again.append(fmu.get("position"))
+    finally:
+        fmu.close()
+    assert got == pytest.approx(want, abs=1e-12)
+    assert again == got[21:]
+
+
 def test_many_instances_in_one_process(fmu_dir):
     """pythonfmu's loader over-releases the script's globals on every instantiation;
     fmus.base.pin_script_globals compensates (without it the second instance fails)."""

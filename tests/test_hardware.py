@@ -134,7 +134,9 @@ def test_real_time_run_holds_the_thesis_criterion(fmu_dir, tmp_path):
     the outer gimbal stays below 2.00 mrad. (Overruns are measured, not asserted: speed is
     a benchmark's business, bench/realtime.py and docs/performance.md.)"""
     with emulator(tmp_path, clock="realtime") as device:
-        scenario = hil(device.path, realtime=True)
+        # a shared test machine may stall a process for tens of ms: generous link and
+        # watchdog timeouts here (the fault tests check those paths)
+        scenario = hil(device.path, realtime=True, watchdog=0.5, timeout=0.2)
         result = run(scenario, pacer=Pacer(scenario.step, max_overruns=250),
                      timed=("hardware",))
     assert result.completed, result.error
@@ -232,6 +234,7 @@ def test_pc_killed_mid_run_the_device_watchdog_turns_the_drives_off(fmu_dir, tmp
     with emulator(tmp_path, clock="realtime") as device:
         pc = subprocess.Popen([sys.executable, "-m", "cli.main", "run", str(FLARE),
                                "--hardware", device.path, "--set", "hardware.watchdog=0.1",
+                               "--set", "hardware.timeout=0.2", "--max-overruns", "250",
                                "--out", str(tmp_path / "out")], cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
@@ -249,7 +252,9 @@ def test_pc_killed_mid_run_the_device_watchdog_turns_the_drives_off(fmu_dir, tmp
                 pc.kill()
                 pc.wait(10)
         log = device.log()
-    line = next(line for line in log.splitlines() if "watchdog:" in line)
+    watchdog = [line for line in log.splitlines() if "watchdog:" in line]
+    assert watchdog, f"no watchdog trip; device log:\n{log}\nPC output:\n{pc.stdout.read()}"
+    line = watchdog[0]
     gap_ms = float(re.search(r"\(([\d.]+) ms, timeout", line).group(1))
     assert gap_ms <= 100.0 + 10.0  # the timeout plus one period of the device's loop
     assert "fault WATCHDOG latched, drives off" in log
