@@ -25,6 +25,7 @@ the microprocessor.
 from __future__ import annotations
 
 import math
+import random
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -59,8 +60,9 @@ MAX_CATCH_UP = 1.0
 #: the PC's decoder sees two bad candidates and resynchronises on the reply's delimiter)
 GARBAGE = bytes([0x5A, 0x13, 0x00, 0xC3, 0x7E])
 
-DEVICE_KEYS = ("clock", "period", "watchdog", "firmware_version", "device_id")
-GIMBAL_KEYS = ("parameter_file", "initial_position", "effects")
+DEVICE_KEYS = ("clock", "period", "watchdog", "firmware_version", "device_id", "seed")
+GIMBAL_KEYS = ("parameter_file", "initial_position", "effects", "position_noise",
+               "current_noise")
 FAULT_LISTS = ("garbage_before", "flip_bit", "truncate", "drop", "repeat_seq", "stale_ack")
 FAULT_KEYS = (*FAULT_LISTS, "reset_at")
 TABLES = ("device", "gimbals", "faults")
@@ -85,11 +87,18 @@ class GimbalConfig:
     effects : mapping
         Physical effects the PC-side models do not know, ``{name: {parameter: value}}``
         (names and parameters of models/effects.py), added on top of the parameter file's.
+    position_noise : float
+        Standard deviation of white noise on the position the encoder reads (rad, before
+        its quantisation: vibration of the mount); 0: none.
+    current_noise : float
+        Standard deviation of white noise on the current sensor's reading (A); 0: none.
     """
 
     parameter_file: Path | None = None
     initial_position: float | None = None
     effects: Mapping[str, Any] = field(default_factory=dict)
+    position_noise: float = 0.0
+    current_noise: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -143,6 +152,8 @@ class DeviceConfig:
         Reported in HELLO_REPLY (u16).
     device_id : int
         Reported in HELLO_REPLY (u32).
+    seed : int
+        Seed of the sensor noise (the same seed gives the same noise).
     inner, outer : GimbalConfig
         The two gimbals.
     faults : FaultPlan
@@ -161,6 +172,7 @@ class DeviceConfig:
     watchdog: float = 0.1
     firmware_version: int = 1
     device_id: int = 1
+    seed: int = 0
     inner: GimbalConfig = field(default_factory=GimbalConfig)
     outer: GimbalConfig = field(default_factory=GimbalConfig)
     faults: FaultPlan = field(default_factory=FaultPlan)
@@ -204,7 +216,8 @@ def _config_problems(c: DeviceConfig) -> list[str]:
     if not (_is_number(c.watchdog) and 0 <= round(c.watchdog * 1e6) <= U32_MAX):
         problems.append(f"key 'device.watchdog' is {c.watchdog!r}; expected seconds >= 0 "
                         f"(0: off) up to {U32_MAX * 1e-6:g}")
-    for key, top in (("firmware_version", U16_MAX), ("device_id", U32_MAX)):
+    for key, top in (("firmware_version", U16_MAX), ("device_id", U32_MAX),
+                     ("seed", U32_MAX)):
         value = getattr(c, key)
         if not (_is_integer(value) and 0 <= value <= top):
             problems.append(f"key 'device.{key}' is {value!r}; expected an integer "
@@ -228,6 +241,11 @@ def _gimbal_problems(prefix: str, g: GimbalConfig) -> list[str]:
     if g.initial_position is not None and not _is_number(g.initial_position):
         problems.append(f"key '{prefix}.initial_position' is {g.initial_position!r}; "
                         f"expected a position in rad")
+    for key in ("position_noise", "current_noise"):
+        value = getattr(g, key)
+        if not (_is_number(value) and value >= 0):
+            problems.append(f"key '{prefix}.{key}' is {value!r}; expected a standard "
+                            f"deviation >= 0")
     if not (isinstance(g.effects, Mapping) and all(isinstance(v, Mapping)
                                                    for v in g.effects.values())):
         problems.append(f"key '{prefix}.effects' is {g.effects!r}; expected a table of "
@@ -261,7 +279,9 @@ def _parse_gimbal(origin: str, base: Path, axis: str, table: dict[str, Any]) -> 
                                 f"a path (\"\" for the built-in thesis file)")
     path = None if file == "" else (base / file if not Path(file).is_absolute() else Path(file))
     return GimbalConfig(parameter_file=path, initial_position=table.get("initial_position"),
-                        effects=table.get("effects", {}))
+                        effects=table.get("effects", {}),
+                        position_noise=table.get("position_noise", 0.0),
+                        current_noise=table.get("current_noise", 0.0))
 
 
 def parse_device_config(text: str, origin: str, base: Path | None = None) -> DeviceConfig:
@@ -409,7 +429,8 @@ class Gimbal:
         Sample period of the rate filter (s).
     """
 
-    def __init__(self, axis: str, params: ParameterSet, position: float, period: float):
+    def __init__(self, axis: str, params: ParameterSet, position: float, period: float,
+                 noise: GimbalConfig | None = None, seed: int = 0):
         self.axis = axis
         self.index = GIMBAL_INDEX[axis]
         self.plant = make_plant(axis, "nonlinear", params)
@@ -421,6 +442,9 @@ class Gimbal:
         self.filter = AlphaBetaFilter(params.value("sensors.rate_filter_alpha"),
                                       params.value("sensors.rate_filter_beta"), period)
         self.filter.reset(self.encoder.quantize(position))
+        noise = noise or GimbalConfig()
+        self.position_noise, self.current_noise = noise.position_noise, noise.current_noise
+        self.noise = random.Random(seed * len(AXES) + self.index)  # one stream per gimbal
         self.setpoint = 0.0       # V, clamped set-point held by the drive
         self.switch_seen = False  # limit switch state at the last check
         self.over_samples = 0     # consecutive samples with the current beyond the sensor
@@ -446,9 +470,14 @@ class Gimbal:
     def sample(self, dt: float | None = None) -> None:
         """Read the encoder and the current sensor; update the rate filter (``dt``: seconds
         since the previous sample, default the period)."""
-        self.counts = self.encoder.counts(self.plant.position)
+        position, current = self.plant.position, self.plant.current
+        if self.position_noise:
+            position += self.noise.gauss(0.0, self.position_noise)
+        if self.current_noise:
+            current += self.noise.gauss(0.0, self.current_noise)
+        self.counts = self.encoder.counts(position)
         self.rate = self.filter.update(self.encoder.position(self.counts), dt)
-        self.current_counts = self.sensor.counts(self.plant.current)
+        self.current_counts = self.sensor.counts(current)
 
     def switch_pressed(self) -> bool:
         """Whether the true position is beyond a limit switch."""
@@ -511,7 +540,7 @@ class VirtualGimbal:
         self.realtime = config.clock == "realtime"
         params = gimbal_parameters(config)
         self.gimbals = {axis: Gimbal(axis, params[axis], self._start(config, axis, params[axis]),
-                                     config.period_us / 1e6)
+                                     config.period_us / 1e6, config.gimbal(axis), config.seed)
                         for axis in AXES}
         inner = self.gimbals["inner"]
         self.counts_per_rev = inner.encoder.counts_per_rev

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from models.functions import FRICTION_SMOOTHING, smooth_sign
 from models.params import Parameter, ParameterFileError, ParameterSet
 
 # effect -> {parameter: (unit, meaning)}
@@ -35,15 +36,12 @@ EFFECTS: dict[str, dict[str, tuple[str, str]]] = {
 TERMS: dict[str, str] = {
     "harness_spring": "torque -k (theta - theta0)",
     "torque_bias": "constant torque tau",
-    "stribeck_friction": "torque -F exp(-(w/ws)^2) tanh(w / 0.01 rad/s)",
+    "stribeck_friction": f"torque -F exp(-(w/ws)^2) tanh(w / {FRICTION_SMOOTHING:g} rad/s)",
     "input_delay": "the voltage reaches the input filter d seconds later",
     "current_offset": "i0 added to the measured current",
     "cogging": "torque A sin(n theta + phi)",
 }
 TORQUE_EFFECTS = ("harness_spring", "torque_bias", "stribeck_friction", "cogging")
-# tanh smoothing of the Stribeck term's sign: friction is a function of the rate, smooth
-# enough for the integrator's explicit treatment of the load torque (models/integrator.py)
-STRIBECK_SMOOTHING = 0.01  # rad/s
 
 
 @dataclass(frozen=True)
@@ -79,6 +77,16 @@ class Effects:
     def has_torque(self) -> bool:
         return any(n in self.values for n in TORQUE_EFFECTS)
 
+    def friction_slope(self) -> float:
+        """Largest |d torque / d omega| of the torque effects (N.m.s/rad)."""
+        return self.values.get("stribeck_friction", {}).get("torque", 0.0) / FRICTION_SMOOTHING
+
+    def stiffness(self) -> float:
+        """Largest |d torque / d theta| of the torque effects (N.m/rad)."""
+        c = self.values.get("cogging", {})
+        return abs(self.values.get("harness_spring", {}).get("stiffness", 0.0)) + \
+            abs(c.get("amplitude", 0.0) * c.get("cycles", 0.0))
+
     @property
     def input_delay(self) -> float:
         return self.values.get("input_delay", {}).get("delay", 0.0)
@@ -99,8 +107,7 @@ class Effects:
         if "stribeck_friction" in v:
             e = v["stribeck_friction"]
             ratio = omega / e["velocity"]
-            total -= e["torque"] * math.exp(-ratio * ratio) * math.tanh(omega /
-                                                                         STRIBECK_SMOOTHING)
+            total -= e["torque"] * math.exp(-ratio * ratio) * smooth_sign(omega)
         if "cogging" in v:
             e = v["cogging"]
             total += e["amplitude"] * math.sin(e["cycles"] * theta + e["phase"])

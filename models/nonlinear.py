@@ -22,8 +22,9 @@ braking torques; just above the dead zone the inner load nearly cancels the moto
 from __future__ import annotations
 
 import bisect
+import math
 
-from models.functions import Bands, limit_stop_torque
+from models.functions import FRICTION_SMOOTHING, Bands, limit_stop_torque, smooth_sign
 from models.params import ParameterSet
 from models.plant import DEFAULT_MAX_STEP, Plant
 
@@ -160,7 +161,55 @@ class OuterLoadTorque:
         self.t2, self.t4, self.t5, self.t6 = (float(v) for v in state)
 
 
+class CoulombLoadTorque:
+    """Coulomb friction, the calibration base model's load torque (DESIGN.md):
+    ``T_LG = -Fc tanh(omega / FRICTION_SMOOTHING)`` (N.m, acting with the motor torque, so
+    it opposes the rate). Selected by ``load_torque = "coulomb"`` in a parameter file, with
+    ``friction.coulomb`` = Fc (N.m); the thesis's T_LG sections are then not used."""
+
+    has_memory = False
+
+    def __init__(self, params: ParameterSet):
+        self.coulomb = params.value("friction.coulomb")
+
+    def rate_edges(self, gate_open: bool) -> tuple[float, ...]:
+        return ()
+
+    def __call__(self, u_a: float, omega: float, band: int | None = None) -> float:
+        return -self.coulomb * smooth_sign(omega)
+
+    def friction_slope(self) -> float:
+        """|d T_LG / d omega| at rest (N.m.s/rad)."""
+        return self.coulomb / FRICTION_SMOOTHING
+
+    def update(self, u_a: float, du_dt: float, omega: float) -> None:
+        """No memory."""
+
+    def reset(self) -> None:
+        """No memory."""
+
+    def get_state(self) -> tuple[float, ...]:
+        return ()
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        pass
+
+
 LOAD_TORQUES = {"inner": InnerLoadTorque, "outer": OuterLoadTorque}
+#: ``load_torque`` metadata of a parameter file -> its T_LG model ("thesis": by axis)
+LOAD_TORQUE_MODELS = ("thesis", "coulomb")
+
+
+def load_torque_of(params: ParameterSet):
+    """The T_LG model a parameter file asks for (metadata ``load_torque``, default the
+    thesis model of its axis)."""
+    name = params.meta.get("load_torque", "thesis")
+    if name == "coulomb":
+        return CoulombLoadTorque(params)
+    if name != "thesis":
+        raise ValueError(f"{params.origin}: load_torque = {name!r}; expected one of "
+                         f"{', '.join(LOAD_TORQUE_MODELS)}")
+    return LOAD_TORQUES[params.meta["axis"]](params)
 
 
 
@@ -186,8 +235,7 @@ class NonlinearPlant(Plant):
         self.R, self.L, self.K, self.J, self.B = m["R"], m["L"], m["K"], m["J"], m["B"]
         self.stop_stiffness = params.value("limit_stop.stiffness")
         self.stop_damping = params.value("limit_stop.damping")
-        self.load = load_torque if load_torque is not None else \
-            LOAD_TORQUES[params.meta["axis"]](params)
+        self.load = load_torque if load_torque is not None else load_torque_of(params)
         memory = tuple(f"load.{n}" for n in ("t2", "t4", "t5", "t6")) if self.load.has_memory \
             else ()
         self.state_names = ("u_f", "i_a", "omega", "theta", "u_i", *memory)
@@ -197,6 +245,15 @@ class NonlinearPlant(Plant):
         # the effects of models/effects.py the parameter file switches on (none: thesis)
         self.torque_effects = self.effects.torque if self.effects.has_torque else None
         self.current_offset = self.effects.current_offset
+
+    def stable_step(self) -> float:
+        # keep |lambda h| <= 1 for the explicit friction slope and 0.2 rad per step of the
+        # oscillation a position-dependent torque adds
+        slope = getattr(self.load, "friction_slope", lambda: 0.0)() + \
+            self.effects.friction_slope()
+        stiffness = self.effects.stiffness()
+        step = math.inf if slope <= 0 else self.J / slope
+        return step if stiffness <= 0 else min(step, 0.2 * math.sqrt(self.J / stiffness))
 
     def _linear_parts(self) -> dict[bool, list[list[float]]]:
         a, R, L, K, J, B = self.filter_pole, self.R, self.L, self.K, self.J, self.B
@@ -251,8 +308,10 @@ class NonlinearPlant(Plant):
         problems = [f"motor.{name} = {value!r} must be positive"
                     for name, value in (("R", self.R), ("L", self.L), ("K", self.K),
                                         ("J", self.J)) if not value > 0]
+        friction = [("friction.coulomb", self.load.coulomb)] \
+            if isinstance(self.load, CoulombLoadTorque) else []
         problems += [f"{name} = {value!r} must be >= 0"
-                     for name, value in (("motor.B", self.B),
+                     for name, value in (*friction, ("motor.B", self.B),
                                          ("limit_stop.stiffness", self.stop_stiffness),
                                          ("limit_stop.damping", self.stop_damping))
                      if not value >= 0]

@@ -102,8 +102,9 @@ class Plant(ABC):
         self.effects = Effects.of(params)
         self.input_delay = self.effects.input_delay
         self._check_parameters()
+        self.max_step = min(max_step, self.stable_step())
         self.integrator = ExponentialIntegrator(
-            self._linear_parts(), self._input_vector(), self._forcing_index(), max_step)
+            self._linear_parts(), self._input_vector(), self._forcing_index(), self.max_step)
         self._levels = self._voltage_levels()
         self._u = 0.0          # commanded voltage of the current interval (after the clamp)
         self._gate_open = False
@@ -118,6 +119,12 @@ class Plant(ABC):
     START_MARGIN = 0.01
     #: whether the model sums torques (the torque effects of models/effects.py need it)
     has_torque_balance = False
+
+    def stable_step(self) -> float:
+        """Largest internal step (s) the explicit treatment of the forcing resolves (steep
+        smoothed friction, stiff position-dependent torques); the plant uses the smaller of
+        this and its ``max_step``. Models without such terms: infinite."""
+        return math.inf
 
     def _check_parameters(self) -> None:
         """Reject values no gimbal can have, naming the parameter file and key."""

@@ -194,3 +194,29 @@ def test_bad_device_effects_name_the_file_and_key(tmp_path, text, match):
     with pytest.raises(DeviceConfigError, match=match) as info:
         load_device_config(path)
     assert str(path) in str(info.value) and "gimbals." in str(info.value)
+
+
+def test_device_sensor_noise_has_its_size_and_follows_the_seed(tmp_path):
+    def readings(seed):
+        config = load_device_config(write(tmp_path, f"""
+[device]
+seed = {seed}
+[gimbals.outer]
+current_noise = 0.01
+position_noise = 0.0005
+"""))
+        g = VirtualGimbal(config).gimbals["outer"]
+        rows = []
+        for _ in range(2000):
+            g.sample()
+            rows.append((g.measured_position - g.plant.position,
+                         g.sensor.current(g.current_counts) - g.plant.current))
+        return np.array(rows)
+
+    a, b, c = readings(1), readings(1), readings(2)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    # the noise plus the quantisation (48 µrad / 2 mA steps, uniform: step / sqrt(12))
+    assert np.std(a[:, 0]) == pytest.approx(math.hypot(5e-4, 2 * math.pi / 131072 / 12**0.5),
+                                            rel=0.06)
+    assert np.std(a[:, 1]) == pytest.approx(math.hypot(0.01, 0.002 / 12**0.5), rel=0.06)
+    assert abs(np.mean(a[:, 1])) < 4 * 0.01 / math.sqrt(2000)

@@ -1,0 +1,1 @@
+"""Calibration of the gimbal models on measured data (gimbal calibrate)."""

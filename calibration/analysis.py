@@ -1,0 +1,333 @@
+"""Residual analysis: how much of the base fit's residual each candidate effect would
+explain, and the rule that decides whether an effect is real.
+
+Evidence (before any refit) is a score test: the candidate's sensitivity columns (the
+Jacobian of the residuals with respect to its parameters, at the effect switched off) are
+made orthogonal to the base model's columns, and the residual is projected onto them. The
+fraction of the residual that projection removes is what the candidate would explain to
+first order that the base parameters cannot already absorb; its least-squares solution
+starts the candidate's refit. Candidates that are not linear at "off" are scanned over a
+grid of their non-linear parameter (the Stribeck velocity, the cogging period), and a
+delay, which to first order is indistinguishable from a slower input filter, is probed at
+finite values instead of differentiated.
+
+Acceptance (:func:`verdict`), all of:
+
+- the Bayesian information criterion drops by more than :data:`BIC_DROP` on the
+  estimation runs;
+- the error on the held-out validation runs (position and current, weighted as in the
+  fit) drops by more than :data:`VALIDATION_GAIN`;
+- fitted on each estimation run alone (base parameters held), the effect's main parameter
+  has the same sign in every run and a consistent size (relative spread at most
+  :data:`RUN_SPREAD`);
+- no effect parameter is almost perfectly correlated (beyond :data:`MAX_CORRELATION`)
+  with a base parameter, i.e. the effect is not a re-labelling of one, and the effect did
+  not vanish (a parameter bounded below by zero ending there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calibration.fit import FitResult, Problem, Progress, fit, fit_global
+from calibration.simulate import RunBatch, Travel
+from calibration.start import equation_error
+from calibration.variables import Candidate, cogging_cycles_range
+
+BIC_DROP = 10.0
+VALIDATION_GAIN = 0.10
+RUN_SPREAD = 0.5
+MAX_CORRELATION = 0.99
+
+
+@dataclass
+class Evidence:
+    """What the residual says about one candidate before it is fitted.
+
+    Attributes
+    ----------
+    explains : float
+        Fraction of the weighted residual (sum of squares) the candidate removes to first
+        order, beyond what the base parameters absorb (0..1).
+    start : dict
+        Linearised estimate of its variables (the refit's start).
+    position_share : float
+        Share of that explanation in the position channel (the rest: current).
+    """
+
+    explains: float
+    start: dict[str, float]
+    position_share: float
+
+
+def cogging_grid(travel: Travel) -> np.ndarray:
+    """Cogging periods per revolution the score test scans: the range of
+    :func:`calibration.variables.cogging_cycles_range`, in steps that keep the phase error
+    over the travel below a quarter period."""
+    low, high = cogging_cycles_range(travel.lower, travel.upper)
+    step = 0.25 * 2 * math.pi / (travel.upper - travel.lower)
+    return np.arange(low, high + step, step)
+
+
+def _nulls(candidate: Candidate, travel: Travel) -> list[dict[str, float]]:
+    """Points where the candidate is off, one per value of its non-linear parameter (or,
+    for a probed candidate, its probe points)."""
+    if candidate.probe:
+        return [dict(s) for s in candidate.starts]
+    if candidate.name == "cogging":
+        return [{"cog_sin": 0.0, "cog_cos": 0.0, "cog_cycles": float(n)}
+                for n in cogging_grid(travel)]
+    if candidate.name == "stribeck_friction":
+        return [{"stribeck_F": 0.0, "stribeck_ws": s["stribeck_ws"]} for s in candidate.starts]
+    return [{v.name: 0.0 for v in candidate.variables}]
+
+
+class _Projection:
+    """The base fit's residual and the complement of its Jacobian's column space."""
+
+    def __init__(self, base: FitResult):
+        self.r = base.problem.residuals(base.x[None, :])[0]
+        self.total = float(self.r @ self.r)
+        self.q, _ = np.linalg.qr(base.jacobian)
+        self.r_perp = self.perp(self.r)
+        self.half = len(self.r) // 2
+
+    def perp(self, v: np.ndarray) -> np.ndarray:
+        return v - self.q @ (self.q.T @ v)
+
+    def share(self, fitted: np.ndarray) -> float:
+        return float(fitted[:self.half] @ fitted[:self.half]) / \
+            max(float(fitted @ fitted), 1e-300)
+
+
+def evidence(base: FitResult, candidate: Candidate, extended: Problem) -> Evidence:
+    """Score test (or probe) of ``candidate`` at the base fit (see the module notes).
+
+    ``extended`` is the problem with the base variables followed by the candidate's (and
+    the base problem's weights); every null or probe point is simulated in one batch.
+    """
+    proj = _Projection(base)
+    nulls = _nulls(candidate, extended.travel)
+    if candidate.probe:
+        return _probe(base, candidate, extended, proj, nulls)
+    nb = base.parameters
+    rows, steps, layout = [], [], []
+    for null in nulls:
+        x = np.concatenate([base.x, extended.to_x({**base.values, **null})[nb:]])
+        free = [j for j, v in enumerate(candidate.variables) if null[v.name] == 0.0]
+        layout.append((x, free))
+        for j in free:
+            h = 1e-6 * max(1.0, abs(x[nb + j]))
+            row = x.copy()
+            row[nb + j] += h
+            rows.append(row)
+            steps.append(h)
+    columns = (extended.residuals(np.vstack(rows)) - proj.r) / np.array(steps)[:, None]
+    best: Evidence | None = None
+    at = 0
+    for null, (x, free) in zip(nulls, layout, strict=True):
+        cols = proj.perp(columns[at:at + len(free)].T)
+        at += len(free)
+        delta, *_ = np.linalg.lstsq(cols, -proj.r_perp, rcond=None)
+        fitted = cols @ delta
+        explained = float(fitted @ fitted) / proj.total if proj.total > 0 else 0.0
+        if best is not None and explained <= best.explains:
+            continue
+        start = dict(null)
+        for j, d in zip(free, delta, strict=True):
+            v = candidate.variables[j]
+            start[v.name] = v.clip(v.from_x(x[nb + j] + d))
+        best = Evidence(explained, start, proj.share(fitted))
+    return best
+
+
+def _probe(base: FitResult, candidate: Candidate, extended: Problem, proj: _Projection,
+           probes: list[dict[str, float]]) -> Evidence:
+    """Evidence of a probed candidate: the residual with the effect at each probe value,
+    the base parameters re-solved to first order (the projection). The start it returns
+    carries those re-solved base values too (a delay needs the filter it replaces
+    undone)."""
+    X = np.vstack([extended.to_x({**base.values, **p}) for p in probes])
+    R = extended.residuals(X)
+    best, best_r = None, None
+    for p, r in zip(probes, R, strict=True):
+        left = proj.perp(r)
+        gain = (float(proj.r_perp @ proj.r_perp) - float(left @ left)) / proj.total
+        if best is None or gain > best.explains:
+            best = Evidence(max(gain, 0.0), dict(p), proj.share(proj.r_perp - left))
+            best_r = r
+    delta, *_ = np.linalg.lstsq(base.jacobian, -best_r, rcond=None)
+    for v, x, d in zip(base.problem.variables, base.x, delta, strict=True):
+        best.start[v.name] = v.clip(v.from_x(x + d))
+    return best
+
+
+@dataclass
+class Trial:
+    """One candidate tried: its evidence, refit, validation and verdict."""
+
+    candidate: Candidate
+    evidence: Evidence
+    fit: FitResult | None = None
+    bic_drop: float = math.nan
+    validation: float = math.nan
+    validation_position_rms: float = math.nan
+    validation_gain: float = math.nan
+    per_run: list[float] = field(default_factory=list)
+    max_correlation: float = math.nan
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def significant(self) -> bool:
+        return self.fit is not None and not self.reasons
+
+    def effect_parameters(self, middle: float) -> dict[str, float]:
+        return self.candidate.to_effect(self.fit.values, middle)
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Errors of a model on the held-out runs."""
+
+    position: np.ndarray  # rad, masked samples of all runs
+    current: np.ndarray   # A
+    weighted_rms: float   # the fit's weighting: sqrt(mean of squared weighted residuals)
+
+    @property
+    def position_rms(self) -> float:
+        return rms(self.position)
+
+
+def validate(problem: Problem, values: Mapping[str, float], batch: RunBatch) -> Validation:
+    """The model ``values`` of ``problem``'s structure on the runs of ``batch``."""
+    other = Problem(batch, problem.travel, problem.fixed, problem.variables, problem.sigma)
+    e_pos, e_cur = other.errors(other.to_x(values)[None, :])
+    weighted = np.concatenate([e_pos[0] / problem.sigma.position,
+                               e_cur[0] / problem.sigma.current])
+    return Validation(e_pos[0], e_cur[0], rms(weighted))
+
+
+def rms(errors: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(errors * errors)))
+
+
+def per_run_primary(trial: Trial, base: FitResult, extended: Problem, middle: float
+                    ) -> list[float]:
+    """The effect's main parameter fitted on each estimation run alone, base held."""
+    values = []
+    nb = base.parameters
+    fixed_base = {**extended.fixed, **{k: trial.fit.values[k] for k in base.values}}
+    effect_vars = extended.variables[nb:]
+    for run in extended.batch.runs:
+        single = RunBatch([run], extended.batch.substeps)
+        problem = Problem(single, extended.travel, fixed_base, effect_vars, extended.sigma)
+        start = {v.name: trial.fit.values[v.name] for v in effect_vars}
+        result = fit(problem, start, max_nfev=20)
+        values.append(trial.candidate.to_effect(result.values, middle)
+                      [trial.candidate.primary])
+    return values
+
+
+def consistency_problem(values: Sequence[float], joint: float) -> str | None:
+    """Why per-run values of the main parameter disagree, or None when they agree."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        return None
+    listed = ", ".join(f"{v:.3g}" for v in values)
+    if joint == 0 or np.any(np.sign(values) != np.sign(joint)):
+        return f"the sign changes from run to run ({listed})"
+    spread = float(np.std(values) / abs(np.mean(values)))
+    if spread > RUN_SPREAD:
+        return (f"its size varies from run to run by {100 * spread:.0f} % "
+                f"(> {100 * RUN_SPREAD:.0f} %: {listed})")
+    return None
+
+
+def vanished(trial: Trial) -> list[str]:
+    """Effect variables bounded below by zero that ended there (the effect is off)."""
+    return [v.name for v in trial.candidate.variables
+            if v.lower == 0.0 and trial.fit.at_bound(v.name)
+            and trial.fit.values[v.name] <= v.lower + 1e-12]
+
+
+def verdict(trial: Trial) -> list[str]:
+    """The reasons the effect is not accepted (empty: accepted), see the module notes."""
+    reasons = []
+    zero = vanished(trial)
+    if zero:
+        reasons.append(f"the fit switched it off ({', '.join(zero)} = 0)")
+    if not trial.bic_drop > BIC_DROP:
+        reasons.append(f"BIC drops by {trial.bic_drop:.1f} (needs > {BIC_DROP:g})")
+    if not trial.validation_gain > VALIDATION_GAIN:
+        reasons.append(f"validation error changes by {-100 * trial.validation_gain:+.1f} % "
+                       f"(needs < -{100 * VALIDATION_GAIN:.0f} %)")
+    if not zero and trial.max_correlation > MAX_CORRELATION:
+        reasons.append(f"correlated {trial.max_correlation:.3f} with a base parameter")
+    return reasons
+
+
+def max_effect_correlation(result: FitResult, base_count: int) -> float:
+    """Largest |correlation| between an effect variable and a base variable."""
+    corr = result.correlations()
+    block = np.abs(corr[base_count:, :base_count])
+    return float(np.nanmax(block)) if block.size else 0.0
+
+
+def refit_starts(candidate: Candidate, base: FitResult, ev: Evidence, extended: Problem
+                 ) -> list[dict[str, float]]:
+    """Starts of a candidate's refit.
+
+    The base fit with the linearised effect (for a probed effect, also with the effect
+    off, so the refit never ends worse than the base); and, for an effect
+    linear in its torque, a joint equation-error fit of the mechanics with the effect (the
+    base fit may have bent J, B and the friction to mimic the effect, a basin the first
+    start can stay in).
+    """
+    starts = [{**base.values, **ev.start}]
+    if candidate.probe:  # and the effect off: the refit then never ends worse than the base
+        starts.append({**base.values, **{v.name: 0.0 for v in candidate.variables}})
+    if candidate.regressors is not None:
+        p, v = base.problem, base.values
+        grid = _nulls(candidate, p.travel)
+        fits = [equation_error(p.batch.runs, p.fixed["K"], v["filter_hz"], v["dead_zone"],
+                               p.travel.lower, p.travel.upper, candidate, {**ev.start, **g})
+                for g in grid]
+        k = int(np.argmin([e["cost"] for e in fits]))
+        ee = {**grid[k], **fits[k]}  # the non-linear parameter the torque balance prefers
+        joint = dict(starts[0])
+        for name, value in ee.items():
+            if name in joint and name != "R" and math.isfinite(value) and \
+                    (name != "J" or value > 0):
+                joint[name] = value
+        starts.append(joint)
+    return starts
+
+
+def try_candidate(candidate: Candidate, base: FitResult, extended: Problem,
+                  validation: RunBatch, base_validation: Validation, middle: float,
+                  ev: Evidence | None = None, progress: Progress | None = None) -> Trial:
+    """Evidence, refit (from each start of :func:`refit_starts`, the best kept),
+    validation and verdict of one candidate."""
+    ev = evidence(base, candidate, extended) if ev is None else ev
+    trial = Trial(candidate, ev)
+    fits = [fit_global(extended, s, progress=progress, label=candidate.name)
+            for s in refit_starts(candidate, base, ev, extended)]
+    trial.fit = min(fits, key=lambda f: f.weighted_cost())
+    trial.bic_drop = base.bic() - trial.fit.bic()
+    checked = validate(extended, trial.fit.values, validation)
+    trial.validation = checked.weighted_rms
+    trial.validation_position_rms = checked.position_rms
+    trial.validation_gain = 1.0 - checked.weighted_rms / base_validation.weighted_rms
+    trial.max_correlation = max_effect_correlation(trial.fit, base.parameters)
+    trial.reasons = verdict(trial)
+    if not trial.reasons:
+        trial.per_run = per_run_primary(trial, base, extended, middle)
+        joint = trial.effect_parameters(middle)[candidate.primary]
+        problem = consistency_problem(trial.per_run, joint)
+        if problem:
+            trial.reasons.append(problem)
+    return trial

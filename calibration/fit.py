@@ -1,0 +1,379 @@
+"""Simulation-error least squares on the batched simulator.
+
+The residuals are the model's position and current minus the measured ones at every
+sample of every run, each channel divided by its noise scale ``sigma`` (rad, A). The
+optimiser is scipy's ``least_squares`` (trust-region reflective, bounds); its Jacobian is
+computed here by forward differences in one batched simulation of all perturbed parameter
+sets, which is what makes the fit fast (the simulator costs about the same for one set as
+for twenty).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from calibration.data import Run
+from calibration.simulate import RunBatch, Travel, simulate
+from calibration.variables import FitVariable
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Sigma:
+    """Noise scale of each channel (rad, A): the residual weights."""
+
+    position: float
+    current: float
+
+    @classmethod
+    def of(cls, runs: Sequence[Run], quantum: float) -> Sigma:
+        """The measurement noise of the runs, estimated robustly from their highest
+        frequencies (the signals are smooth at the sample rate, the noise is not):
+        ``1.4826 MAD(d^2 x) / sqrt 6`` for the position (second differences, where the
+        motion's share is an acceleration times dt^2), the same of the first differences
+        over sqrt 2 for the current, and never below the quantisation step / sqrt 12
+        (``quantum`` for the position, the smallest current step for the current)."""
+        d2 = np.concatenate([np.diff(r.position, 2) for r in runs])
+        d1 = np.concatenate([np.diff(r.current) for r in runs])
+        steps = np.abs(d1[np.abs(d1) > 1e-12])
+        lsb = float(np.min(steps)) if steps.size else 0.0
+        return cls(max(_mad(d2) / math.sqrt(6), quantum / math.sqrt(12), 1e-9),
+                   max(_mad(d1) / math.sqrt(2), lsb / math.sqrt(12), 1e-9))
+
+
+def _mad(x: np.ndarray) -> float:
+    """Median absolute deviation scaled to a normal standard deviation."""
+    return 1.4826 * float(np.median(np.abs(x - np.median(x)))) if x.size else 0.0
+
+
+class Problem:
+    """The least-squares problem of one model structure on one set of runs.
+
+    Parameters
+    ----------
+    batch : RunBatch
+        The runs.
+    travel : Travel
+        End stops.
+    fixed : mapping of str to float
+        Coefficients held fixed (K, and any not fitted).
+    variables : sequence of FitVariable
+        The fitted coefficients, in order.
+    sigma : Sigma
+        Residual weights.
+    """
+
+    def __init__(self, batch: RunBatch, travel: Travel, fixed: Mapping[str, float],
+                 variables: Sequence[FitVariable], sigma: Sigma):
+        self.batch, self.travel = batch, travel
+        self.fixed = dict(fixed)
+        self.variables = tuple(variables)
+        self.sigma = sigma
+        self.names = tuple(v.name for v in self.variables)
+        clash = set(self.names) & set(self.fixed)
+        if clash:
+            raise ValueError(f"coefficients both fixed and fitted: {sorted(clash)}")
+        self.evaluations = 0
+
+    # -- coordinates ---------------------------------------------------------------------
+    def to_x(self, values: Mapping[str, float]) -> np.ndarray:
+        return np.array([v.to_x(v.clip(values[v.name])) for v in self.variables])
+
+    def values(self, x: Sequence[float]) -> dict[str, float]:
+        return {v.name: v.from_x(xi) for v, xi in zip(self.variables, x, strict=True)}
+
+    @property
+    def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lower, upper = zip(*(v.x_bounds for v in self.variables), strict=True)
+        return np.array(lower), np.array(upper)
+
+    # -- simulation ----------------------------------------------------------------------
+    def outputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Model position and current, shape (S, runs, samples), for the rows of ``X``."""
+        X = np.atleast_2d(X)
+        coefficients = {name: np.full(len(X), value) for name, value in self.fixed.items()}
+        for j, v in enumerate(self.variables):
+            coefficients[v.name] = np.exp(X[:, j]) if v.log else X[:, j]
+        self.evaluations += len(X)
+        return simulate(self.batch, self.travel, coefficients)
+
+    def errors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position and current errors (model - measured) at the masked samples, shape
+        (S, samples).
+
+        The start of each run is known only to the encoder's step: the measured first
+        position is the true one rounded to a count. Each run's position error is
+        therefore taken relative to its own mean, within half a count (a nuisance
+        parameter solved in closed form; the dynamics do not depend on a shift that
+        small). Without it, the rounding, the same in runs that start at the same place,
+        looks like a slow drift that a tiny bias torque "explains".
+        """
+        pos, cur = self.outputs(X)
+        mask = self.batch.mask
+        e_pos = pos - self.batch.position
+        counts = mask.sum(axis=1)
+        mean = np.where(mask, e_pos, 0.0).sum(axis=2) / np.maximum(counts, 1)
+        half = 0.5 * self.batch.quantum
+        e_pos = e_pos - np.clip(mean, -half, half)[:, :, None]
+        return e_pos[:, mask], (cur - self.batch.current)[:, mask]
+
+    def residuals(self, X: np.ndarray) -> np.ndarray:
+        """Weighted residual vectors, shape (S, 2 samples). A parameter set whose
+        simulation blows up (non-finite values) gets residuals of 1e12 instead, which the
+        optimiser backs away from."""
+        e_pos, e_cur = self.errors(X)
+        r = np.hstack([e_pos / self.sigma.position, e_cur / self.sigma.current])
+        return np.where(np.isfinite(r), r, 1e12)
+
+    @property
+    def samples(self) -> int:
+        return int(self.batch.mask.sum())
+
+
+@dataclass
+class FitResult:
+    """A least-squares fit.
+
+    Attributes
+    ----------
+    values : dict of str to float
+        Fitted coefficients (SI).
+    x : ndarray
+        Optimiser coordinates.
+    jacobian : ndarray
+        Weighted residual Jacobian at ``x`` (d residual / d x).
+    rss : tuple of float
+        Unweighted residual sums of squares (position rad^2, current A^2).
+    samples : int
+        Samples per channel.
+    evaluations : int
+        Parameter sets simulated.
+    """
+
+    values: dict[str, float]
+    x: np.ndarray
+    jacobian: np.ndarray
+    rss: tuple[float, float]
+    samples: int
+    evaluations: int
+    problem: Problem
+
+    @property
+    def parameters(self) -> int:
+        return len(self.x)
+
+    def bic(self) -> float:
+        """Bayesian information criterion ``chi^2 + k ln(N)`` with the problem's noise
+        scales taken as known (the measurement noise, :meth:`Sigma.of`; models compared
+        share them), N residuals."""
+        return self.weighted_cost() + self.parameters * math.log(2 * self.samples)
+
+    def weighted_cost(self) -> float:
+        """Sum of squared weighted residuals."""
+        return self.rss[0] / self.problem.sigma.position ** 2 + \
+            self.rss[1] / self.problem.sigma.current ** 2
+
+    def at_bound(self, name: str) -> bool:
+        """Whether variable ``name`` ended at one of its bounds."""
+        j = self.problem.names.index(name)
+        lower, upper = self.problem.x_bounds
+        span = upper[j] - lower[j]
+        return bool(min(self.x[j] - lower[j], upper[j] - self.x[j]) <= 1e-9 * span)
+
+    def rms(self) -> tuple[float, float]:
+        """RMS error of position (rad) and current (A)."""
+        return tuple(math.sqrt(r / self.samples) for r in self.rss)
+
+    def correlations(self) -> np.ndarray:
+        """Correlation matrix of the estimates (from the Jacobian; NaN where singular)."""
+        jtj = self.jacobian.T @ self.jacobian
+        try:
+            cov = np.linalg.pinv(jtj)
+        except np.linalg.LinAlgError:
+            return np.full(jtj.shape, np.nan)
+        d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+        return cov / np.outer(d, d)
+
+
+def jacobian(problem: Problem, x: np.ndarray, r0: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Forward-difference Jacobian of the weighted residuals at ``x`` (one batch), and
+    the residuals there. Steps go inwards at a bound."""
+    upper = problem.x_bounds[1]
+    steps = 1e-6 * np.maximum(1.0, np.abs(x))
+    steps = np.where(x + steps > upper, -steps, steps)
+    X = np.vstack([x, x + np.diag(steps)]) if r0 is None else x + np.diag(steps)
+    R = problem.residuals(X)
+    if r0 is None:
+        r0, R = R[0], R[1:]
+    return (R - r0).T / steps, r0
+
+
+def fit(problem: Problem, start: Mapping[str, float], max_nfev: int = 60,
+        progress: Progress | None = None, label: str = "") -> FitResult:
+    """Minimise the weighted simulation error from ``start``.
+
+    Parameters
+    ----------
+    problem : Problem
+        What to fit.
+    start : mapping
+        Start value of every variable.
+    max_nfev : int
+        Iteration budget of the optimiser.
+    progress : callable, optional
+        Receives one line per iteration.
+    label : str
+        Name of this fit in the progress lines.
+    """
+    cache: dict[bytes, np.ndarray] = {}
+    iteration = [0]
+
+    def fun(x):
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = problem.residuals(x[None, :])[0]
+        return cache[key]
+
+    def jac(x):
+        J, _ = jacobian(problem, x, fun(x))
+        iteration[0] += 1
+        if progress is not None:
+            cost = 0.5 * float(fun(x) @ fun(x))
+            progress(f"{label}: iteration {iteration[0]}, cost {cost:.6g}")
+        return J
+
+    x0 = problem.to_x(start)
+    lower, upper = problem.x_bounds
+    x0 = np.clip(x0, lower + 1e-12 * (upper - lower), upper - 1e-12 * (upper - lower))
+    solution = least_squares(fun, x0, jac=jac, bounds=(lower, upper), x_scale="jac",
+                             method="trf", max_nfev=max_nfev, xtol=1e-8, ftol=1e-8)
+    x = solution.x
+    J, _ = jacobian(problem, x, fun(x))
+    e_pos, e_cur = problem.errors(x[None, :])
+    return FitResult(problem.values(x), x, J,
+                     (float(e_pos[0] @ e_pos[0]), float(e_cur[0] @ e_cur[0])),
+                     problem.samples, problem.evaluations, problem)
+
+
+def costs(problem: Problem, starts: Sequence[Mapping[str, float]]) -> np.ndarray:
+    """Weighted cost of each start, all simulated in one batch."""
+    X = np.vstack([problem.to_x(s) for s in starts])
+    return np.sum(problem.residuals(X) ** 2, axis=1)
+
+
+def best_of(problem: Problem, starts: Sequence[Mapping[str, float]]) -> dict[str, float]:
+    """The start with the smallest weighted cost."""
+    return dict(starts[int(np.nanargmin(costs(problem, starts)))])
+
+
+#: variables of the electrical stage: what the current alone determines (the voltage path
+#: into the armature), fitted first with the mechanics held
+ELECTRICAL = ("dead_zone", "filter_hz", "R", "delay", "current_offset")
+
+
+def subproblem(problem: Problem, names: Sequence[str], held: Mapping[str, float],
+               current_only: bool = False) -> Problem:
+    """``problem`` with only the variables ``names`` free, the others held at ``held``
+    (and, with ``current_only``, the position channel out of the cost)."""
+    free = [v for v in problem.variables if v.name in names]
+    fixed = {**problem.fixed, **{v.name: held[v.name] for v in problem.variables
+                                 if v.name not in names}}
+    sigma = Sigma(math.inf, problem.sigma.current) if current_only else problem.sigma
+    return Problem(problem.batch, problem.travel, fixed, free, sigma)
+
+
+def electrical_grid(problem: Problem, values: Mapping[str, float]) -> dict[str, float]:
+    """``values`` with the dead zone and the filter cut-off at the best point of a grid,
+    judged on the current alone (one batch).
+
+    The current is (u_a - K omega) / R: the dead zone decides at which sample it switches
+    on and off, so its cost is a staircase in the dead zone that a gradient cannot climb;
+    a grid can. The grid spans 0 to 1.5 times the larger of the start and 0.2 V, and a
+    factor of 3 either way in the cut-off."""
+    names = {v.name for v in problem.variables}
+    if not {"dead_zone", "filter_hz"} <= names:
+        return dict(values)
+    part = subproblem(problem, ["dead_zone", "filter_hz"], values, current_only=True)
+    zones = np.linspace(0.0, 1.5 * max(values["dead_zone"], 0.2), 31)
+    cutoffs = values["filter_hz"] * np.geomspace(1 / 3, 3, 11)
+    points = [{"dead_zone": float(z), "filter_hz": float(c)} for z in zones for c in cutoffs]
+    points = [{k: v.clip(p[k]) for k, v in zip(part.names, part.variables, strict=True)}
+              for p in points]
+    c = costs(part, [dict(values, **p) for p in points])
+    problem.evaluations += part.evaluations
+    return {**values, **points[int(np.nanargmin(c))]}
+
+
+def fit_staged(problem: Problem, start: Mapping[str, float], progress: Progress | None = None,
+               label: str = "") -> FitResult:
+    """Fit in three stages from ``start``: the electrical variables on the current alone
+    (mechanics held; the dead zone and cut-off first on a grid, :func:`electrical_grid`),
+    then the rest (mechanics and torque effects) with the electrical ones
+    held, then everything. Each stage starts the next near its valley, which a joint fit
+    from a rough start can miss (a dead zone traded for a faster filter, say)."""
+    values = electrical_grid(problem, start)
+    electrical = [v.name for v in problem.variables if v.name in ELECTRICAL]
+    mechanical = [v.name for v in problem.variables if v.name not in ELECTRICAL]
+    for names, current_only, stage in ((electrical, True, "electrical"),
+                                       (mechanical, False, "mechanical")):
+        if names:
+            part = subproblem(problem, names, values, current_only)
+            result = fit(part, values, progress=progress, label=f"{label} ({stage})")
+            values.update(result.values)
+            problem.evaluations += part.evaluations
+    return fit(problem, values, progress=progress, label=label)
+
+
+def _scan_points(name: str, value: float) -> np.ndarray:
+    """Grid of a one-dimensional scan of variable ``name`` around ``value``."""
+    if name == "dead_zone":
+        return np.concatenate([value * np.linspace(0.4, 1.6, 25), np.linspace(0, 0.3, 7)])
+    if name == "cog_cycles":
+        return value * np.linspace(0.94, 1.06, 25)
+    if name == "stribeck_ws":
+        return value * np.geomspace(0.3, 3.0, 15)
+    return np.linspace(0.0, max(2 * value, 0.03), 16)  # delay
+
+
+#: variables whose cost is not smooth or has many valleys (the dead zone switches the
+#: current on and off; a cogging period, a Stribeck velocity, a delay trade against
+#: phases and filters): after a fit, each is scanned on a grid around its value
+SCANNED = ("dead_zone", "cog_cycles", "stribeck_ws", "delay")
+
+
+def scan(problem: Problem, values: Mapping[str, float]) -> tuple[dict[str, float], float]:
+    """The best point of one-dimensional scans of the :data:`SCANNED` variables of
+    ``problem`` around ``values`` (all scans in one batch), and its weighted cost."""
+    points = [dict(values)]
+    for v in problem.variables:
+        if v.name in SCANNED:
+            points += [{**values, v.name: v.clip(float(x))}
+                       for x in _scan_points(v.name, values[v.name])]
+    c = costs(problem, points)
+    k = int(np.nanargmin(c))
+    return points[k], float(c[k])
+
+
+def fit_global(problem: Problem, start: Mapping[str, float], progress: Progress | None = None,
+               label: str = "", rounds: int = 2) -> FitResult:
+    """:func:`fit_staged`, then up to ``rounds`` times: scan the hard variables
+    (:func:`scan`) and, where a scan finds a point better by more than 1 %, fit again from
+    there."""
+    result = fit_staged(problem, start, progress, label)
+    for _ in range(rounds):
+        point, cost = scan(problem, result.values)
+        if not cost < 0.99 * result.weighted_cost():
+            break
+        again = fit_staged(problem, point, progress, f"{label} (from a scan)")
+        if not again.weighted_cost() < result.weighted_cost():
+            break
+        result = again
+    return result

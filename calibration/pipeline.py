@@ -1,0 +1,189 @@
+"""The calibration loop: fit the base model, analyse the residual against every candidate
+effect, add the one that explains it (if any is significant), look once more for a second,
+and check what is left.
+
+:func:`calibrate` returns a :class:`Calibration`; calibration/report.py writes it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from calibration.analysis import Trial, Validation, evidence, try_candidate, validate
+from calibration.data import Run
+from calibration.fit import FitResult, Problem, Sigma, fit_global
+from calibration.simulate import RunBatch, Travel
+from calibration.start import base_start
+from calibration.variables import FitVariable, base_variables, candidates_for
+from models.params import ParameterSet
+
+#: a candidate "stands out" for a second round when it would explain this share of the
+#: remaining residual (score test)
+STANDS_OUT = 0.05
+MAX_EFFECTS = 2
+#: a validation residual more than this many times its noise level has structure left
+STRUCTURE_RATIO = 3.0
+
+
+class Reporter:
+    """Progress lines with the elapsed time, to a callable (default: nothing)."""
+
+    def __init__(self, sink: Callable[[str], None] | None = None, iterations: bool = False):
+        self.sink = sink
+        self.iterations = iterations
+        self.t0 = time.perf_counter()
+
+    def __call__(self, message: str) -> None:
+        if self.sink is not None:
+            self.sink(f"[{time.perf_counter() - self.t0:6.1f} s] {message}")
+
+    def iteration(self, message: str) -> None:
+        if self.iterations:
+            self(message)
+
+
+@dataclass
+class Calibration:
+    """Everything the calibration found (calibration/report.py turns it into files)."""
+
+    axis: str
+    params: ParameterSet
+    estimation: list[Run]
+    validation: list[Run]
+    travel: Travel
+    base: FitResult
+    base_validation: Validation
+    equation_error: dict[str, float]
+    start: dict[str, float]
+    rounds: list[list[Trial]] = field(default_factory=list)
+    accepted: list[Trial] = field(default_factory=list)
+    final_validation: Validation | None = None
+    noise: float = math.nan
+    structure_ratio: float = math.nan
+    seconds: float = math.nan
+
+    @property
+    def final(self) -> FitResult:
+        return self.accepted[-1].fit if self.accepted else self.base
+
+    @property
+    def structure_left(self) -> bool:
+        return self.structure_ratio > STRUCTURE_RATIO
+
+
+def travel_of(params: ParameterSet) -> Travel:
+    v = params.value
+    return Travel(v("travel.lower"), v("travel.upper"), v("limit_stop.stiffness"),
+                  v("limit_stop.damping"))
+
+
+def file_values(params: ParameterSet, variables: Sequence[FitVariable]) -> dict[str, float]:
+    """The parameter file's values of the base variables (0 where it has none)."""
+    return {v.name: v.clip(params.value(v.key)) if v.key in params else 0.0
+            for v in variables}
+
+
+def fit_base(problem: Problem, runs: Sequence[Run], params: ParameterSet, report: Reporter
+             ) -> tuple[FitResult, dict[str, float], dict[str, float]]:
+    """Equation-error start, best grid start, fit, re-weight by the channels' errors, refit."""
+    K = params.value("motor.K")
+    ee, start = base_start(problem, runs, file_values(params, problem.variables), K)
+    report("base model: equation-error start " +
+           ", ".join(f"{k} = {v:.4g}" for k, v in ee.items()))
+    result = fit_global(problem, start, progress=report.iteration, label="base")
+    report(f"base model fitted: position RMS {1e6 * result.rms()[0]:.1f} µrad, current RMS "
+           f"{1e3 * result.rms()[1]:.2f} mA")
+    return result, ee, start
+
+
+def extended_problem(base: FitResult, candidate_variables: Sequence[FitVariable]) -> Problem:
+    p = base.problem
+    return Problem(p.batch, p.travel, p.fixed, (*p.variables, *candidate_variables), p.sigma)
+
+
+def calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
+              params: ParameterSet, progress: Callable[[str], None] | None = None,
+              iterations: bool = False) -> Calibration:
+    """Calibrate gimbal ``axis`` on the runs.
+
+    Parameters
+    ----------
+    axis : {"inner", "outer"}
+        The gimbal.
+    estimation, validation : sequence of Run
+        Runs to fit on and held-out runs to judge on.
+    params : ParameterSet
+        The gimbal's parameter file (the thesis file): travel, stops, K, L, start values.
+    progress : callable, optional
+        Receives progress lines.
+    iterations : bool
+        Also report every optimiser iteration.
+    """
+    report = Reporter(progress, iterations)
+    travel = travel_of(params)
+    est, val = RunBatch(estimation), RunBatch(validation)
+    report(f"{axis} gimbal: {len(estimation)} estimation runs, {len(validation)} "
+           f"validation runs, {est.mask.sum()} + {val.mask.sum()} samples")
+    sigma = Sigma.of([*estimation, *validation], est.quantum)
+    report(f"measurement noise: position {1e6 * sigma.position:.1f} µrad, current "
+           f"{1e3 * sigma.current:.2f} mA (the residual weights)")
+    problem = Problem(est, travel, {"K": params.value("motor.K")}, base_variables(params),
+                      sigma)
+    base, ee, start = fit_base(problem, estimation, params, report)
+    base_check = validate(base.problem, base.values, val)
+    report(f"base model on the validation runs: position RMS "
+           f"{1e6 * base_check.position_rms:.1f} µrad")
+    cal = Calibration(axis, params, list(estimation), list(validation), travel, base,
+                      base_check, ee, start)
+    current, current_check = base, base_check
+    remaining = candidates_for(travel.lower, travel.upper)
+    while remaining and len(cal.accepted) < MAX_EFFECTS:
+        trials = _round(current, current_check, remaining, val, travel, start, report,
+                        second=bool(cal.accepted))
+        cal.rounds.append(trials)
+        significant = sorted((t for t in trials if t.significant), key=lambda t: -t.bic_drop)
+        if not significant:
+            break
+        chosen = significant[0]
+        cal.accepted.append(chosen)
+        report(f"accepted {chosen.candidate.name}: " + ", ".join(
+            f"{k} = {v:.4g}" for k, v in chosen.effect_parameters(travel.middle).items()))
+        current = chosen.fit
+        current_check = validate(current.problem, current.values, val)
+        remaining.pop(chosen.candidate.name)
+    cal.final_validation = validate(cal.final.problem, cal.final.values, val)
+    cal.noise = sigma.position
+    cal.structure_ratio = cal.final_validation.position_rms / cal.noise
+    report(f"residual left on the validation runs: {cal.structure_ratio:.1f} x its noise level"
+           + (" (structure no candidate explains)" if cal.structure_left else ""))
+    cal.seconds = time.perf_counter() - report.t0
+    return cal
+
+
+def _round(base: FitResult, base_check: Validation, candidates: dict, validation: RunBatch,
+           travel: Travel, start: dict[str, float], report: Reporter, second: bool
+           ) -> list[Trial]:
+    """Try every candidate against ``base`` (in a second round only those that stand
+    out in the score test)."""
+    trials = []
+    for name, candidate in candidates.items():
+        extended = extended_problem(base, candidate.variables)
+        ev = evidence(base, candidate, extended)
+        if second:
+            if ev.explains < STANDS_OUT:
+                trials.append(Trial(candidate, ev, reasons=[
+                    f"explains {100 * ev.explains:.1f} % of the remaining residual "
+                    f"(a second effect needs >= {100 * STANDS_OUT:.0f} % to be tried)"]))
+                report(f"second effect? {name}: explains {100 * ev.explains:.1f} %, not tried")
+                continue
+        trial = try_candidate(candidate, base, extended, validation, base_check, travel.middle,
+                              ev, report.iteration)
+        trials.append(trial)
+        report(f"{'second effect? ' if second else ''}{name}: explains "
+               f"{100 * trial.evidence.explains:.1f} % of the residual; refit: BIC "
+               f"{-trial.bic_drop:+.1f}, validation error {-100 * trial.validation_gain:+.1f} %"
+               f" -> {'significant' if trial.significant else '; '.join(trial.reasons)}")
+    return trials

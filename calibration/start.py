@@ -1,0 +1,106 @@
+"""Start values for the base fit: an equation-error fit on the measured signals, then the
+best of a small grid of starts by simulation error (one batched simulation).
+
+Equation error: with the measured rate omega, its derivative and the measured current i,
+the torque balance ``K i = J domega/dt + B omega + Fc tanh(omega / eps)`` is linear in
+(J, B, Fc) (and in the torque of a candidate effect) and is solved by bounded linear
+least squares (scipy.optimize.lsq_linear); the armature equation
+``u_a - K omega = R i``, with ``u_a`` the voltage through the file's filter and dead zone,
+gives R. The rate is the rig's filtered estimate, so these are biased starts, not answers:
+the simulation-error fit (calibration/fit.py) takes over from the best of the grid.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from scipy.optimize import lsq_linear
+from scipy.signal import lfilter
+
+from calibration.data import Run
+from calibration.fit import Problem, best_of
+from calibration.variables import Candidate, FitVariable
+from models.functions import FRICTION_SMOOTHING
+
+GRID_FACTORS = {"J": (0.5, 1.0, 2.0), "dead_zone": (0.5, 1.0, 1.5), "filter_hz": (0.5, 1.0, 2.0)}
+
+
+def filtered_gate(run: Run, filter_hz: float, dead_zone: float) -> np.ndarray:
+    """The run's voltage through the first-order low-pass (exact for a zero-order-held
+    input, scipy.signal.lfilter) and the dead zone: the applied voltage at the samples."""
+    decay = math.exp(-2 * math.pi * filter_hz * run.dt)
+    u_f = lfilter([0.0, 1.0 - decay], [1.0, -decay], run.voltage)
+    return np.where(np.abs(u_f) > dead_zone, u_f, 0.0)
+
+
+def equation_error(runs: Sequence[Run], K: float, filter_hz: float, dead_zone: float,
+                   lower: float, upper: float, candidate: Candidate | None = None,
+                   values: Mapping[str, float] | None = None) -> dict[str, float]:
+    """J, B, Coulomb friction and R from the measured signals (see the module notes);
+    with a ``candidate`` that has torque regressors, its torque variables too (its
+    non-linear variables taken from ``values``). ``"cost"`` is the torque balance's
+    residual sum of squares (N.m)^2."""
+    middle = 0.5 * (lower + upper)
+    names = ["J", "B", "coulomb"]
+    bounds = [(0.0, np.inf)] * 3
+    if candidate is not None and candidate.regressors is not None:
+        extra = candidate.regressors(runs[0], values, middle)
+        names += list(extra)
+        by_name = {v.name: v for v in candidate.variables}
+        bounds += [(by_name[n].lower, by_name[n].upper) for n in extra]
+    rows, lhs, volts, amps = [], [], [], []
+    for run in runs:
+        inside = (run.position > lower) & (run.position < upper)
+        accel = np.gradient(run.rate, run.dt)
+        columns = [accel, run.rate, np.tanh(run.rate / FRICTION_SMOOTHING)]
+        if len(names) > 3:
+            # K i = J a + B w + Fc tanh - T_effect: an effect's torque enters with a minus
+            columns += [-c for c in candidate.regressors(run, values, middle).values()]
+        rows.append(np.column_stack(columns)[inside])
+        lhs.append(K * run.current[inside])
+        u_a = filtered_gate(run, filter_hz, dead_zone)
+        driven = inside & (u_a != 0.0)
+        volts.append((u_a - K * run.rate)[driven])
+        amps.append(run.current[driven])
+    lo, hi = zip(*bounds, strict=True)
+    solution = lsq_linear(np.vstack(rows), np.concatenate(lhs), bounds=(lo, hi))
+    out = dict(zip(names, (float(v) for v in solution.x), strict=True))
+    out["cost"] = 2.0 * float(solution.cost)
+    i, y = np.concatenate(amps), np.concatenate(volts)
+    out["R"] = float(i @ y / (i @ i)) if i @ i > 0 else math.nan
+    return out
+
+
+def grid_starts(first: dict[str, float], variables: Sequence[FitVariable]
+                ) -> list[dict[str, float]]:
+    """The equation-error start scaled by :data:`GRID_FACTORS`, clipped to the bounds."""
+    bounds = {v.name: v for v in variables}
+    names = list(GRID_FACTORS)
+    starts = []
+    for factors in itertools.product(*(GRID_FACTORS[n] for n in names)):
+        s = dict(first)
+        for name, f in zip(names, factors, strict=True):
+            s[name] = bounds[name].clip(first[name] * f)
+        starts.append(s)
+    return starts
+
+
+def base_start(problem: Problem, runs: Sequence[Run], file_values: dict[str, float],
+               K: float) -> tuple[dict[str, float], dict[str, float]]:
+    """The equation-error estimate and the best grid start for the base fit.
+
+    ``file_values`` holds the parameter file's values of the base variables (the fall-back
+    where the equation error gives nothing usable, and the dead zone and filter).
+    """
+    travel = problem.travel
+    ee = equation_error(runs, K, file_values["filter_hz"], file_values["dead_zone"],
+                        travel.lower, travel.upper)
+    first = dict(file_values)
+    for name, value in ee.items():
+        if name in first and math.isfinite(value) and value > 0:
+            first[name] = value
+    first = {v.name: v.clip(first[v.name]) for v in problem.variables}
+    return ee, best_of(problem, grid_starts(first, problem.variables))
