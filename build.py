@@ -3,6 +3,7 @@
     .venv/bin/python build.py                 # all FMUs
     .venv/bin/python build.py --only FlareSetpoint
     .venv/bin/python build.py --if-stale      # only when the sources changed (make demo)
+    .venv/bin/python build.py --calibrated out/cal/calibrated.toml --name OuterCalibratedPlant
 
 Each FMU is built by pythonfmu from a small script generated here from fmus/catalog.py (the
 FMU's one declaration); the project packages it imports are bundled into its resources.
@@ -39,6 +40,23 @@ class {name}(Fmi2Slave):
     """{description}"""
 '''
 
+CALIBRATED_SCRIPT = '''"""FMU {name}: built by build.py --calibrated from {source}; do not edit."""
+
+from fmus.base import pin_script_globals
+from fmus.catalog import calibrated_slave_base
+
+pin_script_globals(globals())  # works around a reference-count bug of pythonfmu's loader
+
+#: the calibrated parameter file, built in
+BAKED_PARAMETERS = {baked!r}
+
+Fmi2Slave = calibrated_slave_base("{name}", BAKED_PARAMETERS)
+
+
+class {name}(Fmi2Slave):
+    """{description}"""
+'''
+
 OPTIONS = {
     "needsExecutionTool": False,
     "canGetAndSetFMUstate": True,
@@ -65,19 +83,47 @@ def sources_digest() -> str:
 
 def build_one(name: str, out: Path, workdir: Path) -> Path:
     """Generate the script of FMU ``name`` and build it into ``out``."""
-    from pythonfmu.builder import FmuBuilder
-
     from fmus.catalog import entry
 
     e = entry(name)
-    spec = e.spec
+    text = SCRIPT.format(name=name, description=e.spec.description)
+    return build_script(name, text, out, workdir, {**OPTIONS, **e.options})
+
+
+def build_script(name: str, text: str, out: Path, workdir: Path, options: dict) -> Path:
+    """Build FMU ``name`` from the script ``text`` into ``out`` (packages bundled)."""
+    from pythonfmu.builder import FmuBuilder
+
     script = workdir / f"{name}.py"
-    script.write_text(SCRIPT.format(name=name, description=spec.description), encoding="utf-8")
+    script.write_text(text, encoding="utf-8")
     project = [ROOT / pkg for pkg in PACKAGES]
     path = FmuBuilder.build_FMU(script, dest=out / f"{name}.fmu", project_files=project,
-                                **{**OPTIONS, **e.options})
+                                **options)
     sys.modules.pop(name, None)
     return Path(path)
+
+
+def build_calibrated(parameter_file: Path, name: str, out: Path) -> Path:
+    """Build a non-linear plant FMU ``name`` with ``parameter_file`` baked in."""
+    from fmus.catalog import calibrated_entry, entries
+
+    if not name.isidentifier() or name in entries():
+        raise SystemExit(f"build.py: --name {name!r}: expected a Python identifier that is "
+                         f"not already an FMU of the set")
+    try:
+        baked = parameter_file.read_text(encoding="utf-8")
+        spec = calibrated_entry(name, baked).spec
+    except (OSError, ValueError) as exc:  # ParameterFileError is a ValueError
+        raise SystemExit(f"build.py: --calibrated {parameter_file}: {exc}") from None
+    out.mkdir(parents=True, exist_ok=True)
+    text = CALIBRATED_SCRIPT.format(name=name, source=parameter_file.name, baked=baked,
+                                    description=spec.description)
+    with tempfile.TemporaryDirectory(prefix="gimbal_fmus_") as tmp:
+        path = build_script(name, text, out, Path(tmp), OPTIONS)
+    problems = validate(path)
+    if problems:
+        raise SystemExit(f"build.py: {path} is not a valid FMU:\n  " + "\n  ".join(problems))
+    return path
 
 
 def validate(path: Path) -> list[str]:
@@ -103,6 +149,16 @@ def build(names: list[str], out: Path) -> list[Path]:
     return built
 
 
+def _calibrated_name(parameter_file: Path) -> str:
+    from models.params import ParameterFileError, load
+
+    try:
+        axis = load(parameter_file).meta.get("axis", "")
+    except ParameterFileError as exc:
+        raise SystemExit(f"build.py: --calibrated {parameter_file}: {exc}") from None
+    return f"{str(axis).capitalize()}CalibratedPlant"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", metavar="NAME", action="append",
@@ -112,9 +168,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--if-stale", action="store_true",
                         help="do nothing when the FMUs are newer than their sources")
     parser.add_argument("--clean", action="store_true", help="remove the output directory first")
+    parser.add_argument("--calibrated", type=Path, metavar="FILE",
+                        help="build one non-linear plant FMU with this calibrated parameter "
+                             "file (gimbal calibrate's calibrated.toml) baked in")
+    parser.add_argument("--name", help="name of the --calibrated FMU (default: "
+                                       "InnerCalibratedPlant or OuterCalibratedPlant)")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
+    if args.calibrated is not None:
+        name = args.name or _calibrated_name(args.calibrated)
+        path = build_calibrated(args.calibrated, name, args.out)
+        print(f"built {path}")
+        return 0
     from fmus.catalog import entries
 
     known = list(entries())

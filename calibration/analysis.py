@@ -22,7 +22,12 @@ Acceptance (:func:`verdict`), all of:
   :data:`RUN_SPREAD`);
 - no effect parameter is almost perfectly correlated (beyond :data:`MAX_CORRELATION`)
   with a base parameter, i.e. the effect is not a re-labelling of one, and the effect did
-  not vanish (a parameter bounded below by zero ending there).
+  not vanish (a parameter bounded below by zero ending there);
+- its footprint, the RMS change of the validation outputs when it is switched off, is at
+  least :data:`MIN_FOOTPRINT` times the noise. A torque far below the friction can still
+  fit the small differences in where runs come to rest (scanning a cogging period over
+  hundreds of values finds one that does): an effect that moves the outputs by less
+  than the noise is not claimed, however well it fits.
 """
 
 from __future__ import annotations
@@ -36,12 +41,15 @@ import numpy as np
 from calibration.fit import FitResult, Problem, Progress, fit, fit_global
 from calibration.simulate import RunBatch, Travel
 from calibration.start import equation_error
-from calibration.variables import Candidate, cogging_cycles_range
+from calibration.variables import Candidate
 
 BIC_DROP = 10.0
 VALIDATION_GAIN = 0.10
 RUN_SPREAD = 0.5
 MAX_CORRELATION = 0.99
+#: an effect whose whole footprint on the validation runs (the RMS change of the outputs
+#: when it is switched off, in noise units) is smaller than this is below detection
+MIN_FOOTPRINT = 1.0
 
 
 @dataclass
@@ -64,11 +72,12 @@ class Evidence:
     position_share: float
 
 
-def cogging_grid(travel: Travel) -> np.ndarray:
+def cogging_grid(candidate: Candidate, travel: Travel) -> np.ndarray:
     """Cogging periods per revolution the score test scans: the range of
     :func:`calibration.variables.cogging_cycles_range`, in steps that keep the phase error
     over the travel below a quarter period."""
-    low, high = cogging_cycles_range(travel.lower, travel.upper)
+    cycles = next(v for v in candidate.variables if v.name == "cog_cycles")
+    low, high = cycles.lower, cycles.upper
     step = 0.25 * 2 * math.pi / (travel.upper - travel.lower)
     return np.arange(low, high + step, step)
 
@@ -80,7 +89,7 @@ def _nulls(candidate: Candidate, travel: Travel) -> list[dict[str, float]]:
         return [dict(s) for s in candidate.starts]
     if candidate.name == "cogging":
         return [{"cog_sin": 0.0, "cog_cos": 0.0, "cog_cycles": float(n)}
-                for n in cogging_grid(travel)]
+                for n in cogging_grid(candidate, travel)]
     if candidate.name == "stribeck_friction":
         return [{"stribeck_F": 0.0, "stribeck_ws": s["stribeck_ws"]} for s in candidate.starts]
     return [{v.name: 0.0 for v in candidate.variables}]
@@ -173,12 +182,15 @@ class Trial:
     candidate: Candidate
     evidence: Evidence
     fit: FitResult | None = None
+    #: the base fit the candidate is judged against (see :func:`reference_base`)
+    reference: FitResult | None = None
     bic_drop: float = math.nan
     validation: float = math.nan
     validation_position_rms: float = math.nan
     validation_gain: float = math.nan
     per_run: list[float] = field(default_factory=list)
     max_correlation: float = math.nan
+    footprint: float = math.nan
     reasons: list[str] = field(default_factory=list)
 
     @property
@@ -215,21 +227,44 @@ def rms(errors: np.ndarray) -> float:
     return float(np.sqrt(np.mean(errors * errors)))
 
 
+#: scales of the jointly fitted effect tried on each run alone
+RUN_SCALES = np.linspace(-1.0, 3.0, 81)
+
+
 def per_run_primary(trial: Trial, base: FitResult, extended: Problem, middle: float
                     ) -> list[float]:
-    """The effect's main parameter fitted on each estimation run alone, base held."""
-    values = []
-    nb = base.parameters
-    fixed_base = {**extended.fixed, **{k: trial.fit.values[k] for k in base.values}}
-    effect_vars = extended.variables[nb:]
+    """The effect's main parameter fitted on each estimation run alone: the base
+    parameters and the effect's shape (its non-linear parameters, a cogging phase) held,
+    only its size scaled, signed. A cogging amplitude fitted freely per run would always
+    come out positive; scaled, a run that wants the opposite torque shows a negative
+    size."""
+    linear = [v for v in trial.candidate.variables if v.lower <= 0.0 <= v.upper]
+    joint = trial.fit.values
+    held = {**extended.fixed, **{k: v for k, v in joint.items()
+                                 if k not in {v.name for v in linear}}}
+    primary = trial.candidate.to_effect(joint, middle)[trial.candidate.primary]
+    sizes = []
     for run in extended.batch.runs:
-        single = RunBatch([run], extended.batch.substeps)
-        problem = Problem(single, extended.travel, fixed_base, effect_vars, extended.sigma)
-        start = {v.name: trial.fit.values[v.name] for v in effect_vars}
-        result = fit(problem, start, max_nfev=20)
-        values.append(trial.candidate.to_effect(result.values, middle)
-                      [trial.candidate.primary])
-    return values
+        problem = Problem(RunBatch([run], extended.batch.substeps), extended.travel, held,
+                          linear, extended.sigma)
+        X = np.array([[v.to_x(float(np.clip(k * joint[v.name], v.lower, v.upper)))
+                       for v in linear] for k in RUN_SCALES])
+        cost = np.sum(problem.residuals(X) ** 2, axis=1)
+        # the main parameter is linear in the size (a cogging amplitude: |scale| A, signed)
+        sizes.append(_parabola_minimum(RUN_SCALES, cost) * primary)
+    return sizes
+
+
+def _parabola_minimum(x: np.ndarray, y: np.ndarray) -> float:
+    """Minimum of ``y(x)`` on a uniform grid, refined by a parabola through its
+    neighbours."""
+    k = int(np.argmin(y))
+    if k == 0 or k == len(x) - 1:
+        return float(x[k])
+    y0, y1, y2 = y[k - 1], y[k], y[k + 1]
+    curvature = y0 - 2 * y1 + y2
+    shift = 0.5 * (y0 - y2) / curvature if curvature > 0 else 0.0
+    return float(x[k] + shift * (x[1] - x[0]))
 
 
 def consistency_problem(values: Sequence[float], joint: float) -> str | None:
@@ -267,7 +302,28 @@ def verdict(trial: Trial) -> list[str]:
                        f"(needs < -{100 * VALIDATION_GAIN:.0f} %)")
     if not zero and trial.max_correlation > MAX_CORRELATION:
         reasons.append(f"correlated {trial.max_correlation:.3f} with a base parameter")
+    if not zero and not trial.footprint >= MIN_FOOTPRINT:
+        reasons.append(f"it moves the validation outputs by {trial.footprint:.2f} x the noise "
+                       f"(needs >= {MIN_FOOTPRINT:g}: below detection)")
     return reasons
+
+
+def switched_off(candidate: Candidate, values: Mapping[str, float]) -> dict[str, float]:
+    """``values`` with the candidate's effect off (its variables that may be 0 at 0)."""
+    return {**values, **{v.name: 0.0 for v in candidate.variables if v.lower <= 0.0 <= v.upper}}
+
+
+def footprint(candidate: Candidate, problem: Problem, values: Mapping[str, float],
+              batch: RunBatch) -> float:
+    """RMS change of position and current on ``batch`` when the effect is switched off,
+    each channel in units of its noise (both channels pooled)."""
+    other = Problem(batch, problem.travel, problem.fixed, problem.variables, problem.sigma)
+    X = np.vstack([other.to_x(values), other.to_x(switched_off(candidate, values))])
+    pos, cur = other.outputs(X)
+    mask = batch.mask
+    change = np.concatenate([(pos[0] - pos[1])[mask] / problem.sigma.position,
+                             (cur[0] - cur[1])[mask] / problem.sigma.current])
+    return rms(change)
 
 
 def max_effect_correlation(result: FitResult, base_count: int) -> float:
@@ -307,6 +363,21 @@ def refit_starts(candidate: Candidate, base: FitResult, ev: Evidence, extended: 
     return starts
 
 
+def reference_base(base: FitResult, extended_fit: FitResult, validation: RunBatch,
+                   base_validation: Validation) -> tuple[FitResult, Validation]:
+    """The base model to judge a candidate against: ``base``, or the base model refitted
+    from the candidate fit's base parameters when that ends better.
+
+    The candidate's refit explores the base parameters too; when it finds a basin of
+    the base model the base fit missed, that gain is the base model's, not the effect's.
+    """
+    start = {k: extended_fit.values[k] for k in base.values}
+    refit = fit(base.problem, start)
+    if refit.weighted_cost() >= base.weighted_cost():
+        return base, base_validation
+    return refit, validate(refit.problem, refit.values, validation)
+
+
 def try_candidate(candidate: Candidate, base: FitResult, extended: Problem,
                   validation: RunBatch, base_validation: Validation, middle: float,
                   ev: Evidence | None = None, progress: Progress | None = None) -> Trial:
@@ -317,12 +388,15 @@ def try_candidate(candidate: Candidate, base: FitResult, extended: Problem,
     fits = [fit_global(extended, s, progress=progress, label=candidate.name)
             for s in refit_starts(candidate, base, ev, extended)]
     trial.fit = min(fits, key=lambda f: f.weighted_cost())
-    trial.bic_drop = base.bic() - trial.fit.bic()
+    trial.reference, reference_check = reference_base(base, trial.fit, validation,
+                                                      base_validation)
+    trial.bic_drop = trial.reference.bic() - trial.fit.bic()
     checked = validate(extended, trial.fit.values, validation)
     trial.validation = checked.weighted_rms
     trial.validation_position_rms = checked.position_rms
-    trial.validation_gain = 1.0 - checked.weighted_rms / base_validation.weighted_rms
+    trial.validation_gain = 1.0 - checked.weighted_rms / reference_check.weighted_rms
     trial.max_correlation = max_effect_correlation(trial.fit, base.parameters)
+    trial.footprint = footprint(candidate, extended, trial.fit.values, validation)
     trial.reasons = verdict(trial)
     if not trial.reasons:
         trial.per_run = per_run_primary(trial, base, extended, middle)

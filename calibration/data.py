@@ -58,6 +58,9 @@ class Run:
         Angular rate (rad/s) at ``time[k]``.
     current : numpy.ndarray
         Motor current (A) at ``time[k]``.
+    lines : tuple of int, optional
+        The file's line number of each sample (for messages; empty when not read from a
+        file).
 
     Compared by identity (arrays have no single truth value).
     """
@@ -68,6 +71,7 @@ class Run:
     position: np.ndarray
     rate: np.ndarray
     current: np.ndarray
+    lines: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         lengths = set()
@@ -250,7 +254,35 @@ def read_run(path: str | Path) -> Run:
     problems = _time_problems(name, values["time"], [line for line, _ in data])
     if problems:
         raise DataError(problems)
-    return Run(name=name, **values)
+    return Run(name=name, **values, lines=tuple(line for line, _ in data))
+
+
+def line_of(run: Run, k: int) -> str:
+    """``"line N"`` of sample ``k`` of ``run`` (or ``"sample k"`` when not from a file)."""
+    return f"line {run.lines[k]}" if run.lines else f"sample {k}"
+
+
+def check_travel(runs: Sequence[Run], lower: float, upper: float, margin: float) -> None:
+    """Refuse runs whose position leaves the travel ``[lower, upper]`` (rad) by more than
+    ``margin`` (the limit switches' place): such a run hit an end stop or the file is of
+    the other gimbal (or in other units), and the model would fit the stop.
+
+    Raises
+    ------
+    DataError
+        Naming each such file, the line of its worst sample and the travel expected.
+    """
+    problems = []
+    for run in runs:
+        outside = np.maximum(lower - margin - run.position, run.position - upper - margin)
+        k = int(np.argmax(outside))
+        if outside[k] > 0:
+            problems.append(
+                f"{run.name}: {line_of(run, k)}: position {run.position[k]:.6g} rad is "
+                f"outside the travel [{lower:g}, {upper:g}] rad (+-{margin:g} rad to the limit "
+                f"switches); expected a run of this gimbal that stays clear of its end stops")
+    if problems:
+        raise DataError(problems)
 
 
 def read_runs(paths: Sequence[str | Path]) -> list[Run]:

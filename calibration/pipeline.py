@@ -80,6 +80,11 @@ def travel_of(params: ParameterSet) -> Travel:
                   v("limit_stop.damping"))
 
 
+def visited_span(runs: Sequence[Run]) -> float:
+    """Span of the positions the runs visit (rad)."""
+    return float(max(r.position.max() for r in runs) - min(r.position.min() for r in runs))
+
+
 def file_values(params: ParameterSet, variables: Sequence[FitVariable]) -> dict[str, float]:
     """The parameter file's values of the base variables (0 where it has none)."""
     return {v.name: v.clip(params.value(v.key)) if v.key in params else 0.0
@@ -139,7 +144,7 @@ def calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
     cal = Calibration(axis, params, list(estimation), list(validation), travel, base,
                       base_check, ee, start)
     current, current_check = base, base_check
-    remaining = candidates_for(travel.lower, travel.upper)
+    remaining = candidates_for(travel.lower, travel.upper, visited_span(estimation))
     while remaining and len(cal.accepted) < MAX_EFFECTS:
         trials = _round(current, current_check, remaining, val, travel, start, report,
                         second=bool(cal.accepted))

@@ -78,12 +78,15 @@ class _LockstepSession:
         return t
 
 
-def record(config: DeviceConfig, axis: str, volts: Sequence[float], name: str) -> Run:
+def record(config: DeviceConfig, axis: str, volts: Sequence[float], name: str,
+           lead_in: int = 0) -> Run:
     """Play ``volts`` (one per period) to gimbal ``axis`` of a freshly booted virtual
     gimbal in lockstep (the other gimbal at 0 V) and return the measured run.
 
     Row k holds the time ``k T``, the voltage sent then and the measurement the device
-    reported for that instant (row 0: a SAMPLE before the first set-point).
+    reported for that instant (row 0: a SAMPLE before the first set-point). ``lead_in``
+    periods of 0 V go first, unrecorded: the run then starts at that time of the
+    device's clock (a vibration of the rig is not in phase with the test sequencer).
     """
     config = dataclasses.replace(config, clock="lockstep", watchdog=0.0)
     device = VirtualGimbal(config)
@@ -96,6 +99,8 @@ def record(config: DeviceConfig, axis: str, volts: Sequence[float], name: str) -
         g = getattr(t, axis)
         return g.position_counts * resolution, g.rate, g.current_counts * lsb
 
+    for _ in range(lead_in):
+        session.telemetry(MT.SETPOINT, p.SETPOINT.pack(0.0, 0.0))
     rows = [measured(session.telemetry(MT.SAMPLE))]
     for v in volts[:-1]:
         pair = (v, 0.0) if axis == "inner" else (0.0, v)
@@ -107,12 +112,19 @@ def record(config: DeviceConfig, axis: str, volts: Sequence[float], name: str) -
 
 
 def record_step_tests(config: DeviceConfig, axis: str, tests: Sequence[StepTest],
-                      tail: float = 0.3) -> list[Run]:
-    """Record each step test on a freshly booted device; run ``k`` draws its sensor noise
-    from seed ``config.seed * 1000 + k`` (independent noise per run)."""
+                      tail: float = 0.3, lead_in: float = 0.0) -> list[Run]:
+    """Record each step test on a freshly booted device.
+
+    Run ``k`` draws its sensor noise from seed ``config.seed * 1000 + k`` (independent
+    noise per run) and, with ``lead_in`` > 0 (s), starts after a lead-in at 0 V drawn
+    uniformly from ``[0, lead_in)`` with the same seed.
+    """
     runs = []
     for k, test in enumerate(tests):
-        cfg = dataclasses.replace(config, seed=config.seed * 1000 + k)
+        seed = config.seed * 1000 + k
+        cfg = dataclasses.replace(config, seed=seed)
+        periods = int(np.random.default_rng(seed).uniform(0.0, lead_in) / config.period) \
+            if lead_in > 0 else 0
         runs.append(record(cfg, axis, voltages(test, config.period, tail),
-                           f"{axis}_step_{k:02d}_{test.amplitude:+.2f}V.csv"))
+                           f"{axis}_step_{k:02d}_{test.amplitude:+.2f}V.csv", periods))
     return runs

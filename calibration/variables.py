@@ -185,16 +185,33 @@ CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
 )}
 
 
-def cogging_cycles_range(lower: float, upper: float) -> tuple[float, float]:
-    """Cogging periods per revolution the calibration considers on a travel ``[lower,
-    upper]`` (rad): from two periods over the travel (fewer cannot be told from a spring
-    or a bias) to :data:`COGGING_MAX_CYCLES`."""
-    return 2 * 2 * math.pi / (upper - lower), COGGING_MAX_CYCLES
+def cogging_cycles_range(lower: float, upper: float, visited: float | None = None
+                         ) -> tuple[float, float]:
+    """Cogging periods per revolution the calibration considers (1/rev).
+
+    Parameters
+    ----------
+    lower, upper : float
+        The travel (rad): at least two periods over it (fewer cannot be told from a
+        spring or a bias).
+    visited : float, optional
+        The span of positions the runs visit (rad): at least one period over it. A
+        torque field the runs see less than one period of is not known to be periodic;
+        a slow "cogging" fitted there mimics whatever smooth torque the data wants.
+
+    The upper end is :data:`COGGING_MAX_CYCLES`.
+    """
+    low = 2 * 2 * math.pi / (upper - lower)
+    if visited is not None and visited > 0:
+        low = max(low, 2 * math.pi / visited)
+    return min(low, COGGING_MAX_CYCLES), COGGING_MAX_CYCLES
 
 
-def candidates_for(lower: float, upper: float) -> dict[str, Candidate]:
-    """:data:`CANDIDATES` with the bounds that depend on the travel (rad)."""
-    low, high = cogging_cycles_range(lower, upper)
+def candidates_for(lower: float, upper: float, visited: float | None = None
+                   ) -> dict[str, Candidate]:
+    """:data:`CANDIDATES` with the bounds that depend on the travel and on the span of
+    positions the runs visit (rad, see :func:`cogging_cycles_range`)."""
+    low, high = cogging_cycles_range(lower, upper, visited)
     out = dict(CANDIDATES)
     cog = out["cogging"]
     out["cogging"] = replace(cog, variables=tuple(

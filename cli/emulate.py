@@ -1,4 +1,5 @@
-"""``gimbal emulate [--config FILE] [--clock realtime|lockstep] [--listen pty|tcp] [--port N]``:
+"""``gimbal emulate [--config FILE] [--clock realtime|lockstep] [--listen pty|tcp] [--port N]
+[--initial-position AXIS=RAD]``:
 run the virtual gimbal device (hardware/device.py) behind a pseudo-terminal or a TCP port.
 
 The first line on standard output is the device path (``/dev/pts/N``) or URL
@@ -12,13 +13,21 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from cli.main import EXIT_USAGE, UserError
-from hardware.device import CLOCKS, DeviceConfig, DeviceConfigError, load_device_config
+from hardware.device import (
+    CLOCKS,
+    DeviceConfig,
+    DeviceConfigError,
+    gimbal_parameters,
+    load_device_config,
+)
 from hardware.emulator import LISTEN_MODES, LinkError, run_emulator
+from models import AXES
 
 
 def add_parser(subparsers) -> None:
@@ -44,6 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pty: a pseudo-terminal (default); tcp: a server on 127.0.0.1")
     parser.add_argument("--port", type=int, default=None, metavar="N",
                         help="TCP port for --listen tcp (default: any free port)")
+    parser.add_argument("--initial-position", action="append", default=[],
+                        metavar="AXIS=RAD",
+                        help="where gimbal AXIS rests at power-up (overrides the settings "
+                             "file; repeatable), e.g. outer=1.855")
 
 
 def settings(args: argparse.Namespace) -> DeviceConfig:
@@ -52,9 +65,31 @@ def settings(args: argparse.Namespace) -> DeviceConfig:
         config = DeviceConfig() if args.config is None else load_device_config(args.config)
         if args.clock is not None:
             config = dataclasses.replace(config, clock=args.clock)
+        starts = initial_positions(args.initial_position)
+        if starts:
+            config = dataclasses.replace(config, **{
+                axis: dataclasses.replace(getattr(config, axis), initial_position=value)
+                for axis, value in starts.items()})
+            gimbal_parameters(config)  # checks the positions against the travel
     except DeviceConfigError as exc:
         raise UserError(str(exc)) from None
     return config
+
+
+def initial_positions(items: Sequence[str]) -> dict[str, float]:
+    """``{axis: rad}`` from ``AXIS=RAD`` texts; raises UserError naming the bad one."""
+    out = {}
+    for item in items:
+        axis, _, value = item.partition("=")
+        try:
+            position = float(value)
+        except ValueError:
+            position = math.nan
+        if axis not in AXES or not math.isfinite(position):
+            raise UserError(f"--initial-position {item!r}: expected AXIS=RAD with AXIS one "
+                            f"of {', '.join(AXES)} and a finite position in rad")
+        out[axis] = position
+    return out
 
 
 def run(args: argparse.Namespace) -> int:

@@ -15,8 +15,10 @@ from collections.abc import Sequence
 # one module per subcommand; each registers its own name
 SUBCOMMANDS = (
     "cli.analyze",
+    "cli.calibrate",
     "cli.docs",
     "cli.emulate",
+    "cli.loop",
     "cli.results",
     "cli.run",
 )

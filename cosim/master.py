@@ -264,7 +264,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
             rows[n, 1:] = [read() for read in readers]
             reached = n + 1
             if not last:
-                _step_group(instances, other_i, ratios, n, t, h, timers)
+                _step_group(instances, other_i, ratios, n, t, h, timers, sequential=False)
                 if pacer is not None:
                     pacer.done(n)
             if progress is not None and (n % progress_every == 0 or last):
@@ -380,16 +380,27 @@ def _recorders(scenario: Scenario, instances: list[Instance], index: dict[str, i
 
 
 def _step_group(instances: list[Instance], members: list[int], ratios: list[int], n: int,
-                t: float, h: float, timers: dict[int, list[float]]) -> None:
-    for i in members:
+                t: float, h: float, timers: dict[int, list[float]],
+                sequential: bool = True) -> None:
+    """Step ``members`` from ``t`` over their macro step.
+
+    ``sequential`` (the direct-feedthrough group, in dependency order): each member reads
+    its inputs just before its step, so it sees what the members before it computed for
+    ``t``. Otherwise (the components without feedthrough) every member's inputs are the
+    outputs at ``t``, taken before any of them steps: a step-test FMU stepped first must
+    not hand the plant the voltage of ``t + h`` for the interval from ``t``.
+    """
+    due = [i for i in members if not n % ratios[i]]
+    frozen = {} if sequential else {
+        i: [instances[a].values[b] for a, b in instances[i].inputs] for i in due}
+    for i in due:
         ratio = ratios[i]
-        if n % ratio:
-            continue
         inst = instances[i]
         timer = timers.get(i)
         t_start = time.perf_counter() if timer is not None else 0.0
         try:
-            inst.set_inputs([instances[a].values[b] for a, b in inst.inputs])
+            inst.set_inputs(frozen[i] if i in frozen else
+                            [instances[a].values[b] for a, b in inst.inputs])
             inst.do_step(t, ratio * h)
             inst.read_outputs()
             if timer is not None:

@@ -247,6 +247,25 @@ def entry(name: str) -> Entry:
         raise KeyError(f"no FMU named {name!r}; known: {', '.join(entries())}") from None
 
 
+def calibrated_entry(name: str, baked: str) -> Entry:
+    """A non-linear plant FMU named ``name`` with the parameter file text ``baked`` (from
+    ``gimbal calibrate``) built in; the file's ``axis`` says which gimbal."""
+    from models.params import parse
+
+    axis = parse(baked, f"baked parameters of {name}").meta.get("axis")
+    if axis not in AXES:
+        raise ValueError(f"baked parameters of {name}: axis {axis!r}, expected one of "
+                         f"{', '.join(AXES)}")
+    return plant_entry(axis, "nonlinear", name, baked,
+                       note=" with calibrated parameters built in")
+
+
+def calibrated_slave_base(name: str, baked: str) -> type[DeclaredSlave]:
+    """:func:`slave_base` of a calibrated plant FMU (build.py --calibrated)."""
+    e = calibrated_entry(name, baked)
+    return type(f"{name}Base", (e.base,), {"SPEC": e.spec, **e.attributes})
+
+
 def slave_base(name: str) -> type[DeclaredSlave]:
     """The base class the generated script of FMU ``name`` derives from (see build.py)."""
     e = entry(name)

@@ -31,6 +31,11 @@ EFFECTS: dict[str, dict[str, tuple[str, str]]] = {
     "cogging": {"amplitude": ("N.m", "amplitude A"),
                 "cycles": ("1/rev", "periods n per revolution"),
                 "phase": ("rad", "phase phi")},
+    # not a calibration candidate: the "effect outside the list" the tests inject
+    "vibration": {"amplitude": ("N.m", "amplitude A of a torque periodic in time (a fan, "
+                                       "a pump on the rig's frame)"),
+                  "frequency": ("Hz", "frequency f"),
+                  "phase": ("rad", "phase phi at t = 0")},
 }
 # effect -> the term it adds (documentation; Effects.torque is the code)
 TERMS: dict[str, str] = {
@@ -40,8 +45,10 @@ TERMS: dict[str, str] = {
     "input_delay": "the voltage reaches the input filter d seconds later",
     "current_offset": "i0 added to the measured current",
     "cogging": "torque A sin(n theta + phi)",
+    "vibration": "torque A sin(2 pi f t + phi), held over each plant step at its middle",
 }
-TORQUE_EFFECTS = ("harness_spring", "torque_bias", "stribeck_friction", "cogging")
+TORQUE_EFFECTS = ("harness_spring", "torque_bias", "stribeck_friction", "cogging",
+                  "vibration")
 
 
 @dataclass(frozen=True)
@@ -112,6 +119,18 @@ class Effects:
             e = v["cogging"]
             total += e["amplitude"] * math.sin(e["cycles"] * theta + e["phase"])
         return total
+
+    @property
+    def has_clock(self) -> bool:
+        """Whether an effect depends on time (the plant then keeps a clock)."""
+        return "vibration" in self.values
+
+    def time_torque(self, t: float) -> float:
+        """Torque of the time-dependent effects (N.m) at time ``t`` (s)."""
+        e = self.values.get("vibration")
+        if e is None:
+            return 0.0
+        return e["amplitude"] * math.sin(2.0 * math.pi * e["frequency"] * t + e["phase"])
 
 
 def with_effects(params: ParameterSet, effects: dict[str, dict[str, float]], source: str

@@ -293,7 +293,7 @@ class NonlinearPlant(Plant):
                                      engaged_below=stop_band == 0)
         torque = self.load(u_a, omega, rate_band) - stop
         if self.torque_effects is not None:
-            torque += self.torque_effects(theta, omega)
+            torque += self.torque_effects(theta, omega) + self._time_torque
         return torque / self.J
 
     def _update_load_memory(self, x: list[float]) -> None:

@@ -101,6 +101,9 @@ class Plant(ABC):
         self.upper = params.value("travel.upper")
         self.effects = Effects.of(params)
         self.input_delay = self.effects.input_delay
+        # a clock is kept (and saved in the state) when an effect needs time
+        self.keeps_clock = self.input_delay > 0.0 or self.effects.has_clock
+        self._time_torque = 0.0  # time-dependent effect torque over the current step (N.m)
         self._check_parameters()
         self.max_step = min(max_step, self.stable_step())
         self.integrator = ExponentialIntegrator(
@@ -277,8 +280,11 @@ class Plant(ABC):
         if not dt > 0.0:
             raise ValueError(f"step length must be positive, got {dt!r}")
         u = self.clamp_voltage(voltage)
+        if self.effects.has_clock:
+            self._time_torque = self.effects.time_torque(self._clock + 0.5 * dt)
         if self.input_delay <= 0.0:
             self._step_held(u, dt)
+            self._clock += dt
             return
         t, end = self._clock, self._clock + dt
         self._pending.append((t + self.input_delay, u))
@@ -322,9 +328,10 @@ class Plant(ABC):
     # -- state (for FMU get/set state and for tests) ------------------------------------
     def get_state(self) -> tuple[float, ...]:
         """The full internal state as a tuple of floats: the states (``state_names``),
-        the held voltage and, with an input delay, its clock and pending commands."""
+        the held voltage and, with a time-dependent effect, its clock and pending (delayed)
+        commands."""
         delay = ()
-        if self.input_delay > 0.0:
+        if self.keeps_clock:
             delay = (self._clock, self._delayed, float(len(self._pending)),
                      *(v for item in self._pending for v in item))
         return (*self.x, self._u, *delay, *self._extra_state())
@@ -334,7 +341,7 @@ class Plant(ABC):
         state = [float(v) for v in state]
         n = len(self.x)
         self.x, self._u, rest = state[:n], state[n], state[n + 1:]
-        if self.input_delay > 0.0:
+        if self.keeps_clock:
             self._clock, self._delayed, count = rest[0], rest[1], int(rest[2])
             items = rest[3:3 + 2 * count]
             self._pending = deque(zip(items[::2], items[1::2], strict=True))

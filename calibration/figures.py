@@ -1,0 +1,112 @@
+"""The calibration's figures (PNG, matplotlib, no display needed).
+
+- ``validation.png``: each held-out run, measured position against the base model
+  (before) and the calibrated model (after), and both errors;
+- ``residuals.png``: the base model's position and current residuals on every run, the
+  signature the candidate effects are tested against;
+- ``candidates.png``: each candidate's evidence (share of the residual it explains, BIC
+  drop, validation gain), the significant ones marked.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from calibration.analysis import BIC_DROP, VALIDATION_GAIN
+from calibration.pipeline import Calibration
+from calibration.replay import replay_all
+
+COLOURS = {"measured": "black", "thesis": "tab:gray", "before": "tab:orange",
+           "after": "tab:blue"}
+MAX_PANELS = 6
+
+
+def _validation_figure(models, out: Path) -> str:
+    runs = models.replays["after"][:MAX_PANELS]
+    fig, axes = plt.subplots(2, len(runs), figsize=(3.6 * len(runs), 6), squeeze=False,
+                             sharex="col")
+    for j, after in enumerate(runs):
+        run = after.run
+        top, bottom = axes[0, j], axes[1, j]
+        top.plot(run.time, 1e3 * run.position, ".", ms=2, color=COLOURS["measured"],
+                 label="measured")
+        for key in ("before", "after"):
+            r = models.replays[key][j]
+            top.plot(run.time, 1e3 * r.position, color=COLOURS[key],
+                     label=f"{key} ({r.fit:.1f} %)")
+            bottom.plot(run.time, 1e6 * r.position_error, color=COLOURS[key], label=key)
+        top.set_title(run.name, fontsize=8)
+        top.legend(fontsize=7)
+        bottom.set_xlabel("time (s)")
+        bottom.axhline(0.0, color="black", lw=0.5)
+    axes[0, 0].set_ylabel("position (mrad)")
+    axes[1, 0].set_ylabel("model - measured (µrad)")
+    fig.suptitle("held-out validation runs: measured vs model before and after (fit % (3.9))")
+    fig.tight_layout()
+    fig.savefig(out / "validation.png", dpi=110)
+    plt.close(fig)
+    return "validation.png"
+
+
+def _residual_figure(cal: Calibration, models, out: Path) -> str:
+    replays = replay_all(models.before, [*cal.estimation, *cal.validation])
+    fig, (pos, cur) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for r in replays:
+        pos.plot(r.run.time, 1e6 * r.position_error, lw=0.8)
+        cur.plot(r.run.time, 1e3 * r.current_error, lw=0.8)
+    sigma = cal.base.problem.sigma
+    for ax, s in ((pos, 1e6 * sigma.position), (cur, 1e3 * sigma.current)):
+        ax.axhspan(-s, s, color="tab:green", alpha=0.15, label="noise level (1 sigma)")
+        ax.legend(fontsize=8, loc="upper right")
+    pos.set_ylabel("position residual (µrad)")
+    cur.set_ylabel("current residual (mA)")
+    cur.set_xlabel("time in run (s)")
+    pos.set_title("base model residuals on every run (what the candidate effects must explain)")
+    fig.tight_layout()
+    fig.savefig(out / "residuals.png", dpi=110)
+    plt.close(fig)
+    return "residuals.png"
+
+
+def _candidate_figure(cal: Calibration, out: Path) -> str:
+    trials = [t for trials in cal.rounds for t in trials]
+    labels = [f"{t.candidate.name}\n(round {i + 1})" for i, trials in enumerate(cal.rounds)
+              for t in trials]
+    colours = ["tab:green" if t.significant else "tab:gray" for t in trials]
+    panels = (
+        ("explains (% of residual)", [100 * t.evidence.explains for t in trials], None),
+        ("BIC drop", [t.bic_drop for t in trials], BIC_DROP),
+        ("validation gain (%)", [100 * t.validation_gain for t in trials],
+         100 * VALIDATION_GAIN),
+    )
+    fig, axes = plt.subplots(1, 3, figsize=(14, 0.45 * len(trials) + 2), sharey=True)
+    for ax, (title, values, threshold) in zip(axes, panels, strict=True):
+        shown = [0.0 if not math.isfinite(v) else v for v in values]
+        ax.barh(range(len(trials)), shown, color=colours)
+        if title == "BIC drop":  # from -10 to 1e8: linear near 0, logarithmic beyond
+            ax.set_xscale("symlog", linthresh=10.0)
+        if threshold is not None:
+            ax.axvline(threshold, color="tab:red", ls="--", lw=1, label="threshold")
+            ax.legend(fontsize=8)
+        ax.set_title(title)
+        ax.axvline(0.0, color="black", lw=0.5)
+    axes[0].set_yticks(range(len(trials)), labels, fontsize=8)
+    axes[0].invert_yaxis()
+    fig.suptitle("candidate effects (green: significant on every test)")
+    fig.tight_layout()
+    fig.savefig(out / "candidates.png", dpi=110)
+    plt.close(fig)
+    return "candidates.png"
+
+
+def write_figures(cal: Calibration, models, out: Path) -> dict[str, str]:
+    """Write the figures into ``out``; returns ``{role: file name}``."""
+    return {"validation_plot": _validation_figure(models, out),
+            "residual_plot": _residual_figure(cal, models, out),
+            "candidate_plot": _candidate_figure(cal, out)}

@@ -1,0 +1,56 @@
+"""``gimbal loop [--out DIR]``: the whole calibration loop on the (virtual) rig.
+
+Step tests against the virtual gimbal, calibration on their logs, model-in-the-loop reruns
+of the step tests and of the flare scenario with the thesis and the calibrated plant, and
+the model-versus-device error before and after (orchestration/loop.py,
+docs/calibration.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cli.main import UserError
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "loop", help="close the loop on the virtual rig: step tests, calibration, reruns",
+        description="Run the step-test scenario against the virtual gimbal (an outer gimbal "
+                    "with an effect the models lack), calibrate on the logs, rerun the step "
+                    "tests and the flare scenario model-in-the-loop with the calibrated "
+                    "plant, and report the model-versus-device error before and after.")
+    parser.add_argument("--out", type=Path, default=Path("out") / "loop", metavar="DIR",
+                        help="output directory (default: out/loop)")
+    parser.add_argument("--rig", type=Path, default=None, metavar="FILE",
+                        help="device settings of the virtual rig (default: "
+                             "orchestration/rig/device.toml)")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from calibration.data import DataError
+    from cosim.scenario import ScenarioError
+    from orchestration.emulator import EmulatorError
+    from orchestration.loop import LoopError, LoopSettings, run_loop, summary
+
+    settings = LoopSettings() if args.rig is None else LoopSettings(rig=args.rig)
+    if not settings.rig.is_file():
+        raise UserError(f"{settings.rig}: no such device settings file")
+    say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        result = run_loop(args.out, settings, say)
+    except (EmulatorError, LoopError, DataError, ScenarioError) as exc:
+        print(f"gimbal loop: {exc}", file=sys.stderr)
+        return 1
+    s = summary(result)
+    for key, label in (("step_tests_validation", "held-out step tests"),
+                       ("flare", "flare scenario")):
+        before, after = (1e6 * s[key][m]["position_rms"] for m in ("thesis", "calibrated"))
+        print(f"{label}: model-vs-device position RMS {before:.1f} µrad (thesis model) -> "
+              f"{after:.1f} µrad (calibrated)")
+    print(f"effect: {s['effect']}; report: {args.out / 'loop.md'}")
+    return 0

@@ -1,0 +1,1 @@
+"""End-to-end workflows over the rig: the calibration loop (gimbal loop)."""
