@@ -7,7 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test fmus lint results docs bench clean
+.PHONY: demo test fmus lint results docs bench loop clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -26,6 +26,9 @@ test: fmus
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
+loop: fmus
+	$(BIN)/gimbal loop --out out/loop
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
@@ -38,6 +41,7 @@ docs: fmus
 bench: fmus
 	$(BIN)/python bench/plant_step.py
 	$(BIN)/python bench/cosim.py
+	$(BIN)/python bench/calibration.py
 
 clean:
 	rm -rf $(VENV) build out

@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -262,30 +262,26 @@ def line_of(run: Run, k: int) -> str:
     return f"line {run.lines[k]}" if run.lines else f"sample {k}"
 
 
-def check_travel(runs: Sequence[Run], lower: float, upper: float, margin: float) -> None:
-    """Refuse runs whose position leaves the travel ``[lower, upper]`` (rad) by more than
-    ``margin`` (the limit switches' place): such a run hit an end stop or the file is of
-    the other gimbal (or in other units), and the model would fit the stop.
-
-    Raises
-    ------
-    DataError
-        Naming each such file, the line of its worst sample and the travel expected.
-    """
-    problems = []
-    for run in runs:
-        outside = np.maximum(lower - margin - run.position, run.position - upper - margin)
-        k = int(np.argmax(outside))
-        if outside[k] > 0:
-            problems.append(
-                f"{run.name}: {line_of(run, k)}: position {run.position[k]:.6g} rad is "
-                f"outside the travel [{lower:g}, {upper:g}] rad (+-{margin:g} rad to the limit "
-                f"switches); expected a run of this gimbal that stays clear of its end stops")
-    if problems:
-        raise DataError(problems)
+def travel_problems(run: Run, lower: float, upper: float, margin: float,
+                    gimbal: str = "this gimbal") -> list[str]:
+    """Why ``run`` cannot be of a gimbal with travel ``[lower, upper]`` (rad) and limit
+    switches ``margin`` beyond it: a position past a switch means the run hit an end stop
+    or is of the other gimbal (or in other units), and the model would fit the stop.
+    Empty when it stays inside; otherwise one message naming the file and the line of its
+    worst sample."""
+    outside = np.maximum(lower - margin - run.position, run.position - upper - margin)
+    k = int(np.argmax(outside))
+    if not outside[k] > 0:
+        return []
+    return [f"{run.name}: {line_of(run, k)}: position {run.position[k]:.6g} rad is outside "
+            f"the travel [{lower:g}, {upper:g}] rad (+-{margin:g} rad to the limit switches); "
+            f"expected a run of {gimbal} that stays clear of its end stops (a run of the "
+            f"other gimbal? check --axis)"]
 
 
-def read_runs(paths: Sequence[str | Path]) -> list[Run]:
+
+def read_runs(paths: Sequence[str | Path],
+              check: Callable[[Run], list[str]] | None = None) -> list[Run]:
     """Read the runs of one calibration, in the order given.
 
     Every file is read; the problems of all of them are raised together as one DataError
@@ -298,6 +294,9 @@ def read_runs(paths: Sequence[str | Path]) -> list[Run]:
     ----------
     paths : sequence of str or pathlib.Path
         The CSV files, one per run.
+    check : callable, optional
+        ``check(run) -> [problem, ...]`` for each run that reads cleanly (e.g. the travel
+        check of :func:`travel_problems`); its problems join the others.
 
     Returns
     -------
@@ -320,6 +319,9 @@ def read_runs(paths: Sequence[str | Path]) -> list[Run]:
             runs.append(read_run(path))
         except DataError as error:
             problems.extend(error.problems)
+            continue
+        if check is not None:
+            problems.extend(check(runs[-1]))
     if runs:
         first = runs[0]
         for run in runs[1:]:

@@ -12,7 +12,16 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from calibration.analysis import Trial, Validation, evidence, try_candidate, validate
+from threadpoolctl import threadpool_limits
+
+from calibration.analysis import (
+    BIC_DROP,
+    Trial,
+    Validation,
+    evidence,
+    try_candidate,
+    validate,
+)
 from calibration.data import Run
 from calibration.fit import FitResult, Problem, Sigma, fit_global
 from calibration.simulate import RunBatch, Travel
@@ -25,7 +34,9 @@ from models.params import ParameterSet
 STANDS_OUT = 0.05
 MAX_EFFECTS = 2
 #: a validation residual more than this many times its noise level has structure left
-STRUCTURE_RATIO = 3.0
+#: (virtual-gimbal data without an effect, or with its effect found: 0.8 to 1.2 over ten
+#: noise seeds on both gimbals; with a 1 mN.m vibration no candidate explains: 1.8 to 5.8)
+STRUCTURE_RATIO = 1.5
 
 
 class Reporter:
@@ -127,7 +138,15 @@ def calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
     iterations : bool
         Also report every optimiser iteration.
     """
-    report = Reporter(progress, iterations)
+    # The simulator's numba threads use every core; BLAS threads (scipy's least squares)
+    # spinning beside them on the same cores halve the speed (bench/calibration.py), and
+    # the matrices here are too small to gain from them.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate(axis, estimation, validation, params, Reporter(progress, iterations))
+
+
+def _calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
+               params: ParameterSet, report: Reporter) -> Calibration:
     travel = travel_of(params)
     est, val = RunBatch(estimation), RunBatch(validation)
     report(f"{axis} gimbal: {len(estimation)} estimation runs, {len(validation)} "
@@ -149,10 +168,9 @@ def calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
         trials = _round(current, current_check, remaining, val, travel, start, report,
                         second=bool(cal.accepted))
         cal.rounds.append(trials)
-        significant = sorted((t for t in trials if t.significant), key=lambda t: -t.bic_drop)
-        if not significant:
+        chosen = choose(trials)
+        if chosen is None:
             break
-        chosen = significant[0]
         cal.accepted.append(chosen)
         report(f"accepted {chosen.candidate.name}: " + ", ".join(
             f"{k} = {v:.4g}" for k, v in chosen.effect_parameters(travel.middle).items()))
@@ -166,6 +184,19 @@ def calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
            + (" (structure no candidate explains)" if cal.structure_left else ""))
     cal.seconds = time.perf_counter() - report.t0
     return cal
+
+
+def choose(trials: Sequence[Trial]) -> Trial | None:
+    """The significant candidate to add: the one with the lowest BIC, except that one with
+    fewer parameters whose BIC is within :data:`calibration.analysis.BIC_DROP` of it is
+    preferred (a harness spring contains a constant torque: on data with only a bias it
+    fits as well, and its extra stiffness must earn its place like any effect)."""
+    significant = [t for t in trials if t.significant]
+    if not significant:
+        return None
+    best = min(t.fit.bic() for t in significant)
+    close = [t for t in significant if t.fit.bic() <= best + BIC_DROP]
+    return min(close, key=lambda t: (len(t.candidate.variables), t.fit.bic()))
 
 
 def _round(base: FitResult, base_check: Validation, candidates: dict, validation: RunBatch,

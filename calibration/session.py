@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from datetime import date
 from pathlib import Path
 
-from calibration.data import check_travel, read_runs, split_runs
+from calibration.data import read_runs, split_runs, travel_problems
 from models.params import ParameterSet
 
 
@@ -49,9 +49,10 @@ def calibrate_files(axis: str, files: Sequence[str | Path], out: Path, params: P
     from calibration.pipeline import calibrate
     from calibration.report import write_report
 
-    runs = read_runs(files)
-    check_travel(runs, params.value("travel.lower"), params.value("travel.upper"),
-                 params.value("sensors.limit_switch_margin"))
+    lower, upper = params.value("travel.lower"), params.value("travel.upper")
+    margin = params.value("sensors.limit_switch_margin")
+    runs = read_runs(files, lambda run: travel_problems(run, lower, upper, margin,
+                                                        f"the {axis} gimbal"))
     estimation, validation_runs = split_runs(runs, validation)
     if progress is not None:
         progress(f"estimation runs: {', '.join(r.name for r in estimation)}")

@@ -35,9 +35,11 @@ import numpy as np
 from calibration.data import Run
 from models.functions import FRICTION_SMOOTHING
 
-#: sub-steps per sample: 1 ms at the thesis's 10 ms sample (docs/calibration.md has the
-#: accuracy study against the virtual gimbal's integrator)
-SUBSTEPS = 10
+#: sub-steps per sample: 2 ms at the thesis's 10 ms sample. Against the virtual gimbal
+#: (every effect on) the error is the same from 2 to 10 sub-steps, 5 µrad RMS beside the
+#: plant's own integrator (docs/calibration.md, tests/test_calibration.py); the cost is
+#: proportional to it.
+SUBSTEPS = 5
 
 #: coefficients the simulator reads, in SI units (missing ones are zero / absent)
 COEFFICIENTS = (

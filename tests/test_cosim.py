@@ -236,6 +236,26 @@ def test_step_test_log_is_in_the_measured_data_format(fmu_dir, tmp_path):
     assert np.ptp(data[:, 2]) > 1e-3
 
 
+@pytest.mark.parametrize("axis", ["inner", "outer"])
+def test_step_test_log_holds_each_voltage_from_its_own_row_on(fmu_dir, tmp_path, axis):
+    """Row k of the measured-data log is the voltage applied from t_k to t_{k+1} and the
+    position at t_k (DESIGN.md): replaying the log's own voltages through the plant code
+    reproduces its positions. (Stepping the step-test FMU before the plant and handing the
+    plant its new output once fed every voltage one step early.)"""
+    from calibration.data import read_run
+    from calibration.replay import replay
+    from models.params import load_builtin
+
+    out = tmp_path / "o"
+    assert main(["run", str(ROOT / "scenarios" / f"step_test_{axis}.toml"), "--out", str(out),
+                 "--set", "steps.amplitude=0.6"]) == 0
+    log = read_run(out / "log.csv")
+    replayed = replay(load_builtin(axis), log)
+    assert np.ptp(log.position) > 1e-3
+    assert np.max(np.abs(replayed.position - log.position)) < 1e-9
+    assert np.max(np.abs(replayed.current - log.current)) < 1e-9
+
+
 def test_metrics_are_the_thesis_definitions(fmu_dir):
     result = run(load_scenario(FLARE))
     metrics = evaluate(result)

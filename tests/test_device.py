@@ -677,8 +677,7 @@ def test_bad_settings_file_is_a_user_error_exit_2(tmp_path, capsys):
 def test_gimbal_cli_registers_emulate():
     from cli import main as cli_main
 
-    if "cli.emulate" not in cli_main.SUBCOMMANDS:
-        pytest.skip("cli.emulate is not in cli.main.SUBCOMMANDS yet")
+    assert "cli.emulate" in cli_main.SUBCOMMANDS
     args = cli_main.build_parser().parse_args(["emulate", "--clock", "lockstep"])
     assert args.clock == "lockstep" and args.listen == "pty"
 

@@ -1,0 +1,354 @@
+"""``gimbal calibrate`` refusing bad input end to end (cli/calibrate.py): exit code 2, a
+message on stderr beginning ``gimbal: error: `` with one line per problem naming the file
+(and the line where it applies) and what was expected, no traceback, and nothing written
+into ``--out``. The reader itself is unit-tested in tests/test_calibration_data.py."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration.data import MIN_SAMPLES, Run, write_run
+from cli.main import main
+from models.params import load_builtin
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 0.01                       # s, 100 Hz as in the thesis
+SAMPLES = MIN_SAMPLES + 20
+CENTRE = {"outer": 1.95, "inner": 4.9}   # rad, inside each gimbal's travel
+PREFIX = "gimbal: error: "
+
+
+def line_of(k: int) -> int:
+    """File line of sample ``k`` (the header is line 1)."""
+    return k + 2
+
+
+def make_run(axis: str = "outer", peak: float = 0.5, seed: int = 0,
+             samples: int = SAMPLES, dt: float = DT) -> Run:
+    """A valid run: voltage steps of amplitude ``peak``, position near the middle of the
+    travel of ``axis`` with a small ramp (1 mrad per sample), rate and noisy current."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(samples)
+    return Run(name="unused", time=k * dt,
+               voltage=peak * np.where(k % 20 < 10, 1.0, -1.0),
+               position=CENTRE[axis] + 0.001 * k,
+               rate=np.full(samples, 0.1),
+               current=0.2 + rng.normal(0.0, 0.01, samples))
+
+
+def write(path: Path, run: Run | None = None) -> Path:
+    write_run(path, run if run is not None else make_run())
+    return path
+
+
+def edit(path: Path, line: int, change) -> Path:
+    """Replace 1-based file line ``line`` of ``path`` by ``change(fields)`` (a list)."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    lines[line - 1] = ",".join(change(lines[line - 1].split(",")))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def set_field(path: Path, line: int, column: int, text: str) -> Path:
+    def change(fields):
+        fields[column] = text
+        return fields
+    return edit(path, line, change)
+
+
+TIME, VOLTAGE, POSITION, RATE, CURRENT = range(5)   # column order of write_run
+
+
+def mentions_line(message: str, line: int) -> bool:
+    return re.search(rf"\bline {line}\b", message) is not None
+
+
+def refused(capsys, out: Path, *args: str) -> list[str]:
+    """Run ``gimbal calibrate --out out *args``; check it refused the input the way a user
+    error must, and return the problems (one per line of the message)."""
+    code = main(["calibrate", "--out", str(out), "--no-plots", *args])
+    captured = capsys.readouterr()
+    err = captured.err
+    assert code == 2, err
+    assert "Traceback" not in err and "Traceback" not in captured.out
+    assert captured.out == ""
+    assert err.startswith(PREFIX), err
+    assert not (out / "report.json").exists()
+    assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
+    lines = err.rstrip("\n").split("\n")
+    first = lines[0].removeprefix(PREFIX)
+    if len(lines) == 1:
+        return [first]
+    # several problems: a heading, then one indented line each, and nothing else
+    assert first.endswith(":"), err
+    assert all(line.startswith("  ") and line.strip() for line in lines[1:]), err
+    return [line.strip() for line in lines[1:]]
+
+
+def only(problems: list[str]) -> str:
+    assert len(problems) == 1, problems
+    return problems[0]
+
+
+@pytest.fixture
+def out(tmp_path) -> Path:
+    return tmp_path / "report"
+
+
+@pytest.fixture
+def good(tmp_path) -> Path:
+    """A valid outer-gimbal run, to go with the bad one (two runs are needed to validate)."""
+    return write(tmp_path / "good.csv", make_run("outer", peak=0.8, seed=1))
+
+
+# -- refused files, one problem each ------------------------------------------------------
+
+
+def test_missing_column(capsys, tmp_path, out, good):
+    bad = write(tmp_path / "no_current.csv")
+    lines = bad.read_text(encoding="utf-8").splitlines()
+    bad.write_text("\n".join(line.rsplit(",", 1)[0] for line in lines) + "\n",
+                   encoding="utf-8")
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert "missing column 'current'" in problem
+    assert mentions_line(problem, 1)
+    assert "'time'" not in problem.split("expected")[0]   # only the missing one is missing
+
+
+def test_nan_value(capsys, tmp_path, out, good):
+    bad = set_field(write(tmp_path / "nan.csv"), line_of(9), POSITION, "nan")
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert mentions_line(problem, line_of(9))
+    assert "'position'" in problem and "finite" in problem
+
+
+def test_non_monotonic_time(capsys, tmp_path, out, good):
+    k = 15
+    bad = set_field(write(tmp_path / "backwards.csv"), line_of(k), TIME,
+                    repr((k - 1.5) * DT))       # before the previous row's time
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert mentions_line(problem, line_of(k))
+    assert "'time'" in problem and "increasing" in problem
+
+
+def test_non_uniform_time(capsys, tmp_path, out, good):
+    k = 12
+    bad = set_field(write(tmp_path / "jitter.csv"), line_of(k), TIME,
+                    repr((k + 0.3) * DT))       # 30 % late, still increasing
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert mentions_line(problem, line_of(k))
+    assert "'time'" in problem and "uniform" in problem
+    assert "increasing" not in problem
+
+
+def test_empty_file(capsys, tmp_path, out, good):
+    bad = tmp_path / "empty.csv"
+    bad.write_text("", encoding="utf-8")
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert "empty" in problem and "header" in problem
+
+
+def test_header_only_file(capsys, tmp_path, out, good):
+    bad = tmp_path / "header.csv"
+    bad.write_text("time,voltage,position,rate,current\n", encoding="utf-8")
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert mentions_line(problem, 1) and "data rows" in problem
+
+
+def test_too_few_rows(capsys, tmp_path, out, good):
+    bad = write(tmp_path / "short.csv", make_run(samples=MIN_SAMPLES - 1))
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert f"{MIN_SAMPLES - 1} data rows" in problem and str(MIN_SAMPLES) in problem
+
+
+def test_nonexistent_file(capsys, tmp_path, out, good):
+    missing = tmp_path / "nowhere" / "run.csv"
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(missing)))
+    assert problem.startswith(f"{missing}: ")
+    assert "no such file" in problem
+
+
+def test_same_file_twice(capsys, tmp_path, out, good):
+    other = write(tmp_path / "other.csv", make_run(seed=2))
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(other), str(good)))
+    assert problem.startswith(f"{good}: ")
+    assert "given twice" in problem
+
+
+def test_same_file_under_two_spellings(capsys, tmp_path, out, good):
+    (tmp_path / "sub").mkdir()
+    again = tmp_path / "sub" / ".." / "good.csv"
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(again)))
+    assert problem.startswith(f"{again}: ")
+    assert f"the same file as {good}" in problem
+
+
+def test_different_sample_periods(capsys, tmp_path, out, good):
+    slow = write(tmp_path / "50hz.csv", make_run(dt=2 * DT))
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(slow)))
+    assert problem.startswith(f"{slow}: ")
+    assert "sample period" in problem and str(good) in problem
+
+
+# -- a single run and the validation runs -------------------------------------------------
+
+
+def test_single_run(capsys, out, good):
+    problem = only(refused(capsys, out, "--axis", "outer", str(good)))
+    assert "single run" in problem and "validate" in problem
+    assert "at least two" in problem
+
+
+def test_validate_a_file_not_among_the_runs(capsys, tmp_path, out, good):
+    other = write(tmp_path / "other.csv", make_run(seed=2))
+    stranger = write(tmp_path / "stranger.csv", make_run(seed=3))   # exists, not a run
+    problem = only(refused(capsys, out, "--axis", "outer", "--validate", str(stranger),
+                           str(good), str(other)))
+    assert problem.startswith(f"{stranger}: ")
+    assert "not among the runs" in problem
+    assert str(good) in problem and str(other) in problem        # what was expected
+
+
+def test_validate_every_run(capsys, tmp_path, out, good):
+    other = write(tmp_path / "other.csv", make_run(seed=2))
+    problem = only(refused(capsys, out, "--axis", "outer", "--validate", str(good),
+                           "--validate", str(other), str(good), str(other)))
+    assert "all 2 runs named for validation" in problem
+
+
+# -- travel of the gimbal -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("side", ["upper", "lower"])
+def test_run_beyond_the_travel(capsys, tmp_path, out, good, side):
+    params = load_builtin("outer")
+    lower, upper = params.value("travel.lower"), params.value("travel.upper")
+    margin = params.value("sensors.limit_switch_margin")
+    assert (lower, upper, margin) == (1.855, 2.08, 0.005)
+    run = make_run("outer", seed=4)
+    position = run.position.copy()
+    if side == "upper":
+        near, slightly, worst = upper + 0.8 * margin, upper + 2 * margin, upper + 0.1
+    else:
+        near, slightly, worst = lower - 0.8 * margin, lower - 2 * margin, lower - 0.1
+    position[5], position[10], position[25] = slightly, worst, slightly
+    bad = write(tmp_path / "stop.csv", Run("unused", run.time, run.voltage, position,
+                                           run.rate, run.current))
+    # a run that comes within the margin of the limit switch is fine
+    position = make_run("outer", seed=5).position.copy()
+    position[7] = near
+    close = write(tmp_path / "close.csv", Run("unused", run.time, run.voltage, position,
+                                              run.rate, run.current))
+    problem = only(refused(capsys, out, "--axis", "outer", str(good), str(close), str(bad)))
+    assert problem.startswith(f"{bad}: ")
+    assert mentions_line(problem, line_of(10))                    # the worst sample
+    assert not mentions_line(problem, line_of(5)) and not mentions_line(problem, line_of(25))
+    assert f"{worst:.6g}" in problem
+    assert "[1.855, 2.08]" in problem and "travel" in problem
+
+
+@pytest.mark.parametrize("data_axis, axis", [("outer", "inner"), ("inner", "outer")])
+def test_runs_of_the_other_gimbal(capsys, tmp_path, out, data_axis, axis):
+    first = write(tmp_path / "a.csv", make_run(data_axis, peak=0.3, seed=6))
+    second = write(tmp_path / "b.csv", make_run(data_axis, peak=0.6, seed=7))
+    # both runs are fine for their own gimbal (which would go on to the calibration) ...
+    params = load_builtin(data_axis)
+    assert params.value("travel.lower") < CENTRE[data_axis] < params.value("travel.upper")
+    # ... and refused for the other one, each at its sample farthest from that travel
+    other = load_builtin(axis)
+    travel = f"[{other.value('travel.lower'):g}, {other.value('travel.upper'):g}]"
+    worst = line_of(0) if data_axis == "outer" else line_of(SAMPLES - 1)
+    problems = refused(capsys, out, "--axis", axis, str(first), str(second))
+    assert len(problems) == 2, problems
+    for path, problem in zip((first, second), problems, strict=True):
+        assert problem.startswith(f"{path}: ")
+        assert mentions_line(problem, worst)
+        assert travel in problem
+
+
+# -- parameter file -----------------------------------------------------------------------
+
+
+def test_parameters_of_the_other_axis(capsys, tmp_path, out, good):
+    start = tmp_path / "start.toml"
+    start.write_text((ROOT / "models" / "data" / "inner.toml").read_text(encoding="utf-8"),
+                     encoding="utf-8")
+    other = write(tmp_path / "other.csv", make_run(seed=2))
+    problem = only(refused(capsys, out, "--axis", "outer", "--parameters", str(start),
+                           str(good), str(other)))
+    assert problem.startswith(f"{start}: ")
+    assert "'inner'" in problem and "'outer'" in problem and "--axis" in problem
+
+
+def test_parameters_file_missing(capsys, tmp_path, out, good):
+    start = tmp_path / "absent.toml"
+    other = write(tmp_path / "other.csv", make_run(seed=2))
+    problem = only(refused(capsys, out, "--axis", "outer", "--parameters", str(start),
+                           str(good), str(other)))
+    assert problem.startswith(f"{start}: ")
+    assert "cannot read" in problem
+
+
+# -- everything at once -------------------------------------------------------------------
+
+
+def test_every_bad_file_is_listed(capsys, tmp_path, out, good):
+    nan = set_field(write(tmp_path / "nan.csv", make_run(seed=8)), line_of(3), CURRENT, "NaN")
+    text = set_field(write(tmp_path / "text.csv", make_run(seed=9)), line_of(30), VOLTAGE,
+                     "high")
+    backwards = set_field(write(tmp_path / "backwards.csv", make_run(seed=10)), line_of(20),
+                          TIME, repr(19 * DT))  # equal to the previous row's time
+    empty = tmp_path / "empty.csv"
+    empty.write_text("", encoding="utf-8")
+    missing = tmp_path / "missing.csv"
+    problems = refused(capsys, out, "--axis", "outer", "--quiet", str(nan), str(good),
+                       str(text), str(backwards), str(empty), str(missing), str(good))
+    expected = {nan: line_of(3), text: line_of(30), backwards: line_of(20), empty: None,
+                missing: None, good: None}
+    assert len(problems) == len(expected), problems
+    for path, line in expected.items():
+        (problem,) = [p for p in problems if p.startswith(f"{path}: ")]
+        if line is not None:
+            assert mentions_line(problem, line), problem
+    assert "given twice" in next(p for p in problems if p.startswith(f"{good}: "))
+
+
+def test_every_run_beyond_the_travel_is_listed(capsys, tmp_path, out, good):
+    paths = []
+    for i, k in enumerate((4, 33)):
+        run = make_run("outer", seed=11 + i)
+        position = run.position.copy()
+        position[k] = 2.3
+        paths.append(write(tmp_path / f"stop{i}.csv", Run("unused", run.time, run.voltage,
+                                                          position, run.rate, run.current)))
+    problems = refused(capsys, out, "--axis", "outer", str(paths[0]), str(good), str(paths[1]))
+    assert len(problems) == 2, problems
+    for path, k, problem in zip(paths, (4, 33), problems, strict=True):
+        assert problem.startswith(f"{path}: ")
+        assert mentions_line(problem, line_of(k))
+
+
+def test_unreadable_and_out_of_travel_runs_are_listed_together(capsys, tmp_path, out, good):
+    """A run beyond the travel is named in the same message as a file that does not read."""
+    nan = set_field(write(tmp_path / "nan.csv", make_run(seed=21)), line_of(5), CURRENT, "NaN")
+    run = make_run("outer", seed=22)
+    position = run.position.copy()
+    position[7] = 2.3
+    stop = write(tmp_path / "stop.csv", Run("unused", run.time, run.voltage, position,
+                                            run.rate, run.current))
+    problems = refused(capsys, out, "--axis", "outer", str(good), str(nan), str(stop))
+    assert len(problems) == 2, problems
+    assert problems[0].startswith(f"{nan}: ") and mentions_line(problems[0], line_of(5))
+    assert problems[1].startswith(f"{stop}: ") and mentions_line(problems[1], line_of(7))
+    assert "--axis" in problems[1]

@@ -1,0 +1,230 @@
+"""The calibration on data with an undeclared effect in it (issue 5).
+
+Every dataset is recorded from the virtual gimbal (hardware/device.py: models.NonlinearPlant
+behind the protocol, encoder and current-sensor rounding, seeded sensor noise), never from
+the fitting code's own simulator (calibration/simulate.py, a separate implementation). The
+rig's outer gimbal differs from the thesis model (orchestration/rig/outer_gimbal.toml); the
+calibration starts from the thesis file and is told neither the values nor the effect.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import numpy as np
+import pytest
+
+from calibration.analysis import Trial
+from calibration.base import base_parameters
+from calibration.data import Run, split_runs
+from calibration.fit import Problem, Sigma
+from calibration.pipeline import calibrate, travel_of
+from calibration.replay import mean_fit, replay_all
+from calibration.report import Models
+from calibration.rig import record_step_tests, step_tests
+from calibration.simulate import RunBatch
+from calibration.variables import base_variables
+from hardware.device import DeviceConfig, GimbalConfig
+from models.effects import with_effects
+from models.params import load, load_builtin
+from orchestration.loop import AMPLITUDES, ROOT
+
+RIG = {"outer": ROOT / "orchestration" / "rig" / "outer_gimbal.toml"}
+NOISE = {"position_noise": 2e-5, "current_noise": 0.005}  # rad, A RMS before rounding
+ON, OFF = {"outer": 0.3, "inner": 0.12}, 0.7              # s
+INNER_AMPLITUDES = (0.28, 0.32, 0.36, 0.4, 0.45, 0.5, 0.3, -0.3, -0.34, -0.38)  # V
+
+#: each candidate effect at a realistic size on the outer gimbal (Coulomb friction 3 mN.m)
+EFFECTS = {
+    "harness_spring": {"stiffness": 0.05, "rest_position": 1.90},
+    "torque_bias": {"torque": 0.0015},
+    "stribeck_friction": {"torque": 0.003, "velocity": 0.05},
+    "input_delay": {"delay": 0.015},
+    "current_offset": {"offset": 0.03},
+    "cogging": {"amplitude": 0.0015, "cycles": 200.0, "phase": 0.5},
+}
+#: relative tolerance on each recovered effect parameter (absolute for positions/phases)
+TOLERANCE = {"stiffness": 0.1, "torque": 0.1, "velocity": 0.2, "delay": 0.1, "offset": 0.05,
+             "amplitude": 0.1, "cycles": 0.01}
+ABSOLUTE = {"rest_position": 0.005, "phase": 0.2}
+#: outside the candidate list: a 6 Hz vibration of the rig's frame, not in phase with the
+#: test sequencer (each run starts after a random lead-in)
+VIBRATION = {"vibration": {"amplitude": 0.001, "frequency": 6.0, "phase": 0.3}}
+
+
+def inner_rig():
+    """The inner gimbal of the rig, as a base-model file (values unlike the thesis's)."""
+    return base_parameters(load_builtin("inner"), 0.002, "test rig (tests/test_calibration.py)",
+                           {"motor.J": 0.005, "motor.B": 0.004, "input.dead_zone": 0.2,
+                            "input.filter_hz": 18.0, "motor.R": 1.3})
+
+
+def record(axis: str, effects: dict, seed: int, tmp_dir, lead_in: float = 0.0):
+    """Ten step tests of ``axis`` on a virtual gimbal with ``effects`` and sensor noise."""
+    if axis == "outer":
+        path, amplitudes = RIG["outer"], AMPLITUDES
+    else:
+        path, amplitudes = tmp_dir / "inner_rig.toml", INNER_AMPLITUDES
+        path.write_text(inner_rig().to_toml())
+    config = DeviceConfig(clock="lockstep", seed=seed, **{axis: GimbalConfig(
+        parameter_file=path, effects=effects, **NOISE)})
+    return record_step_tests(config, axis, step_tests(amplitudes, ON[axis], OFF),
+                             lead_in=lead_in)
+
+
+@cache
+def calibrated(axis: str, effect: str, seed: int):
+    """The calibration of one dataset (cached: several tests look at each)."""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        if effect == "vibration":
+            runs = record(axis, VIBRATION, seed, Path(tmp), lead_in=1.0)
+        else:
+            effects = {} if effect == "none" else {effect: EFFECTS[effect]}
+            runs = record(axis, effects, seed, Path(tmp))
+    estimation, validation = split_runs(runs)
+    return calibrate(axis, estimation, validation, load_builtin(axis))
+
+
+def names(trials: list[Trial]) -> list[str]:
+    return [t.candidate.name for t in trials]
+
+
+def check_recovered(found: dict[str, float], truth: dict[str, float]) -> None:
+    for key, value in truth.items():
+        if key in ABSOLUTE:
+            assert abs(found[key] - value) <= ABSOLUTE[key], (key, found[key], value)
+        else:
+            assert found[key] == pytest.approx(value, rel=TOLERANCE[key]), (key, found, truth)
+
+
+# -- every candidate effect is named, with its size, and improves the held-out fit -----------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("effect", list(EFFECTS))
+def test_each_candidate_effect_is_found_on_the_outer_gimbal(effect, seed):
+    cal = calibrated("outer", effect, seed)
+    assert names(cal.accepted) == [effect]
+    trial = cal.accepted[0]
+    check_recovered(trial.effect_parameters(cal.travel.middle), EFFECTS[effect])
+    # the validation runs were held out: the model with the effect predicts them better
+    assert cal.final_validation.weighted_rms < 0.5 * cal.base_validation.weighted_rms
+    assert not cal.structure_left
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effect", ["stribeck_friction", "cogging"])
+def test_the_plant_code_confirms_the_improvement(effect):
+    """fit % (3.9) on the held-out runs with models.NonlinearPlant from the written
+    parameter files (the FMUs' code), before and after."""
+    cal = calibrated("outer", effect, 1)
+    models = Models.of(cal, "test")
+    before, after = mean_fit(models.replays["before"]), mean_fit(models.replays["after"])
+    assert after > before + 1.0 and after > 98.0
+    assert f"effects.{effect}.{next(iter(EFFECTS[effect]))}" in models.after
+    assert not any(n.startswith("effects.") for n in models.before)
+
+
+# -- nothing is invented ---------------------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_no_effect_is_claimed_on_clean_data(seed):
+    cal = calibrated("outer", "none", seed)
+    assert cal.accepted == []
+    assert not cal.structure_left
+    # and the base model's values are those of the rig, not the thesis's
+    truth = load(RIG["outer"])
+    for v in base_variables(truth):
+        value = cal.base.values[v.name]
+        assert value == pytest.approx(truth.value(v.key), rel=0.05, abs=2e-4), v.name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_an_effect_outside_the_list_is_not_named_but_flagged(seed):
+    cal = calibrated("outer", "vibration", seed)
+    assert cal.accepted == []
+    assert cal.structure_left
+    # every candidate was tried and refused for a stated reason
+    assert all(t.reasons for t in cal.rounds[0])
+
+
+# -- the inner gimbal ------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_inner_gimbal_clean_and_with_a_spring():
+    clean = calibrated("inner", "none", 1)
+    assert clean.accepted == [] and not clean.structure_left
+    cal = _inner_spring()
+    assert names(cal.accepted) == ["harness_spring"]
+    found = cal.accepted[0].effect_parameters(cal.travel.middle)
+    assert found["stiffness"] == pytest.approx(0.01, rel=0.15)
+
+
+@cache
+def _inner_spring():
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = record("inner", {"harness_spring": {"stiffness": 0.01, "rest_position": 4.9}},
+                      4, Path(tmp))
+    return calibrate("inner", *split_runs(runs), load_builtin("inner"))
+
+
+# -- the fitting simulator against the virtual gimbal ----------------------------------------
+
+def simulator_coefficients(params, effects: dict, middle: float) -> dict[str, float]:
+    """Simulator coefficients (calibration/simulate.py) of a parameter file with effects."""
+    v = params.value
+    c = {"J": v("motor.J"), "B": v("motor.B"), "coulomb": v("friction.coulomb"),
+         "dead_zone": v("input.dead_zone"), "filter_hz": v("input.filter_hz"),
+         "R": v("motor.R"), "K": v("motor.K")}
+    s = effects["harness_spring"]
+    c["spring_k"], c["spring_torque"] = s["stiffness"], \
+        s["stiffness"] * (s["rest_position"] - middle)
+    c["bias"] = effects["torque_bias"]["torque"]
+    c["stribeck_F"] = effects["stribeck_friction"]["torque"]
+    c["stribeck_ws"] = effects["stribeck_friction"]["velocity"]
+    c["delay"] = effects["input_delay"]["delay"]
+    c["current_offset"] = effects["current_offset"]["offset"]
+    g = effects["cogging"]
+    angle = g["cycles"] * middle + g["phase"]
+    c["cog_sin"], c["cog_cos"] = g["amplitude"] * math.cos(angle), g["amplitude"] * math.sin(angle)
+    c["cog_cycles"] = g["cycles"]
+    return c
+
+
+def simulator_errors(runs, params, effects) -> tuple[float, float]:
+    """RMS position (rad) and current (A) error of the fitting simulator with the true
+    values on ``runs``."""
+    travel = travel_of(params)
+    problem = Problem(RunBatch(runs), travel,
+                      simulator_coefficients(params, effects, travel.middle), (), Sigma(1, 1))
+    e_pos, e_cur = problem.errors(np.zeros((1, 0)))
+    return float(np.sqrt(np.mean(e_pos ** 2))), float(np.sqrt(np.mean(e_cur ** 2)))
+
+
+def test_fitting_simulator_matches_the_plant_and_the_virtual_gimbal():
+    """Every effect at once, simulated with the true values by the fitting simulator.
+
+    It agrees with models.NonlinearPlant (exact outputs) to a fraction of the noise of the
+    rig's sensors (20 µrad, 5 mA; the simulator drops the armature inductance), and with
+    the noise-free device's measurements to their rounding (encoder 47.9 µrad per count,
+    13.8 µrad RMS; current 2 mA per count, 0.58 mA RMS).
+    """
+    config = DeviceConfig(clock="lockstep", outer=GimbalConfig(parameter_file=RIG["outer"],
+                                                               effects=EFFECTS))
+    runs = record_step_tests(config, "outer", step_tests((0.4, -0.6, 0.8), ON["outer"], OFF))
+    params = with_effects(load(RIG["outer"]), EFFECTS, "test")
+    exact = [Run(r.name, r.time, r.voltage, p.position, r.rate, p.current)
+             for r, p in zip(runs, replay_all(params, runs), strict=True)]
+    position, current = simulator_errors(exact, params, EFFECTS)
+    assert position < 10e-6 and current < 1.0e-3
+    position, current = simulator_errors(runs, params, EFFECTS)
+    assert position < 35e-6 and current < 1.2e-3
