@@ -75,7 +75,7 @@ def loop_figure(summary: dict, out: Path) -> None:
     steps.set_yscale("log")
     steps.set_ylabel("position RMS, model - device (µrad)")
     steps.set_title("step tests (* held out of the calibration)")
-    steps.legend()
+    steps.legend(loc="center left", fontsize=8)
     flare_runs = [r for r in summary["runs"] if r["role"] == "flare"]
     flare.bar([r["model"] for r in flare_runs], [1e6 * r["rms"] for r in flare_runs],
               color=["tab:gray", "tab:blue"])
