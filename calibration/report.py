@@ -87,6 +87,10 @@ def candidate_entry(trial: Trial, round_index: int, accepted: bool, middle: floa
         "round": round_index,
         "signal": trial.candidate.signal,
         "explains": _number(trial.evidence.explains),
+        # the multiple correlation of the residual with the candidate's signature (its
+        # sensitivity columns beyond the base parameters'), and where that lies
+        "correlation": _number(math.sqrt(max(trial.evidence.explains, 0.0))),
+        "position_share": _number(trial.evidence.position_share),
         "tried": fitted,
         "bic_drop": _number(trial.bic_drop),
         "validation_gain": _number(trial.validation_gain),

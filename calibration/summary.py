@@ -25,15 +25,22 @@ def _verdict(report: Mapping) -> str:
     return f"{text} {report['structure']['message'].capitalize()}."
 
 
+def _cell(text: str) -> str:
+    """``text`` safe in a Markdown table cell (a ``|`` would end the cell)."""
+    return text.replace("|", "\\|")
+
+
 def _candidate_rows(report: Mapping) -> list[str]:
-    rows = ["| round | candidate | follows | explains | BIC drop | validation gain | "
-            "verdict |", "|---|---|---|---|---|---|---|"]
+    rows = ["| round | candidate | follows | explains (correlation r; in position) | "
+            "BIC drop | validation gain | verdict |", "|---|---|---|---|---|---|---|"]
     for c in report["candidates"]:
-        explains = "-" if c["explains"] is None else f"{100 * c['explains']:.1f} %"
+        explains = "-" if c["explains"] is None else (
+            f"{100 * c['explains']:.1f} % (r = {c['correlation']:.2f}; "
+            f"{100 * c['position_share']:.0f} %)")
         gain = "-" if c["validation_gain"] is None else f"{100 * c['validation_gain']:+.1f} %"
         verdict = "**accepted**" if c["accepted"] else "; ".join(c["reasons"]) or "significant"
-        rows.append(f"| {c['round']} | `{c['name']}` | {c['signal']} | {explains} | "
-                    f"{_fmt(c['bic_drop'])} | {gain} | {verdict} |")
+        rows.append(f"| {c['round']} | `{c['name']}` | {_cell(c['signal'])} | {explains} | "
+                    f"{_fmt(c['bic_drop'])} | {gain} | {_cell(verdict)} |")
     return rows
 
 

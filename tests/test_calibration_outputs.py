@@ -5,6 +5,7 @@ line; and the whole loop on the virtual rig (gimbal loop)."""
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -46,8 +47,14 @@ def test_report_json_has_the_design_keys_and_the_finding(cogging_report):
     tried = {c["name"] for c in on_disk["candidates"] if c["round"] == 1}
     assert tried == set(EFFECTS)
     for c in on_disk["candidates"]:
-        assert {"name", "improvement", "significant", "explains", "reasons"} <= set(c)
+        assert {"name", "improvement", "significant", "explains", "correlation",
+                "position_share", "reasons"} <= set(c)
         assert c["significant"] == (c["name"] == "cogging" and c["round"] == 1)
+        assert c["correlation"] == pytest.approx(c["explains"] ** 0.5)
+    first = {c["name"]: c for c in on_disk["candidates"] if c["round"] == 1}
+    # cogging is a torque: seen in the position; a current offset would be in the current
+    assert first["cogging"]["correlation"] > 0.9 and first["cogging"]["position_share"] > 0.5
+    assert first["cogging"]["explains"] == max(c["explains"] for c in first.values())
     assert set(on_disk["validation"]).isdisjoint(on_disk["estimation"])
     assert len(on_disk["validation"]) == 3 and len(on_disk["estimation"]) == 7
 
@@ -61,6 +68,10 @@ def test_report_files_a_person_reads(cogging_report):
     text = (out / "report.md").read_text()
     assert "`cogging`" in text and f"{report['fit_after']:.2f}" in text
     assert "held out" in text
+    rows = [line for line in text.splitlines() if line.startswith(("| 1 |", "| 2 |"))]
+    assert len(rows) == len(report["candidates"])
+    for row in rows:  # seven cells each (a "|" inside a cell, as in |omega|, is escaped)
+        assert len(re.findall(r"(?<!\\)\|", row)) == 8, row
 
 
 @pytest.mark.slow
