@@ -27,6 +27,9 @@ MIN_SAMPLES = 20                 # fewer rows than this: refused
 UNIFORM_TOLERANCE = 0.01         # a time step may deviate this much (relative) from the median
 PERIOD_TOLERANCE = 1e-6          # runs of one calibration: sample periods equal to this (relative)
 MAX_PROBLEMS_PER_FILE = 10       # row problems listed per file before the rest are counted
+#: a run whose gimbal moves faster than this (rad/s) before its first voltage does not start
+#: at rest (ten times the rate estimate's noise on the rig: 20 µrad at 100 Hz, alpha-beta)
+START_RATE_LIMIT = 2e-3
 VALIDATION_STRIDE = 3            # default split: every third run by amplitude validates ...
 VALIDATION_FIRST = 1             # ... starting with the second
 
@@ -255,6 +258,22 @@ def read_run(path: str | Path) -> Run:
     if problems:
         raise DataError(problems)
     return Run(name=name, **values, lines=tuple(line for line, _ in data))
+
+
+def motion_at_start(run: Run, limit: float = START_RATE_LIMIT) -> str | None:
+    """A warning when ``run`` does not start at rest, or None.
+
+    The calibration starts every run's model at rest at its first position: a run whose
+    gimbal already moves at its first sample (a record cut from a longer one, a test
+    started before the gimbal settled) cannot be fitted. (Motion after the first sample,
+    before any voltage, is physics the model may have: a spring pulling the gimbal.)
+    """
+    rate = float(run.rate[0])
+    if not abs(rate) > limit:
+        return None
+    return (f"{run.name}: {line_of(run, 0)}: the gimbal moves at {rate:.3g} rad/s at the "
+            f"first sample (> {limit:g} rad/s): the model starts every run at rest, so this "
+            f"run will not fit; start each test with the gimbal at rest")
 
 
 def line_of(run: Run, k: int) -> str:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -149,8 +149,10 @@ def report_dict(cal: Calibration, models: Models, files: Mapping[str, str]) -> d
     }
 
 
-def write_report(cal: Calibration, out: Path, source: str, plots: bool = True) -> dict:
-    """Write every output of a calibration into ``out``; returns the report dict."""
+def write_report(cal: Calibration, out: Path, source: str, plots: bool = True,
+                 warnings: Sequence[str] = ()) -> dict:
+    """Write every output of a calibration into ``out``; returns the report dict
+    (``warnings``: doubts about the data, reported with it)."""
     from calibration.figures import write_figures
     from calibration.summary import summary_markdown
 
@@ -163,6 +165,7 @@ def write_report(cal: Calibration, out: Path, source: str, plots: bool = True) -
     if plots:
         files.update(write_figures(cal, models, out))
     report = report_dict(cal, models, files)
+    report["warnings"] = list(warnings)
     (out / REPORT_JSON).write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     (out / REPORT_MD).write_text(summary_markdown(report))
     return report

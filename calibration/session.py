@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from datetime import date
 from pathlib import Path
 
-from calibration.data import read_runs, split_runs, travel_problems
+from calibration.data import motion_at_start, read_runs, split_runs, travel_problems
 from models.params import ParameterSet
 
 
@@ -39,7 +39,8 @@ def calibrate_files(axis: str, files: Sequence[str | Path], out: Path, params: P
     Returns
     -------
     dict
-        The content of ``report.json``.
+        The content of ``report.json``; its ``warnings`` list runs that do not start at
+        rest (calibration.data.motion_at_start).
 
     Raises
     ------
@@ -54,7 +55,10 @@ def calibrate_files(axis: str, files: Sequence[str | Path], out: Path, params: P
     runs = read_runs(files, lambda run: travel_problems(run, lower, upper, margin,
                                                         f"the {axis} gimbal"))
     estimation, validation_runs = split_runs(runs, validation)
+    warnings = [w for w in map(motion_at_start, runs) if w is not None]
     if progress is not None:
+        for warning in warnings:
+            progress(f"warning: {warning}")
         progress(f"estimation runs: {', '.join(r.name for r in estimation)}")
         progress(f"validation runs (held out): {', '.join(r.name for r in validation_runs)}")
     cal = calibrate(axis, estimation, validation_runs, params, progress=progress,
@@ -63,4 +67,4 @@ def calibrate_files(axis: str, files: Sequence[str | Path], out: Path, params: P
               f"runs, validated on {len(validation_runs)}")
     if progress is not None:
         progress(f"writing the report into {out}")
-    return write_report(cal, out, source, plots=plots)
+    return write_report(cal, out, source, plots=plots, warnings=warnings)

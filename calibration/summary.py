@@ -92,5 +92,7 @@ def summary_markdown(report: Mapping) -> str:
              if k in files]
     if plots:
         lines += ["", "Figures: " + ", ".join(f"[{p}]({p})" for p in plots) + "."]
+    if report.get("warnings"):
+        lines += ["", "## Warnings", "", *(f"- {w}" for w in report["warnings"])]
     lines += ["", f"Calibration time: {report['seconds']:.1f} s.", ""]
     return "\n".join(lines)

@@ -80,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("measured data refused:\n  " + "\n  ".join(exc.problems)) from None
     except OSError as exc:
         raise UserError(f"{args.out}: cannot write the report: {exc}") from None
+    for warning in report["warnings"]:
+        print(f"gimbal: warning: {warning}", file=sys.stderr)
     effect = report["effect"] or "null (no candidate is significant)"
     print(f"{args.axis} gimbal: effect {effect}; fit % (3.9) on the validation runs "
           f"{report['fit_before']:.2f} -> {report['fit_after']:.2f}; "

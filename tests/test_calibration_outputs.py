@@ -155,3 +155,31 @@ def test_gimbal_loop_end_to_end(fmu_dir, tmp_path):
         0.25 * abs(mrms["thesis"]["outer"] - mrms["rig"]["outer"])
     for name in ("loop.md", "loop.png", "calibration/report.json", "calibration/calibrated.toml"):
         assert (out / name).is_file(), name
+
+
+@pytest.mark.slow
+def test_runs_that_do_not_start_at_rest_are_warned_about(tmp_path, capsys):
+    """A spring that keeps the gimbal moving through an unrecorded lead-in: the runs start
+    in motion, which the model cannot start from; the report and stderr say so by name."""
+    from calibration.data import motion_at_start
+
+    spring = {"harness_spring": EFFECTS["harness_spring"]}
+    moving = record("outer", spring, 1, tmp_path, lead_in=1.0)
+    settled = record("outer", {}, 1, tmp_path, lead_in=1.0)
+    from_rest = record("outer", spring, 1, tmp_path)  # the spring pulls, but from rest
+    assert all(motion_at_start(r) is None for r in [*settled, *from_rest])
+    flagged = [r.name for r in moving if motion_at_start(r) is not None]
+    assert len(flagged) >= 5
+    files = []
+    for run in moving:
+        files.append(tmp_path / Path(run.name).name)
+        write_run(files[-1], run)
+    out = tmp_path / "report"
+    main(["calibrate", "--axis", "outer", "--out", str(out), "--no-plots", "--quiet",
+          *map(str, files)])
+    report = json.loads((out / "report.json").read_text())
+    assert len(report["warnings"]) == len(flagged)
+    err = capsys.readouterr().err
+    for name in flagged:
+        assert f"gimbal: warning: {tmp_path / name}: line 2:" in err
+    assert "## Warnings" in (out / "report.md").read_text()
