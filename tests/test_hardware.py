@@ -8,7 +8,6 @@ from __future__ import annotations
 import contextlib
 import json
 import re
-import select
 import signal
 import subprocess
 import sys
@@ -27,6 +26,7 @@ from hardware.link import GimbalLink, LinkError
 from hardware.realtime import Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
+from orchestration.emulator import EmulatorProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
@@ -40,39 +40,23 @@ WIDE = {"inner.soft_lower": 4.7, "inner.soft_upper": 5.2, "outer.soft_lower": 1.
         "outer.soft_upper": 2.2}
 
 
-class Emulator:
-    """`gimbal emulate` in a subprocess; the device log (its stderr) goes to a file."""
+class Emulator(EmulatorProcess):
+    """`gimbal emulate` in a subprocess with the settings text ``config``; the device log
+    (its stderr) goes to a file."""
 
     def __init__(self, tmp_path: Path, config: str):
-        self.config = tmp_path / "device.toml"
-        self.config.write_text(config)
-        self.log_path = tmp_path / "device.log"
-        self._log = self.log_path.open("w")
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "cli.emulate", "--config", str(self.config)],
-            stdout=subprocess.PIPE, stderr=self._log, text=True, cwd=ROOT)
-        ready, _, _ = select.select([self.process.stdout], [], [], 20.0)
-        if not ready:
-            self.stop()
-            raise AssertionError("the emulator did not print its device path within 20 s")
-        self.path = self.process.stdout.readline().strip()
-        assert self.path.startswith("/dev/"), self.path
+        path = tmp_path / "device.toml"
+        path.write_text(config)
+        super().__init__(path, tmp_path / "device.log")
+        self.start()
+        assert self.url.startswith("/dev/"), self.url
+
+    @property
+    def path(self) -> str:
+        return self.url
 
     def log(self) -> str:
-        if not self._log.closed:
-            self._log.flush()
         return self.log_path.read_text()
-
-    def stop(self) -> int | None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(10)
-        self._log.close()
-        return self.process.returncode
 
 
 @contextlib.contextmanager
