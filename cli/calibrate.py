@@ -17,7 +17,7 @@ from pathlib import Path
 from calibration.data import DataError
 from cli.main import UserError
 from models import AXES
-from models.params import ParameterFileError, load, load_builtin
+from models.params import ParameterFileError, load_builtin, load_for_axis
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -51,14 +51,9 @@ def _start_parameters(args: argparse.Namespace):
     if args.parameters is None:
         return load_builtin(args.axis)
     try:
-        params = load(args.parameters)
+        return load_for_axis(args.parameters, args.axis)
     except ParameterFileError as exc:
-        raise UserError(str(exc)) from None
-    axis = params.meta.get("axis")
-    if axis != args.axis:
-        raise UserError(f"{args.parameters}: parameter file is for axis {axis!r}, expected "
-                        f"{args.axis!r} (--axis)")
-    return params
+        raise UserError(f"{exc} (--axis)") from None
 
 
 def _progress(args: argparse.Namespace):

@@ -8,7 +8,7 @@ from typing import Any
 
 from fmus.base import DeclaredSlave, ModelError
 from models import make_plant
-from models.params import ParameterFileError, ParameterSet, load, load_builtin
+from models.params import ParameterFileError, ParameterSet, load_builtin, load_for_axis
 from models.sensors import Encoder
 
 
@@ -29,14 +29,9 @@ class PlantSlave(DeclaredSlave):
         path = self.values.get("parameter_file", "")
         if path:
             try:
-                params = load(Path(path))
+                return load_for_axis(Path(path), self.AXIS)
             except ParameterFileError as exc:
-                raise ModelError(str(exc)) from None
-            axis = params.meta.get("axis")
-            if axis != self.AXIS:
-                raise ModelError(f"{path}: parameter file is for axis {axis!r}, "
-                                 f"this FMU is the {self.AXIS} gimbal")
-            return params
+                raise ModelError(f"{exc} (this FMU is the {self.AXIS} gimbal)") from None
         return base_parameter_set(self.AXIS, self.BAKED_PARAMETERS)
 
     def create(self):

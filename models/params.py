@@ -276,6 +276,22 @@ def load(path: str | Path) -> ParameterSet:
     return parse(text, str(path))
 
 
+def load_for_axis(path: str | Path, axis: str) -> ParameterSet:
+    """Load a gimbal parameter file and check that it is for gimbal ``axis``.
+
+    Raises
+    ------
+    ParameterFileError
+        The file cannot be read or parsed, or its ``axis`` is another.
+    """
+    params = load(path)
+    found = params.meta.get("axis")
+    if found != axis:
+        raise ParameterFileError(f"{path}: parameter file is for axis {found!r}, expected "
+                                 f"{axis!r}")
+    return params
+
+
 def read_package_data(package: str) -> dict[str, str]:
     """Text of every ``<package>/data/*.toml``, read once at import.
 
