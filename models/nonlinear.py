@@ -29,7 +29,26 @@ from models.params import ParameterSet
 from models.plant import DEFAULT_MAX_STEP, Plant
 
 
-class InnerLoadTorque:
+class MemorylessLoadTorque:
+    """The memory interface of a load torque without memory (the outer gimbal's schedule
+    (3.28) has one): nothing to update, reset or save."""
+
+    has_memory = False
+
+    def update(self, u_a: float, du_dt: float, omega: float) -> None:
+        """No memory."""
+
+    def reset(self) -> None:
+        """No memory."""
+
+    def get_state(self) -> tuple[float, ...]:
+        return ()
+
+    def set_state(self, state: tuple[float, ...]) -> None:
+        pass
+
+
+class InnerLoadTorque(MemorylessLoadTorque):
     """Inner gimbal load torque (3.16): ``T_LG = t0(u_a) omega^2 + t1(u_a) u_a`` (N.m,
     acting with the motor torque, see the module notes).
 
@@ -38,8 +57,6 @@ class InnerLoadTorque:
     load does not keep growing with voltage; the cubic itself would exceed the motor's
     torque above ~0.52 V).
     """
-
-    has_memory = False
 
     def __init__(self, params: ParameterSet):
         self.t0_positive = params.value("nonlinear.t0.positive_voltage")
@@ -70,19 +87,6 @@ class InnerLoadTorque:
             return self.t0_negative * omega * omega + t1(u) * u
         w = self.t0_at_rest(omega) if band is None else self.t0_at_rest.values[band]
         return w * omega * omega
-
-    def update(self, u_a: float, du_dt: float, omega: float) -> None:
-        """No memory (kept for the common interface)."""
-
-    def reset(self) -> None:
-        """No memory (kept for the common interface)."""
-
-    def get_state(self) -> tuple[float, ...]:
-        return ()
-
-    def set_state(self, state: tuple[float, ...]) -> None:
-        pass
-
 
 class OuterLoadTorque:
     """Outer gimbal load torque (3.27) with the schedule (3.28)/(3.29) (N.m, acting with the
@@ -161,13 +165,11 @@ class OuterLoadTorque:
         self.t2, self.t4, self.t5, self.t6 = (float(v) for v in state)
 
 
-class CoulombLoadTorque:
+class CoulombLoadTorque(MemorylessLoadTorque):
     """Coulomb friction, the calibration base model's load torque (DESIGN.md):
     ``T_LG = -Fc tanh(omega / FRICTION_SMOOTHING)`` (N.m, acting with the motor torque, so
     it opposes the rate). Selected by ``load_torque = "coulomb"`` in a parameter file, with
     ``friction.coulomb`` = Fc (N.m); the thesis's T_LG sections are then not used."""
-
-    has_memory = False
 
     def __init__(self, params: ParameterSet):
         self.coulomb = params.value("friction.coulomb")
@@ -181,18 +183,6 @@ class CoulombLoadTorque:
     def friction_slope(self) -> float:
         """|d T_LG / d omega| at rest (N.m.s/rad)."""
         return self.coulomb / FRICTION_SMOOTHING
-
-    def update(self, u_a: float, du_dt: float, omega: float) -> None:
-        """No memory."""
-
-    def reset(self) -> None:
-        """No memory."""
-
-    def get_state(self) -> tuple[float, ...]:
-        return ()
-
-    def set_state(self, state: tuple[float, ...]) -> None:
-        pass
 
 
 LOAD_TORQUES = {"inner": InnerLoadTorque, "outer": OuterLoadTorque}
