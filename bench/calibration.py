@@ -266,8 +266,7 @@ def whole_data_problem(cal: Calibration, runs: Sequence[Run]) -> tuple[Problem, 
     Problem, ndarray
         The problem and the calibrated parameter set in its coordinates.
     """
-    p = cal.final.problem
-    problem = Problem(simulate.RunBatch(runs), p.travel, p.fixed, p.variables, p.sigma)
+    problem = cal.final.problem.on(simulate.RunBatch(runs))
     return problem, problem.to_x(cal.final.values)
 
 

@@ -216,7 +216,7 @@ class Validation:
 
 def validate(problem: Problem, values: Mapping[str, float], batch: RunBatch) -> Validation:
     """The model ``values`` of ``problem``'s structure on the runs of ``batch``."""
-    other = Problem(batch, problem.travel, problem.fixed, problem.variables, problem.sigma)
+    other = problem.on(batch)
     e_pos, e_cur = other.errors(other.to_x(values)[None, :])
     weighted = np.concatenate([e_pos[0] / problem.sigma.position,
                                e_cur[0] / problem.sigma.current])
@@ -317,7 +317,7 @@ def footprint(candidate: Candidate, problem: Problem, values: Mapping[str, float
               batch: RunBatch) -> float:
     """RMS change of position and current on ``batch`` when the effect is switched off,
     each channel in units of its noise (both channels pooled)."""
-    other = Problem(batch, problem.travel, problem.fixed, problem.variables, problem.sigma)
+    other = problem.on(batch)
     X = np.vstack([other.to_x(values), other.to_x(switched_off(candidate, values))])
     pos, cur = other.outputs(X)
     mask = batch.mask

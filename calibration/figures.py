@@ -55,7 +55,8 @@ def _validation_figure(models, out: Path) -> str:
 
 
 def _residual_figure(cal: Calibration, models, out: Path) -> str:
-    replays = replay_all(models.before, [*cal.estimation, *cal.validation])
+    # the validation runs' replays of the base model are in ``models`` already
+    replays = [*replay_all(models.before, cal.estimation), *models.replays["before"]]
     fig, (pos, cur) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for r in replays:
         pos.plot(r.run.time, 1e6 * r.position_error, lw=0.8)

@@ -81,6 +81,10 @@ class Problem:
             raise ValueError(f"coefficients both fixed and fitted: {sorted(clash)}")
         self.evaluations = 0
 
+    def on(self, batch: RunBatch) -> Problem:
+        """The same model structure, fixed values and weights on the runs of ``batch``."""
+        return Problem(batch, self.travel, self.fixed, self.variables, self.sigma)
+
     # -- coordinates ---------------------------------------------------------------------
     def to_x(self, values: Mapping[str, float]) -> np.ndarray:
         return np.array([v.to_x(v.clip(values[v.name])) for v in self.variables])
