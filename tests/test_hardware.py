@@ -27,6 +27,7 @@ from hardware.realtime import Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
 from orchestration.emulator import EmulatorProcess
+from orchestration.loop import SOFT_LIMITS
 
 ROOT = Path(__file__).resolve().parents[1]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
@@ -36,8 +37,7 @@ QUANTUM = sensors_of(load_builtin("inner"))[0].resolution
 START = "[gimbals.inner]\ninitial_position = 4.805\n[gimbals.outer]\ninitial_position = 2.08\n"
 # soft limits wide open, so the device treats a gimbal resting on its end stop as the model
 # does (the soft-limit gate is a device protection the models do not have)
-WIDE = {"inner.soft_lower": 4.7, "inner.soft_upper": 5.2, "outer.soft_lower": 1.8,
-        "outer.soft_upper": 2.2}
+WIDE = SOFT_LIMITS
 
 
 class Emulator(EmulatorProcess):
