@@ -26,6 +26,13 @@ def _pair(reference: ArrayLike, estimate: ArrayLike) -> tuple[np.ndarray, np.nda
     return ref, est
 
 
+def rms(values: ArrayLike) -> float:
+    """Root mean square of a series, ``sqrt(mean(x^2))`` (units of the series): the RMS of
+    (2.8) applied to an error that is already formed. An empty series has none (NaN)."""
+    x = np.asarray(values, dtype=float)
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
 def rms_error(actual: ArrayLike, estimate: ArrayLike) -> float:
     """RMS error (2.8): ``sqrt(sum((y - y_hat)^2) / N)`` (units of the series)."""
     y, y_hat = _pair(actual, estimate)
@@ -44,6 +51,28 @@ def fit_percent(reference: ArrayLike, simulated: ArrayLike) -> float:
     if spread == 0.0:
         raise ValueError("fit % (3.9) is undefined for a constant reference")
     return float((1.0 - np.linalg.norm(x_ref - x) / spread) * 100.0)
+
+
+def pooled_fit_percent(references, simulations) -> float:
+    """Fit (3.9) pooled over several series, in %: ``(1 - ||e|| / ||x_ref - mean||) 100``
+    with the error and the spread summed over every sample of every series, each series'
+    spread taken about its own mean (series that start at different places do not inflate
+    it). Series that barely move weigh little instead of dividing by nearly zero as their
+    own fit (3.9) would. No spread at all raises ValueError.
+
+    Parameters
+    ----------
+    references, simulations : sequence of array_like
+        The measured series and the model's, pairwise of one length.
+    """
+    error = spread = 0.0
+    for reference, simulated in zip(references, simulations, strict=True):
+        x_ref, x = _pair(reference, simulated)
+        error += float(np.sum((x_ref - x) ** 2))
+        spread += float(np.sum((x_ref - x_ref.mean()) ** 2))
+    if spread == 0.0:
+        raise ValueError("fit % (3.9) is undefined for constant references")
+    return float((1.0 - math.sqrt(error / spread)) * 100.0)
 
 
 def moving_rms(error: ArrayLike, window: int = MRMS_WINDOW) -> np.ndarray:

@@ -87,7 +87,7 @@ def record(on_time: float, off_time: float, delay: float, tail: float) -> list[R
         One run per amplitude (+A, 0, -A, 0; ``delay + 2 (on_time + off_time) + tail``
         long at the device's 100 Hz).
     """
-    tests = step_tests(AMPLITUDES, on_time=on_time, off_time=off_time, delay=delay)
+    tests = step_tests(AMPLITUDES["outer"], on_time=on_time, off_time=off_time, delay=delay)
     return record_step_tests(device_config(), AXIS, tests, tail=tail)
 
 

@@ -23,6 +23,8 @@ Acceptance (:func:`verdict`), all of:
 - no effect parameter is almost perfectly correlated (beyond :data:`MAX_CORRELATION`)
   with a base parameter, i.e. the effect is not a re-labelling of one, and the effect did
   not vanish (a parameter bounded below by zero ending there);
+- its size is significant: the 95 % interval of its size excludes zero (the Wald test of
+  calibration/uncertainty.py, which counts a run's samples as correlated);
 - its footprint, the RMS change of the validation outputs when it is switched off, is at
   least :data:`MIN_FOOTPRINT` times the noise. A torque far below the friction can still
   fit the small differences in where runs come to rest (scanning a cogging period over
@@ -38,15 +40,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calibration.fit import FitResult, Problem, Progress, fit, fit_global
+from calibration.fit import DIFFERENCE_STEP, FitResult, Problem, Progress, fit, fit_global
 from calibration.simulate import RunBatch, Travel
 from calibration.start import equation_error
+from calibration.uncertainty import uncertainty
 from calibration.variables import Candidate
 
 BIC_DROP = 10.0
 VALIDATION_GAIN = 0.10
 RUN_SPREAD = 0.5
-MAX_CORRELATION = 0.99
+MAX_CORRELATION = 0.999
 #: an effect whose whole footprint on the validation runs (the RMS change of the outputs
 #: when it is switched off, in noise units) is smaller than this is below detection
 MIN_FOOTPRINT = 1.0
@@ -103,7 +106,7 @@ class _Projection:
         self.total = float(self.r @ self.r)
         self.q, _ = np.linalg.qr(base.jacobian)
         self.r_perp = self.perp(self.r)
-        self.half = len(self.r) // 2
+        self.half = base.problem.samples  # the position residuals come first
 
     def perp(self, v: np.ndarray) -> np.ndarray:
         return v - self.q @ (self.q.T @ v)
@@ -130,7 +133,8 @@ def evidence(base: FitResult, candidate: Candidate, extended: Problem) -> Eviden
         free = [j for j, v in enumerate(candidate.variables) if null[v.name] == 0.0]
         layout.append((x, free))
         for j in free:
-            h = 1e-6 * max(1.0, abs(x[nb + j]))
+            h = DIFFERENCE_STEP * max(abs(x[nb + j]), 1e-3 * float(
+                np.ptp(candidate.variables[j].x_bounds)))
             row = x.copy()
             row[nb + j] += h
             rows.append(row)
@@ -191,6 +195,9 @@ class Trial:
     per_run: list[float] = field(default_factory=list)
     max_correlation: float = math.nan
     footprint: float = math.nan
+    #: Wald statistic of the effect's size and the 95 % point it must exceed
+    size_statistic: float = math.nan
+    size_limit: float = math.nan
     reasons: list[str] = field(default_factory=list)
 
     @property
@@ -217,10 +224,10 @@ class Validation:
 def validate(problem: Problem, values: Mapping[str, float], batch: RunBatch) -> Validation:
     """The model ``values`` of ``problem``'s structure on the runs of ``batch``."""
     other = problem.on(batch)
-    e_pos, e_cur = other.errors(other.to_x(values)[None, :])
-    weighted = np.concatenate([e_pos[0] / problem.sigma.position,
-                               e_cur[0] / problem.sigma.current])
-    return Validation(e_pos[0], e_cur[0], rms(weighted))
+    x = other.to_x(values)[None, :]
+    e_pos, e_cur, _ = other.errors(x)
+    w_pos, w_cur = other.weighted_errors(x)
+    return Validation(e_pos[0], e_cur[0], rms(np.concatenate([w_pos[0], w_cur[0]])))
 
 
 def rms(errors: np.ndarray) -> float:
@@ -231,13 +238,20 @@ def rms(errors: np.ndarray) -> float:
 RUN_SCALES = np.linspace(-1.0, 3.0, 81)
 
 
+#: a run tells the size of an effect when its own cost changes by at least this (chi-square
+#: units: two standard deviations) over the scales tried
+RUN_INFORMATION = 4.0
+
+
 def per_run_primary(trial: Trial, base: FitResult, extended: Problem, middle: float
-                    ) -> list[float]:
+                    ) -> list[float | None]:
     """The effect's main parameter fitted on each estimation run alone: the base
     parameters and the effect's shape (its non-linear parameters, a cogging phase) held,
     only its size scaled, signed. A cogging amplitude fitted freely per run would always
     come out positive; scaled, a run that wants the opposite torque shows a negative
-    size."""
+    size. None for a run that does not tell the size (a run in which the gimbal barely
+    moves says nothing about its friction at speed: its cost hardly changes with the
+    size, :data:`RUN_INFORMATION`)."""
     linear = [v for v in trial.candidate.variables if v.lower <= 0.0 <= v.upper]
     joint = trial.fit.values
     held = {**extended.fixed, **{k: v for k, v in joint.items()
@@ -250,6 +264,9 @@ def per_run_primary(trial: Trial, base: FitResult, extended: Problem, middle: fl
         X = np.array([[v.to_x(float(np.clip(k * joint[v.name], v.lower, v.upper)))
                        for v in linear] for k in RUN_SCALES])
         cost = np.sum(problem.residuals(X) ** 2, axis=1)
+        if not np.ptp(cost) >= RUN_INFORMATION:
+            sizes.append(None)
+            continue
         # the main parameter is linear in the size (a cogging amplitude: |scale| A, signed)
         sizes.append(_parabola_minimum(RUN_SCALES, cost) * primary)
     return sizes
@@ -267,9 +284,10 @@ def _parabola_minimum(x: np.ndarray, y: np.ndarray) -> float:
     return float(x[k] + shift * (x[1] - x[0]))
 
 
-def consistency_problem(values: Sequence[float], joint: float) -> str | None:
-    """Why per-run values of the main parameter disagree, or None when they agree."""
-    values = np.asarray(values, dtype=float)
+def consistency_problem(values: Sequence[float | None], joint: float) -> str | None:
+    """Why per-run values of the main parameter disagree, or None when they agree (runs
+    that do not tell the size, None, are not counted)."""
+    values = np.asarray([v for v in values if v is not None], dtype=float)
     if len(values) < 2:
         return None
     listed = ", ".join(f"{v:.3g}" for v in values)
@@ -302,6 +320,9 @@ def verdict(trial: Trial) -> list[str]:
                        f"(needs < -{100 * VALIDATION_GAIN:.0f} %)")
     if not zero and trial.max_correlation > MAX_CORRELATION:
         reasons.append(f"correlated {trial.max_correlation:.3f} with a base parameter")
+    if not zero and not trial.size_statistic > trial.size_limit:
+        reasons.append(f"its size is not significant: the 95 % interval contains zero (Wald "
+                       f"{trial.size_statistic:.1f} <= {trial.size_limit:.1f})")
     if not zero and not trial.footprint >= MIN_FOOTPRINT:
         reasons.append(f"it moves the validation outputs by {trial.footprint:.2f} x the noise "
                        f"(needs >= {MIN_FOOTPRINT:g}: below detection)")
@@ -319,7 +340,7 @@ def footprint(candidate: Candidate, problem: Problem, values: Mapping[str, float
     each channel in units of its noise (both channels pooled)."""
     other = problem.on(batch)
     X = np.vstack([other.to_x(values), other.to_x(switched_off(candidate, values))])
-    pos, cur = other.outputs(X)
+    pos, cur, _ = other.outputs(X)
     mask = batch.mask
     change = np.concatenate([(pos[0] - pos[1])[mask] / problem.sigma.position,
                              (cur[0] - cur[1])[mask] / problem.sigma.current])
@@ -327,8 +348,11 @@ def footprint(candidate: Candidate, problem: Problem, values: Mapping[str, float
 
 
 def max_effect_correlation(result: FitResult, base_count: int) -> float:
-    """Largest |correlation| between an effect variable and a base variable."""
-    corr = result.correlations()
+    """Largest |correlation| between an effect variable and a base variable, with the
+    torque scale held (K known: J, K and every torque scale together along a valley the
+    data hardly see, calibration.fit.along_similarity, which would make every torque
+    effect look like a re-labelled J)."""
+    corr = result.correlations(held=("K",))
     block = np.abs(corr[base_count:, :base_count])
     return float(np.nanmax(block)) if block.size else 0.0
 
@@ -349,14 +373,14 @@ def refit_starts(candidate: Candidate, base: FitResult, ev: Evidence, extended: 
     if candidate.regressors is not None:
         p, v = base.problem, base.values
         grid = _nulls(candidate, p.travel)
-        fits = [equation_error(p.batch.runs, p.fixed["K"], v["filter_hz"], v["dead_zone"],
+        fits = [equation_error(p.batch.runs, v["K"], v["filter_hz"], v["dead_zone"],
                                p.travel.lower, p.travel.upper, candidate, {**ev.start, **g})
                 for g in grid]
         k = int(np.argmin([e["cost"] for e in fits]))
         ee = {**grid[k], **fits[k]}  # the non-linear parameter the torque balance prefers
         joint = dict(starts[0])
         for name, value in ee.items():
-            if name in joint and name != "R" and math.isfinite(value) and \
+            if name in joint and name not in ("R", "K") and math.isfinite(value) and \
                     (name != "J" or value > 0):
                 joint[name] = value
         starts.append(joint)
@@ -380,13 +404,22 @@ def reference_base(base: FitResult, extended_fit: FitResult, validation: RunBatc
 
 def try_candidate(candidate: Candidate, base: FitResult, extended: Problem,
                   validation: RunBatch, base_validation: Validation, middle: float,
-                  ev: Evidence | None = None, progress: Progress | None = None) -> Trial:
+                  ev: Evidence | None = None, progress: Progress | None = None,
+                  previous: Trial | None = None,
+                  starts: Sequence[Mapping[str, float]] | None = None) -> Trial:
     """Evidence, refit (from each start of :func:`refit_starts`, the best kept),
-    validation and verdict of one candidate."""
+    validation and verdict of one candidate; with ``previous`` (an earlier trial of it),
+    refit only locally from ``starts`` (the basin they are in is the point) and keep the
+    best of those and the earlier fit."""
     ev = evidence(base, candidate, extended) if ev is None else ev
     trial = Trial(candidate, ev)
-    fits = [fit_global(extended, s, progress=progress, label=candidate.name)
-            for s in refit_starts(candidate, base, ev, extended)]
+    if previous is None:
+        fits = [fit_global(extended, s, progress=progress, label=candidate.name)
+                for s in (starts or refit_starts(candidate, base, ev, extended))]
+    else:
+        fits = [fit(extended, s, progress=progress, label=candidate.name) for s in starts]
+        if previous.fit is not None:
+            fits.append(previous.fit)
     trial.fit = min(fits, key=lambda f: f.weighted_cost())
     trial.reference, reference_check = reference_base(base, trial.fit, validation,
                                                       base_validation)
@@ -397,6 +430,7 @@ def try_candidate(candidate: Candidate, base: FitResult, extended: Problem,
     trial.validation_gain = 1.0 - checked.weighted_rms / reference_check.weighted_rms
     trial.max_correlation = max_effect_correlation(trial.fit, base.parameters)
     trial.footprint = footprint(candidate, extended, trial.fit.values, validation)
+    trial.size_statistic, trial.size_limit = uncertainty(trial.fit).size_statistic(candidate)
     trial.reasons = verdict(trial)
     if not trial.reasons:
         trial.per_run = per_run_primary(trial, base, extended, middle)

@@ -27,7 +27,7 @@ COLOURS = {"measured": "black", "thesis": "tab:gray", "before": "tab:orange",
 MAX_PANELS = 6
 
 
-def _validation_figure(models, out: Path) -> str:
+def _validation_figure(models, noise: float, out: Path) -> str:
     runs = models.replays["after"][:MAX_PANELS]
     fig, axes = plt.subplots(2, len(runs), figsize=(3.6 * len(runs), 6), squeeze=False,
                              sharex="col")
@@ -38,8 +38,9 @@ def _validation_figure(models, out: Path) -> str:
                  label="measured")
         for key in ("before", "after"):
             r = models.replays[key][j]
+            fit = r.fit(noise).value
             top.plot(run.time, 1e3 * r.position, color=COLOURS[key],
-                     label=f"{key} ({r.fit:.1f} %)")
+                     label=f"{key} ({'-' if fit is None else f'{fit:.1f}'} %)")
             bottom.plot(run.time, 1e6 * r.position_error, color=COLOURS[key], label=key)
         top.set_title(run.name, fontsize=8)
         top.legend(fontsize=7)
@@ -56,7 +57,8 @@ def _validation_figure(models, out: Path) -> str:
 
 def _residual_figure(cal: Calibration, models, out: Path) -> str:
     # the validation runs' replays of the base model are in ``models`` already
-    replays = [*replay_all(models.before, cal.estimation), *models.replays["before"]]
+    replays = [*replay_all(models.before, cal.estimation, cal.base.problem.batch.quantum),
+               *models.replays["before"]]
     fig, (pos, cur) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for r in replays:
         pos.plot(r.run.time, 1e6 * r.position_error, lw=0.8)
@@ -108,6 +110,6 @@ def _candidate_figure(cal: Calibration, out: Path) -> str:
 
 def write_figures(cal: Calibration, models, out: Path) -> dict[str, str]:
     """Write the figures into ``out``; returns ``{role: file name}``."""
-    return {"validation_plot": _validation_figure(models, out),
+    return {"validation_plot": _validation_figure(models, cal.base.problem.sigma.position, out),
             "residual_plot": _residual_figure(cal, models, out),
             "candidate_plot": _candidate_figure(cal, out)}

@@ -76,6 +76,11 @@ class Problem:
         self.variables = tuple(variables)
         self.sigma = sigma
         self.names = tuple(v.name for v in self.variables)
+        with_prior = [j for j, v in enumerate(self.variables) if v.prior is not None]
+        self._prior_index = np.array(with_prior, dtype=int)
+        self._prior_x = np.array([self.variables[j].to_x(self.variables[j].prior)
+                                  for j in with_prior])
+        self._prior_spread = np.array([self.variables[j].prior_spread for j in with_prior])
         clash = set(self.names) & set(self.fixed)
         if clash:
             raise ValueError(f"coefficients both fixed and fitted: {sorted(clash)}")
@@ -98,8 +103,9 @@ class Problem:
         return np.array(lower), np.array(upper)
 
     # -- simulation ----------------------------------------------------------------------
-    def outputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Model position and current, shape (S, runs, samples), for the rows of ``X``."""
+    def outputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Model position, current and the current's timing variance (see
+        calibration.simulate.simulate), shape (S, runs, samples), for the rows of ``X``."""
         X = np.atleast_2d(X)
         coefficients = {name: np.full(len(X), value) for name, value in self.fixed.items()}
         for j, v in enumerate(self.variables):
@@ -107,9 +113,9 @@ class Problem:
         self.evaluations += len(X)
         return simulate(self.batch, self.travel, coefficients)
 
-    def errors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Position and current errors (model - measured) at the masked samples, shape
-        (S, samples).
+    def errors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position and current errors (model - measured) at the masked samples, and the
+        model current's timing variance there (A^2), shape (S, samples).
 
         The start of each run is known only to the encoder's step: the measured first
         position is the true one rounded to a count. Each run's position error is
@@ -118,22 +124,35 @@ class Problem:
         small). Without it, the rounding, the same in runs that start at the same place,
         looks like a slow drift that a tiny bias torque "explains".
         """
-        pos, cur = self.outputs(X)
+        pos, cur, var = self.outputs(X)
         mask = self.batch.mask
         e_pos = pos - self.batch.position
         counts = mask.sum(axis=1)
         mean = np.where(mask, e_pos, 0.0).sum(axis=2) / np.maximum(counts, 1)
         half = 0.5 * self.batch.quantum
         e_pos = e_pos - np.clip(mean, -half, half)[:, :, None]
-        return e_pos[:, mask], (cur - self.batch.current)[:, mask]
+        return e_pos[:, mask], (cur - self.batch.current)[:, mask], var[:, mask]
+
+    def weighted_errors(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position and current errors in units of their uncertainty: the measurement
+        noise, and for the current also the model's timing variance (a sample taken
+        just as the dead-zone gate switches), shape (S, samples)."""
+        e_pos, e_cur, var = self.errors(X)
+        return (e_pos / self.sigma.position,
+                e_cur / np.sqrt(self.sigma.current ** 2 + var))
 
     def residuals(self, X: np.ndarray) -> np.ndarray:
-        """Weighted residual vectors, shape (S, 2 samples). A parameter set whose
+        """Weighted residual vectors, shape (S, 2 samples + priors). A parameter set whose
         simulation blows up (non-finite values) gets residuals of 1e12 instead, which the
         optimiser backs away from."""
-        e_pos, e_cur = self.errors(X)
-        r = np.hstack([e_pos / self.sigma.position, e_cur / self.sigma.current])
+        w_pos, w_cur = self.weighted_errors(X)
+        r = np.hstack([w_pos, w_cur, self.prior_residuals(X)])
         return np.where(np.isfinite(r), r, 1e12)
+
+    def prior_residuals(self, X: np.ndarray) -> np.ndarray:
+        """``(x - prior) / spread`` of the variables with a prior, shape (S, priors)."""
+        X = np.atleast_2d(X)
+        return (X[:, self._prior_index] - self._prior_x) / self._prior_spread
 
     @property
     def samples(self) -> int:
@@ -154,6 +173,9 @@ class FitResult:
         Weighted residual Jacobian at ``x`` (d residual / d x).
     rss : tuple of float
         Unweighted residual sums of squares (position rad^2, current A^2).
+    weighted : tuple of float
+        Sums of squared weighted residuals (position, current; see
+        :meth:`Problem.weighted_errors`).
     samples : int
         Samples per channel.
     evaluations : int
@@ -164,6 +186,7 @@ class FitResult:
     x: np.ndarray
     jacobian: np.ndarray
     rss: tuple[float, float]
+    weighted: tuple[float, float]
     samples: int
     evaluations: int
     problem: Problem
@@ -179,9 +202,10 @@ class FitResult:
         return self.weighted_cost() + self.parameters * math.log(2 * self.samples)
 
     def weighted_cost(self) -> float:
-        """Sum of squared weighted residuals."""
-        return self.rss[0] / self.problem.sigma.position ** 2 + \
-            self.rss[1] / self.problem.sigma.current ** 2
+        """Sum of squared weighted residuals, the priors' included (what the fit
+        minimises)."""
+        prior = self.problem.prior_residuals(self.x)
+        return self.weighted[0] + self.weighted[1] + float(np.sum(prior * prior))
 
     def at_bound(self, name: str) -> bool:
         """Whether variable ``name`` ended at one of its bounds."""
@@ -194,29 +218,54 @@ class FitResult:
         """RMS error of position (rad) and current (A)."""
         return tuple(math.sqrt(r / self.samples) for r in self.rss)
 
-    def correlations(self) -> np.ndarray:
-        """Correlation matrix of the estimates (from the Jacobian; NaN where singular)."""
-        jtj = self.jacobian.T @ self.jacobian
+    def correlations(self, held: Sequence[str] = ()) -> np.ndarray:
+        """Correlation matrix of the estimates (from the Jacobian; NaN where singular),
+        with the variables ``held`` taken as known (their rows and columns are NaN)."""
+        keep = np.array([n not in held for n in self.problem.names])
+        J = np.where(keep[None, :], self.jacobian, 0.0)
+        jtj = J.T @ J + np.diag(np.where(keep, 0.0, 1.0))
         try:
             cov = np.linalg.pinv(jtj)
         except np.linalg.LinAlgError:
             return np.full(jtj.shape, np.nan)
         d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
-        return cov / np.outer(d, d)
+        corr = cov / np.outer(d, d)
+        corr[~keep, :] = corr[:, ~keep] = np.nan
+        return corr
 
 
 def jacobian(problem: Problem, x: np.ndarray, r0: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
     """Forward-difference Jacobian of the weighted residuals at ``x`` (one batch), and
-    the residuals there. Steps go inwards at a bound."""
+    the residuals there. Steps go inwards at a bound; their size is
+    :func:`difference_steps`."""
     upper = problem.x_bounds[1]
-    steps = 1e-6 * np.maximum(1.0, np.abs(x))
+    steps = difference_steps(problem, x)
     steps = np.where(x + steps > upper, -steps, steps)
     X = np.vstack([x, x + np.diag(steps)]) if r0 is None else x + np.diag(steps)
     R = problem.residuals(X)
     if r0 is None:
         r0, R = R[0], R[1:]
     return (R - r0).T / steps, r0
+
+
+#: relative size of a finite-difference step (see difference_steps)
+DIFFERENCE_STEP = 1e-7
+
+
+def difference_steps(problem: Problem, x: np.ndarray) -> np.ndarray:
+    """Finite-difference steps: :data:`DIFFERENCE_STEP` of each coordinate's magnitude (or
+    of a thousandth of its range, where it is near zero).
+
+    Relative, not absolute: a friction torque of 3 mN.m moves every later sample of a run
+    that barely breaks away, and where the gimbal is on the edge of sticking the outputs
+    have kinks (stick or slide on) a few 1e-5 of it apart. A step of that size straddles
+    them, and the Jacobian it gives is wrong along the very directions the data cannot
+    tell apart (J, K and the torques scaled together), which then look well determined.
+    """
+    lower, upper = problem.x_bounds
+    scale = np.maximum(np.abs(x), 1e-3 * (upper - lower))
+    return DIFFERENCE_STEP * scale
 
 
 def fit(problem: Problem, start: Mapping[str, float], max_nfev: int = 60,
@@ -254,16 +303,121 @@ def fit(problem: Problem, start: Mapping[str, float], max_nfev: int = 60,
             progress(f"{label}: iteration {iteration[0]}, cost {cost:.6g}")
         return J
 
-    x0 = problem.to_x(start)
     lower, upper = problem.x_bounds
-    x0 = np.clip(x0, lower + 1e-12 * (upper - lower), upper - 1e-12 * (upper - lower))
-    solution = least_squares(fun, x0, jac=jac, bounds=(lower, upper), x_scale="jac",
-                             method="trf", max_nfev=max_nfev, xtol=1e-8, ftol=1e-8)
-    x = solution.x
+    values = dict(start)
+    x, cost = None, math.inf
+    for _ in range(1 + SIMILARITY_ROUNDS):
+        x0 = np.clip(problem.to_x(values), lower + 1e-12 * (upper - lower),
+                     upper - 1e-12 * (upper - lower))
+        solution = least_squares(fun, x0, jac=jac, bounds=(lower, upper), x_scale="jac",
+                                 method="trf", max_nfev=max_nfev, xtol=1e-8, ftol=1e-8)
+        if x is not None and not float(solution.fun @ solution.fun) < cost:
+            break
+        x, cost = solution.x, float(solution.fun @ solution.fun)
+        moved = along_similarity(problem, problem.values(x), cost)
+        if moved is None:
+            break
+        values = moved
     J, _ = jacobian(problem, x, fun(x))
-    e_pos, e_cur = problem.errors(x[None, :])
+    return result_at(problem, x, J)
+
+
+#: how often a fit moves along the torque similarity and fits again (see along_similarity)
+SIMILARITY_ROUNDS = 2
+#: scale factors of the torque similarity tried
+SIMILARITY_SCALES = np.geomspace(1 / 3, 3, 41)
+
+
+def along_similarity(problem: Problem, values: Mapping[str, float], cost: float
+                     ) -> dict[str, float] | None:
+    """The best point along the torque similarity of ``values`` when it beats ``cost``, or
+    None.
+
+    The mechanics see the torques only relative to the inertia, and the current sees K only
+    through its small back-emf share: multiplying J, K, every torque and the total damping
+    B + K^2/R by one factor leaves the position unchanged and the current almost so. The
+    optimiser creeps along that valley (a dead-zone staircase on its floor stops it); the
+    scale is a single number, so it is scanned here in one batch, the minimum refined by a
+    parabola, and the back-emf and the prior on K decide it.
+    """
+    if "K" not in problem.names:
+        return None
+    full = {**problem.fixed, **values}
+    scales = SIMILARITY_SCALES
+    c = costs(problem, [_clipped(problem, torque_scaled(full, float(lam))) for lam in scales])
+    k = int(np.nanargmin(c))
+    lam = float(scales[k])
+    if 0 < k < len(scales) - 1:  # a parabola through the neighbours, in log scale
+        y0, y1, y2 = c[k - 1], c[k], c[k + 1]
+        curvature = y0 - 2 * y1 + y2
+        if curvature > 0:
+            step = math.log(scales[1] / scales[0])
+            lam = float(scales[k] * math.exp(0.5 * (y0 - y2) / curvature * step))
+    best = _clipped(problem, torque_scaled(full, lam))
+    best_cost = float(costs(problem, [best])[0])
+    if not best_cost < min(c[k], cost):
+        best, best_cost = _clipped(problem, torque_scaled(full, float(scales[k]))), float(c[k])
+    return best if best_cost < cost - SIMILARITY_GAIN else None
+
+
+#: the scales of the torque similarity a polished fit restarts from
+POLISH_SCALES = (0.8, 0.9, 1.12, 1.25)
+
+
+def polish(result: FitResult, progress: Progress | None = None, label: str = "") -> FitResult:
+    """``result`` refitted from points moved along the torque similarity
+    (:data:`POLISH_SCALES`), the best kept.
+
+    Along that valley the data tell the torque scale only through the back-emf share of
+    the current, a few units of chi-square; the stick-slip kinks leave local minima of
+    that depth elsewhere, so a fit can settle a few per cent off in K, and every torque
+    with it. Restarting from either side finds the deeper one.
+    """
+    if "K" not in result.problem.names:
+        return result
+    best = result
+    full = {**result.problem.fixed, **result.values}
+    for lam in POLISH_SCALES:
+        start = _clipped(result.problem, torque_scaled(full, lam))
+        again = fit(result.problem, start, progress=progress, label=f"{label} (x{lam:g})")
+        if again.weighted_cost() < best.weighted_cost():
+            best = again
+    return best
+
+
+#: the gain (chi-square units) a move along the similarity must bring
+SIMILARITY_GAIN = 1e-3
+
+
+def _clipped(problem: Problem, values: Mapping[str, float]) -> dict[str, float]:
+    return {v.name: v.clip(values[v.name]) for v in problem.variables}
+
+
+def torque_scaled(values: Mapping[str, float], lam: float) -> dict[str, float]:
+    """``values`` with J, K and every torque scaled by ``lam`` and B set so that the total
+    damping B + K^2/R scales by ``lam`` too (not below 0)."""
+    out = dict(values)
+    for name in TORQUE_SCALED:
+        if name in out:
+            out[name] = lam * out[name]
+    if "B" in out:
+        K, R = values["K"], values["R"]
+        out["B"] = max(lam * (values["B"] + K * K / R) - (lam * K) ** 2 / R, 0.0)
+    return out
+
+
+#: the variables the torque similarity scales: inertia, torque constant and torques (N.m)
+TORQUE_SCALED = ("J", "K", "coulomb", "stribeck_F", "bias", "spring_k", "spring_torque",
+                 "cog_sin", "cog_cos")
+
+
+def result_at(problem: Problem, x: np.ndarray, J: np.ndarray) -> FitResult:
+    """The :class:`FitResult` of ``problem`` at ``x`` with Jacobian ``J``."""
+    e_pos, e_cur, _ = problem.errors(x[None, :])
+    w_pos, w_cur = problem.weighted_errors(x[None, :])
     return FitResult(problem.values(x), x, J,
                      (float(e_pos[0] @ e_pos[0]), float(e_cur[0] @ e_cur[0])),
+                     (float(w_pos[0] @ w_pos[0]), float(w_cur[0] @ w_cur[0])),
                      problem.samples, problem.evaluations, problem)
 
 

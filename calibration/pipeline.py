@@ -12,10 +12,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
 from threadpoolctl import threadpool_limits
 
 from calibration.analysis import (
     BIC_DROP,
+    VALIDATION_GAIN,
     Trial,
     Validation,
     evidence,
@@ -23,9 +25,9 @@ from calibration.analysis import (
     validate,
 )
 from calibration.data import Run
-from calibration.fit import FitResult, Problem, Sigma, fit_global
+from calibration.fit import FitResult, Problem, Sigma, fit_global, polish
 from calibration.simulate import RunBatch, Travel
-from calibration.start import base_start
+from calibration.start import MOVING_RATE, base_start
 from calibration.variables import FitVariable, base_variables, candidates_for
 from models.params import ParameterSet
 
@@ -75,6 +77,8 @@ class Calibration:
     noise: float = math.nan
     structure_ratio: float = math.nan
     seconds: float = math.nan
+    #: candidates the runs cannot resolve, with the reason
+    not_considered: dict[str, str] = field(default_factory=dict)
 
     @property
     def final(self) -> FitResult:
@@ -96,6 +100,14 @@ def visited_span(runs: Sequence[Run]) -> float:
     return float(max(r.position.max() for r in runs) - min(r.position.min() for r in runs))
 
 
+def typical_rate(runs: Sequence[Run]) -> float:
+    """The 90th percentile of the measured |rate| where the gimbal moves (rad/s; 0 when
+    it never does)."""
+    rates = np.concatenate([np.abs(r.rate) for r in runs])
+    moving = rates[rates > MOVING_RATE]
+    return float(np.percentile(moving, 90)) if moving.size else 0.0
+
+
 def file_values(params: ParameterSet, variables: Sequence[FitVariable]) -> dict[str, float]:
     """The parameter file's values of the base variables (0 where it has none)."""
     return {v.name: v.clip(params.value(v.key)) if v.key in params else 0.0
@@ -109,7 +121,8 @@ def fit_base(problem: Problem, runs: Sequence[Run], params: ParameterSet, report
     ee, start = base_start(problem, runs, file_values(params, problem.variables), K)
     report("base model: equation-error start " +
            ", ".join(f"{k} = {v:.4g}" for k, v in ee.items()))
-    result = fit_global(problem, start, progress=report.iteration, label="base")
+    result = polish(fit_global(problem, start, progress=report.iteration, label="base"),
+                    report.iteration, "base")
     report(f"base model fitted: position RMS {1e6 * result.rms()[0]:.1f} µrad, current RMS "
            f"{1e3 * result.rms()[1]:.2f} mA")
     return result, ee, start
@@ -154,8 +167,7 @@ def _calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
     sigma = Sigma.of([*estimation, *validation], est.quantum)
     report(f"measurement noise: position {1e6 * sigma.position:.1f} µrad, current "
            f"{1e3 * sigma.current:.2f} mA (the residual weights)")
-    problem = Problem(est, travel, {"K": params.value("motor.K")}, base_variables(params),
-                      sigma)
+    problem = Problem(est, travel, {}, base_variables(params), sigma)
     base, ee, start = fit_base(problem, estimation, params, report)
     base_check = validate(base.problem, base.values, val)
     report(f"base model on the validation runs: position RMS "
@@ -163,7 +175,11 @@ def _calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
     cal = Calibration(axis, params, list(estimation), list(validation), travel, base,
                       base_check, ee, start)
     current, current_check = base, base_check
-    remaining = candidates_for(travel.lower, travel.upper, visited_span(estimation))
+    remaining, cal.not_considered = candidates_for(
+        travel.lower, travel.upper, visited_span(estimation), typical_rate(estimation),
+        est.dt, est.quantum)
+    for name, reason in cal.not_considered.items():
+        report(f"{name} not considered: {reason}")
     while remaining and len(cal.accepted) < MAX_EFFECTS:
         trials = _round(current, current_check, remaining, val, travel, start, report,
                         second=bool(cal.accepted))
@@ -171,6 +187,7 @@ def _calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
         chosen = choose(trials)
         if chosen is None:
             break
+        chosen.fit = polish(chosen.fit, report.iteration, chosen.candidate.name)
         cal.accepted.append(chosen)
         report(f"accepted {chosen.candidate.name}: " + ", ".join(
             f"{k} = {v:.4g}" for k, v in chosen.effect_parameters(travel.middle).items()))
@@ -190,13 +207,25 @@ def choose(trials: Sequence[Trial]) -> Trial | None:
     """The significant candidate to add: the one with the lowest BIC, except that one with
     fewer parameters whose BIC is within :data:`calibration.analysis.BIC_DROP` of it is
     preferred (a harness spring contains a constant torque: on data with only a bias it
-    fits as well, and its extra stiffness must earn its place like any effect)."""
+    fits as well, and its extra stiffness must earn its place like any effect), and that a
+    candidate containing a simpler significant one must also lower the held-out error by
+    :data:`calibration.analysis.VALIDATION_GAIN` against it."""
     significant = [t for t in trials if t.significant]
     if not significant:
         return None
     best = min(t.fit.bic() for t in significant)
     close = [t for t in significant if t.fit.bic() <= best + BIC_DROP]
-    return min(close, key=lambda t: (len(t.candidate.variables), t.fit.bic()))
+    chosen = min(close, key=lambda t: (len(t.candidate.variables), t.fit.bic()))
+    # and an effect that contains a simpler significant one must predict the held-out runs
+    # better than it, as any effect must beat the base model (a spring's stiffness can buy
+    # BIC from how exactly runs that barely break away stick, without predicting better)
+    by_name = {t.candidate.name: t for t in significant}
+    for simpler in chosen.candidate.contains:
+        other = by_name.get(simpler)
+        if other is not None and \
+                not chosen.validation < (1.0 - VALIDATION_GAIN) * other.validation:
+            return other
+    return chosen
 
 
 def _round(base: FitResult, base_check: Validation, candidates: dict, validation: RunBatch,
@@ -218,8 +247,50 @@ def _round(base: FitResult, base_check: Validation, candidates: dict, validation
         trial = try_candidate(candidate, base, extended, validation, base_check, travel.middle,
                               ev, report.iteration)
         trials.append(trial)
-        report(f"{'second effect? ' if second else ''}{name}: explains "
-               f"{100 * trial.evidence.explains:.1f} % of the residual; refit: BIC "
-               f"{-trial.bic_drop:+.1f}, validation error {-100 * trial.validation_gain:+.1f} %"
-               f" -> {'significant' if trial.significant else '; '.join(trial.reasons)}")
-    return trials
+        _report_trial(report, trial, second)
+    return _share_basins(trials, base, base_check, validation, travel, report, second)
+
+
+def _report_trial(report: Reporter, trial: Trial, second: bool, again: bool = False) -> None:
+    report(f"{'second effect? ' if second else ''}{trial.candidate.name}"
+           f"{' (refitted from the best basin)' if again else ''}: explains "
+           f"{100 * trial.evidence.explains:.1f} % of the residual; refit: BIC "
+           f"{-trial.bic_drop:+.1f}, validation error {-100 * trial.validation_gain:+.1f} %"
+           f" -> {'significant' if trial.significant else '; '.join(trial.reasons)}")
+
+
+def _share_basins(trials: list[Trial], base: FitResult, base_check: Validation,
+                  validation: RunBatch, travel: Travel, report: Reporter, second: bool
+                  ) -> list[Trial]:
+    """Refit every candidate whose fit ended more than :data:`BIC_DROP` above the best
+    candidate's from the best one's base parameters (and, for a candidate the best one
+    contains, from its values mapped across: a spring with no stiffness is a constant
+    torque).
+
+    Each refit starts from its own base fit; the stick-slip friction leaves the
+    mechanics several basins, and a candidate's refit can stay in a worse one than
+    another candidate found. An effect must not lose (or win) by where its optimiser
+    started: the choice between a spring and the constant torque it contains hinges on
+    their costs being each one's best.
+    """
+    fitted = [t for t in trials if t.fit is not None]
+    if not fitted:
+        return trials
+    best = min(fitted, key=lambda t: t.fit.weighted_cost())
+    out = []
+    for trial in trials:
+        if trial is best or trial.fit is None or \
+                not trial.fit.weighted_cost() > best.fit.weighted_cost() + BIC_DROP:
+            out.append(trial)
+            continue
+        start = {**trial.fit.values,
+                 **{k: v for k, v in best.fit.values.items() if k in base.values}}
+        start.update(best.candidate.nested_values(trial.candidate.name, best.fit.values))
+        extended = extended_problem(base, trial.candidate.variables)
+        again = try_candidate(trial.candidate, base, extended, validation, base_check,
+                              travel.middle, trial.evidence, report.iteration,
+                              previous=trial, starts=[start])
+        if again.fit is not trial.fit:
+            _report_trial(report, again, second, again=True)
+        out.append(again)
+    return out

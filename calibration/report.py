@@ -3,7 +3,8 @@ DESIGN.md and more), figures and a short ``report.md`` a person reads first.
 
 The figures of merit (fit % (3.9) before and after, RMS errors) are computed by replaying
 the validation runs through the plant code of models/ with the written parameter files
-(calibration/replay.py), not with the fitting code's own simulator.
+(calibration/replay.py), not with the fitting code's own simulator. The starting model
+competes with the calibrated one on those replays, and is kept when it is not worse.
 """
 
 from __future__ import annotations
@@ -17,8 +18,16 @@ from pathlib import Path
 from calibration.analysis import Trial
 from calibration.base import COULOMB, base_parameters
 from calibration.fit import FitResult
-from calibration.pipeline import Calibration
-from calibration.replay import Replay, mean_fit, position_rms, replay_all
+from calibration.pipeline import STRUCTURE_RATIO, Calibration
+from calibration.replay import (
+    Figure,
+    Replay,
+    current_rms,
+    pooled_fit,
+    position_rms,
+    replay_all,
+)
+from calibration.uncertainty import parameter_intervals, uncertainty
 from models.effects import with_effects
 from models.params import ParameterSet
 
@@ -54,12 +63,20 @@ def model_file(cal: Calibration, fit: FitResult, effects: Mapping[str, Mapping[s
 @dataclass
 class Models:
     """The models a calibration compares, as parameter sets, and their replays of the
-    validation runs."""
+    validation runs.
 
-    thesis: ParameterSet
+    ``start`` is the parameter file the calibration started from (``--parameters``, the
+    thesis's by default), ``before`` the base model fitted, ``after`` the model written as
+    ``calibrated.toml``: the base model with the accepted effects, or the starting model
+    itself when that predicts the held-out runs at least as well (``kept_start``: the
+    calibration is never worse than where it started).
+    """
+
+    start: ParameterSet
     before: ParameterSet
     after: ParameterSet
     replays: dict[str, list[Replay]]
+    kept_start: bool
 
     @classmethod
     def of(cls, cal: Calibration, source: str) -> Models:
@@ -70,9 +87,12 @@ class Models:
         after = model_file(cal, cal.final, effects, source,
                            f"{cal.axis} gimbal calibrated on {n} runs"
                            + (f" with {', '.join(effects)}" if effects else ""))
-        models = {"thesis": cal.params, "before": before, "after": after}
-        replays = {k: replay_all(p, cal.validation) for k, p in models.items()}
-        return cls(cal.params, before, after, replays)
+        replays = {k: replay_all(p, cal.validation, cal.base.problem.batch.quantum)
+                   for k, p in (("start", cal.params), ("before", before), ("after", after))}
+        kept = position_rms(replays["start"]) <= position_rms(replays["after"])
+        if kept:
+            after, replays["after"] = cal.params, replays["start"]
+        return cls(cal.params, before, after, replays, kept)
 
 
 def _number(x: float) -> float | None:
@@ -97,7 +117,7 @@ def candidate_entry(trial: Trial, round_index: int, accepted: bool, middle: floa
         "improvement": _number(trial.validation_gain),
         "footprint": _number(trial.footprint),
         "max_correlation": _number(trial.max_correlation),
-        "per_run": [float(v) for v in trial.per_run],
+        "per_run": [None if v is None else float(v) for v in trial.per_run],
         "parameters": trial.effect_parameters(middle) if fitted else {},
         "significant": trial.significant,
         "accepted": accepted,
@@ -105,45 +125,83 @@ def candidate_entry(trial: Trial, round_index: int, accepted: bool, middle: floa
     }
 
 
-def structure_message(cal: Calibration) -> str:
-    ratio = cal.structure_ratio
-    if cal.structure_left:
+def structure_message(ratio: float, left: bool) -> str:
+    if left:
         return (f"the validation residual is {ratio:.1f} x the measurement noise: structure "
                 "that no candidate effect explains is left (see residuals.png)")
     return f"the validation residual is {ratio:.1f} x the measurement noise: no structure left"
 
 
+def figure_entry(figure: Figure) -> dict:
+    return {"value": _number(figure.value), "reason": figure.reason}
+
+
+def verdict_line(axis: str, effects: Mapping, kept_start: bool) -> str:
+    """The one-line finding (the summary line of ``gimbal calibrate`` and report.md)."""
+    if kept_start:
+        return (f"{axis} gimbal: the calibration found nothing better than the starting model: "
+                f"it predicts the held-out runs at least as well as the calibrated one, so "
+                f"calibrated.toml holds the starting model")
+    if not effects:
+        return f"{axis} gimbal: effect null (no candidate is significant)"
+    return f"{axis} gimbal: effect {', '.join(effects)}"
+
+
+def intervals_of(cal: Calibration, kept_start: bool) -> dict[str, list[float]]:
+    """95 % intervals of the written model's fitted parameters (none when the starting
+    model was kept: nothing of it was fitted)."""
+    if kept_start:
+        return {}
+    keys = {v.name: v.key for v in cal.final.problem.variables if v.key}
+    effects = {t.candidate.name: t.candidate for t in cal.accepted}
+    return parameter_intervals(uncertainty(cal.final), keys, effects, cal.travel.middle)
+
+
 def report_dict(cal: Calibration, models: Models, files: Mapping[str, str]) -> dict:
     """The content of ``report.json``."""
     middle = cal.travel.middle
-    effects = effects_of(cal)
-    first = cal.accepted[0].candidate.name if cal.accepted else None
+    kept = models.kept_start
+    effects = {} if kept else effects_of(cal)
+    first = next(iter(effects), None)
     rep = models.replays
+    noise = cal.base.problem.sigma
+    pooled = {k: pooled_fit(rep[k]) for k in rep}
+    ratio = position_rms(rep["after"]) / noise.position
+    left = ratio > STRUCTURE_RATIO
     return {
         "axis": cal.axis,
-        "fit_before": mean_fit(rep["before"]),
-        "fit_after": mean_fit(rep["after"]),
-        "fit_thesis": mean_fit(rep["thesis"]),
+        "fit_before": _number(pooled["before"].value),
+        "fit_after": _number(pooled["after"].value),
+        "fit_start": _number(pooled["start"].value),
+        "fit_notes": {k: pooled[k].reason for k in pooled if pooled[k].reason},
         "position_rms_before": position_rms(rep["before"]),
         "position_rms_after": position_rms(rep["after"]),
-        "position_rms_thesis": position_rms(rep["thesis"]),
-        "fit_per_run": {r.run.name: {k: rep[k][i].fit for k in rep}
+        "position_rms_start": position_rms(rep["start"]),
+        "current_rms_before": current_rms(rep["before"]),
+        "current_rms_after": current_rms(rep["after"]),
+        "current_rms_start": current_rms(rep["start"]),
+        "fit_per_run": {r.run.name: {k: figure_entry(rep[k][i].fit(noise.position))
+                                     for k in rep}
                         for i, r in enumerate(rep["after"])},
+        "kept_start": kept,
+        "verdict": verdict_line(cal.axis, effects, kept),
         "effect": first,
         "effect_parameters": effects.get(first, {}) if first else {},
         "effects": effects,
         "parameters": {**file_values(cal.final),
-                       **{f"effects.{e}.{k}": v for e, p in effects.items()
+                       **{f"effects.{e}.{k}": v for e, p in effects_of(cal).items()
                           for k, v in p.items()}},
+        "parameter_intervals": intervals_of(cal, kept),
         "base_parameters": file_values(cal.base),
-        "candidates": [candidate_entry(t, i + 1, any(t is a for a in cal.accepted), middle)
+        "candidates": [candidate_entry(t, i + 1, any(t is a for a in cal.accepted) and not kept,
+                                       middle)
                        for i, trials in enumerate(cal.rounds) for t in trials],
+        "not_considered": dict(cal.not_considered),
         "estimation": [r.name for r in cal.estimation],
         "validation": [r.name for r in cal.validation],
-        "noise": {"position": cal.base.problem.sigma.position,
-                  "current": cal.base.problem.sigma.current},
-        "structure": {"ratio": _number(cal.structure_ratio), "left": cal.structure_left,
-                      "message": structure_message(cal)},
+        "noise": {"position": noise.position, "current": noise.current},
+        "structure": {"ratio": _number(ratio), "left": left,
+                      "message": structure_message(ratio, left)},
         "seconds": _number(cal.seconds),
         "files": dict(files),
     }

@@ -10,7 +10,8 @@ from collections.abc import Callable, Sequence
 from datetime import date
 from pathlib import Path
 
-from calibration.data import motion_at_start, read_runs, split_runs, travel_problems
+from calibration.data import DataError, read_runs, split_runs, travel_problems
+from calibration.screening import screen
 from models.params import ParameterSet
 
 
@@ -39,8 +40,8 @@ def calibrate_files(axis: str, files: Sequence[str | Path], out: Path, params: P
     Returns
     -------
     dict
-        The content of ``report.json``; its ``warnings`` list runs that do not start at
-        rest (calibration.data.motion_at_start).
+        The content of ``report.json``; its ``warnings`` list the runs left out, with the
+        reason (calibration.screening).
 
     Raises
     ------
@@ -54,8 +55,19 @@ def calibrate_files(axis: str, files: Sequence[str | Path], out: Path, params: P
     margin = params.value("sensors.limit_switch_margin")
     runs = read_runs(files, lambda run: travel_problems(run, lower, upper, margin,
                                                         f"the {axis} gimbal"))
-    estimation, validation_runs = split_runs(runs, validation)
-    warnings = [w for w in map(motion_at_start, runs) if w is not None]
+    screened, problems = None, []
+    try:
+        screened = screen(runs, axis)
+    except DataError as error:
+        problems += error.problems
+    try:
+        estimation, validation_runs = split_runs(screened.runs if screened else runs,
+                                                 validation)
+    except DataError as error:
+        problems += error.problems
+    if problems:  # every reason at once, before any fitting
+        raise DataError(problems)
+    warnings = screened.warnings
     if progress is not None:
         for warning in warnings:
             progress(f"warning: {warning}")

@@ -2,12 +2,14 @@
 best of a small grid of starts by simulation error (one batched simulation).
 
 Equation error: with the measured rate omega, its derivative and the measured current i,
-the torque balance ``K i = J domega/dt + B omega + Fc tanh(omega / eps)`` is linear in
-(J, B, Fc) (and in the torque of a candidate effect) and is solved by bounded linear
-least squares (scipy.optimize.lsq_linear); the armature equation
-``u_a - K omega = R i``, with ``u_a`` the voltage through the file's filter and dead zone,
-gives R. The rate is the rig's filtered estimate, so these are biased starts, not answers:
-the simulation-error fit (calibration/fit.py) takes over from the best of the grid.
+the torque balance of a sliding gimbal ``K i = J domega/dt + B omega + Fc sign(omega)`` is
+linear in (J, B, Fc) (and in the torque of a candidate effect) and is solved by bounded
+linear least squares (scipy.optimize.lsq_linear) on the samples where the gimbal moves
+(at rest friction takes any value up to break-away, which the balance cannot say); the
+armature equation ``u_a = R i + K omega``, with ``u_a`` the voltage through the file's
+filter and dead zone, gives R and K. The rate is the rig's filtered estimate, so these are
+biased starts, not answers: the simulation-error fit (calibration/fit.py) takes over from
+the best of the grid.
 """
 
 from __future__ import annotations
@@ -23,8 +25,10 @@ from scipy.signal import lfilter
 from calibration.data import Run
 from calibration.fit import Problem, best_of
 from calibration.variables import Candidate, FitVariable
-from models.functions import FRICTION_SMOOTHING
 
+#: a sample whose measured rate is below this (rad/s) may be stuck: left out of the torque
+#: balance (about ten times the rate estimate's noise at rest)
+MOVING_RATE = 2e-3
 GRID_FACTORS = {"J": (0.5, 1.0, 2.0), "dead_zone": (0.5, 1.0, 1.5), "filter_hz": (0.5, 1.0, 2.0)}
 
 
@@ -39,10 +43,11 @@ def filtered_gate(run: Run, filter_hz: float, dead_zone: float) -> np.ndarray:
 def equation_error(runs: Sequence[Run], K: float, filter_hz: float, dead_zone: float,
                    lower: float, upper: float, candidate: Candidate | None = None,
                    values: Mapping[str, float] | None = None) -> dict[str, float]:
-    """J, B, Coulomb friction and R from the measured signals (see the module notes);
+    """J, B, Coulomb friction, R and K from the measured signals (see the module notes);
     with a ``candidate`` that has torque regressors, its torque variables too (its
-    non-linear variables taken from ``values``). ``"cost"`` is the torque balance's
-    residual sum of squares (N.m)^2."""
+    non-linear variables taken from ``values``). ``K`` is the torque constant to fall back
+    on when the armature equation cannot tell it (or tells one more than a factor of 3 away).
+    ``"cost"`` is the torque balance's residual sum of squares (N.m)^2."""
     middle = 0.5 * (lower + upper)
     names = ["J", "B", "coulomb"]
     bounds = [(0.0, np.inf)] * 3
@@ -51,27 +56,49 @@ def equation_error(runs: Sequence[Run], K: float, filter_hz: float, dead_zone: f
         names += list(extra)
         by_name = {v.name: v for v in candidate.variables}
         bounds += [(by_name[n].lower, by_name[n].upper) for n in extra]
-    rows, lhs, volts, amps = [], [], [], []
+    volts, amps, omegas = [], [], []
     for run in runs:
-        inside = (run.position > lower) & (run.position < upper)
+        u_a = filtered_gate(run, filter_hz, dead_zone)
+        driven = (run.position > lower) & (run.position < upper) & (u_a != 0.0)
+        volts.append(u_a[driven])
+        amps.append(run.current[driven])
+        omegas.append(run.rate[driven])
+    R, K_fit = armature(np.concatenate(amps), np.concatenate(omegas), np.concatenate(volts))
+    if math.isfinite(K_fit) and K / 3 < K_fit < 3 * K:
+        K = K_fit
+    rows, lhs = [], []
+    for run in runs:
+        moving = np.abs(run.rate) > MOVING_RATE
+        inside = (run.position > lower) & (run.position < upper) & moving
         accel = np.gradient(run.rate, run.dt)
-        columns = [accel, run.rate, np.tanh(run.rate / FRICTION_SMOOTHING)]
+        columns = [accel, run.rate, np.sign(run.rate)]
         if len(names) > 3:
-            # K i = J a + B w + Fc tanh - T_effect: an effect's torque enters with a minus
+            # K i = J a + B w + Fc sign(w) - T_effect: an effect's torque enters with a minus
             columns += [-c for c in candidate.regressors(run, values, middle).values()]
         rows.append(np.column_stack(columns)[inside])
         lhs.append(K * run.current[inside])
-        u_a = filtered_gate(run, filter_hz, dead_zone)
-        driven = inside & (u_a != 0.0)
-        volts.append((u_a - K * run.rate)[driven])
-        amps.append(run.current[driven])
     lo, hi = zip(*bounds, strict=True)
-    solution = lsq_linear(np.vstack(rows), np.concatenate(lhs), bounds=(lo, hi))
-    out = dict(zip(names, (float(v) for v in solution.x), strict=True))
-    out["cost"] = 2.0 * float(solution.cost)
-    i, y = np.concatenate(amps), np.concatenate(volts)
-    out["R"] = float(i @ y / (i @ i)) if i @ i > 0 else math.nan
+    A, y = np.vstack(rows), np.concatenate(lhs)
+    if not len(y):  # nothing moves: nothing to say
+        out = {n: math.nan for n in names}
+        out["cost"] = math.inf
+    else:
+        solution = lsq_linear(A, y, bounds=(lo, hi))
+        out = dict(zip(names, (float(v) for v in solution.x), strict=True))
+        out["cost"] = 2.0 * float(solution.cost)
+    out["R"], out["K"] = R, K
     return out
+
+
+def armature(current: np.ndarray, rate: np.ndarray, voltage: np.ndarray
+             ) -> tuple[float, float]:
+    """R and K from ``u_a = R i + K omega`` on the driven samples (ohm, N.m/A; NaN where
+    the samples cannot tell them)."""
+    A = np.column_stack([current, rate])
+    if len(voltage) < 2 or np.linalg.matrix_rank(A) < 2:
+        return math.nan, math.nan
+    (R, K), *_ = np.linalg.lstsq(A, voltage, rcond=None)
+    return float(R), float(K)
 
 
 def grid_starts(first: dict[str, float], variables: Sequence[FitVariable]

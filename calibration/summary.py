@@ -15,7 +15,11 @@ def _fmt(value) -> str:
 
 def _verdict(report: Mapping) -> str:
     effects = report["effects"]
-    if not effects:
+    if report["kept_start"]:
+        text = ("**Nothing better than the starting model was found**: the parameter file "
+                "calibrated from predicts the held-out runs at least as well as the fitted "
+                "model, so `calibrated.toml` holds the starting model (`effect: null`).")
+    elif not effects:
         text = ("**No effect added** (`effect: null`): no candidate effect is significant "
                 "on the held-out runs.")
     else:
@@ -44,6 +48,24 @@ def _candidate_rows(report: Mapping) -> list[str]:
     return rows
 
 
+def _fit_cell(report: Mapping, model: str) -> str:
+    value = report[f"fit_{model}"]
+    note = report["fit_notes"].get(model)
+    text = "-" if value is None else f"{value:.2f}"
+    return f"{text} ({note})" if note else text
+
+
+def _interval_rows(report: Mapping) -> list[str]:
+    intervals = report["parameter_intervals"]
+    if not intervals:
+        return ["No fitted parameters: the starting model was kept."]
+    rows = ["| parameter | value | 95 % interval |", "|---|---|---|"]
+    for key, (low, high) in intervals.items():
+        rows.append(f"| `{key}` | {_fmt(report['parameters'].get(key))} | "
+                    f"[{_fmt(low)}, {_fmt(high)}] |")
+    return rows
+
+
 def summary_markdown(report: Mapping) -> str:
     """The text of ``report.md``."""
     files = report["files"]
@@ -52,16 +74,16 @@ def summary_markdown(report: Mapping) -> str:
         "",
         _verdict(report),
         "",
-        "Fit % (3.9) of the position on the held-out validation runs (mean over runs), with "
-        "the plant code of models/:",
+        "Fit % (3.9) of the position on the held-out validation runs, pooled over their "
+        "samples (each run's spread about its own mean), with the plant code of models/:",
         "",
         "| model | fit % | position RMS |",
         "|---|---|---|",
-        f"| thesis model (the file calibrated from) | {report['fit_thesis']:.2f} | "
-        f"{1e6 * report['position_rms_thesis']:.1f} µrad |",
-        f"| base model fitted (**before**) | {report['fit_before']:.2f} | "
+        f"| starting model (the file calibrated from) | {_fit_cell(report, 'start')} | "
+        f"{1e6 * report['position_rms_start']:.1f} µrad |",
+        f"| base model fitted (**before**) | {_fit_cell(report, 'before')} | "
         f"{1e6 * report['position_rms_before']:.1f} µrad |",
-        f"| calibrated model (**after**) | {report['fit_after']:.2f} | "
+        f"| calibrated model written (**after**) | {_fit_cell(report, 'after')} | "
         f"{1e6 * report['position_rms_after']:.1f} µrad |",
         "",
         f"Estimation runs ({len(report['estimation'])}): "
@@ -78,11 +100,15 @@ def summary_markdown(report: Mapping) -> str:
         "",
         *_candidate_rows(report),
         "",
+        *(["Not considered: " + "; ".join(f"`{k}` ({v})" for k, v in
+                                           report["not_considered"].items()), ""]
+          if report["not_considered"] else []),
         "## Parameters",
         "",
-        "| parameter | value |",
-        "|---|---|",
-        *(f"| `{k}` | {_fmt(v)} |" for k, v in report["parameters"].items()),
+        "Fitted values with their 95 % intervals (from the Jacobian of the weighted residual,"
+        " with the samples of a run counted as correlated: calibration/uncertainty.py):",
+        "",
+        *_interval_rows(report),
         "",
         f"Parameter file: `{files['parameters']}` (load it as a plant FMU's `parameter_file`, "
         f"a scenario's `parameters`, or bake it with `build.py --calibrated`); the base model "

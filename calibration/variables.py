@@ -15,7 +15,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from calibration.base import COULOMB
-from models.functions import FRICTION_SMOOTHING
 from models.params import ParameterSet
 
 
@@ -36,6 +35,12 @@ class FitVariable:
         Bounds.
     log : bool
         Optimise its logarithm (positive scale parameters).
+    prior : float or None
+        Prior knowledge of the value (a data sheet's), or None.
+    prior_spread : float
+        Its uncertainty, in optimiser coordinates (for a ``log`` variable a relative
+        spread: 0.1 is about 10 %). The fit adds ``(x - prior) / prior_spread`` to its
+        residuals: where the data cannot tell the value it stays near the prior.
     """
 
     name: str
@@ -44,6 +49,8 @@ class FitVariable:
     lower: float
     upper: float
     log: bool = False
+    prior: float | None = None
+    prior_spread: float = math.inf
 
     def to_x(self, value: float) -> float:
         """Optimiser coordinate of ``value``."""
@@ -60,11 +67,25 @@ class FitVariable:
         return min(max(value, self.lower), self.upper)
 
 
+#: relative uncertainty of the starting file's torque constant: weak (a data sheet's K is
+#: good to about 10 %; a rig's motor may be another one), so that the back-emf decides
+#: where it can and the prior only where it cannot
+K_PRIOR_SPREAD = 0.2
+
+
 def base_variables(params: ParameterSet) -> tuple[FitVariable, ...]:
-    """The base model's fitted parameters (DESIGN.md: J, B, Coulomb friction, dead zone,
-    filter cut-off, R; L and K stay at the file's values), bounded around the values of
-    ``params`` (the thesis file) by a factor of 20 where the value is a scale."""
-    J, B, R = (params.value(k) for k in ("motor.J", "motor.B", "motor.R"))
+    """The base model's fitted parameters (docs/design.md: J, B, Coulomb friction, dead
+    zone, filter cut-off, R and K; L stays at the file's value), bounded around the values
+    of ``params`` (the thesis file) by a factor of 20 where the value is a scale.
+
+    K is fitted: it sets the scale of every torque (the drive's is K i, with i measured),
+    and the back-emf term K omega / R of the current separates it from R and J. Held at a
+    data sheet's value that is off by some per cent, every fitted torque (friction, bias,
+    spring, cogging) would be off by as much. But step tests tell K only through the small
+    back-emf share of the current (J and K trade against each other in the position), so
+    the file's value enters as a prior with :data:`K_PRIOR_SPREAD`: the fit moves K only as
+    far as the current asks. K is bounded to a factor of 3 around the file's value."""
+    J, B, R, K = (params.value(k) for k in ("motor.J", "motor.B", "motor.R", "motor.K"))
     return (
         FitVariable("J", "motor.J", "kg.m^2", J / 20, J * 20, log=True),
         FitVariable("B", "motor.B", "N.m.s/rad", 0.0, B * 20 + 0.01),
@@ -72,6 +93,8 @@ def base_variables(params: ParameterSet) -> tuple[FitVariable, ...]:
         FitVariable("dead_zone", "input.dead_zone", "V", 0.0, 1.5),
         FitVariable("filter_hz", "input.filter_hz", "Hz", 0.5, 200.0, log=True),
         FitVariable("R", "motor.R", "ohm", R / 20, R * 20, log=True),
+        FitVariable("K", "motor.K", "N.m/A", K / 3, K * 3, log=True, prior=K,
+                    prior_spread=K_PRIOR_SPREAD),
     )
 
 
@@ -102,6 +125,13 @@ class Candidate:
         ``(run, values, travel_middle) -> {variable: torque per unit of it}`` for an
         effect linear in its torque variables (at the given non-linear ones): the
         equation-error start of its refit.
+    size_variables : tuple of str
+        The variables that are all zero when the effect is off: its size, whose
+        significance decides whether it is there at all (calibration/uncertainty.py).
+    contains : mapping
+        Simpler candidates this one contains, each with how its variables map onto theirs
+        when its own extra ones are zero (``{"torque_bias": {"bias": "spring_torque"}}``:
+        a spring with no stiffness is a constant torque).
     """
 
     name: str
@@ -113,8 +143,17 @@ class Candidate:
     null: dict[str, float] = field(default_factory=dict)
     probe: bool = False
     regressors: Callable[..., dict[str, np.ndarray]] | None = None
+    size_variables: tuple[str, ...] = ()
+    contains: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+
+    def nested_values(self, other: str, values: Mapping[str, float]) -> dict[str, float]:
+        """The values of candidate ``other``'s variables that this candidate's ``values``
+        imply, when it contains ``other`` (else none)."""
+        return {theirs: values[mine] for theirs, mine in self.contains.get(other, {}).items()}
 
 
+#: the fewest periods of a cogging torque the runs must visit for it to be considered
+MIN_PERIODS_SEEN = 0.75
 #: highest cogging frequency tried: a period of 16 mrad, four 10 ms samples of it at 1 rad/s
 COGGING_MAX_CYCLES = 400.0
 
@@ -140,7 +179,7 @@ def _spring_regressors(run, values, middle):
 
 def _stribeck_regressors(run, values, middle):
     r = run.rate / values["stribeck_ws"]
-    return {"stribeck_F": -np.exp(-r * r) * np.tanh(run.rate / FRICTION_SMOOTHING)}
+    return {"stribeck_F": -np.exp(-r * r) * np.sign(run.rate)}
 
 
 def _cogging_regressors(run, values, middle):
@@ -154,67 +193,95 @@ CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
                FitVariable("spring_torque", "", "N.m", -0.2, 0.2)),
               "position (a torque proportional to theta - theta0)", "stiffness",
               ({"spring_k": 0.0, "spring_torque": 0.0},), _spring,
-              regressors=_spring_regressors),
+              regressors=_spring_regressors, size_variables=("spring_k",),
+              contains={"torque_bias": {"bias": "spring_torque"}}),
     Candidate("torque_bias",
               (FitVariable("bias", "", "N.m", -0.2, 0.2),),
               "a constant torque (drift one way at rest, asymmetric steps)", "torque",
               ({"bias": 0.0},), lambda v, m: {"torque": v["bias"]},
-              regressors=lambda run, v, m: {"bias": np.ones_like(run.position)}),
+              regressors=lambda run, v, m: {"bias": np.ones_like(run.position)},
+              size_variables=("bias",)),
     Candidate("stribeck_friction",
               (FitVariable("stribeck_F", "", "N.m", 0.0, 0.2),
                FitVariable("stribeck_ws", "", "rad/s", 0.002, 2.0, log=True)),
               "low rate (extra friction fading with |omega|)", "torque",
               tuple({"stribeck_F": 0.0, "stribeck_ws": w} for w in (0.02, 0.06, 0.2)),
               lambda v, m: {"torque": v["stribeck_F"], "velocity": v["stribeck_ws"]},
-              null={"stribeck_ws": 0.06}, regressors=_stribeck_regressors),
+              null={"stribeck_ws": 0.06}, regressors=_stribeck_regressors,
+              size_variables=("stribeck_F",)),
     Candidate("input_delay",
               (FitVariable("delay", "", "s", 0.0, 0.1),),
               "the voltage's rate of change (a time shift of the response)", "delay",
               tuple({"delay": d} for d in (0.002, 0.005, 0.01, 0.02, 0.04)),
-              lambda v, m: {"delay": v["delay"]}, probe=True),
+              lambda v, m: {"delay": v["delay"]}, probe=True, size_variables=("delay",)),
     Candidate("current_offset",
               (FitVariable("current_offset", "", "A", -0.5, 0.5),),
               "a constant in the current (also at rest)", "offset",
-              ({"current_offset": 0.0},), lambda v, m: {"offset": v["current_offset"]}),
+              ({"current_offset": 0.0},), lambda v, m: {"offset": v["current_offset"]},
+              size_variables=("current_offset",)),
     Candidate("cogging",
               (FitVariable("cog_sin", "", "N.m", -0.2, 0.2),
                FitVariable("cog_cos", "", "N.m", -0.2, 0.2),
                FitVariable("cog_cycles", "", "1/rev", 1.0, COGGING_MAX_CYCLES, log=True)),
               "position, periodically (a torque sin(n theta + phi))", "amplitude",
-              (), _cogging, regressors=_cogging_regressors),
+              (), _cogging, regressors=_cogging_regressors,
+              size_variables=("cog_sin", "cog_cos")),
 )}
 
 
-def cogging_cycles_range(lower: float, upper: float, visited: float | None = None
-                         ) -> tuple[float, float]:
-    """Cogging periods per revolution the calibration considers (1/rev).
+def cogging_cycles_range(lower: float, upper: float, visited: float | None = None,
+                         rate: float | None = None, dt: float | None = None,
+                         quantum: float | None = None) -> tuple[float, float] | None:
+    """Cogging periods per revolution the calibration considers (1/rev), or None when the
+    runs cannot resolve any.
 
     Parameters
     ----------
     lower, upper : float
-        The travel (rad): at least two periods over it (fewer cannot be told from a
-        spring or a bias).
+        The travel (rad): at least one period over it.
     visited : float, optional
-        The span of positions the runs visit (rad): at least one period over it. A
-        torque field the runs see less than one period of is not known to be periodic;
-        a slow "cogging" fitted there mimics whatever smooth torque the data wants.
+        The span of positions the runs visit (rad): at least :data:`MIN_PERIODS_SEEN`
+        periods over it. A torque field the runs see much less than one period of is not
+        known to be periodic; a slow "cogging" fitted there mimics whatever smooth torque
+        the data wants (three quarters of a period already bend where a spring cannot).
+    rate, dt : float, optional
+        A typical rate of the moving gimbal (rad/s) and the sample period (s): a period
+        passes in at least four samples at that rate (a faster torque ripple is averaged
+        out between the samples).
+    quantum : float, optional
+        The encoder's step (rad): a period spans at least eight counts.
 
-    The upper end is :data:`COGGING_MAX_CYCLES`.
+    The upper end is at most :data:`COGGING_MAX_CYCLES`.
     """
-    low = 2 * 2 * math.pi / (upper - lower)
+    low = 2 * math.pi / (upper - lower)
     if visited is not None and visited > 0:
-        low = max(low, 2 * math.pi / visited)
-    return min(low, COGGING_MAX_CYCLES), COGGING_MAX_CYCLES
+        low = max(low, MIN_PERIODS_SEEN * 2 * math.pi / visited)
+    high = COGGING_MAX_CYCLES
+    if rate is not None and dt is not None and rate > 0:
+        high = min(high, 2 * math.pi / (4 * dt * rate))
+    if quantum is not None and quantum > 0:
+        high = min(high, 2 * math.pi / (8 * quantum))
+    return (low, high) if low < high else None
 
 
-def candidates_for(lower: float, upper: float, visited: float | None = None
-                   ) -> dict[str, Candidate]:
-    """:data:`CANDIDATES` with the bounds that depend on the travel and on the span of
-    positions the runs visit (rad, see :func:`cogging_cycles_range`)."""
-    low, high = cogging_cycles_range(lower, upper, visited)
+def candidates_for(lower: float, upper: float, visited: float | None = None,
+                   rate: float | None = None, dt: float | None = None,
+                   quantum: float | None = None
+                   ) -> tuple[dict[str, Candidate], dict[str, str]]:
+    """:data:`CANDIDATES` with the bounds that depend on the travel and on the runs (see
+    :func:`cogging_cycles_range`), and the candidates the runs cannot resolve, each with
+    the reason."""
     out = dict(CANDIDATES)
+    window = cogging_cycles_range(lower, upper, visited, rate, dt, quantum)
+    if window is None:
+        out.pop("cogging")
+        return out, {"cogging": (
+            f"the runs visit {1e3 * (visited or 0.0):.1f} mrad: no cogging period both fits "
+            f"once into that span and passes slowly enough to be sampled (four samples "
+            f"at {rate or 0.0:.2g} rad/s) and resolved by the encoder")}
+    low, high = window
     cog = out["cogging"]
     out["cogging"] = replace(cog, variables=tuple(
         replace(v, lower=low, upper=high) if v.name == "cog_cycles" else v
         for v in cog.variables))
-    return out
+    return out, {}

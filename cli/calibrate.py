@@ -62,6 +62,10 @@ def _progress(args: argparse.Namespace):
     return lambda line: print(line, file=sys.stderr, flush=True)
 
 
+def _fit(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
 def run(args: argparse.Namespace) -> int:
     from calibration.report import REPORT_JSON, REPORT_MD
     from calibration.session import calibrate_files
@@ -77,9 +81,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{args.out}: cannot write the report: {exc}") from None
     for warning in report["warnings"]:
         print(f"gimbal: warning: {warning}", file=sys.stderr)
-    effect = report["effect"] or "null (no candidate is significant)"
-    print(f"{args.axis} gimbal: effect {effect}; fit % (3.9) on the validation runs "
-          f"{report['fit_before']:.2f} -> {report['fit_after']:.2f}; "
-          f"{report['structure']['message']}")
+    print(f"{report['verdict']}; fit % (3.9) on the validation runs "
+          f"{_fit(report['fit_before'])} -> {_fit(report['fit_after'])} (starting model "
+          f"{_fit(report['fit_start'])}); {report['structure']['message']}")
     print(f"report: {args.out / REPORT_MD}, {args.out / REPORT_JSON}")
     return 0

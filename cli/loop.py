@@ -18,10 +18,11 @@ from cli.main import UserError
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "loop", help="close the loop on the virtual rig: step tests, calibration, reruns",
-        description="Run the step-test scenario against the virtual gimbal (an outer gimbal "
-                    "with an effect the models lack), calibrate on the logs, rerun the step "
-                    "tests and the flare scenario model-in-the-loop with the calibrated "
-                    "plant, and report the model-versus-device error before and after.")
+        description="Run each gimbal's step-test scenario against the virtual gimbal "
+                    "(gimbals with stick-slip friction and effects the models lack), "
+                    "calibrate both on the logs, rerun the step tests and the flare scenario "
+                    "model-in-the-loop with the calibrated plants, and report the "
+                    "model-versus-device error before and after.")
     parser.add_argument("--out", type=Path, default=Path("out") / "loop", metavar="DIR",
                         help="output directory (default: out/loop)")
     parser.add_argument("--rig", type=Path, default=None, metavar="FILE",
@@ -47,10 +48,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"gimbal loop: {exc}", file=sys.stderr)
         return 1
     s = summary(result)
-    for key, label in (("step_tests_validation", "held-out step tests"),
-                       ("flare", "flare scenario")):
-        before, after = (1e6 * s[key][m]["position_rms"] for m in ("thesis", "calibrated"))
-        print(f"{label}: model-vs-device position RMS {before:.1f} µrad (thesis model) -> "
-              f"{after:.1f} µrad (calibrated)")
-    print(f"effect: {s['effect']}; report: {args.out / 'loop.md'}")
+    for axis, entry in s["axes"].items():
+        print(entry["verdict"])
+        for key, label in (("step_tests_validation", "held-out step tests"),
+                           ("flare", "flare scenario")):
+            before, after = (1e6 * entry[key][m]["position_rms"]
+                             for m in ("thesis", "calibrated"))
+            print(f"  {label}: model-vs-device position RMS {before:.1f} µrad (thesis model) "
+                  f"-> {after:.1f} µrad (calibrated)")
+    print(f"report: {args.out / 'loop.md'}")
     return 0

@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from models.functions import FRICTION_SMOOTHING, smooth_sign
 from models.params import Parameter, ParameterFileError, ParameterSet
 
 # effect -> {parameter: (unit, meaning)}
@@ -41,7 +40,8 @@ EFFECTS: dict[str, dict[str, tuple[str, str]]] = {
 TERMS: dict[str, str] = {
     "harness_spring": "torque -k (theta - theta0)",
     "torque_bias": "constant torque tau",
-    "stribeck_friction": f"torque -F exp(-(w/ws)^2) tanh(w / {FRICTION_SMOOTHING:g} rad/s)",
+    "stribeck_friction": "sliding friction -(Fc + F exp(-(w/ws)^2)) sign(w); the gimbal breaks "
+                         "away at Fc + F (models/friction.py)",
     "input_delay": "the voltage reaches the input filter d seconds later",
     "current_offset": "i0 added to the measured current",
     "cogging": "torque A sin(n theta + phi)",
@@ -84,10 +84,6 @@ class Effects:
     def has_torque(self) -> bool:
         return any(n in self.values for n in TORQUE_EFFECTS)
 
-    def friction_slope(self) -> float:
-        """Largest |d torque / d omega| of the torque effects (N.m.s/rad)."""
-        return self.values.get("stribeck_friction", {}).get("torque", 0.0) / FRICTION_SMOOTHING
-
     def stiffness(self) -> float:
         """Largest |d torque / d theta| of the torque effects (N.m/rad)."""
         c = self.values.get("cogging", {})
@@ -103,7 +99,9 @@ class Effects:
         return self.values.get("current_offset", {}).get("offset", 0.0)
 
     def torque(self, theta: float, omega: float) -> float:
-        """Sum of the torque effects (N.m) at position ``theta`` and rate ``omega``."""
+        """Sum of the torque effects (N.m) at position ``theta`` and rate ``omega``, but
+        Stribeck friction, which is part of the plant's stick-slip friction
+        (models/friction.py)."""
         v = self.values
         total = 0.0
         if "harness_spring" in v:
@@ -111,10 +109,6 @@ class Effects:
             total -= e["stiffness"] * (theta - e["rest_position"])
         if "torque_bias" in v:
             total += v["torque_bias"]["torque"]
-        if "stribeck_friction" in v:
-            e = v["stribeck_friction"]
-            ratio = omega / e["velocity"]
-            total -= e["torque"] * math.exp(-ratio * ratio) * smooth_sign(omega)
         if "cogging" in v:
             e = v["cogging"]
             total += e["amplitude"] * math.sin(e["cycles"] * theta + e["phase"])

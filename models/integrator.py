@@ -262,29 +262,30 @@ class ExponentialIntegrator:
         return n, duration / n
 
     def advance(self, system: SteppedSystem, x: list[float], u: float, duration: float,
-                mode: Hashable, tau: float | None = None) -> list[float]:
-        """Advance ``x`` by ``duration`` with input ``u`` held and the mode fixed.
+                tau: float | None = None) -> list[float]:
+        """Advance ``x`` by ``duration`` with input ``u`` held.
 
         The interval is covered by steps of ``tau`` (default: equal steps no longer than
         ``max_step``) and, if ``duration`` is not a multiple of ``tau``, one shorter last
-        step. Within each step the forcing is evaluated in a frozen *region* (the branch of
-        a piecewise law, e.g. a rate band of (3.18) or an engaged end stop). When the state
-        leaves the region during a step, the step is redone in two parts split where the
-        switching variable crosses its edge (linear interpolation): the integrator never
-        steps across a jump of the forcing, which keeps it second order.
+        step. Each step uses the linear part of the system's current ``mode`` and
+        evaluates the forcing in a frozen *region* (the branch of a piecewise law, e.g. a
+        rate band of (3.18), an engaged end stop, a friction state). When the state
+        leaves the region during a step, the step is redone in parts split where the
+        first switching variable crosses its edge (:meth:`_locate`); at the split the system decides
+        the region (and mode) of the rest (:meth:`SteppedSystem.cross`), and may change the
+        state there (friction stopping the gimbal). The integrator never steps across a
+        jump of the forcing, which keeps it second order.
 
         Parameters
         ----------
         system : SteppedSystem
-            Supplies the forcing, its regions and optional hooks.
+            Supplies the mode, the forcing, its regions and optional hooks.
         x : list of float
             State at the start (not modified).
         u : float
             Input, constant over the interval.
         duration : float
             Interval length (s), > 0.
-        mode : hashable
-            Which linear part applies over the whole interval.
         tau : float, optional
             Standard step length (s); the caller passes the step of the whole
             communication interval so that partial intervals reuse its coefficients.
@@ -302,29 +303,98 @@ class ExponentialIntegrator:
             rest = duration - n * tau
             if rest <= 1e-9 * tau:
                 rest = 0.0
-        c = self.coefficients(mode, tau)
-        part = self._parts[mode]
         forcing, region_of = system.forcing, system.region
         on_substep, constrain = system.on_substep, system.constrain
         for step in range(n + (rest > 0.0)):
             length = tau if step < n else rest
             if on_substep is not None:
                 on_substep(x)
+            mode = system.mode
+            part = self._parts[mode]
             r0 = region_of(x)
             system.enter_region(r0)
-            x1 = c.stepper(c, x, u, forcing) if step < n else part.step_once(x, u, length, forcing)
-            if region_of(x1) != r0:
-                s = system.switch_fraction(x, x1)
-                if 1e-9 < s < 1.0 - 1e-9:
-                    xm = part.step_once(x, u, s * length, forcing)
-                    system.enter_region(region_of(x1))
-                    x1 = part.step_once(xm, u, (1.0 - s) * length, forcing)
+            if step < n:
+                c = self.coefficients(mode, tau)
+                x1 = c.stepper(c, x, u, forcing)
+            else:
+                x1 = part.step_once(x, u, length, forcing)
+            for _ in range(MAX_EVENTS):
+                if region_of(x1) == r0:
+                    break
+                s, xm = self._locate(system, part, x, x1, u, length, r0)
+                if s is None:
+                    break
+                xm, r0 = system.cross(xm, x1)
+                part = self._parts[system.mode]
+                x, length = xm, (1.0 - s) * length
+                x1 = part.step_once(x, u, length, forcing)
             x = constrain(x1) if constrain is not None else x1
         return x
+
+    @staticmethod
+    def _locate(system: SteppedSystem, part: LinearPart, x: list[float], x1: list[float],
+                u: float, length: float, r0: Hashable
+                ) -> tuple[float | None, list[float]]:
+        """Fraction of the step ``x -> x1`` (length ``length``) where the region ``r0``
+        is first left, and the state just past it; ``(None, x1)`` when it is left within
+        1e-9 of the end (no split).
+
+        Regula falsi with the Illinois modification on the bracket [inside, outside]: the
+        system's :meth:`~SteppedSystem.switch_fraction` interpolates the switching
+        variable linearly between the bracket's states, and an end kept twice has its
+        weight halved, so the bracket closes superlinearly even on a curved crossing (a
+        current rising with the armature's 0.1 ms time constant, say). It ends when the
+        bracket is shorter than :data:`EVENT_TOLERANCE`.
+        """
+        forcing, region_of = system.forcing, system.region
+        lo, hi = 0.0, 1.0
+        x_lo, x_hi = x, x1
+        weight_lo = weight_hi = 1.0
+        kept = 0  # +1: the inside end was kept last time, -1: the outside end
+        for _ in range(MAX_REFINEMENTS):
+            if (hi - lo) * length <= EVENT_TOLERANCE:
+                break
+            f = system.switch_fraction(x_lo, x_hi)
+            if 0.0 < f < 1.0 and (weight_lo != 1.0 or weight_hi != 1.0):
+                ratio = 1.0 - 1.0 / f  # the switching variable's value at hi over lo
+                f = weight_lo / (weight_lo - weight_hi * ratio)
+            if not 0.0 < f < 1.0:
+                f = 0.5
+            s = lo + (hi - lo) * f
+            system.enter_region(r0)
+            xs = part.step_once(x, u, s * length, forcing)
+            if region_of(xs) == r0:
+                lo, x_lo = s, xs
+                weight_lo = 1.0
+                if kept == -1:
+                    weight_hi *= 0.5
+                kept = -1
+            else:
+                hi, x_hi = s, xs
+                weight_hi = 1.0
+                if kept == 1:
+                    weight_lo *= 0.5
+                kept = 1
+        system.enter_region(r0)
+        if hi >= 1.0 - 1e-9 or hi <= 1e-9:
+            return None, x1
+        return hi, x_hi
+
+
+#: a switching instant is located to within this (s): far below the integrator's error
+EVENT_TOLERANCE = 1e-10
+#: most partial steps spent locating one switching instant
+MAX_REFINEMENTS = 40
+#: region changes handled within one internal step (a friction stop and a break-away in
+#: the same step, say); any further change waits for the next step
+MAX_EVENTS = 4
 
 
 class SteppedSystem(Protocol):
     """What :meth:`ExponentialIntegrator.advance` needs from a model."""
+
+    #: the key of the linear part that applies now (e.g. the dead-zone gate's state)
+    mode: Hashable
 
     #: ``h(x)`` called at the start of each internal step, or None
     on_substep: Callable[[list[float]], None] | None
@@ -342,3 +412,8 @@ class SteppedSystem(Protocol):
 
     def switch_fraction(self, x0: list[float], x1: list[float]) -> float:
         """Fraction of the step from ``x0`` to ``x1`` at which the region first changes."""
+
+    def cross(self, x: list[float], x1: list[float]) -> tuple[list[float], Hashable]:
+        """At a region change located at ``x`` (the unsplit step would have ended at
+        ``x1``): the state to go on from and the region entered for the rest of the
+        step (the system enters it, and may change its ``mode``)."""

@@ -24,9 +24,14 @@ from __future__ import annotations
 import bisect
 import math
 
-from models.functions import FRICTION_SMOOTHING, Bands, limit_stop_torque, smooth_sign
+from models.effects import Effects
+from models.friction import STUCK, StickSlipFriction
+from models.functions import Bands, limit_stop_torque
 from models.params import ParameterSet
 from models.plant import DEFAULT_MAX_STEP, Plant
+
+#: the parameter-file key of the base model's Coulomb friction torque (N.m)
+COULOMB_KEY = "friction.coulomb"
 
 
 class MemorylessLoadTorque:
@@ -165,24 +170,16 @@ class OuterLoadTorque:
         self.t2, self.t4, self.t5, self.t6 = (float(v) for v in state)
 
 
-class CoulombLoadTorque(MemorylessLoadTorque):
-    """Coulomb friction, the calibration base model's load torque (DESIGN.md):
-    ``T_LG = -Fc tanh(omega / FRICTION_SMOOTHING)`` (N.m, acting with the motor torque, so
-    it opposes the rate). Selected by ``load_torque = "coulomb"`` in a parameter file, with
-    ``friction.coulomb`` = Fc (N.m); the thesis's T_LG sections are then not used."""
-
-    def __init__(self, params: ParameterSet):
-        self.coulomb = params.value("friction.coulomb")
+class NoLoadTorque(MemorylessLoadTorque):
+    """No T_LG: the calibration base model's load (``load_torque = "coulomb"``), whose only
+    friction besides B is the stick-slip Coulomb friction ``friction.coulomb``
+    (models/friction.py); the thesis's T_LG sections are then not used."""
 
     def rate_edges(self, gate_open: bool) -> tuple[float, ...]:
         return ()
 
     def __call__(self, u_a: float, omega: float, band: int | None = None) -> float:
-        return -self.coulomb * smooth_sign(omega)
-
-    def friction_slope(self) -> float:
-        """|d T_LG / d omega| at rest (N.m.s/rad)."""
-        return self.coulomb / FRICTION_SMOOTHING
+        return 0.0
 
 
 LOAD_TORQUES = {"inner": InnerLoadTorque, "outer": OuterLoadTorque}
@@ -190,12 +187,24 @@ LOAD_TORQUES = {"inner": InnerLoadTorque, "outer": OuterLoadTorque}
 LOAD_TORQUE_MODELS = ("thesis", "coulomb")
 
 
+def friction_of(params: ParameterSet) -> StickSlipFriction:
+    """The stick-slip friction a parameter file describes: Coulomb friction
+    ``friction.coulomb`` in the base model (``load_torque = "coulomb"``; the thesis's load
+    torques carry their own friction laws and have none), plus the ``stribeck_friction``
+    effect when it is switched on."""
+    coulomb = params.value(COULOMB_KEY) if params.meta.get("load_torque") == "coulomb" else 0.0
+    stribeck = Effects.of(params).values.get("stribeck_friction")
+    if stribeck is None:
+        return StickSlipFriction(coulomb)
+    return StickSlipFriction(coulomb, stribeck["torque"], stribeck["velocity"])
+
+
 def load_torque_of(params: ParameterSet):
     """The T_LG model a parameter file asks for (metadata ``load_torque``, default the
     thesis model of its axis)."""
     name = params.meta.get("load_torque", "thesis")
     if name == "coulomb":
-        return CoulombLoadTorque(params)
+        return NoLoadTorque()
     if name != "thesis":
         raise ValueError(f"{params.origin}: load_torque = {name!r}; expected one of "
                          f"{', '.join(LOAD_TORQUE_MODELS)}")
@@ -214,6 +223,15 @@ class NonlinearPlant(Plant):
         Largest internal step (s).
     load_torque : object, optional
         The T_LG model; by default the thesis model of the file's axis.
+
+    Notes
+    -----
+    With stick-slip friction (models/friction.py: the base model's Coulomb friction, the
+    Stribeck effect) the plant has a friction state: stuck (rate and position held
+    exactly, the mechanical rows of the linear part switched off) or sliding up or down.
+    The integrator splits its steps where the gimbal breaks away (the static torque
+    reaches the break-away torque) and where a sliding gimbal's rate passes zero; there it
+    sticks or slides on the other way (:meth:`cross`).
     """
 
     kind = "nonlinear"
@@ -226,26 +244,33 @@ class NonlinearPlant(Plant):
         self.stop_stiffness = params.value("limit_stop.stiffness")
         self.stop_damping = params.value("limit_stop.damping")
         self.load = load_torque if load_torque is not None else load_torque_of(params)
+        self.friction = friction_of(params)
+        self.sticks = self.friction.active
+        effects = Effects.of(params)  # Plant.__init__ keeps them too; reset() needs these
+        self.torque_effects = effects.torque if effects.has_torque else None
+        self.current_offset = effects.current_offset
+        self._slip = STUCK   # friction state: STUCK, or the sliding direction +1 / -1
+        self._stuck_at = 0.0  # position held while stuck (rad)
+        self._event_is_friction = False
         memory = tuple(f"load.{n}" for n in ("t2", "t4", "t5", "t6")) if self.load.has_memory \
             else ()
-        self.state_names = ("u_f", "i_a", "omega", "theta", "u_i", *memory)
-        if self.load.has_memory:
-            self.on_substep = self._update_load_memory
+        friction = ("friction.state",) if self.sticks else ()
+        self.state_names = ("u_f", "i_a", "omega", "theta", "u_i", *memory, *friction)
+        if self.load.has_memory or self.sticks:
+            self.on_substep = self._on_substep
+        if self.sticks:
+            self.constrain = self._hold_if_stuck
         super().__init__(params, max_step)
-        # the effects of models/effects.py the parameter file switches on (none: thesis)
-        self.torque_effects = self.effects.torque if self.effects.has_torque else None
-        self.current_offset = self.effects.current_offset
 
     def stable_step(self) -> float:
-        # keep |lambda h| <= 1 for the explicit friction slope and 0.2 rad per step of the
+        # keep |lambda h| <= 1 for the explicit Stribeck slope and 0.2 rad per step of the
         # oscillation a position-dependent torque adds
-        slope = getattr(self.load, "friction_slope", lambda: 0.0)() + \
-            self.effects.friction_slope()
+        slope = self.friction.slope()
         stiffness = self.effects.stiffness()
         step = math.inf if slope <= 0 else self.J / slope
         return step if stiffness <= 0 else min(step, 0.2 * math.sqrt(self.J / stiffness))
 
-    def _linear_parts(self) -> dict[bool, list[list[float]]]:
+    def _linear_parts(self) -> dict:
         a, R, L, K, J, B = self.filter_pole, self.R, self.L, self.K, self.J, self.B
         parts = {}
         for gate_open in (False, True):
@@ -255,7 +280,22 @@ class NonlinearPlant(Plant):
                 [0.0, K / J, -B / J, 0.0],                      # (3.1d) without T_L
                 [0.0, 0.0, 1.0, 0.0],                           # (3.3)
             ]
-        return parts
+        if not self.sticks:
+            return parts
+        # stuck: the rate is held at 0 (its row only keeps the eigenvalues distinct, which
+        # keeps the fast modal coefficients; _hold_if_stuck restores rate and position
+        # exactly after each step), the armature still follows the voltage
+        stuck = {g: [row[:] for row in parts[g][:2]] + [[0.0, 0.0, -1.0, 0.0],
+                                                         [0.0, 0.0, 1.0, 0.0]]
+                 for g in (False, True)}
+        return {(g, s): (stuck if s else parts)[g] for g in (False, True)
+                for s in (False, True)}
+
+    @property
+    def mode(self):
+        if self.sticks:
+            return (self._gate_open, self._slip == STUCK)
+        return self._gate_open
 
     def _input_vector(self) -> list[float]:
         return [self.filter_pole, 0.0, 0.0, 0.0]
@@ -266,16 +306,101 @@ class NonlinearPlant(Plant):
     def _switch_edges(self, gate_open: bool) -> tuple[tuple[int, tuple[float, ...]], ...]:
         return ((2, self.load.rate_edges(gate_open)), (3, (self.lower, self.upper)))
 
-    def region(self, x: list[float]) -> tuple[int, int]:
+    def region(self, x: list[float]) -> tuple[int, ...]:
         # Plant.region specialised (it runs twice per internal step): rate band, stop band
+        # and, with stick-slip friction, the friction state x would be in
         theta = x[3]
-        return (bisect.bisect_right(self._edges[0][1], x[2]),
-                0 if theta < self.lower else 2 if theta > self.upper else 1)
+        bands = (bisect.bisect_right(self._edges[0][1], x[2]),
+                 0 if theta < self.lower else 2 if theta > self.upper else 1)
+        if not self.sticks:
+            return bands
+        slip = self._slip
+        if slip == STUCK:
+            torque = self.static_torque(x)
+            return (*bands, 0 if self.friction.holds(torque) else 2 if torque > 0 else -2)
+        return (*bands, slip if slip * x[2] >= 0.0 else -slip)
+
+    def static_torque(self, x: list[float]) -> float:
+        """Every torque on the gimbal but friction, at rest at the state ``x`` (N.m): the
+        motor's, the load's, the effects' and the end stop's at ``omega = 0``."""
+        u_a = x[0] if self._gate_open else 0.0
+        theta = x[3]
+        torque = self.K * x[1] + self.load(u_a, 0.0)
+        if not self.lower <= theta <= self.upper:
+            torque -= limit_stop_torque(theta, 0.0, self.lower, self.upper,
+                                        self.stop_stiffness, self.stop_damping)
+        if self.torque_effects is not None:
+            torque += self.torque_effects(theta, 0.0) + self._time_torque
+        return torque
+
+    def switch_fraction(self, x0: list[float], x1: list[float]) -> float:
+        if not self.sticks:
+            return super().switch_fraction(x0, x1)
+        slip = self._slip
+        if slip == STUCK:
+            # only a break-away can end a stuck step: where the static torque reaches
+            # +-F_break (linear in between)
+            self._event_is_friction = True
+            t0, t1 = self.static_torque(x0), self.static_torque(x1)
+            limit = self.friction.breakaway if t1 > 0 else -self.friction.breakaway
+            return (limit - t0) / (t1 - t0) if t1 != t0 else 1.0
+        first = super().switch_fraction(x0, x1)
+        w0, w1 = x0[2], x1[2]
+        stop = w0 / (w0 - w1) if slip * w1 < 0.0 else 1.0
+        self._event_is_friction = stop <= first
+        return min(first, stop)
+
+    def cross(self, x: list[float], x1: list[float]) -> tuple[list[float], tuple[int, ...]]:
+        if not (self.sticks and self._event_is_friction):
+            if self.sticks:  # a band or an end stop: the friction state goes on
+                region = (*self.region(x1)[:2], self._slip)
+                self.enter_region(region)
+                return x, region
+            return super().cross(x, x1)
+        x = list(x)
+        if self._slip == STUCK:    # break-away at x
+            x[2], x[3] = 0.0, self._stuck_at
+        else:                      # the rate passes zero at x
+            x[2] = 0.0
+        torque = self.static_torque(x)
+        if self._slip != STUCK and self.friction.holds(torque):
+            self._slip, self._stuck_at = STUCK, x[3]
+        else:
+            self._slip = 1 if torque > 0 else -1
+        region = (self._band_at_rest(self._slip),
+                  0 if x[3] < self.lower else 2 if x[3] > self.upper else 1,
+                  self._slip)
+        self.enter_region(region)
+        return x, region
+
+    def _band_at_rest(self, slip: int) -> int:
+        """The rate band a gimbal at rest enters when it slides in direction ``slip``
+        (at an edge at 0, the band above for upwards, below for downwards)."""
+        edges = self._edges[0][1]
+        return bisect.bisect_left(edges, 0.0) if slip < 0 else bisect.bisect_right(edges, 0.0)
+
+    def _on_substep(self, x: list[float]) -> None:
+        if self.load.has_memory:
+            self._update_load_memory(x)
+        # a torque that jumped between steps (a new step of a time-dependent effect, a
+        # load branch switched by the voltage) breaks the gimbal away at once
+        if self.sticks and self._slip == STUCK:
+            torque = self.static_torque(x)
+            if not self.friction.holds(torque):
+                self._slip = 1 if torque > 0 else -1
+
+    def _hold_if_stuck(self, x: list[float]) -> list[float]:
+        if self._slip == STUCK:
+            x[2], x[3] = 0.0, self._stuck_at
+        return x
 
     def forcing(self, x: list[float]) -> float:
+        slip = self._slip
+        if self.sticks and slip == STUCK:
+            return 0.0
         u_a = x[0] if self._gate_open else 0.0
         omega, theta = x[2], x[3]
-        rate_band, stop_band = self._region
+        rate_band, stop_band = self._region[0], self._region[1]
         stop = 0.0
         if stop_band != 1:  # beyond a limit switch
             stop = limit_stop_torque(theta, omega, self.lower, self.upper,
@@ -284,6 +409,8 @@ class NonlinearPlant(Plant):
         torque = self.load(u_a, omega, rate_band) - stop
         if self.torque_effects is not None:
             torque += self.torque_effects(theta, omega) + self._time_torque
+        if self.sticks:
+            torque -= slip * self.friction.sliding(omega)
         return torque / self.J
 
     def _update_load_memory(self, x: list[float]) -> None:
@@ -298,19 +425,22 @@ class NonlinearPlant(Plant):
         problems = [f"motor.{name} = {value!r} must be positive"
                     for name, value in (("R", self.R), ("L", self.L), ("K", self.K),
                                         ("J", self.J)) if not value > 0]
-        friction = [("friction.coulomb", self.load.coulomb)] \
-            if isinstance(self.load, CoulombLoadTorque) else []
         problems += [f"{name} = {value!r} must be >= 0"
-                     for name, value in (*friction, ("motor.B", self.B),
+                     for name, value in (("motor.B", self.B),
                                          ("limit_stop.stiffness", self.stop_stiffness),
                                          ("limit_stop.damping", self.stop_damping))
                      if not value >= 0]
-        return problems
+        return problems + self.friction.problems()
 
     def _reset_state(self, position: float) -> None:
         self.x = [0.0, 0.0, 0.0, position]
         self._u = 0.0
         self.load.reset()
+        self._slip, self._stuck_at = STUCK, position
+        if self.sticks:
+            self._gate_open = False
+            self._slip = STUCK if self.friction.holds(self.static_torque(self.x)) else \
+                (1 if self.static_torque(self.x) > 0 else -1)
 
     @property
     def position(self) -> float:
@@ -326,8 +456,18 @@ class NonlinearPlant(Plant):
         effect, offset)."""
         return self.x[1] + self.current_offset
 
+    @property
+    def stuck(self) -> bool:
+        """Whether friction holds the gimbal at rest."""
+        return self.sticks and self._slip == STUCK
+
     def _extra_state(self) -> tuple[float, ...]:
-        return self.load.get_state()
+        friction = (float(self._slip),) if self.sticks else ()
+        return (*self.load.get_state(), *friction)
 
     def _set_extra_state(self, state: tuple[float, ...]) -> None:
-        self.load.set_state(state)
+        if self.sticks:
+            *state, slip = state
+            self._slip = int(slip)
+            self._stuck_at = self.x[3]
+        self.load.set_state(tuple(state))

@@ -217,6 +217,19 @@ class Plant(ABC):
         """Freeze the branches the forcing uses to those of ``region``."""
         self._region = region
 
+    @property
+    def mode(self) -> bool:
+        """Key of the linear part that applies (see :meth:`_linear_parts`): whether the
+        dead-zone gate passes the voltage."""
+        return self._gate_open
+
+    def cross(self, x: list[float], x1: list[float]) -> tuple[list[float], tuple[int, ...]]:
+        """At a region change located at ``x``: go on from ``x`` in the region the unsplit
+        step ended in (``x1``'s)."""
+        region = self.region(x1)
+        self.enter_region(region)
+        return x, region
+
     def switch_fraction(self, x0: list[float], x1: list[float]) -> float:
         """First fraction of the step ``x0 -> x1`` where a switching variable meets an edge."""
         first = 1.0
@@ -322,7 +335,7 @@ class Plant(ABC):
             self._gate_open = dz <= 0.0 or abs(u_f_mid) > dz
             self._segment_u_a = u_f_mid if self._gate_open else 0.0
             self._edges = self._edges_by_gate[self._gate_open]
-            self.x = self.integrator.advance(self, self.x, u, end - t, self._gate_open, tau)
+            self.x = self.integrator.advance(self, self.x, u, end - t, tau)
             t = end
 
     # -- state (for FMU get/set state and for tests) ------------------------------------

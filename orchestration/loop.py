@@ -1,29 +1,31 @@
-"""The whole loop on the rig (``gimbal loop``, docs/calibration.md).
+"""The whole loop on the rig (``gimbal loop``, docs/calibration.md), for both gimbals.
 
-1. Power up the virtual gimbal (``gimbal emulate``, orchestration/rig/device.toml: an outer
-   gimbal with other values than the thesis's and an effect no PC-side model has) and run
-   the step-test scenario against it (``--hardware``), one run per amplitude.
-2. Calibrate on those logs (calibration/session.py), as ``gimbal calibrate`` would.
+1. Power up the virtual gimbal (``gimbal emulate``, orchestration/rig/device.toml: gimbals
+   with other values than the thesis's, stick-slip friction and an effect no PC-side model
+   has) and run each gimbal's step-test scenario against it (``--hardware``), one run per
+   amplitude.
+2. Calibrate each gimbal on its logs (calibration/session.py), as ``gimbal calibrate``
+   would.
 3. Rerun every step test model-in-the-loop, with the thesis plant and with the calibrated
    one (the plant FMU loading ``calibrated.toml``), and compare each with the device.
 4. Power the rig up again at the flare scenario's start, run the flare scenario against it,
-   then model-in-the-loop with the thesis plant and with the calibrated plant, and compare.
+   then model-in-the-loop with the thesis plants and with both calibrated plants, and
+   compare.
 5. Write ``loop.json``, ``loop.md`` and ``loop.png`` with the model-versus-device errors
-   before (thesis model) and after (calibrated model).
+   before (thesis model) and after (calibrated model), per gimbal.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from analysis.metrics import fit_percent
+from analysis.metrics import fit_percent, rms
 from calibration.report import PARAMETER_FILE
 from calibration.session import calibrate_files
 from cosim.master import run as run_scenario
@@ -34,10 +36,13 @@ from orchestration.emulator import EmulatorProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "orchestration" / "rig" / "device.toml"
-STEP_SCENARIO = ROOT / "scenarios" / "step_test_outer_rig.toml"
+AXES = ("inner", "outer")
+STEP_SCENARIOS = {axis: ROOT / "scenarios" / f"step_test_{axis}_rig.toml" for axis in AXES}
 FLARE_SCENARIO = ROOT / "scenarios" / "flare_final_mil.toml"
-#: step amplitudes (V): both directions, from just above the dead zone to a fast move
-AMPLITUDES = (0.25, 0.3, 0.35, 0.45, 0.55, 0.7, 0.8, -0.3, -0.45, -0.6)
+#: step amplitudes (V) per gimbal: both directions, from just above break-away to a fast
+#: move that stays inside the travel (the light inner gimbal is driven for a shorter time)
+AMPLITUDES = {"inner": (0.26, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, -0.3, -0.4, -0.5),
+              "outer": (0.25, 0.3, 0.35, 0.45, 0.55, 0.7, 0.8, -0.3, -0.45, -0.6)}
 #: the device's soft limits opened to the travel's end stops (a scenario that starts at an
 #: end of the travel, like the flare, would otherwise find its first move refused)
 SOFT_LIMITS = {"inner.soft_lower": 4.7, "inner.soft_upper": 5.2, "outer.soft_lower": 1.8,
@@ -51,13 +56,13 @@ class LoopError(RuntimeError):
 
 @dataclass
 class LoopSettings:
-    """What the loop runs: the rig's device settings, the calibrated axis, the step
-    amplitudes and the two scenarios."""
+    """What the loop runs: the rig's device settings, the calibrated gimbals, their step
+    amplitudes and scenarios, and the flare scenario."""
 
     rig: Path = RIG
-    axis: str = "outer"
-    amplitudes: Sequence[float] = AMPLITUDES
-    step_scenario: Path = STEP_SCENARIO
+    axes: Sequence[str] = AXES
+    amplitudes: Mapping[str, Sequence[float]] = field(default_factory=lambda: AMPLITUDES)
+    step_scenarios: Mapping[str, Path] = field(default_factory=lambda: STEP_SCENARIOS)
     flare_scenario: Path = FLARE_SCENARIO
 
 
@@ -65,6 +70,7 @@ class LoopSettings:
 class Comparison:
     """A model's run against the device's same run (one recorded position channel)."""
 
+    axis: str
     name: str
     model: str
     rms: float      # rad, RMS of model - device position
@@ -74,10 +80,10 @@ class Comparison:
 
 @dataclass
 class LoopResult:
-    calibration: dict
+    calibrations: dict[str, dict] = field(default_factory=dict)  # axis -> report.json
     steps: list[Comparison] = field(default_factory=list)
     flare: list[Comparison] = field(default_factory=list)
-    flare_mrms: dict[str, float] = field(default_factory=dict)
+    flare_mrms: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 def _run(scenario_path: Path, out: Path, overrides: Sequence[str] = (),
@@ -95,48 +101,51 @@ def _run(scenario_path: Path, out: Path, overrides: Sequence[str] = (),
     return {c: result.data[:, j] for j, c in enumerate(result.columns)}
 
 
-def _compare(name: str, model: str, device: np.ndarray, simulated: np.ndarray,
+def _compare(axis: str, name: str, model: str, device: np.ndarray, simulated: np.ndarray,
              role: str) -> Comparison:
-    error = simulated - device
-    return Comparison(name, model, float(np.sqrt(np.mean(error * error))),
+    return Comparison(axis, name, model, rms(simulated - device),
                       fit_percent(device, simulated), role)
 
 
-def record_step_tests(settings: LoopSettings, out: Path, say) -> list[Path]:
-    """Stage 1: the step tests against the rig; returns the measured-data logs."""
+def record_step_tests(settings: LoopSettings, axis: str, out: Path, say) -> list[Path]:
+    """Stage 1: the step tests of gimbal ``axis`` against the rig; returns the
+    measured-data logs."""
     logs = []
+    amplitudes = settings.amplitudes[axis]
     with EmulatorProcess(settings.rig, out / "device.log") as device:
         say(f"rig up at {device.url} ({settings.rig})")
-        for k, amplitude in enumerate(settings.amplitudes):
+        for k, amplitude in enumerate(amplitudes):
             run_dir = out / f"step_{k:02d}"
-            _run(settings.step_scenario, run_dir, [f"steps.amplitude={amplitude}"],
+            _run(settings.step_scenarios[axis], run_dir, [f"steps.amplitude={amplitude}"],
                  hardware=device.url)
-            log = out / f"{settings.axis}_step_{k:02d}_{amplitude:+.2f}V.csv"
+            log = out / f"{axis}_step_{k:02d}_{amplitude:+.2f}V.csv"
             shutil.copyfile(run_dir / "log.csv", log)
             logs.append(log)
-            say(f"step test {k + 1}/{len(settings.amplitudes)} on the rig: {amplitude:+.2f} V "
+            say(f"{axis} step test {k + 1}/{len(amplitudes)} on the rig: {amplitude:+.2f} V "
                 f"-> {log.name}")
     return logs
 
 
-def rerun_step_tests(settings: LoopSettings, logs: Sequence[Path], calibrated: Path,
-                     report: dict, out: Path, say) -> list[Comparison]:
-    """Stage 3: every step test model-in-the-loop, thesis and calibrated plant."""
+def rerun_step_tests(settings: LoopSettings, axis: str, logs: Sequence[Path],
+                     calibrated: Path, report: dict, out: Path, say) -> list[Comparison]:
+    """Stage 3: every step test of gimbal ``axis`` model-in-the-loop, thesis and
+    calibrated plant."""
     from calibration.data import read_run
 
     roles = {**{Path(n).name: "estimation" for n in report["estimation"]},
              **{Path(n).name: "validation" for n in report["validation"]}}
     comparisons = []
-    for k, (log, amplitude) in enumerate(zip(logs, settings.amplitudes, strict=True)):
+    for k, (log, amplitude) in enumerate(zip(logs, settings.amplitudes[axis], strict=True)):
         device = read_run(log)
         base = [f"steps.amplitude={amplitude}", f"plant.initial_position={device.position[0]}"]
         for model in MODELS:
             extra = [f"plant.parameter_file={calibrated}"] if model == "calibrated" else []
-            columns = _run(settings.step_scenario, out / model / f"step_{k:02d}",
+            columns = _run(settings.step_scenarios[axis], out / model / f"step_{k:02d}",
                            base + extra)
-            comparisons.append(_compare(log.name, model, device.position,
-                                        columns["plant.position"], roles[log.name]))
-        say(f"step test {k + 1}/{len(logs)} model-in-the-loop: "
+            comparisons.append(_compare(axis, log.name, model, device.position,
+                                        columns["plant.position"],
+                                        roles.get(log.name, "left out")))
+        say(f"{axis} step test {k + 1}/{len(logs)} model-in-the-loop: "
             + ", ".join(f"{c.model} {1e6 * c.rms:.0f} µrad" for c in comparisons[-2:]))
     return comparisons
 
@@ -151,24 +160,27 @@ def _flare_start(settings: LoopSettings) -> list[str]:
     return args
 
 
-def run_flare(settings: LoopSettings, calibrated: Path, out: Path, say
-              ) -> tuple[list[Comparison], dict[str, float]]:
-    """Stage 4: the flare scenario on the rig and model-in-the-loop."""
-    axis = settings.axis
+def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path, say
+              ) -> tuple[list[Comparison], dict[str, dict[str, float]]]:
+    """Stage 4: the flare scenario on the rig and model-in-the-loop, with the thesis plants
+    and with the calibrated plant of every gimbal in ``calibrated``."""
     with EmulatorProcess(settings.rig, out / "device.log", _flare_start(settings)) as device:
         rig = _run(settings.flare_scenario, out / "rig", hardware=device.url)
     say(f"flare scenario on the rig: done ({out / 'rig'})")
-    device_position = rig[f"hardware.{axis}.position"]
     mrms = {"rig": _max_mrms(out / "rig")}
     comparisons = []
     for model in MODELS:
-        extra = [f"{axis}_plant.parameter_file={calibrated}"] if model == "calibrated" else []
+        extra = [f"{axis}_plant.parameter_file={path}" for axis, path in calibrated.items()] \
+            if model == "calibrated" else []
         columns = _run(settings.flare_scenario, out / model, extra)
         mrms[model] = _max_mrms(out / model)
-        comparisons.append(_compare(settings.flare_scenario.stem, model, device_position,
-                                    columns[f"{axis}_plant.position"], "flare"))
-        say(f"flare scenario model-in-the-loop, {model} plant: {1e6 * comparisons[-1].rms:.0f}"
-            f" µrad RMS from the rig")
+        for axis in calibrated:
+            comparisons.append(_compare(axis, settings.flare_scenario.stem, model,
+                                        rig[f"hardware.{axis}.position"],
+                                        columns[f"{axis}_plant.position"], "flare"))
+        say(f"flare scenario model-in-the-loop, {model} plants: " + ", ".join(
+            f"{c.axis} {1e6 * c.rms:.0f} µrad" for c in comparisons[-len(calibrated):])
+            + " RMS from the rig")
     return comparisons, mrms
 
 
@@ -182,15 +194,17 @@ def run_loop(out: Path, settings: LoopSettings | None = None,
     """Run the whole loop into ``out``; returns the comparisons (also written to files)."""
     settings = settings or LoopSettings()
     say = progress or (lambda line: None)
-    logs = record_step_tests(settings, out / "rig_steps", say)
-    cal_dir = out / "calibration"
-    report = calibrate_files(settings.axis, logs, cal_dir, load_builtin(settings.axis),
-                             progress=say)
-    say(f"calibration: effect {report['effect']}, validation fit {report['fit_before']:.2f} "
-        f"-> {report['fit_after']:.2f} % ({cal_dir / 'report.md'})")
-    calibrated = (cal_dir / PARAMETER_FILE).resolve()
-    result = LoopResult(report)
-    result.steps = rerun_step_tests(settings, logs, calibrated, report, out / "mil_steps", say)
+    result = LoopResult()
+    calibrated = {}
+    for axis in settings.axes:
+        logs = record_step_tests(settings, axis, out / "rig_steps" / axis, say)
+        cal_dir = out / "calibration" / axis
+        report = calibrate_files(axis, logs, cal_dir, load_builtin(axis), progress=say)
+        say(f"{axis} calibration: {report['verdict']} ({cal_dir / 'report.md'})")
+        calibrated[axis] = (cal_dir / PARAMETER_FILE).resolve()
+        result.calibrations[axis] = report
+        result.steps += rerun_step_tests(settings, axis, logs, calibrated[axis], report,
+                                         out / "mil_steps" / axis, say)
     result.flare, result.flare_mrms = run_flare(settings, calibrated, out / "flare", say)
     write_loop_report(result, settings, out)
     return result
@@ -199,27 +213,30 @@ def run_loop(out: Path, settings: LoopSettings | None = None,
 # -- the loop's report ---------------------------------------------------------------------
 
 def summary(result: LoopResult) -> dict:
-    """Model-versus-device errors per stage and model (the content of loop.json)."""
+    """Model-versus-device errors per gimbal, stage and model (the content of loop.json)."""
     def stats(items: list[Comparison]) -> dict:
-        return {m: {"position_rms": _rms([c.rms for c in items if c.model == m]),
+        # pooled RMS of the per-run RMS values (the runs of a stage are of equal length)
+        return {m: {"position_rms": rms([c.rms for c in items if c.model == m]),
                     "fit_mean": float(np.mean([c.fit for c in items if c.model == m]))}
                 for m in MODELS}
 
-    held_out = [c for c in result.steps if c.role == "validation"]
+    axes = {}
+    for axis, report in result.calibrations.items():
+        steps = [c for c in result.steps if c.axis == axis]
+        axes[axis] = {
+            "effect": report["effect"],
+            "effect_parameters": report["effect_parameters"],
+            "kept_start": report["kept_start"],
+            "verdict": report["verdict"],
+            "step_tests_all": stats(steps),
+            "step_tests_validation": stats([c for c in steps if c.role == "validation"]),
+            "flare": stats([c for c in result.flare if c.axis == axis]),
+        }
     return {
-        "effect": result.calibration["effect"],
-        "effect_parameters": result.calibration["effect_parameters"],
-        "step_tests_all": stats(result.steps),
-        "step_tests_validation": stats(held_out),
-        "flare": stats(result.flare),
+        "axes": axes,
         "flare_max_mrms": result.flare_mrms,
         "runs": [c.__dict__ for c in [*result.steps, *result.flare]],
     }
-
-
-def _rms(values: Sequence[float]) -> float:
-    """Pooled RMS of per-run RMS values (runs of equal length)."""
-    return float(math.sqrt(np.mean(np.square(values))))
 
 
 def write_loop_report(result: LoopResult, settings: LoopSettings, out: Path) -> None:

@@ -1,5 +1,5 @@
 """``loop.json``, ``loop.md`` and ``loop.png`` of ``gimbal loop``: the model-versus-device
-error before (thesis model) and after (calibrated model)."""
+error before (thesis model) and after (calibrated model), per gimbal."""
 
 from __future__ import annotations
 
@@ -11,12 +11,13 @@ import numpy as np
 STAGES = (("step_tests_validation", "step tests held out of the calibration"),
           ("step_tests_all", "all step tests"),
           ("flare", "flare scenario (closed loop, final controllers)"))
+COLOURS = {"thesis": "tab:gray", "calibrated": "tab:blue"}
 
 
-def _table(summary: dict) -> list[str]:
+def _table(entry: dict) -> list[str]:
     rows = ["| runs | thesis model | calibrated model | error ratio |", "|---|---|---|---|"]
     for key, label in STAGES:
-        before, after = summary[key]["thesis"], summary[key]["calibrated"]
+        before, after = entry[key]["thesis"], entry[key]["calibrated"]
         ratio = before["position_rms"] / after["position_rms"]
         rows.append(f"| {label} | {1e6 * before['position_rms']:.1f} µrad "
                     f"(fit {before['fit_mean']:.1f} %) | {1e6 * after['position_rms']:.1f} µrad "
@@ -24,24 +25,36 @@ def _table(summary: dict) -> list[str]:
     return rows
 
 
+def _finding(entry: dict) -> str:
+    if entry["kept_start"]:
+        return "nothing better than the thesis model (it was kept)"
+    effect = entry["effect"]
+    if not effect:
+        return "no effect (`effect: null`), the base model refitted"
+    return f"`{effect}` (" + ", ".join(f"{k} = {v:.4g}" for k, v in
+                                       entry["effect_parameters"].items()) + ")"
+
+
 def loop_markdown(summary: dict, rig: Path) -> str:
-    effect = summary["effect"]
-    found = (f"`{effect}` (" + ", ".join(f"{k} = {v:.4g}" for k, v in
-                                        summary["effect_parameters"].items()) + ")"
-             if effect else "no effect (`effect: null`)")
     mrms = summary["flare_max_mrms"]
-    lines = [
-        "# The loop on the rig",
+    lines = ["# The loop on the rig", "", f"Rig: `{rig}` (the virtual gimbal).", ""]
+    for axis, entry in summary["axes"].items():
+        lines += [
+            f"## The {axis} gimbal",
+            "",
+            f"The calibration found {_finding(entry)}; details in "
+            f"[calibration/{axis}/report.md](calibration/{axis}/report.md).",
+            "",
+            "Model-versus-device position error (RMS of model minus device, fit % (3.9) of "
+            "the device's position), model-in-the-loop reruns of what ran on the rig:",
+            "",
+            *_table(entry),
+            "",
+        ]
+    lines += [
+        "## Flare scenario",
         "",
-        f"Rig: `{rig}` (the virtual gimbal). The calibration found {found}; details in "
-        "[calibration/report.md](calibration/report.md).",
-        "",
-        "Model-versus-device position error (RMS of model minus device, fit % (3.9) of the "
-        "device's position), model-in-the-loop reruns of what ran on the rig:",
-        "",
-        *_table(summary),
-        "",
-        "Flare scenario, max mRMS (4.3) tracking error per gimbal:",
+        "Max mRMS (4.3) tracking error per gimbal (calibrated: both plants calibrated):",
         "",
         "| run | " + " | ".join(mrms["rig"]) + " |",
         "|---|" + "---|" * len(mrms["rig"]),
@@ -60,26 +73,32 @@ def loop_figure(summary: dict, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    runs = [r for r in summary["runs"] if r["role"] != "flare"]
-    names = sorted({r["name"] for r in runs})
-    fig, (steps, flare) = plt.subplots(1, 2, figsize=(12, 4.5),
-                                       gridspec_kw={"width_ratios": [3, 1]})
-    x = np.arange(len(names))
-    for offset, model, colour in ((-0.2, "thesis", "tab:gray"), (0.2, "calibrated", "tab:blue")):
-        values = [next(1e6 * r["rms"] for r in runs if r["name"] == n and r["model"] == model)
-                  for n in names]
-        steps.bar(x + offset, values, 0.4, color=colour, label=f"{model} model")
-    held = [n for n in names if any(r["name"] == n and r["role"] == "validation" for r in runs)]
-    labels = [n.replace(".csv", "") + (" *" if n in held else "") for n in names]
-    steps.set_xticks(x, labels, rotation=60, ha="right", fontsize=7)
-    steps.set_yscale("log")
-    steps.set_ylabel("position RMS, model - device (µrad)")
-    steps.set_title("step tests (* held out of the calibration)")
-    steps.legend(loc="center left", fontsize=8)
+    axes_names = list(summary["axes"])
+    fig, panels = plt.subplots(1, len(axes_names) + 1, figsize=(6 * len(axes_names) + 4, 4.8),
+                               gridspec_kw={"width_ratios": [3] * len(axes_names) + [1.4]})
+    for ax, axis in zip(panels, axes_names, strict=False):
+        runs = [r for r in summary["runs"] if r["role"] != "flare" and r["axis"] == axis]
+        names = sorted({r["name"] for r in runs})
+        x = np.arange(len(names))
+        for offset, model in ((-0.2, "thesis"), (0.2, "calibrated")):
+            values = [next(1e6 * r["rms"] for r in runs
+                           if r["name"] == n and r["model"] == model) for n in names]
+            ax.bar(x + offset, values, 0.4, color=COLOURS[model], label=f"{model} model")
+        held = [n for n in names if any(r["name"] == n and r["role"] == "validation"
+                                        for r in runs)]
+        ax.set_xticks(x, [n.replace(".csv", "") + (" *" if n in held else "") for n in names],
+                      rotation=60, ha="right", fontsize=7)
+        ax.set_yscale("log")
+        ax.set_ylabel("position RMS, model - device (µrad)")
+        ax.set_title(f"{axis} gimbal step tests (* held out of the calibration)")
+        ax.legend(loc="upper right", fontsize=8)
+    flare = panels[-1]
     flare_runs = [r for r in summary["runs"] if r["role"] == "flare"]
-    flare.bar([r["model"] for r in flare_runs], [1e6 * r["rms"] for r in flare_runs],
-              color=["tab:gray", "tab:blue"])
+    labels = [f"{r['axis']}\n{r['model']}" for r in flare_runs]
+    flare.bar(labels, [1e6 * r["rms"] for r in flare_runs],
+              color=[COLOURS[r["model"]] for r in flare_runs])
     flare.set_yscale("log")
+    flare.set_ylabel("position RMS, model - device (µrad)")
     flare.set_title("flare scenario")
     fig.suptitle("model-versus-device error before (thesis model) and after (calibrated)")
     fig.tight_layout()

@@ -119,3 +119,75 @@ def integrate(rhs, x0, voltages, dt: float, dead_zone: float, rtol=1e-10, atol=1
                 t, x = t_end, sol.y[:, -1].copy()
         out.append(x.copy())
     return np.array(out)
+
+
+def integrate_stick_slip(p: ParameterSet, x0, voltages, dt: float, coulomb: float,
+                         stribeck: float = 0.0, velocity: float = 1.0, extra=None,
+                         rtol=1e-10, atol=1e-12):
+    """The calibration base model (DESIGN of models/friction.py) integrated phase by phase
+    with solve_ivp: the dead-zone gate, the break-away (|every other torque at rest| reaches
+    Fc + Fs) and the stop of a sliding gimbal (its rate reaching zero) are all located by
+    solve_ivp's event finder, and each phase has its own right-hand side (stuck: the
+    mechanics frozen). ``extra(theta, omega)`` is a further torque (N.m).
+
+    Written from the friction law, not from the plant code: Karnopp's model with an exact
+    rest state. Returns the state ``[u_f, i, omega, theta]`` at the end of each interval.
+    """
+    R, L, K = p.value("motor.R"), p.value("motor.L"), p.value("motor.K")
+    J, B = p.value("motor.J"), p.value("motor.B")
+    a = 2 * math.pi * p.value("input.filter_hz")
+    dz = p.value("input.dead_zone")
+    breakaway = coulomb + stribeck
+    more = extra if extra is not None else (lambda th, w: 0.0)
+
+    def at_rest(y, gate):
+        return K * y[1] + more(y[3], 0.0) - stop_torque(p, y[3], 0.0)
+
+    def rhs(t, y, u, gate, slip):
+        u_f, i, omega, theta = y
+        u_a = u_f if gate else 0.0
+        if slip == 0:
+            return [a * (u - u_f), (u_a - R * i) / L, 0.0, 0.0]
+        sliding = coulomb + stribeck * math.exp(-(omega / velocity) ** 2)
+        torque = K * i - B * omega - slip * sliding + more(theta, omega) - \
+            stop_torque(p, theta, omega)
+        return [a * (u - u_f), (u_a - R * i - K * omega) / L, torque / J, omega]
+
+    x = np.array(x0, dtype=float)
+    gate = abs(x[0]) > dz
+    slip = 0 if abs(at_rest(x, gate)) <= breakaway and x[2] == 0.0 else \
+        (1 if x[2] > 0 or (x[2] == 0 and at_rest(x, gate) > 0) else -1)
+    out = []
+    for k, u in enumerate(voltages):
+        t, t_end = k * dt, (k + 1) * dt
+        while t < t_end - 1e-15:
+            def gate_event(t, y, u, g, s):
+                return abs(y[0]) - dz
+            gate_event.terminal = True
+            gate_event.direction = -1 if gate else 1
+
+            def friction_event(t, y, u, g, s):
+                return abs(at_rest(y, g)) - breakaway if s == 0 else y[2]
+            friction_event.terminal = True
+            friction_event.direction = 1 if slip == 0 else -slip
+            events = [friction_event] + ([gate_event] if dz > 0 else [])
+            sol = solve_ivp(rhs, (t, t_end), x, args=(u, gate, slip), method="Radau",
+                            rtol=rtol, atol=atol, events=events)
+            if sol.status == 1:
+                hit = [(te[0], j) for j, te in enumerate(sol.t_events) if te.size]
+                t, j = min(hit)
+                x = sol.y_events[j][0].copy()
+                if j == 1:
+                    gate = not gate
+                elif slip == 0:
+                    slip = 1 if at_rest(x, gate) > 0 else -1
+                else:
+                    x[2] = 0.0
+                    torque = at_rest(x, gate)
+                    slip = 0 if abs(torque) <= breakaway else (1 if torque > 0 else -1)
+            else:
+                if sol.status != 0:
+                    raise RuntimeError(f"reference integration failed: {sol.message}")
+                t, x = t_end, sol.y[:, -1].copy()
+        out.append(x.copy())
+    return np.array(out)

@@ -30,13 +30,15 @@ def line_of(k: int) -> int:
 def make_run(axis: str = "outer", peak: float = 0.5, seed: int = 0,
              samples: int = SAMPLES, dt: float = DT) -> Run:
     """A valid run: voltage steps of amplitude ``peak``, position near the middle of the
-    travel of ``axis`` with a small ramp (1 mrad per sample), rate and noisy current."""
+    travel of ``axis`` going up and back down (1 mrad per sample), starting at rest, and a
+    noisy current."""
     rng = np.random.default_rng(seed)
     k = np.arange(samples)
+    up = np.minimum(k, samples - k)  # samples: up, then down again
     return Run(name="unused", time=k * dt,
-               voltage=peak * np.where(k % 20 < 10, 1.0, -1.0),
-               position=CENTRE[axis] + 0.001 * k,
-               rate=np.full(samples, 0.1),
+               voltage=peak * np.where(k < samples // 2, 1.0, -1.0),
+               position=CENTRE[axis] + 0.001 * up,
+               rate=np.where(k == 0, 0.0, 0.1 * np.sign(samples // 2 - k)),
                current=0.2 + rng.normal(0.0, 0.01, samples))
 
 
@@ -204,27 +206,72 @@ def test_different_sample_periods(capsys, tmp_path, out, good):
 # -- a single run and the validation runs -------------------------------------------------
 
 
+def six_runs(tmp_path: Path) -> list[Path]:
+    """Six valid runs (the fewest a calibration takes)."""
+    return [write(tmp_path / f"run{k}.csv", make_run(peak=0.3 + 0.1 * k, seed=30 + k))
+            for k in range(6)]
+
+
 def test_single_run(capsys, out, good):
-    problem = only(refused(capsys, out, "--axis", "outer", str(good)))
-    assert "single run" in problem and "validate" in problem
-    assert "at least two" in problem
+    problems = refused(capsys, out, "--axis", "outer", str(good))
+    assert any("1 usable run" in p and "at least 6" in p for p in problems), problems
+    assert any("single run" in p and "at least two" in p for p in problems), problems
 
 
-def test_validate_a_file_not_among_the_runs(capsys, tmp_path, out, good):
-    other = write(tmp_path / "other.csv", make_run(seed=2))
+def test_five_runs(capsys, tmp_path, out):
+    problem = only(refused(capsys, out, "--axis", "outer", *map(str, six_runs(tmp_path)[:5])))
+    assert "5 usable runs" in problem and "at least 6 step tests" in problem
+
+
+def test_validate_a_file_not_among_the_runs(capsys, tmp_path, out):
+    runs = six_runs(tmp_path)
     stranger = write(tmp_path / "stranger.csv", make_run(seed=3))   # exists, not a run
     problem = only(refused(capsys, out, "--axis", "outer", "--validate", str(stranger),
-                           str(good), str(other)))
+                           *map(str, runs)))
     assert problem.startswith(f"{stranger}: ")
     assert "not among the runs" in problem
-    assert str(good) in problem and str(other) in problem        # what was expected
+    assert all(str(r) in problem for r in runs)        # what was expected
 
 
-def test_validate_every_run(capsys, tmp_path, out, good):
-    other = write(tmp_path / "other.csv", make_run(seed=2))
-    problem = only(refused(capsys, out, "--axis", "outer", "--validate", str(good),
-                           "--validate", str(other), str(good), str(other)))
-    assert "all 2 runs named for validation" in problem
+def test_validate_every_run(capsys, tmp_path, out):
+    runs = list(map(str, six_runs(tmp_path)))
+    problem = only(refused(capsys, out, "--axis", "outer",
+                           *(a for r in runs for a in ("--validate", r)), *runs))
+    assert "all 6 runs named for validation" in problem
+
+
+def test_runs_that_do_not_start_at_rest_are_left_out(capsys, tmp_path, out):
+    runs = six_runs(tmp_path)
+    moving = make_run(seed=40)
+    rate = moving.rate.copy()
+    rate[0] = 0.05  # rad/s at the first sample
+    runs[2] = write(runs[2], Run("unused", moving.time, moving.voltage, moving.position, rate,
+                                 moving.current))
+    problem = only(refused(capsys, out, "--axis", "outer", *map(str, runs)))
+    assert "5 usable runs (1 left out: not at rest at the start)" in problem
+
+
+def test_runs_that_barely_move(capsys, tmp_path, out):
+    still = []
+    for k in range(6):
+        run = make_run(seed=50 + k)
+        still.append(write(tmp_path / f"still{k}.csv", Run(
+            "unused", run.time, run.voltage, np.full(run.samples, CENTRE["outer"]),
+            np.zeros(run.samples), run.current)))
+    problem = only(refused(capsys, out, "--axis", "outer", *map(str, still)))
+    assert "moves in 0 of the 6 runs" in problem and "break the gimbal away" in problem
+
+
+def test_runs_that_move_one_way_only(capsys, tmp_path, out):
+    up = []
+    for k in range(6):
+        run = make_run(seed=60 + k)
+        ramp = CENTRE["outer"] + 0.001 * np.arange(run.samples)
+        rate = np.where(np.arange(run.samples) == 0, 0.0, 0.1)
+        up.append(write(tmp_path / f"up{k}.csv", Run("unused", run.time, np.abs(run.voltage),
+                                                     ramp, rate, run.current)))
+    problem = only(refused(capsys, out, "--axis", "outer", *map(str, up)))
+    assert "moves the outer gimbal up only" in problem and "both signs" in problem
 
 
 # -- travel of the gimbal -----------------------------------------------------------------
@@ -268,7 +315,7 @@ def test_runs_of_the_other_gimbal(capsys, tmp_path, out, data_axis, axis):
     # ... and refused for the other one, each at its sample farthest from that travel
     other = load_builtin(axis)
     travel = f"[{other.value('travel.lower'):g}, {other.value('travel.upper'):g}]"
-    worst = line_of(0) if data_axis == "outer" else line_of(SAMPLES - 1)
+    worst = line_of(0) if data_axis == "outer" else line_of(SAMPLES // 2)
     problems = refused(capsys, out, "--axis", axis, str(first), str(second))
     assert len(problems) == 2, problems
     for path, problem in zip((first, second), problems, strict=True):

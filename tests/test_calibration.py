@@ -20,7 +20,7 @@ from calibration.base import base_parameters
 from calibration.data import Run, split_runs
 from calibration.fit import Problem, Sigma
 from calibration.pipeline import calibrate, travel_of
-from calibration.replay import mean_fit, replay_all
+from calibration.replay import pooled_fit, replay_all
 from calibration.report import Models
 from calibration.rig import record_step_tests, step_tests
 from calibration.simulate import RunBatch
@@ -37,7 +37,7 @@ INNER_AMPLITUDES = (0.28, 0.32, 0.36, 0.4, 0.45, 0.5, 0.3, -0.3, -0.34, -0.38)  
 
 #: each candidate effect at a realistic size on the outer gimbal (Coulomb friction 3 mN.m)
 EFFECTS = {
-    "harness_spring": {"stiffness": 0.05, "rest_position": 1.90},
+    "harness_spring": {"stiffness": 0.05, "rest_position": 1.94},
     "torque_bias": {"torque": 0.0015},
     "stribeck_friction": {"torque": 0.003, "velocity": 0.05},
     "input_delay": {"delay": 0.015},
@@ -63,7 +63,7 @@ def inner_rig():
 def record(axis: str, effects: dict, seed: int, tmp_dir, lead_in: float = 0.0):
     """Ten step tests of ``axis`` on a virtual gimbal with ``effects`` and sensor noise."""
     if axis == "outer":
-        path, amplitudes = RIG["outer"], AMPLITUDES
+        path, amplitudes = RIG["outer"], AMPLITUDES["outer"]
     else:
         path, amplitudes = tmp_dir / "inner_rig.toml", INNER_AMPLITUDES
         path.write_text(inner_rig().to_toml())
@@ -123,7 +123,7 @@ def test_the_plant_code_confirms_the_improvement(effect):
     parameter files (the FMUs' code), before and after."""
     cal = calibrated("outer", effect, 1)
     models = Models.of(cal, "test")
-    before, after = mean_fit(models.replays["before"]), mean_fit(models.replays["after"])
+    before, after = (pooled_fit(models.replays[k]).value for k in ("before", "after"))
     assert after > before + 1.0 and after > 98.0
     assert f"effects.{effect}.{next(iter(EFFECTS[effect]))}" in models.after
     assert not any(n.startswith("effects.") for n in models.before)
@@ -141,7 +141,9 @@ def test_no_effect_is_claimed_on_clean_data(seed):
     truth = load(RIG["outer"])
     for v in base_variables(truth):
         value = cal.base.values[v.name]
-        assert value == pytest.approx(truth.value(v.key), rel=0.05, abs=2e-4), v.name
+        # the dead zone is seen only in the few current samples where the gate switches
+        rel = 0.1 if v.name == "dead_zone" else 0.05
+        assert value == pytest.approx(truth.value(v.key), rel=rel, abs=2e-4), v.name
 
 
 @pytest.mark.slow
@@ -202,12 +204,16 @@ def simulator_coefficients(params, effects: dict, middle: float) -> dict[str, fl
 
 def simulator_errors(runs, params, effects) -> tuple[float, float]:
     """RMS position (rad) and current (A) error of the fitting simulator with the true
-    values on ``runs``."""
+    values on ``runs``; the current away from the samples where the dead-zone gate
+    switches (there the simulator gives the expected current for an uncertain switching
+    instant, calibration/simulate.py)."""
     travel = travel_of(params)
     problem = Problem(RunBatch(runs), travel,
                       simulator_coefficients(params, effects, travel.middle), (), Sigma(1, 1))
-    e_pos, e_cur = problem.errors(np.zeros((1, 0)))
-    return float(np.sqrt(np.mean(e_pos ** 2))), float(np.sqrt(np.mean(e_cur ** 2)))
+    e_pos, e_cur, var = problem.errors(np.zeros((1, 0)))
+    settled = var[0] < 1e-8
+    assert settled.mean() > 0.95
+    return float(np.sqrt(np.mean(e_pos ** 2))), float(np.sqrt(np.mean(e_cur[0][settled] ** 2)))
 
 
 def test_fitting_simulator_matches_the_plant_and_the_virtual_gimbal():

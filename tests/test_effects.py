@@ -16,11 +16,11 @@ from models.params import ParameterFileError, parse
 from tests import plant_reference as ref
 
 DT = 0.01  # s
-# realistic sizes: a few per cent of the motor torque K i (0.026 N.m/A, about 1 A)
+# realistic sizes: a few per cent of the motor torque K i (0.026 N.m/A, about 1 A);
+# Stribeck friction is part of the stick-slip friction law: tests/test_friction.py
 TORQUE_CASES = {
     "harness_spring": {"stiffness": 0.02, "rest_position": 4.9},
     "torque_bias": {"torque": 0.002},
-    "stribeck_friction": {"torque": 0.003, "velocity": 0.05},
     "cogging": {"amplitude": 0.002, "cycles": 40.0, "phase": 0.3},
 }
 
@@ -31,9 +31,6 @@ def reference_torque(name, v):
         return lambda th, w: -v["stiffness"] * (th - v["rest_position"])
     if name == "torque_bias":
         return lambda th, w: v["torque"]
-    if name == "stribeck_friction":
-        return lambda th, w: -v["torque"] * math.exp(-(w / v["velocity"]) ** 2) * \
-            math.tanh(w / 0.01)
     return lambda th, w: v["amplitude"] * math.sin(v["cycles"] * th + v["phase"])
 
 

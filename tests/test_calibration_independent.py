@@ -1,0 +1,109 @@
+"""The calibration on data it did not make (issue 9): step tests from the independent rig
+(tests/independent_rig: its own integrator, stick-slip friction, 16-bit encoder, alpha-beta
+rate, 1 mA current steps, sensor noise, parameters drawn within +-20 % of the thesis's),
+calibrated from the thesis model exactly as ``gimbal calibrate`` does.
+
+Each case must be judged right by tests/independent_rig/confusion.py's rule (the one the
+confusion matrix of docs/calibration_confusion.md counts): the effect named right (``null``
+for none, ``null`` with structure left for an effect outside the candidate list), its main
+parameter within 15 %, the held-out error lowered. The full catalogue (every effect at three
+sizes, both gimbals, three seeds) is ``make confusion``; here, one of each kind.
+
+Also: the thesis's own plants, recorded with ``gimbal run`` as a user would, calibrate to
+the starting model, never to a worse one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import cache
+
+import pytest
+
+from cli.main import main
+from tests.independent_rig.cases import case_named, write_case
+from tests.independent_rig.confusion import run_case
+
+CASES = [
+    # every candidate at its middle size on the outer gimbal, and on the inner for the
+    # torques; the large and small sizes of the ones the rig makes hardest
+    *(f"outer-{e}-medium-s1" for e in ("harness_spring", "torque_bias", "stribeck_friction",
+                                       "input_delay", "current_offset", "cogging")),
+    "inner-harness_spring-medium-s2", "inner-torque_bias-medium-s2",
+    "inner-stribeck_friction-large-s1", "inner-cogging-large-s2",
+    # nothing in the data, and effects outside the list
+    "outer-none-s2", "inner-none-s1", "outer-vibration-s1", "inner-position_friction-s0",
+    "outer-backlash-s2",
+]
+
+
+@cache
+def outcome(name: str):
+    return run_case(case_named(name))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", CASES)
+def test_the_calibration_is_right_on_the_independent_rig(name):
+    result = outcome(name)
+    assert result.passed, f"{name}: {result.why} (reported {result.reported})"
+
+
+@pytest.mark.slow
+def test_an_effect_outside_the_list_leaves_structure_and_names_nothing():
+    for name in ("outer-vibration-s1", "inner-position_friction-s0"):
+        result = outcome(name)
+        assert result.reported == "none" and result.structure_left, name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("axis", ["inner", "outer"])
+def test_thesis_plants_calibrate_to_the_starting_model(axis, fmu_dir, tmp_path, capsys):
+    """Ten step tests of the thesis's own plant (``gimbal run`` of the step-test scenario,
+    A = +-0.25 ... +-0.65 V): the base model cannot represent the thesis's load torques, so
+    the starting model must win, calibrated.toml must be it, and the summary must say so."""
+    files = []
+    for amplitude in (0.25, -0.25, 0.35, -0.35, 0.45, -0.45, 0.55, -0.55, 0.65, -0.65):
+        out = tmp_path / f"run_{amplitude:+.2f}"
+        assert main(["run", f"scenarios/step_test_{axis}.toml", "--out", str(out),
+                     "--set", f"steps.amplitude={amplitude}"]) == 0
+        files.append(str(out / "log.csv"))
+    capsys.readouterr()
+    report_dir = tmp_path / "calibration"
+    assert main(["calibrate", "--axis", axis, "--out", str(report_dir), "--quiet",
+                 "--no-plots", *files]) == 0
+    summary = capsys.readouterr().out
+    report = json.loads((report_dir / "report.json").read_text())
+    assert report["kept_start"] and report["effect"] is None
+    assert report["position_rms_after"] <= report["position_rms_start"]
+    assert report["position_rms_after"] < 1e-9  # the thesis plant replays itself
+    assert "nothing better than the starting model" in summary
+    assert "Nothing better than the starting model" in (report_dir / "report.md").read_text()
+    thesis = (report_dir / "calibrated.toml").read_text()
+    assert f'axis = "{axis}"' in thesis and "load_torque" not in thesis
+    for figure in ("fit_before", "fit_after", "fit_start"):
+        assert report[figure] is None or -100.0 <= report[figure] <= 100.0
+
+
+@pytest.mark.slow
+def test_fit_figures_are_finite_and_bounded(tmp_path):
+    """A data set with runs that barely break away: no fit figure is infinite or NaN, the
+    per-run fit is computed only for runs that move, and each missing one says why."""
+    result_dir = tmp_path / "report"
+    from calibration.session import calibrate_files
+    from models.params import load_builtin
+
+    case = case_named("outer-torque_bias-medium-s1")
+    folder = write_case(case, tmp_path / case.name)
+    report = calibrate_files("outer", sorted(folder.glob("run_*.csv")), result_dir,
+                             load_builtin("outer"), plots=False)
+    for key in ("fit_before", "fit_after", "fit_start"):
+        value = report[key]
+        assert value is not None and math.isfinite(value)
+        assert value >= -100.0 or key[4:] in report["fit_notes"], key
+    for run, figures in report["fit_per_run"].items():
+        for model, figure in figures.items():
+            assert (figure["value"] is None) == ("not computed" in (figure["reason"] or "")), \
+                (run, model, figure)
+    json.dumps(report, allow_nan=False)  # no NaN anywhere
