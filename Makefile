@@ -7,7 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test fmus lint results docs bench loop clean
+.PHONY: demo test fmus lint results docs bench loop confusion clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
@@ -28,6 +28,10 @@ test: fmus
 
 loop: fmus
 	$(BIN)/gimbal loop --out out/loop
+
+# the calibration judged on every case of the independent rig (about 20 minutes on 2 cores)
+confusion: $(STAMP)
+	$(BIN)/python -m tests.independent_rig.confusion --out docs/calibration_confusion.md
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -1,27 +1,31 @@
 """Calibration speed, measured in one run (ratios; the machine is shared and noisy).
 
 The goal: a full calibration of ten 2-3 s step tests finishes in under a minute on a
-2-core machine. The data are the ten step tests of ``gimbal loop`` (the amplitudes of
-orchestration/loop.py) recorded in-process on the virtual gimbal of the emulated rig
-(orchestration/rig/outer_gimbal.toml with Stribeck friction and sensor noise), split into
-estimation and validation runs and calibrated against the thesis file, as
-``gimbal calibrate`` does.
+2-core machine with the other core busy. Two data sets, each split into estimation and
+validation runs and calibrated against the thesis file as ``gimbal calibrate`` does:
 
-    .venv/bin/python bench/calibration.py [--repeats 3]
+- ``virtual``: the ten step tests of ``gimbal loop`` (the amplitudes of
+  orchestration/loop.py) recorded in-process on the virtual gimbal of the emulated rig
+  (orchestration/rig/outer_gimbal.toml with Stribeck friction and sensor noise);
+- ``independent``: a case of the independent rig (tests/independent_rig, code that shares
+  nothing with the project's), ten 2-3 s step tests of the outer gimbal with Stribeck
+  friction.
+
+    .venv/bin/python bench/calibration.py [--repeats 2]
 
 Printed: the numba compile time of the batched simulator (once, into an empty temporary
-cache, so a fresh checkout's cost whatever the on-disk cache holds), the best of
---repeats calibrations, and that time relative to the one-minute budget, to the seconds
-of data calibrated on and to one batched simulation of the ten runs (best of
---simulations calls after each calibration), with what the calibration simulated, where
-its time went and the effect it found. Each repeat also calibrates with numba limited to one
-thread (the simulator's parallel speed-up), interleaved with the calibration as shipped so
-that a change of machine load hits both alike."""
+cache, so a fresh checkout's cost whatever the on-disk cache holds) and, per data set, the
+best of --repeats calibrations on an idle machine and with another process keeping one core
+busy (interleaved, so that a change of machine load hits both alike), those times relative
+to the one-minute budget, to the seconds of data calibrated on and to one batched simulation
+of the ten runs (best of --simulations calls), with what the calibration simulated, where
+its time went and the effect it found."""
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -51,12 +55,11 @@ AXIS = "outer"
 RIG = ROOT / "orchestration" / "rig" / "outer_gimbal.toml"
 #: the rig's unmodelled effect (orchestration/rig/device.toml), which the calibration must find
 STRIBECK = {"torque": 0.003, "velocity": 0.05}
-BUDGET = 60.0  # s, for ten 2-3 s step tests on a 2-core machine
-#: thread settings compared, interleaved: (label, numba threads); None leaves the setting
-#: as the process started (the first is the calibration as shipped). BLAS runs at one
-#: thread inside calibrate() either way (calibration/pipeline.py: at two it competes with
-#: the simulator's threads for the cores and doubles the time)
-VARIANTS = (("as shipped", None), ("numba at 1 thread", 1))
+BUDGET = 60.0  # s, for ten 2-3 s step tests on a 2-core machine, the other core busy
+#: machine states compared, interleaved: (label, whether a busy-loop process runs beside)
+VARIANTS = (("idle machine", False), ("other core busy", True))
+#: the independent rig's case the benchmark calibrates
+INDEPENDENT_CASE = "outer-stribeck_friction-medium-s0"
 
 
 def device_config() -> DeviceConfig:
@@ -128,26 +131,28 @@ def cold_compile(problem: Problem, x: np.ndarray) -> float:
     return seconds
 
 
-class Threads:
-    """Context manager: numba's thread count set, then restored.
+class Hog:
+    """Context manager: another process keeping one core busy (a busy loop), or nothing.
 
     Parameters
     ----------
-    numba_threads : int or None
-        Threads of numba's parallel kernels; None: unchanged.
+    busy : bool
+        Whether to start it.
     """
 
-    def __init__(self, numba_threads: int | None = None):
-        self.numba_threads = numba_threads
+    def __init__(self, busy: bool):
+        self.busy = busy
+        self.process: subprocess.Popen | None = None
 
-    def __enter__(self) -> Threads:
-        self.saved = numba.get_num_threads()
-        if self.numba_threads is not None:
-            numba.set_num_threads(self.numba_threads)
+    def __enter__(self) -> Hog:
+        if self.busy:
+            self.process = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         return self
 
     def __exit__(self, *exc) -> None:
-        numba.set_num_threads(self.saved)
+        if self.process is not None:
+            self.process.kill()
+            self.process.wait()
 
 
 @dataclass
@@ -296,7 +301,7 @@ def base_problem(runs: Sequence[Run]) -> tuple[Problem, np.ndarray]:
     params = load_builtin(AXIS)
     batch = simulate.RunBatch(runs)
     variables = base_variables(params)
-    problem = Problem(batch, travel_of(params), {"K": params.value("motor.K")}, variables,
+    problem = Problem(batch, travel_of(params), {}, variables,
                       fit.Sigma.of(runs, batch.quantum))
     return problem, problem.to_x(file_values(params, variables))
 
@@ -314,11 +319,11 @@ class Figures:
     fastest : dict of str to (Calibration, Counter)
         Per label, the fastest calibration and what it simulated.
     single_s, single_base_s : float
-        Best time of one simulation of all the runs, one parameter set, as shipped: the
+        Best time of one simulation of all the runs, one parameter set, idle machine: the
         calibrated model, and the base model at the thesis file's values (s).
     same : dict of str to bool
         Per label: every calibration found the same effects and simulated as many
-        parameter sets as the first one as shipped (the thread counts do not change the
+        parameter sets as the first one on the idle machine (the load does not change the
         result).
     """
 
@@ -331,7 +336,7 @@ class Figures:
 
     @property
     def cal(self) -> Calibration:
-        """The fastest calibration as shipped."""
+        """The fastest calibration on the idle machine."""
         return self.fastest[VARIANTS[0][0]][0]
 
     @property
@@ -345,9 +350,9 @@ class Figures:
         return self.cal.seconds
 
 
-def measure(runs: Sequence[Run], repeats: int, calls: int) -> Figures:
-    """Compile, then ``repeats`` times: calibrate as shipped, time ``calls`` simulations of
-    all the runs, and calibrate with each other thread setting of :data:`VARIANTS`.
+def measure(runs: Sequence[Run], repeats: int, calls: int, compile_s: float) -> Figures:
+    """``repeats`` times: calibrate on the idle machine, time ``calls`` simulations of all
+    the runs, and calibrate with the other core busy (:data:`VARIANTS`).
 
     Parameters
     ----------
@@ -356,21 +361,22 @@ def measure(runs: Sequence[Run], repeats: int, calls: int) -> Figures:
     repeats : int
         Calibrations of each variant.
     calls : int
-        Timed simulations of each model after each calibration as shipped.
+        Timed simulations of each model after each calibration on the idle machine.
+    compile_s : float
+        The simulator's measured compile time (s), carried into the figures.
 
     Returns
     -------
     Figures
     """
     base = base_problem(runs)
-    compile_s = cold_compile(*base)
     estimation, validation = split_runs(runs)
     seconds = {label: [] for label, _ in VARIANTS}
     same = dict.fromkeys(seconds, True)
     fastest, single, single_base, result = {}, np.inf, np.inf, None
     for _ in range(repeats):
-        for label, numba_threads in VARIANTS:
-            with Threads(numba_threads):
+        for label, busy in VARIANTS:
+            with Hog(busy):
                 cal, counter = timed_calibration(estimation, validation)
             seconds[label].append(cal.seconds)
             result = result or (found(cal), counter.sets)
@@ -394,15 +400,18 @@ def found(cal: Calibration) -> str:
         for t in cal.accepted)
 
 
-def print_setting(runs: Sequence[Run], cal: Calibration) -> None:
-    """Print the machine, the data and what the calibration found."""
+def print_machine() -> None:
+    """Print the machine."""
     affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "?"
     blas = [f"{i['internal_api']} {i['num_threads']}" for i in threadpool_info()
             if i["user_api"] == "blas"]
-    print(f"machine: os.cpu_count() = {os.cpu_count()}, usable CPUs = {affinity}, numba "
-          f"threads = {numba.get_num_threads()} ({numba.threading_layer()} layer), BLAS "
-          f"threads outside calibrate() = {', '.join(blas) or '?'}; load average at the end "
+    print(f"machine: os.cpu_count() = {os.cpu_count()}, usable CPUs = {affinity}, BLAS "
+          f"threads outside calibrate() = {', '.join(blas) or '?'}; load average "
           f"{os.getloadavg()[0]:.1f}")
+
+
+def print_setting(runs: Sequence[Run], cal: Calibration, truth: str) -> None:
+    """Print the data and what the calibration found."""
     durations = sorted({round(r.duration, 3) for r in runs})
     within = all(2.0 <= d <= 3.0 for d in durations)
     print(f"data: {len(runs)} step tests of {', '.join(f'{d:g}' for d in durations)} s "
@@ -410,14 +419,13 @@ def print_setting(runs: Sequence[Run], cal: Calibration) -> None:
           f"{1 / runs[0].dt:.0f} Hz, {sum(r.duration for r in runs):.1f} s in all "
           f"({len(cal.estimation)} estimation + {len(cal.validation)} validation runs); "
           f"simulator at {simulate.SUBSTEPS} sub-steps per sample")
-    print(f"effect found: {found(cal)}  (rig: stribeck_friction torque = "
-          f"{STRIBECK['torque']:g}, velocity = {STRIBECK['velocity']:g})")
+    print(f"effect found: {found(cal)}  (in the data: {truth})")
     print(f"residual left on the validation runs: {cal.structure_ratio:.2f} x its noise level")
 
 
 def print_table(f: Figures, runs: int) -> None:
     """Print the measured times."""
-    rows = [("simulator compile, empty numba cache (first call)", f"{f.compile_s:8.2f} s")]
+    rows = []
     for label, times in f.seconds.items():
         counter = f.fastest[label][1]
         rows += [(f"calibration {label}, best of {len(times)} "
@@ -437,8 +445,6 @@ def print_ratios(f: Figures, runs: Sequence[Run]) -> None:
     data = sum(r.duration for r in runs)
     c = f.counter
     equivalents = c.trajectories / len(runs)
-    print(f"calibration / {BUDGET:.0f} s budget: {f.best / BUDGET:.3f}  "
-          f"(goal < 1: {'met' if f.best < BUDGET else 'NOT met'})")
     print(f"calibration / seconds of data: {f.best / data:.2f}  ({data / f.best:.2f} s of "
           f"data calibrated per wall second)")
     print(f"calibration / one simulation of the data set (calibrated model): "
@@ -451,15 +457,32 @@ def print_ratios(f: Figures, runs: Sequence[Run]) -> None:
           f"ms per simulation of the data set")
     print("stages (wall): " + ", ".join(f"{k} {v:.1f} s"
                                         for k, v in stages(f.cal, c.marks).items()))
+    for label, times in f.seconds.items():
+        print(f"calibration {label} / {BUDGET:.0f} s budget: {min(times) / BUDGET:.3f}  (goal "
+              f"< 1: {'met' if min(times) < BUDGET else 'NOT met'})")
     for label, times in list(f.seconds.items())[1:]:
-        print(f"calibration {label} / as shipped: {min(times) / f.best:.2f}")
+        print(f"calibration {label} / {VARIANTS[0][0]}: {min(times) / f.best:.2f}")
     print("same result (effects found, parameter sets simulated) in every calibration: " +
           ", ".join(f"{label} {'yes' if ok else 'NO'}" for label, ok in f.same.items()))
 
 
+def independent_runs() -> tuple[list[Run], str]:
+    """The independent rig's case :data:`INDEPENDENT_CASE`, as measured-data runs, and
+    what is in it."""
+    from calibration.data import read_runs
+    from tests.independent_rig.cases import case_named, write_case
+
+    case = case_named(INDEPENDENT_CASE)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = write_case(case, Path(tmp))
+        runs = read_runs(sorted(folder.glob("run_*.csv")))
+    return runs, f"{case.effect} " + ", ".join(f"{k} = {v:.4g}" for k, v in
+                                                 case.parameters.items())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=3, help="calibrations (best of)")
+    parser.add_argument("--repeats", type=int, default=2, help="calibrations (best of)")
     parser.add_argument("--simulations", type=int, default=20,
                         help="timed simulations of each model after each calibration")
     parser.add_argument("--on-time", type=float, default=0.3, help="step duration (s)")
@@ -467,13 +490,21 @@ def main() -> None:
     parser.add_argument("--delay", type=float, default=0.1, help="rest before the steps (s)")
     parser.add_argument("--tail", type=float, default=0.1, help="rest recorded after (s)")
     args = parser.parse_args()
-    runs = record(args.on_time, args.off_time, args.delay, args.tail)
-    figures = measure(runs, args.repeats, args.simulations)
-    print_setting(runs, figures.cal)
-    print()
-    print_table(figures, len(runs))
-    print()
-    print_ratios(figures, runs)
+    virtual = record(args.on_time, args.off_time, args.delay, args.tail)
+    data = {"virtual gimbal (gimbal loop's rig)": (virtual, "stribeck_friction torque = "
+                                                   f"{STRIBECK['torque']:g}, velocity = "
+                                                   f"{STRIBECK['velocity']:g}"),
+            f"independent rig ({INDEPENDENT_CASE})": independent_runs()}
+    compile_s = cold_compile(*base_problem(virtual))
+    print_machine()
+    print(f"simulator compile, empty numba cache (first call): {compile_s:.2f} s")
+    for label, (runs, truth) in data.items():
+        figures = measure(runs, args.repeats, args.simulations, compile_s)
+        print()
+        print(f"== {label}")
+        print_setting(runs, figures.cal, truth)
+        print_table(figures, len(runs))
+        print_ratios(figures, runs)
 
 
 if __name__ == "__main__":

@@ -16,13 +16,15 @@ Acceptance (:func:`verdict`), all of:
 - the Bayesian information criterion drops by more than :data:`BIC_DROP` on the
   estimation runs;
 - the error on the held-out validation runs (position and current, weighted as in the
-  fit) drops by more than :data:`VALIDATION_GAIN`;
+  fit) drops by more than :data:`VALIDATION_GAIN`, and by more than :data:`STRONG_GAIN`
+  when the effect leaves structure (a residual beyond :data:`STRUCTURE_RATIO` x the noise);
 - fitted on each estimation run alone (base parameters held), the effect's main parameter
   has the same sign in every run and a consistent size (relative spread at most
   :data:`RUN_SPREAD`);
-- no effect parameter is almost perfectly correlated (beyond :data:`MAX_CORRELATION`)
-  with a base parameter, i.e. the effect is not a re-labelling of one, and the effect did
-  not vanish (a parameter bounded below by zero ending there);
+- the effect did not vanish (a parameter bounded below by zero ending there). (An effect
+  that re-labels a base parameter, a delay that is only a slower filter, has a size
+  interval that reaches zero; the largest correlation with a base parameter is reported,
+  not judged);
 - its size is significant: the 95 % interval of its size excludes zero (the Wald test of
   calibration/uncertainty.py, which counts a run's samples as correlated);
 - its footprint, the RMS change of the validation outputs when it is switched off, is at
@@ -40,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calibration.electrical import ELECTRICAL_NAMES, fit_electrical
 from calibration.fit import DIFFERENCE_STEP, FitResult, Problem, Progress, fit, fit_global
 from calibration.simulate import RunBatch, Travel
 from calibration.start import equation_error
@@ -49,7 +52,13 @@ from calibration.variables import Candidate
 BIC_DROP = 10.0
 VALIDATION_GAIN = 0.10
 RUN_SPREAD = 0.5
-MAX_CORRELATION = 0.999
+#: a validation residual more than this many times its noise level has structure left
+STRUCTURE_RATIO = 1.5
+#: an effect that leaves structure must have lowered the validation error by this much:
+#: one listed effect in the data, once found, leaves the noise; one that takes a tenth off
+#: and leaves the rest mimics part of something else (a backlash the encoder sees, which a
+#: Stribeck friction half explains)
+STRONG_GAIN = 0.5
 #: an effect whose whole footprint on the validation runs (the RMS change of the outputs
 #: when it is switched off, in noise units) is smaller than this is below detection
 MIN_FOOTPRINT = 1.0
@@ -318,8 +327,12 @@ def verdict(trial: Trial) -> list[str]:
     if not trial.validation_gain > VALIDATION_GAIN:
         reasons.append(f"validation error changes by {-100 * trial.validation_gain:+.1f} % "
                        f"(needs < -{100 * VALIDATION_GAIN:.0f} %)")
-    if not zero and trial.max_correlation > MAX_CORRELATION:
-        reasons.append(f"correlated {trial.max_correlation:.3f} with a base parameter")
+    left = trial.validation_position_rms / trial.fit.problem.sigma.position
+    if trial.validation_gain > VALIDATION_GAIN and left > STRUCTURE_RATIO and \
+            not trial.validation_gain > STRONG_GAIN:
+        reasons.append(f"it lowers the validation error by {100 * trial.validation_gain:.0f} % "
+                       f"and leaves {left:.1f} x the noise: it explains a part of something "
+                       f"else (needs > {100 * STRONG_GAIN:.0f} % when structure is left)")
     if not zero and not trial.size_statistic > trial.size_limit:
         reasons.append(f"its size is not significant: the 95 % interval contains zero (Wald "
                        f"{trial.size_statistic:.1f} <= {trial.size_limit:.1f})")
@@ -362,29 +375,41 @@ def refit_starts(candidate: Candidate, base: FitResult, ev: Evidence, extended: 
     """Starts of a candidate's refit.
 
     The base fit with the linearised effect (for a probed effect, also with the effect
-    off, so the refit never ends worse than the base); and, for an effect
-    linear in its torque, a joint equation-error fit of the mechanics with the effect (the
-    base fit may have bent J, B and the friction to mimic the effect, a basin the first
-    start can stay in).
+    off, so the refit never ends worse than the base); and, for an effect linear in its
+    torque, joint equation-error fits of the mechanics with the effect, at the non-linear
+    parameter the evidence found and at the one the torque balance prefers (the base fit
+    may have bent J, B and the friction to mimic the effect, a basin the first start can
+    stay in). Every start takes the electrical values the current alone gives
+    (calibration/electrical.py): a base model that cannot follow the data bends those too.
     """
-    starts = [{**base.values, **ev.start}]
+    p = base.problem
+    electrical = fit_electrical(p.batch.runs, p.sigma.current, p.variables,
+                                {**p.fixed, **base.values})
+    electrical = {k: electrical[k] for k in base.values if k in ELECTRICAL_NAMES}
+    first = {**base.values, **ev.start}
+    starts = [first, {**first, **electrical}]
     if candidate.probe:  # and the effect off: the refit then never ends worse than the base
         starts.append({**base.values, **{v.name: 0.0 for v in candidate.variables}})
     if candidate.regressors is not None:
-        p, v = base.problem, base.values
-        grid = _nulls(candidate, p.travel)
-        fits = [equation_error(p.batch.runs, v["K"], v["filter_hz"], v["dead_zone"],
-                               p.travel.lower, p.travel.upper, candidate, {**ev.start, **g})
+        grid = [dict(ev.start), *_nulls(candidate, p.travel)]
+        fits = [equation_error(p.batch.runs, electrical["K"], electrical["filter_hz"],
+                               electrical["dead_zone"], p.travel.lower, p.travel.upper,
+                               candidate, {**ev.start, **g})
                 for g in grid]
-        k = int(np.argmin([e["cost"] for e in fits]))
-        ee = {**grid[k], **fits[k]}  # the non-linear parameter the torque balance prefers
-        joint = dict(starts[0])
-        for name, value in ee.items():
-            if name in joint and name not in ("R", "K") and math.isfinite(value) and \
-                    (name != "J" or value > 0):
-                joint[name] = value
-        starts.append(joint)
-    return starts
+        best = int(np.argmin([e["cost"] for e in fits[1:]])) + 1
+        for k in sorted({0, best}):
+            ee = {**ev.start, **grid[k], **fits[k]}
+            joint = {**first, **electrical}
+            for name, value in ee.items():
+                if name in joint and name not in ELECTRICAL_NAMES and \
+                        math.isfinite(value) and (name != "J" or value > 0):
+                    joint[name] = value
+            starts.append(joint)
+    unique = []
+    for start in starts:  # the same start twice would only cost time
+        if start not in unique:
+            unique.append(start)
+    return unique
 
 
 def reference_base(base: FitResult, extended_fit: FitResult, validation: RunBatch,

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from calibration.data import Run
+from calibration.electrical import ELECTRICAL_NAMES, electrical_fit
 from calibration.simulate import RunBatch, Travel, simulate
 from calibration.variables import FitVariable
 
@@ -432,61 +433,52 @@ def best_of(problem: Problem, starts: Sequence[Mapping[str, float]]) -> dict[str
     return dict(starts[int(np.nanargmin(costs(problem, starts)))])
 
 
-#: variables of the electrical stage: what the current alone determines (the voltage path
-#: into the armature), fitted first with the mechanics held
-ELECTRICAL = ("dead_zone", "filter_hz", "R", "delay", "current_offset")
-
-
-def subproblem(problem: Problem, names: Sequence[str], held: Mapping[str, float],
-               current_only: bool = False) -> Problem:
-    """``problem`` with only the variables ``names`` free, the others held at ``held``
-    (and, with ``current_only``, the position channel out of the cost)."""
+def subproblem(problem: Problem, names: Sequence[str], held: Mapping[str, float]
+               ) -> Problem:
+    """``problem`` with only the variables ``names`` free, the others held at ``held``."""
     free = [v for v in problem.variables if v.name in names]
     fixed = {**problem.fixed, **{v.name: held[v.name] for v in problem.variables
                                  if v.name not in names}}
-    sigma = Sigma(math.inf, problem.sigma.current) if current_only else problem.sigma
-    return Problem(problem.batch, problem.travel, fixed, free, sigma)
+    return Problem(problem.batch, problem.travel, fixed, free, problem.sigma)
 
 
-def electrical_grid(problem: Problem, values: Mapping[str, float]) -> dict[str, float]:
-    """``values`` with the dead zone and the filter cut-off at the best point of a grid,
-    judged on the current alone (one batch).
+def anchored(problem: Problem, values: Mapping[str, float], spreads: Mapping[str, float]
+             ) -> Problem:
+    """``problem`` with the prior on K replaced by what the current alone told of it
+    (its value in ``values``, its standard error in ``spreads``).
 
-    The current is (u_a - K omega) / R: the dead zone decides at which sample it switches
-    on and off, so its cost is a staircase in the dead zone that a gradient cannot climb;
-    a grid can. The grid spans 0 to 1.5 times the larger of the start and 0.2 V, and a
-    factor of 3 either way in the cut-off."""
-    names = {v.name for v in problem.variables}
-    if not {"dead_zone", "filter_hz"} <= names:
-        return dict(values)
-    part = subproblem(problem, ["dead_zone", "filter_hz"], values, current_only=True)
-    zones = np.linspace(0.0, 1.5 * max(values["dead_zone"], 0.2), 31)
-    cutoffs = values["filter_hz"] * np.geomspace(1 / 3, 3, 11)
-    points = [{"dead_zone": float(z), "filter_hz": float(c)} for z in zones for c in cutoffs]
-    points = [{k: v.clip(p[k]) for k, v in zip(part.names, part.variables, strict=True)}
-              for p in points]
-    c = costs(part, [dict(values, **p) for p in points])
-    problem.evaluations += part.evaluations
-    return {**values, **points[int(np.nanargmin(c))]}
+    The position sees K only along the torque similarity (J, K and every torque scaled
+    together), the joint fit's current only through a back-emf computed from the simulated
+    rate; the electrical fit (calibration/electrical.py) computes it from the measured rate,
+    which tells K to about a per cent whatever the model of the mechanics. Without the
+    anchor the joint fit drifts along that valley by as much as its prior allows, and every
+    fitted torque with it.
+    """
+    if "K" not in spreads or "K" not in problem.names:
+        return problem
+    variables = tuple(replace(v, prior=values["K"], prior_spread=max(spreads["K"], 1e-6))
+                      if v.name == "K" else v for v in problem.variables)
+    return Problem(problem.batch, problem.travel, problem.fixed, variables, problem.sigma)
 
 
 def fit_staged(problem: Problem, start: Mapping[str, float], progress: Progress | None = None,
                label: str = "") -> FitResult:
     """Fit in three stages from ``start``: the electrical variables on the current alone
-    (mechanics held; the dead zone and cut-off first on a grid, :func:`electrical_grid`),
-    then the rest (mechanics and torque effects) with the electrical ones
-    held, then everything. Each stage starts the next near its valley, which a joint fit
-    from a rough start can miss (a dead zone traded for a faster filter, say)."""
-    values = electrical_grid(problem, start)
-    electrical = [v.name for v in problem.variables if v.name in ELECTRICAL]
-    mechanical = [v.name for v in problem.variables if v.name not in ELECTRICAL]
-    for names, current_only, stage in ((electrical, True, "electrical"),
-                                       (mechanical, False, "mechanical")):
-        if names:
-            part = subproblem(problem, names, values, current_only)
-            result = fit(part, values, progress=progress, label=f"{label} ({stage})")
-            values.update(result.values)
-            problem.evaluations += part.evaluations
+    with the measured rate for the back-emf (calibration/electrical.py: a grid, then least
+    squares; nothing of the mechanics enters), then the rest (mechanics and torque effects)
+    with the electrical ones held, then everything. Each stage starts the next near its
+    valley, which a joint fit from a rough start can miss (a dead zone traded for a faster
+    filter, say)."""
+    values, spreads = electrical_fit(problem.batch.runs, problem.sigma.current,
+                                     problem.variables, {**problem.fixed, **start})
+    values = {v.name: values[v.name] for v in problem.variables}
+    problem = anchored(problem, values, spreads)
+    mechanical = [v.name for v in problem.variables if v.name not in ELECTRICAL_NAMES]
+    if mechanical:
+        part = subproblem(problem, mechanical, values)
+        result = fit(part, values, progress=progress, label=f"{label} (mechanical)")
+        values.update(result.values)
+        problem.evaluations += part.evaluations
     return fit(problem, values, progress=progress, label=label)
 
 
@@ -527,7 +519,7 @@ def fit_global(problem: Problem, start: Mapping[str, float], progress: Progress 
     there."""
     result = fit_staged(problem, start, progress, label)
     for _ in range(rounds):
-        point, cost = scan(problem, result.values)
+        point, cost = scan(result.problem, result.values)
         if not cost < 0.99 * result.weighted_cost():
             break
         again = fit_staged(problem, point, progress, f"{label} (from a scan)")

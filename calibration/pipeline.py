@@ -17,6 +17,7 @@ from threadpoolctl import threadpool_limits
 
 from calibration.analysis import (
     BIC_DROP,
+    STRUCTURE_RATIO,
     VALIDATION_GAIN,
     Trial,
     Validation,
@@ -35,10 +36,6 @@ from models.params import ParameterSet
 #: remaining residual (score test)
 STANDS_OUT = 0.05
 MAX_EFFECTS = 2
-#: a validation residual more than this many times its noise level has structure left
-#: (virtual-gimbal data without an effect, or with its effect found: 0.8 to 1.2 over ten
-#: noise seeds on both gimbals; with a 1 mN.m vibration no candidate explains: 1.8 to 5.8)
-STRUCTURE_RATIO = 1.5
 
 
 class Reporter:

@@ -1,7 +1,8 @@
 """Start values for the base fit: an equation-error fit on the measured signals, then the
 best of a small grid of starts by simulation error (one batched simulation).
 
-Equation error: with the measured rate omega, its derivative and the measured current i,
+Equation error: with the rate omega and its derivative from the encoder positions
+(:func:`smoothed`) and the measured current i,
 the torque balance of a sliding gimbal ``K i = J domega/dt + B omega + Fc sign(omega)`` is
 linear in (J, B, Fc) (and in the torque of a candidate effect) and is solved by bounded
 linear least squares (scipy.optimize.lsq_linear) on the samples where the gimbal moves
@@ -17,10 +18,11 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 
 import numpy as np
 from scipy.optimize import lsq_linear
-from scipy.signal import lfilter
+from scipy.signal import lfilter, savgol_filter
 
 from calibration.data import Run
 from calibration.fit import Problem, best_of
@@ -56,6 +58,7 @@ def equation_error(runs: Sequence[Run], K: float, filter_hz: float, dead_zone: f
         names += list(extra)
         by_name = {v.name: v for v in candidate.variables}
         bounds += [(by_name[n].lower, by_name[n].upper) for n in extra]
+    runs = [smoothed(run) for run in runs]
     volts, amps, omegas = [], [], []
     for run in runs:
         u_a = filtered_gate(run, filter_hz, dead_zone)
@@ -70,7 +73,7 @@ def equation_error(runs: Sequence[Run], K: float, filter_hz: float, dead_zone: f
     for run in runs:
         moving = np.abs(run.rate) > MOVING_RATE
         inside = (run.position > lower) & (run.position < upper) & moving
-        accel = np.gradient(run.rate, run.dt)
+        accel = savgol_filter(run.position, SMOOTHING, 3, deriv=2, delta=run.dt)
         columns = [accel, run.rate, np.sign(run.rate)]
         if len(names) > 3:
             # K i = J a + B w + Fc sign(w) - T_effect: an effect's torque enters with a minus
@@ -88,6 +91,21 @@ def equation_error(runs: Sequence[Run], K: float, filter_hz: float, dead_zone: f
         out["cost"] = 2.0 * float(solution.cost)
     out["R"], out["K"] = R, K
     return out
+
+
+#: samples of the Savitzky-Golay window the rate and acceleration are taken from
+SMOOTHING = 9
+
+
+def smoothed(run: Run) -> Run:
+    """``run`` with its rate replaced by the derivative of a cubic fitted to the encoder
+    positions over :data:`SMOOTHING` samples (scipy.signal.savgol_filter): centred, where
+    the rig's alpha-beta estimate lags the motion by a few samples (and the torque balance
+    pairs each rate with the current measured at the same instant)."""
+    if run.samples < SMOOTHING:
+        return run
+    rate = savgol_filter(run.position, SMOOTHING, 3, deriv=1, delta=run.dt)
+    return replace(run, rate=rate)
 
 
 def armature(current: np.ndarray, rate: np.ndarray, voltage: np.ndarray

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"gimbal loop: {exc}", file=sys.stderr)
         return 1
     s = summary(result)
-    for axis, entry in s["axes"].items():
+    for entry in s["axes"].values():
         print(entry["verdict"])
         for key, label in (("step_tests_validation", "held-out step tests"),
                            ("flare", "flare scenario")):

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import bisect
 import itertools
-import math
 from collections.abc import Sequence
 
 
@@ -70,20 +69,6 @@ class Bands:
 
     def __call__(self, x: float):
         return self.values[self._find(self.edges, x)]
-
-
-# Rate below which a Coulomb-type friction is smoothed (tanh(omega / FRICTION_SMOOTHING)
-# replaces sign(omega)): the friction is then a continuous function of the rate, which the
-# exponential integrator treats explicitly (a plant lowers its internal step so that the
-# slope Fc / FRICTION_SMOOTHING stays resolved, Plant.stable_step). Below 0.01 rad/s the
-# friction acts as a steep viscous brake: a gimbal held by friction creeps at
-# FRICTION_SMOOTHING * atanh(T / Fc) under a steady torque T < Fc instead of sticking.
-FRICTION_SMOOTHING = 0.01  # rad/s
-
-
-def smooth_sign(omega: float) -> float:
-    """``tanh(omega / FRICTION_SMOOTHING)``: the sign of a friction torque, smoothed."""
-    return math.tanh(omega / FRICTION_SMOOTHING)
 
 
 def dead_zone_gate(u_f: float, dead_zone: float) -> float:

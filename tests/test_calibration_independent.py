@@ -19,6 +19,7 @@ import json
 import math
 from functools import cache
 
+import numpy as np
 import pytest
 
 from cli.main import main
@@ -48,6 +49,29 @@ def outcome(name: str):
 def test_the_calibration_is_right_on_the_independent_rig(name):
     result = outcome(name)
     assert result.passed, f"{name}: {result.why} (reported {result.reported})"
+
+
+@pytest.mark.slow
+def test_the_intervals_hold_the_truth():
+    """The 95 % intervals of the effect's size and of the torque constant K hold the true
+    values in most cases (they are honest, not a fraction of the error)."""
+    listed = [outcome(n) for n in CASES if outcome(n).true_main is not None and
+              outcome(n).main_interval is not None]
+    assert len(listed) >= 8
+    inside = [o.main_interval[0] <= o.true_main <= o.main_interval[1] for o in listed]
+    assert sum(inside) >= len(listed) - 2, [(o.case, o.true_main, o.main_interval)
+                                            for o, ok in zip(listed, inside, strict=True)
+                                            if not ok]
+    from tests.independent_rig.cases import build_case
+
+    k_inside = []
+    for name in CASES:
+        o = outcome(name)
+        if o.K_interval is None:
+            continue
+        true_k = build_case(case_named(name)).truth()["parameters"]["K"]
+        k_inside.append(o.K_interval[0] <= true_k <= o.K_interval[1])
+    assert sum(k_inside) >= len(k_inside) - 2, k_inside
 
 
 @pytest.mark.slow
@@ -107,3 +131,33 @@ def test_fit_figures_are_finite_and_bounded(tmp_path):
             assert (figure["value"] is None) == ("not computed" in (figure["reason"] or "")), \
                 (run, model, figure)
     json.dumps(report, allow_nan=False)  # no NaN anywhere
+
+
+@pytest.mark.slow
+def test_runs_that_cover_a_few_mrad_leave_cogging_out_with_the_reason(tmp_path):
+    """Six step tests that barely break the gimbal away (the whole set covers a few mrad):
+    no cogging period fits into what the runs visit, so cogging is not considered, the
+    report says why, and the calibration still completes (it used to crash)."""
+    from calibration.session import calibrate_files
+    from models.params import load_builtin
+    from tests.independent_rig.cases import write_csv
+    from tests.independent_rig.experiment import StepTest
+    from tests.independent_rig.physics import nominal, simulate_run
+
+    plant = nominal("outer")
+    threshold = plant.breakaway * plant.R / plant.K  # V whose stall torque breaks away
+    files = []
+    for k, (scale, sign) in enumerate([(1.15, 1), (1.25, -1), (1.2, 1), (1.3, -1), (1.18, -1),
+                                       (1.28, 1)]):
+        volts = StepTest(max(scale * threshold, 1.05 * plant.dead_zone), sign, 0.3,
+                         0.6).voltage()
+        run = simulate_run(plant, volts, 1.95, seed=k)
+        files.append(write_csv(run.measurement, tmp_path / f"run_{k}.csv"))
+    report = calibrate_files("outer", files, tmp_path / "report", load_builtin("outer"),
+                             plots=False)
+    positions = np.concatenate([np.loadtxt(f, delimiter=",", skiprows=1)[:, 2] for f in files])
+    visited = float(np.ptp(positions))
+    assert visited < 0.016
+    assert "cogging" in report["not_considered"]
+    assert "no cogging period" in report["not_considered"]["cogging"]
+    assert "cogging" not in {c["name"] for c in report["candidates"]}

@@ -63,6 +63,10 @@ class Outcome:
     seconds: float
     passed: bool
     why: str
+    #: the 95 % interval of the main parameter (found effect) and of K, from report.json
+    main_interval: list[float] | None = None
+    K: float | None = None
+    K_interval: list[float] | None = None
 
 
 def judge(case, report: dict, seconds: float) -> Outcome:
