@@ -164,22 +164,40 @@ def electrical_fit(runs: Sequence[Run], sigma: float, variables: Sequence[FitVar
     solution = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac",
                              method="trf", max_nfev=200, diff_step=1e-7)
     out.update({v.name: v.from_x(xi) for v, xi in zip(free, solution.x, strict=True)})
-    J, r = solution.jac, solution.fun
-    scale = max(1.0, float(r @ r) / max(len(r) - len(free), 1))
-    try:
-        cov = np.linalg.inv(J.T @ J) * scale
-    except np.linalg.LinAlgError:
-        cov = np.linalg.pinv(J.T @ J) * scale
-    spreads = {v.name: float(math.sqrt(max(cov[j, j], 0.0))) for j, v in enumerate(free)}
+    spreads = _spreads(model, solution.jac, solution.fun, free)
     return out, spreads
+
+
+def _spreads(model: CurrentModel, J: np.ndarray, r: np.ndarray,
+             free: Sequence[FitVariable]) -> dict[str, float]:
+    """Standard errors of the electrical fit: the larger, variable by variable, of the
+    classical estimate and the run-clustered sandwich (a model error of the current, the
+    armature's inductance dropped say, is correlated along a run)."""
+    data = len(model.measured)
+    scale = max(1.0, float(r[:data] @ r[:data]) / max(data - len(free), 1))
+    try:
+        inverse = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        inverse = np.linalg.pinv(J.T @ J)
+    classical = inverse * scale
+    run_of = np.concatenate([np.full(run.samples - 1, k) for k, run in enumerate(model.runs)])
+    scores = np.zeros((len(model.runs), len(free)))
+    np.add.at(scores, run_of, J[:data] * r[:data, None])
+    groups = len(model.runs)
+    clustered = inverse @ (scores.T @ scores) @ inverse * (groups / max(groups - 1, 1))
+    variance = np.maximum(np.diag(classical), np.diag(clustered))
+    return {v.name: float(math.sqrt(max(variance[j], 0.0))) for j, v in enumerate(free)}
 
 
 def _grid(model: CurrentModel, by_name: Mapping[str, FitVariable],
           values: Mapping[str, float]) -> dict[str, float]:
-    """The best dead zone, cut-off (and delay) of a grid, R, K and the offset solved in
-    closed form at each point."""
-    zones = np.linspace(0.0, 1.5 * max(values["dead_zone"], 0.3), 31)
-    cutoffs = values["filter_hz"] * np.geomspace(1 / 4, 4, 17)
+    """The best dead zone, cut-off (and delay) of a grid (the cut-off's whole range in
+    steps of 20 %), R, K and the offset solved in closed form at each point."""
+    # wide grids, not about the start: a start from a fit whose mechanics could not follow
+    # the data (or that lacked a delay) may have its cut-off bent by a factor of five
+    zones = np.linspace(0.0, max(0.6, 1.5 * values["dead_zone"]), 41)
+    low, high = by_name["filter_hz"].lower, by_name["filter_hz"].upper
+    cutoffs = np.geomspace(low, high, 1 + round(math.log(high / low) / math.log(1.2)))
     delays = DELAY_GRID if "delay" in by_name else (values.get("delay", 0.0),)
     offset = "current_offset" in by_name
     best, best_cost = {}, math.inf

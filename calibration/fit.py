@@ -68,13 +68,19 @@ class Problem:
         The fitted coefficients, in order.
     sigma : Sigma
         Residual weights.
+    declared : sequence of FitVariable, optional
+        The variables as declared, before :func:`anchored` narrowed them to what the
+        current told (default: ``variables``): what a new fit of this structure, another
+        candidate's say, starts from.
     """
 
     def __init__(self, batch: RunBatch, travel: Travel, fixed: Mapping[str, float],
-                 variables: Sequence[FitVariable], sigma: Sigma):
+                 variables: Sequence[FitVariable], sigma: Sigma,
+                 declared: Sequence[FitVariable] | None = None):
         self.batch, self.travel = batch, travel
         self.fixed = dict(fixed)
         self.variables = tuple(variables)
+        self.declared = self.variables if declared is None else tuple(declared)
         self.sigma = sigma
         self.names = tuple(v.name for v in self.variables)
         with_prior = [j for j, v in enumerate(self.variables) if v.prior is not None]
@@ -89,7 +95,8 @@ class Problem:
 
     def on(self, batch: RunBatch) -> Problem:
         """The same model structure, fixed values and weights on the runs of ``batch``."""
-        return Problem(batch, self.travel, self.fixed, self.variables, self.sigma)
+        return Problem(batch, self.travel, self.fixed, self.variables, self.sigma,
+                       self.declared)
 
     # -- coordinates ---------------------------------------------------------------------
     def to_x(self, values: Mapping[str, float]) -> np.ndarray:
@@ -442,23 +449,59 @@ def subproblem(problem: Problem, names: Sequence[str], held: Mapping[str, float]
     return Problem(problem.batch, problem.travel, fixed, free, problem.sigma)
 
 
+#: how many of the electrical fit's standard errors the joint fit may move an electrical
+#: parameter away from what the current alone told
+ANCHOR_WIDTH = 3.0
+#: electrical parameters the position tells better than the current: left free
+FREE_OF_ANCHOR = ("dead_zone", "delay", "filter_hz")
+
+
 def anchored(problem: Problem, values: Mapping[str, float], spreads: Mapping[str, float]
              ) -> Problem:
-    """``problem`` with the prior on K replaced by what the current alone told of it
-    (its value in ``values``, its standard error in ``spreads``).
+    """``problem`` with the electrical variables held near what the current alone told of
+    them (their values in ``values``, standard errors in ``spreads``,
+    calibration/electrical.py): each bounded to :data:`ANCHOR_WIDTH` standard errors about
+    it, and K's prior replaced by it.
 
-    The position sees K only along the torque similarity (J, K and every torque scaled
-    together), the joint fit's current only through a back-emf computed from the simulated
-    rate; the electrical fit (calibration/electrical.py) computes it from the measured rate,
-    which tells K to about a per cent whatever the model of the mechanics. Without the
-    anchor the joint fit drifts along that valley by as much as its prior allows, and every
-    fitted torque with it.
+    The electrical fit reads the current with the measured rate, which tells K, R, the
+    cut-off, a delay and an offset whatever the model of the mechanics (K to a few per
+    cent). The joint fit's current sees them only through a back-emf computed from the
+    simulated rate, and the position sees K only along the torque similarity (J, K and every
+    torque scaled together). Left free, a joint fit whose mechanics cannot follow the data
+    (an effect the model lacks) bends them far from the truth to buy position error, and
+    every fitted torque moves with K. The dead zone, a delay and the cut-off stay free
+    (:data:`FREE_OF_ANCHOR`): the position tells them through when the gimbal breaks away and
+    how late it follows, better than the few current samples where the gate switches; and
+    in the current a delay and a slower filter look alike.
     """
-    if "K" not in spreads or "K" not in problem.names:
+    if not spreads:
         return problem
-    variables = tuple(replace(v, prior=values["K"], prior_spread=max(spreads["K"], 1e-6))
-                      if v.name == "K" else v for v in problem.variables)
-    return Problem(problem.batch, problem.travel, problem.fixed, variables, problem.sigma)
+    # a delay and a slower filter look alike in the current: with a delay fitted the
+    # electrical values are only as good as the delay they were fitted with, which the
+    # position decides; then only K's prior is replaced, nothing bounded
+    bounded = "delay" not in problem.names
+    variables = []
+    for v in problem.variables:
+        spread = spreads.get(v.name)
+        if spread is None or v.name in FREE_OF_ANCHOR or (v.name != "K" and not bounded):
+            variables.append(v)
+            continue
+        spread = max(spread, 1e-9)
+        if not bounded:
+            variables.append(replace(v, prior=values["K"], prior_spread=spread))
+            continue
+        x = v.to_x(v.clip(values[v.name]))
+        low, high = v.x_bounds
+        lower = v.from_x(max(low, x - ANCHOR_WIDTH * spread))
+        upper = v.from_x(min(high, x + ANCHOR_WIDTH * spread))
+        if not lower < upper:
+            variables.append(v)
+            continue
+        if v.name == "K":
+            v = replace(v, prior=values["K"], prior_spread=spread)
+        variables.append(replace(v, lower=lower, upper=upper))
+    return Problem(problem.batch, problem.travel, problem.fixed, tuple(variables),
+                   problem.sigma, problem.declared)
 
 
 def fit_staged(problem: Problem, start: Mapping[str, float], progress: Progress | None = None,

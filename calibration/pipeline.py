@@ -126,8 +126,11 @@ def fit_base(problem: Problem, runs: Sequence[Run], params: ParameterSet, report
 
 
 def extended_problem(base: FitResult, candidate_variables: Sequence[FitVariable]) -> Problem:
+    """The base model's problem with a candidate's variables added, every variable as
+    declared (not narrowed to the base fit's electrical values: a candidate's current may
+    tell them otherwise, a delay's does)."""
     p = base.problem
-    return Problem(p.batch, p.travel, p.fixed, (*p.variables, *candidate_variables), p.sigma)
+    return Problem(p.batch, p.travel, p.fixed, (*p.declared, *candidate_variables), p.sigma)
 
 
 def calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
@@ -283,7 +286,7 @@ def _share_basins(trials: list[Trial], base: FitResult, base_check: Validation,
         start = {**trial.fit.values,
                  **{k: v for k, v in best.fit.values.items() if k in base.values}}
         start.update(best.candidate.nested_values(trial.candidate.name, best.fit.values))
-        extended = extended_problem(base, trial.candidate.variables)
+        extended = trial.fit.problem  # as its own fit narrowed it (calibration.fit.anchored)
         again = try_candidate(trial.candidate, base, extended, validation, base_check,
                               travel.middle, trial.evidence, report.iteration,
                               previous=trial, starts=[start])

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-from calibration.fit import FitResult
+from calibration.fit import FitResult, torque_scaled
 from calibration.variables import Candidate
 
 Z95 = 1.959963984540054   # two-sided 95 % point of the standard normal
@@ -104,15 +104,51 @@ class Uncertainty:
 
 
 def uncertainty(fit: FitResult) -> Uncertainty:
-    """The covariance of ``fit``'s coordinates (see the module notes)."""
+    """The covariance of ``fit``'s coordinates (see the module notes).
+
+    The torque constant K is the exception: the data tell it through the back-emf of the
+    current, which the electrical fit (calibration/electrical.py) reads with the measured
+    rate and hands to the joint fit as K's prior (calibration.fit.anchored). Counting the
+    joint fit's own current as a second source would count those samples twice, and every
+    torque would look as well known as K then looks. So the other coordinates' covariance is
+    computed at a known K, and K's uncertainty (the prior's spread) is added along the torque
+    similarity, the one direction it moves them: J, K and every torque in proportion, the
+    damping B + K^2/R with them.
+    """
     problem, J = fit.problem, fit.jacobian
+    names = problem.names
+    k = names.index("K") if "K" in names else None
+    spread = problem.variables[k].prior_spread if k is not None else math.inf
+    held = [j for j in range(len(names)) if j != k] if math.isfinite(spread) else \
+        list(range(len(names)))
+    covariance = np.zeros((len(names), len(names)))
+    covariance[np.ix_(held, held)] = _covariance(fit, J[:, held])
+    if len(held) < len(names):
+        g = similarity_direction(fit)
+        covariance += spread ** 2 * np.outer(g, g)
+    return Uncertainty(fit, covariance)
+
+
+def similarity_direction(fit: FitResult, step: float = 1e-6) -> np.ndarray:
+    """How the optimiser coordinates move per unit of log scale along the torque
+    similarity (calibration.fit.torque_scaled), at ``fit``."""
+    problem = fit.problem
+    full = {**problem.fixed, **fit.values}
+    moved = torque_scaled(full, math.exp(step))
+    return (problem.to_x(moved) - fit.x) / step
+
+
+def _covariance(fit: FitResult, J: np.ndarray) -> np.ndarray:
+    """The larger, variable by variable, of the classical and the run-clustered
+    covariance of the coordinates whose Jacobian columns are ``J``."""
+    problem = fit.problem
     r = problem.residuals(fit.x[None, :])[0]
     A = J.T @ J
     try:
         inverse = np.linalg.inv(A)
     except np.linalg.LinAlgError:
         inverse = np.linalg.pinv(A)
-    samples, p = problem.samples, len(fit.x)
+    samples, p = problem.samples, J.shape[1]
     data = 2 * samples
     s2 = max(1.0, float(r[:data] @ r[:data]) / max(data - p, 1))
     classical = inverse * s2
@@ -127,7 +163,7 @@ def uncertainty(fit: FitResult) -> Uncertainty:
     var_c, var_cl = np.diag(classical), np.diag(clustered)
     scale = np.sqrt(np.where(var_c > 0, np.maximum(var_c, var_cl) / np.where(var_c > 0, var_c,
                                                                           1.0), 1.0))
-    return Uncertainty(fit, classical * np.outer(scale, scale))
+    return classical * np.outer(scale, scale)
 
 
 def percentile_interval(values: list[float]) -> tuple[float, float]:

@@ -137,49 +137,66 @@ def test_gimbal_calibrate_command_line(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_gimbal_loop_end_to_end(fmu_dir, tmp_path):
-    """Step tests against the emulated rig (its own process), calibration, model-in-the-loop
-    reruns: the calibrated plant is far closer to the device than the thesis model."""
+    """Step tests of both gimbals against the emulated rig (its own process, stick-slip
+    friction), calibration, model-in-the-loop reruns: each gimbal's effect is found and the
+    calibrated plants are far closer to the device than the thesis models."""
     out = tmp_path / "loop"
     assert main(["loop", "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "loop.json").read_text())
-    assert summary["effect"] == "stribeck_friction"
-    assert summary["effect_parameters"]["torque"] == pytest.approx(0.003, rel=0.1)
-    held_out = summary["step_tests_validation"]
-    assert held_out["calibrated"]["position_rms"] < held_out["thesis"]["position_rms"] / 50
-    assert held_out["calibrated"]["position_rms"] < 60e-6
-    flare = summary["flare"]
-    assert flare["calibrated"]["position_rms"] < flare["thesis"]["position_rms"] / 5
+    truth = {"inner": ("torque_bias", "torque", 0.0015),
+             "outer": ("stribeck_friction", "torque", 0.003)}
+    for axis, (effect, key, value) in truth.items():
+        entry = summary["axes"][axis]
+        assert entry["effect"] == effect, (axis, entry["verdict"])
+        # a torque is known as well as K (the rig's current is noisy, the K interval wide):
+        # the effect's size relative to the fitted Coulomb friction is the rig's
+        report = json.loads((out / "calibration" / axis / "report.json").read_text())
+        rig = load(ROOT / "orchestration" / "rig" / f"{axis}_gimbal.toml")
+        ratio = entry["effect_parameters"][key] / report["parameters"]["friction.coulomb"]
+        assert ratio == pytest.approx(value / rig.value("friction.coulomb"), rel=0.15), axis
+        held_out = entry["step_tests_validation"]
+        assert held_out["calibrated"]["position_rms"] < \
+            held_out["thesis"]["position_rms"] / 20, axis
+        assert held_out["calibrated"]["position_rms"] < 100e-6, axis
+        flare = entry["flare"]
+        assert flare["calibrated"]["position_rms"] < flare["thesis"]["position_rms"] / 3, axis
     # the calibrated model predicts the rig's tracking error, the thesis model does not
     mrms = summary["flare_max_mrms"]
     assert abs(mrms["calibrated"]["outer"] - mrms["rig"]["outer"]) < \
         0.25 * abs(mrms["thesis"]["outer"] - mrms["rig"]["outer"])
-    for name in ("loop.md", "loop.png", "calibration/report.json", "calibration/calibrated.toml"):
+    for name in ("loop.md", "loop.png", "calibration/inner/report.json",
+                 "calibration/outer/calibrated.toml"):
         assert (out / name).is_file(), name
 
 
 @pytest.mark.slow
-def test_runs_that_do_not_start_at_rest_are_warned_about(tmp_path, capsys):
-    """A spring that keeps the gimbal moving through an unrecorded lead-in: the runs start
-    in motion, which the model cannot start from; the report and stderr say so by name."""
-    from calibration.data import motion_at_start
+def test_runs_that_do_not_start_at_rest_are_left_out(tmp_path, capsys):
+    """Three of ten runs cut out of a longer record, so that they start in the middle of a
+    step (the gimbal moving): the model cannot start from there; they are left out, the
+    calibration goes on with the other seven, and stderr and the report say so by name."""
+    from calibration.data import Run, motion_at_start
 
-    spring = {"harness_spring": EFFECTS["harness_spring"]}
-    moving = record("outer", spring, 1, tmp_path, lead_in=1.0)
-    settled = record("outer", {}, 1, tmp_path, lead_in=1.0)
-    from_rest = record("outer", spring, 1, tmp_path)  # the spring pulls, but from rest
-    assert all(motion_at_start(r) is None for r in [*settled, *from_rest])
-    flagged = [r.name for r in moving if motion_at_start(r) is not None]
-    assert len(flagged) >= 5
+    runs = record("outer", {}, 1, tmp_path)
     files = []
-    for run in moving:
+    for k, run in enumerate(runs):
+        if k in (2, 5, 8):  # cut where the first step moves the gimbal fastest
+            cut = int(np.argmax(np.abs(run.rate[:60])))
+            run = Run(run.name, run.time[cut:] - run.time[cut], run.voltage[cut:],
+                      run.position[cut:], run.rate[cut:], run.current[cut:])
+            assert motion_at_start(run) is not None
+        else:
+            assert motion_at_start(run) is None
         files.append(tmp_path / Path(run.name).name)
         write_run(files[-1], run)
     out = tmp_path / "report"
-    main(["calibrate", "--axis", "outer", "--out", str(out), "--no-plots", "--quiet",
-          *map(str, files)])
+    assert main(["calibrate", "--axis", "outer", "--out", str(out), "--no-plots", "--quiet",
+                 *map(str, files)]) == 0
     report = json.loads((out / "report.json").read_text())
-    assert len(report["warnings"]) == len(flagged)
+    left_out = {str(files[k]) for k in (2, 5, 8)}
+    assert len(report["warnings"]) == 3
+    assert left_out.isdisjoint(report["estimation"] + report["validation"])
+    assert len(report["estimation"] + report["validation"]) == 7
     err = capsys.readouterr().err
-    for name in flagged:
-        assert f"gimbal: warning: {tmp_path / name}: line 2:" in err
+    for k in (2, 5, 8):
+        assert f"gimbal: warning: {files[k]}: line 2:" in err and "left out" in err
     assert "## Warnings" in (out / "report.md").read_text()

@@ -98,6 +98,7 @@ def judge(case, report: dict, seconds: float) -> Outcome:
         reasons.append("held-out error not below the starting model's")
     if reported != NONE and not held_out["after"] < held_out["before"]:
         reasons.append("held-out error not below the base model's")
+    intervals = report["parameter_intervals"]
     return Outcome(
         case.name,
         case.axis,
@@ -115,6 +116,9 @@ def judge(case, report: dict, seconds: float) -> Outcome:
         seconds,
         not reasons,
         "; ".join(reasons),
+        intervals.get(f"effects.{reported}.{MAIN[reported]}") if reported in MAIN else None,
+        report["parameters"].get("motor.K"),
+        intervals.get("motor.K"),
     )
 
 
