@@ -14,8 +14,8 @@ import numpy as np
 from analysis.closed_loop import ClosedLoopRun, simulate_closed_loop
 from analysis.metrics import ACCURACY_GOAL
 from controllers import STRATEGIES, TUNING_FOR_TARGET, make_controller
-from controllers.laws import VOLTAGE_LIMIT
 from models import AXES, make_plant
+from models.drive import VOLTAGE_LIMIT
 from models.flare import FlareSetpoint
 
 STRATEGY_TITLES = {"linear": "Linear", "gain_scheduling": "Gain scheduling + PD",

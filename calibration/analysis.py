@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from analysis.metrics import rms
 from calibration.electrical import ELECTRICAL_NAMES, fit_electrical
 from calibration.fit import DIFFERENCE_STEP, FitResult, Problem, Progress, fit, fit_global
 from calibration.simulate import RunBatch, Travel
@@ -237,10 +238,6 @@ def validate(problem: Problem, values: Mapping[str, float], batch: RunBatch) -> 
     e_pos, e_cur, _ = other.errors(x)
     w_pos, w_cur = other.weighted_errors(x)
     return Validation(e_pos[0], e_cur[0], rms(np.concatenate([w_pos[0], w_cur[0]])))
-
-
-def rms(errors: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(errors * errors)))
 
 
 #: scales of the jointly fitted effect tried on each run alone

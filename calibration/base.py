@@ -1,4 +1,4 @@
-"""The declared calibration base model (DESIGN.md) as a parameter file.
+"""The declared calibration base model (docs/design.md) as a parameter file.
 
 Input low-pass, dead zone, DC motor (R, L, K), inertia J, viscous friction B, Coulomb
 friction, limit stops: the thesis's non-linear model with its load torque T_LG replaced by

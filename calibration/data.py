@@ -1,4 +1,4 @@
-"""Measured test runs: the CSV files ``gimbal calibrate`` reads (DESIGN.md, measured data).
+"""Measured test runs: the CSV files ``gimbal calibrate`` reads (docs/design.md, measured data).
 
 One CSV per test run, header row ``time,voltage,position,rate,current`` (s, V commanded
 input voltage, rad encoder position, rad/s, A), sampled uniformly (100 Hz in the thesis).
@@ -22,7 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-REQUIRED_COLUMNS = ("time", "voltage", "position", "rate", "current")
+from analysis.measured import COLUMNS, write_measured
+
+REQUIRED_COLUMNS = COLUMNS
 MIN_SAMPLES = 20                 # fewer rows than this: refused
 UNIFORM_TOLERANCE = 0.01         # a time step may deviate this much (relative) from the median
 PERIOD_TOLERANCE = 1e-6          # runs of one calibration: sample periods equal to this (relative)
@@ -422,14 +424,6 @@ def _validation_names(runs: Sequence[Run], validation: Sequence[str]) -> set[str
 # -- writing -------------------------------------------------------------------------------
 
 def write_run(path: str | Path, run: Run) -> None:
-    """Write ``run`` as a CSV that :func:`read_run` reads back exactly.
-
-    Header ``time,voltage,position,rate,current``, then one row per sample with each value
-    as its shortest exact decimal (``repr``). ``run.name`` is not written.
-    """
-    columns = [getattr(run, column) for column in REQUIRED_COLUMNS]
-    with open(path, "w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(REQUIRED_COLUMNS)
-        for row in zip(*columns, strict=True):
-            writer.writerow([repr(float(value)) for value in row])
+    """Write ``run`` as a CSV that :func:`read_run` reads back exactly
+    (analysis.measured.write_measured; ``run.name`` is not written)."""
+    write_measured(path, {column: getattr(run, column) for column in REQUIRED_COLUMNS})

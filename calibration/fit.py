@@ -530,7 +530,7 @@ def _scan_points(name: str, value: float) -> np.ndarray:
     if name == "dead_zone":
         return np.concatenate([value * np.linspace(0.4, 1.6, 25), np.linspace(0, 0.3, 7)])
     if name == "cog_cycles":
-        return value * np.linspace(0.94, 1.06, 25)
+        return value * np.linspace(0.85, 1.15, 61)
     if name == "stribeck_ws":
         return value * np.geomspace(0.3, 3.0, 15)
     return np.linspace(0.0, max(2 * value, 0.03), 16)  # delay

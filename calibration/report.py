@@ -1,5 +1,5 @@
 """What a calibration writes: the calibrated parameter file, ``report.json`` (the keys of
-DESIGN.md and more), figures and a short ``report.md`` a person reads first.
+docs/design.md and more), figures and a short ``report.md`` a person reads first.
 
 The figures of merit (fit % (3.9) before and after, RMS errors) are computed by replaying
 the validation runs through the plant code of models/ with the written parameter files

@@ -20,6 +20,7 @@ from calibration.data import Run
 from controllers.excitation import StepTest
 from hardware import protocol as p
 from hardware.device import DeviceConfig, VirtualGimbal
+from models.drive import VOLTAGE_LIMIT
 
 MT = p.MessageType
 WIDE_LIMITS = (-100.0, 100.0)  # rad: soft limits that never act (the switches still do)
@@ -48,7 +49,8 @@ class _LockstepSession:
         self.seq = 0
         device.advance(0.0)
         self.request(MT.HELLO, p.HELLO.pack(p.PROTOCOL_VERSION, 1))
-        config = p.Configuration(round(period * 1e6), 0, 24.0, *WIDE_LIMITS, *WIDE_LIMITS)
+        config = p.Configuration(round(period * 1e6), 0, VOLTAGE_LIMIT, *WIDE_LIMITS,
+                                 *WIDE_LIMITS)
         self.request(MT.CONFIGURE, config.pack())
         self.request(MT.ENABLE)
 

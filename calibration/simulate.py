@@ -7,7 +7,7 @@ Python-level plant per trajectory (models.NonlinearPlant, ~1000x slower for a ba
 It is a separate implementation of the same equations as models/ (the virtual gimbal's
 physics), which keeps the calibration tests honest: data and fit do not share a solver.
 
-The model (DESIGN.md's base model, with the optional effects of models/effects.py):
+The model (the base model of docs/design.md, with the optional effects of models/effects.py):
 
     u_f' = a (u(t - d) - u_f)                 input low-pass, cut-off a / 2 pi, delay d
     u_a  = u_f if |u_f| > dead_zone else 0    dead zone (3.14)

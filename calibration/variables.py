@@ -105,7 +105,7 @@ class Candidate:
     Attributes
     ----------
     name : str
-        Effect name (models/effects.py, DESIGN.md).
+        Effect name (models/effects.py, docs/design.md).
     variables : tuple of FitVariable
         Its fitted coefficients.
     signal : str

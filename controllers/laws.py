@@ -12,8 +12,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 from controllers.discrete import DiscreteFilter, tustin
-
-VOLTAGE_LIMIT = 24.0  # V, Sect. 2.2: the driver gives -24 V to +24 V
+from models.drive import clamp as clamp_voltage
 
 
 def pd_continuous(kP: float, kD: float, kN: float) -> tuple[list[float], list[float]]:
@@ -42,11 +41,6 @@ def _poly_mul(p: list[float], q: list[float]) -> list[float]:
         for j, b in enumerate(q):
             out[i + j] += a * b
     return out
-
-
-def clamp_voltage(u: float, limit: float = VOLTAGE_LIMIT) -> float:
-    """Clamp to the drive's +-24 V."""
-    return limit if u > limit else -limit if u < -limit else u
 
 
 class Controller(ABC):

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms
+from analysis.measured import write_measured
+from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms, rms
 from cosim.master import RunResult
 from hardware.realtime import summarize
 
@@ -40,7 +41,7 @@ def gimbal_metrics(result: RunResult) -> dict[str, dict[str, float | None]]:
             metrics[name] = {"max_mrms": None, "rms_error": None, "max_abs_error": None}
             continue
         metrics[name] = {"max_mrms": float(np.max(moving_rms(e, window))),
-                         "rms_error": float(np.sqrt(np.mean(e * e))),
+                         "rms_error": rms(e),
                          "max_abs_error": float(np.max(np.abs(e)))}
     return metrics
 
@@ -109,16 +110,12 @@ def write_csv(result: RunResult, path: Path) -> None:
 
 
 def write_measured_log(result: RunResult, path: Path) -> None:
-    """The scenario's [log] columns as a measured-data CSV: time,voltage,position,rate,current
-    (DESIGN.md), uniform sampling at the scenario step."""
-    log = result.scenario.log
-    names = ["time", *log]
-    columns = [result.column("time")] + [result.column(".".join(ref)) for ref in log.values()]
-    with path.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.writer(f)
-        writer.writerow(names)
-        for row in zip(*columns, strict=True):
-            writer.writerow([repr(float(v)) for v in row])
+    """The scenario's [log] columns as a measured-data CSV (analysis/measured.py), uniform
+    sampling at the scenario step."""
+    columns = {"time": result.column("time")}
+    columns.update({name: result.column(".".join(ref))
+                    for name, ref in result.scenario.log.items()})
+    write_measured(path, columns)
 
 
 def write_outputs(result: RunResult, out: Path) -> tuple[dict, list[Path]]:

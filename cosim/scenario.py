@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from analysis.measured import COLUMNS
 from cosim.criteria import Criterion, parse_criterion
 
 REPO_FMU_DIR = Path(__file__).resolve().parents[1] / "build" / "fmus"
@@ -546,12 +547,13 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
                     hardware_table, log)
 
 
-LOG_COLUMNS = ("voltage", "position", "rate", "current")  # the measured-data CSV, DESIGN.md
+LOG_COLUMNS = COLUMNS[1:]  # the measured-data CSV's columns after time
 
 
 def _load_log(problems: _Problems, raw: Any, components: dict[str, Component]
               ) -> dict[str, tuple[str, str]]:
-    """``[log]``: measured-data column = "component.variable" (log.csv, DESIGN.md format)."""
+    """``[log]``: measured-data column = "component.variable" (log.csv, the measured-data
+    format, analysis/measured.py)."""
     if not isinstance(raw, dict):
         problems.add("log", "expected a table column = \"component.variable\"")
         return {}

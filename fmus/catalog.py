@@ -15,6 +15,7 @@ from fmus.plant import PlantSlave, base_parameter_set
 from fmus.setpoint import SetpointSlave
 from fmus.variables import FmuSpec, Variable, parameter, real_input, real_output
 from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
+from models.drive import VOLTAGE_LIMIT
 from models.params import load_builtin
 
 KIND_TITLES = {"nonlinear": "Nonlinear", "simplified": "Simplified", "linear": "Linear"}
@@ -201,7 +202,7 @@ def hardware_entry() -> Entry:
         parameter("timeout", 0.05, "s", "Wait for a reply before retransmitting, then failing"),
         parameter("retries", 1, "", "Retransmissions of an unanswered set-point"),
         parameter("max_bad_frames", 10, "", "CRC/framing errors tolerated in a run"),
-        parameter("voltage_limit", 24.0, "V", "Device voltage clamp (Sect. 2.2)"),
+        parameter("voltage_limit", VOLTAGE_LIMIT, "V", "Device voltage clamp (Sect. 2.2)"),
         parameter("realtime", True, "", "The rig runs in real time: each step waits and "
                   "takes a SAMPLE sample_lead before its end (false: a lockstep device, whose "
                   "SETPOINT reply is the state a step later)"),

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from hardware import protocol as p
-from models import make_plant
+from models import drive, make_plant
 from models.effects import Effects, with_effects
 from models.params import ParameterFileError, ParameterSet, load, load_builtin
 from models.plant import Plant
@@ -49,8 +49,8 @@ U32_MAX = 0xFFFFFFFF
 #: shortest control period the device accepts (µs), from the file or from CONFIGURE: the
 #: emulator has to run one plant step per period in real time
 MIN_PERIOD_US = 100
-#: largest voltage limit CONFIGURE may set (V), docs/protocol.md
-MAX_VOLTAGE_LIMIT = 24.0
+#: largest voltage limit CONFIGURE may set (V), docs/protocol.md: the drive's
+MAX_VOLTAGE_LIMIT = drive.VOLTAGE_LIMIT
 #: consecutive over-range current samples that trip OVERCURRENT ("longer than one period")
 OVERCURRENT_SAMPLES = 2
 #: realtime: when the device is more than this behind its schedule (s), e.g. after the
@@ -502,10 +502,10 @@ class Gimbal:
 
 
 def clamp(voltage: float, limit: float) -> float:
-    """Clamp to +-``limit`` (V); a non-finite set-point is applied as 0 V."""
+    """Clamp to +-``limit`` (V); a non-finite set-point is applied as 0 V (fail safe)."""
     if not math.isfinite(voltage):
         return 0.0
-    return max(-limit, min(limit, voltage))
+    return drive.clamp(voltage, limit)
 
 
 # -- the device ----------------------------------------------------------------------------

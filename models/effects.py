@@ -2,7 +2,7 @@
 
 A parameter file switches an effect on with a table ``[effects.<name>]`` holding its
 parameters (the calibration writes them; the virtual gimbal's configuration can add them
-without telling the PC-side models). The names are fixed by DESIGN.md; :data:`EFFECTS`
+without telling the PC-side models). The names are fixed (docs/design.md); :data:`EFFECTS`
 lists each one's parameters and :data:`TERMS` its formula (``gimbal docs`` prints both
 into docs/parameters.md).
 

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 from scipy.integrate import solve_ivp
 
+from analysis.metrics import rms_error
 from models.functions import horner
 from models.params import ParameterSet, load_builtin
 
@@ -575,12 +576,6 @@ class PolynomialFit:
                 _evaluate_polynomial(self.vertical, t))
 
 
-def _rms_error(actual: ArrayLike, estimate: ArrayLike) -> float:
-    """RMS error (2.8), ``sqrt(sum((y_i - yhat_i)^2) / N)``, in the unit of the inputs."""
-    residual = np.asarray(actual, dtype=float) - np.asarray(estimate, dtype=float)
-    return float(np.sqrt(np.mean(residual * residual)))
-
-
 def _fit_in_time(t: np.ndarray, values: np.ndarray, degree: int, name: str
                  ) -> tuple[tuple[float, ...], float]:
     """Least-squares polynomial of ``degree`` through ``(t, values)`` and its RMS error."""
@@ -593,7 +588,7 @@ def _fit_in_time(t: np.ndarray, values: np.ndarray, degree: int, name: str
     padded = np.zeros(degree + 1)
     padded[:coefficients.size] = coefficients
     highest_first = tuple(float(c) for c in padded[::-1])
-    return highest_first, _rms_error(values, np.polyval(highest_first, t))
+    return highest_first, rms_error(values, np.polyval(highest_first, t))
 
 
 def fit_world_polynomials(trajectory: FlareTrajectory, degree_x: int = 2, degree_y: int = 3

@@ -17,6 +17,7 @@ import math
 from abc import ABC, abstractmethod
 from collections import deque
 
+from models.drive import clamp
 from models.effects import Effects
 from models.functions import dead_zone_gate
 from models.integrator import ExponentialIntegrator
@@ -274,8 +275,7 @@ class Plant(ABC):
         """Clamp a commanded voltage to the drive's range (V); NaN is rejected."""
         if voltage != voltage:
             raise ValueError("commanded voltage is NaN")
-        limit = self.voltage_limit
-        return limit if voltage > limit else -limit if voltage < -limit else float(voltage)
+        return clamp(voltage, self.voltage_limit)
 
     def step(self, voltage: float, dt: float) -> None:
         """Advance by ``dt`` seconds with ``voltage`` held (clamped to +-24 V).

@@ -1,5 +1,5 @@
 """Measured-data reader of the calibration (calibration/data.py): the CSV format of
-DESIGN.md, every refusal with file, line and column, and the estimation/validation split."""
+docs/design.md, every refusal with file, line and column, and the estimation/validation split."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""What a calibration hands on: report.json (DESIGN.md's keys), the calibrated parameter
+"""What a calibration hands on: report.json (the keys of docs/design.md), the calibrated parameter
 file that a plant FMU, a scenario and build.py take, the figures, report.md; the command
 line; and the whole loop on the virtual rig (gimbal loop)."""
 

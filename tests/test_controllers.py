@@ -6,7 +6,7 @@ comments, and analytic facts about the bilinear (Tustin) transform. The code der
 discrete law from its continuous form; the printed discrete coefficients are only rounded
 to 4 digits, so comparisons against them use the printed number of digits.
 
-Seed defects documented here (DESIGN.md, "Known defects of the seed"):
+Seed defects documented here (docs/design.md, "Decisions on the seed's defects"):
 - (4.15b) prints 70.4 where Tustin of (4.15a) gives 470.4;
 - (4.24b)/(4.25a) print the denominator 1 + 0.5219 z^-1 where Tustin gives 1 - 0.5219 z^-1;
 - (4.7) is not Tustin at 10 ms of (4.5) but zero-order hold at 100 ms;
@@ -34,13 +34,13 @@ from controllers import (
 )
 from controllers.discrete import DiscreteFilter, tustin
 from controllers.laws import (
-    VOLTAGE_LIMIT,
     clamp_voltage,
     feedforward_continuous,
     lead_lag_continuous,
     pd_continuous,
 )
 from controllers.schedules import InnerInverseGain, OuterInverseGain
+from models.drive import VOLTAGE_LIMIT
 from models.params import load_builtin
 
 T = 0.01  # s, the firmware loop: (4.11b), (4.18b), (4.19b), (4.23b), (4.24b) are at 10 ms

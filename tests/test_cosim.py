@@ -239,7 +239,7 @@ def test_step_test_log_is_in_the_measured_data_format(fmu_dir, tmp_path):
 @pytest.mark.parametrize("axis", ["inner", "outer"])
 def test_step_test_log_holds_each_voltage_from_its_own_row_on(fmu_dir, tmp_path, axis):
     """Row k of the measured-data log is the voltage applied from t_k to t_{k+1} and the
-    position at t_k (DESIGN.md): replaying the log's own voltages through the plant code
+    position at t_k (docs/design.md): replaying the log's own voltages through the plant code
     reproduces its positions. (Stepping the step-test FMU before the plant and handing the
     plant its new output once fed every voltage one step early.)"""
     from calibration.data import read_run

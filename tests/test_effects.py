@@ -26,7 +26,7 @@ TORQUE_CASES = {
 
 
 def reference_torque(name, v):
-    """The DESIGN.md formulas, written out again for the reference."""
+    """The formulas of docs/design.md, written out again for the reference."""
     if name == "harness_spring":
         return lambda th, w: -v["stiffness"] * (th - v["rest_position"])
     if name == "torque_bias":

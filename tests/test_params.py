@@ -28,7 +28,7 @@ def test_every_parameter_has_a_unit_and_a_thesis_source(params):
 
 def test_reconstructions_are_marked_with_a_reason():
     marked = {p.name for s in all_sets() for p in s.values() if p.reconstructed}
-    # the garbled or missing values DESIGN.md lists, at least
+    # the garbled or missing values docs/design.md lists, at least
     for name in ("nonlinear.t1.negative", "nonlinear.t1", "nonlinear.t3", "nonlinear.t7",
                  "nonlinear.bands.upper_edges", "gain_scheduling.gimbal.kP",
                  "limit_stop.stiffness"):
