@@ -9,11 +9,14 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test fmus lint results docs bench loop confusion clean
 
+# editable_mode=compat puts the repository root on sys.path, so that a new package needs
+# no reinstall; setuptools warns on every install that this mode is transitional (silenced)
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet --config-settings editable_mode=compat -e '.[test]'
+	PYTHONWARNINGS='ignore:Compat editable installs' \
+		$(BIN)/python -m pip install --quiet --config-settings editable_mode=compat -e '.[test]'
 	touch $(STAMP)
 
 fmus: $(STAMP)

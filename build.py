@@ -66,6 +66,10 @@ OPTIONS = {
 }
 
 
+class BuildError(Exception):
+    """An FMU that cannot be built: the message names the option or file and the problem."""
+
+
 def sources_digest() -> str:
     """Hash of everything an FMU is built from (stale check of --if-stale)."""
     h = hashlib.sha256()
@@ -108,13 +112,13 @@ def build_calibrated(parameter_file: Path, name: str, out: Path) -> Path:
     from fmus.catalog import calibrated_entry, entries
 
     if not name.isidentifier() or name in entries():
-        raise SystemExit(f"build.py: --name {name!r}: expected a Python identifier that is "
+        raise BuildError(f"--name {name!r}: expected a Python identifier that is "
                          f"not already an FMU of the set")
     try:
         baked = parameter_file.read_text(encoding="utf-8")
         spec = calibrated_entry(name, baked).spec
     except (OSError, ValueError) as exc:  # ParameterFileError is a ValueError
-        raise SystemExit(f"build.py: --calibrated {parameter_file}: {exc}") from None
+        raise BuildError(f"--calibrated {parameter_file}: {exc}") from None
     out.mkdir(parents=True, exist_ok=True)
     text = CALIBRATED_SCRIPT.format(name=name, source=parameter_file.name, baked=baked,
                                     description=spec.description)
@@ -122,7 +126,7 @@ def build_calibrated(parameter_file: Path, name: str, out: Path) -> Path:
         path = build_script(name, text, out, Path(tmp), OPTIONS)
     problems = validate(path)
     if problems:
-        raise SystemExit(f"build.py: {path} is not a valid FMU:\n  " + "\n  ".join(problems))
+        raise BuildError(f"{path} is not a valid FMU:\n  " + "\n  ".join(problems))
     return path
 
 
@@ -134,7 +138,8 @@ def validate(path: Path) -> list[str]:
 
 
 def build(names: list[str], out: Path) -> list[Path]:
-    """Build and validate ``names``; raises SystemExit with the problems if any."""
+    """Build and validate ``names``; raises :class:`BuildError` with the problems if
+    any."""
     out.mkdir(parents=True, exist_ok=True)
     built = []
     with tempfile.TemporaryDirectory(prefix="gimbal_fmus_") as tmp:
@@ -143,7 +148,7 @@ def build(names: list[str], out: Path) -> list[Path]:
             path = build_one(name, out, Path(tmp))
             problems = validate(path)
             if problems:
-                raise SystemExit(f"build.py: {path} is not a valid FMU:\n  " +
+                raise BuildError(f"{path} is not a valid FMU:\n  " +
                                  "\n  ".join(problems))
             built.append(path)
     return built
@@ -155,11 +160,20 @@ def _calibrated_name(parameter_file: Path) -> str:
     try:
         axis = load(parameter_file).meta.get("axis", "")
     except ParameterFileError as exc:
-        raise SystemExit(f"build.py: --calibrated {parameter_file}: {exc}") from None
+        raise BuildError(f"--calibrated {parameter_file}: {exc}") from None
     return f"{str(axis).capitalize()}CalibratedPlant"
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line: 0 when built (or up to date), 2 with one message on bad input."""
+    try:
+        return _main(argv)
+    except BuildError as exc:
+        print(f"build.py: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", metavar="NAME", action="append",
                         help="build only this FMU (repeatable)")

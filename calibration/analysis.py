@@ -45,7 +45,7 @@ import numpy as np
 from analysis.metrics import rms
 from calibration.electrical import ELECTRICAL_NAMES, fit_electrical
 from calibration.fit import DIFFERENCE_STEP, FitResult, Problem, Progress, fit, fit_global
-from calibration.simulate import RunBatch, Travel
+from calibration.simulate import RunBatch
 from calibration.start import equation_error
 from calibration.uncertainty import uncertainty
 from calibration.variables import Candidate
@@ -85,29 +85,6 @@ class Evidence:
     position_share: float
 
 
-def cogging_grid(candidate: Candidate, travel: Travel) -> np.ndarray:
-    """Cogging periods per revolution the score test scans: the range of
-    :func:`calibration.variables.cogging_cycles_range`, in steps that keep the phase error
-    over the travel below a quarter period."""
-    cycles = next(v for v in candidate.variables if v.name == "cog_cycles")
-    low, high = cycles.lower, cycles.upper
-    step = 0.25 * 2 * math.pi / (travel.upper - travel.lower)
-    return np.arange(low, high + step, step)
-
-
-def _nulls(candidate: Candidate, travel: Travel) -> list[dict[str, float]]:
-    """Points where the candidate is off, one per value of its non-linear parameter (or,
-    for a probed candidate, its probe points)."""
-    if candidate.probe:
-        return [dict(s) for s in candidate.starts]
-    if candidate.name == "cogging":
-        return [{"cog_sin": 0.0, "cog_cos": 0.0, "cog_cycles": float(n)}
-                for n in cogging_grid(candidate, travel)]
-    if candidate.name == "stribeck_friction":
-        return [{"stribeck_F": 0.0, "stribeck_ws": s["stribeck_ws"]} for s in candidate.starts]
-    return [{v.name: 0.0 for v in candidate.variables}]
-
-
 class _Projection:
     """The base fit's residual and the complement of its Jacobian's column space."""
 
@@ -133,7 +110,7 @@ def evidence(base: FitResult, candidate: Candidate, extended: Problem) -> Eviden
     the base problem's weights); every null or probe point is simulated in one batch.
     """
     proj = _Projection(base)
-    nulls = _nulls(candidate, extended.travel)
+    nulls = candidate.nulls(extended.travel)
     if candidate.probe:
         return _probe(base, candidate, extended, proj, nulls)
     nb = base.parameters
@@ -388,7 +365,7 @@ def refit_starts(candidate: Candidate, base: FitResult, ev: Evidence, extended: 
     if candidate.probe:  # and the effect off: the refit then never ends worse than the base
         starts.append({**base.values, **{v.name: 0.0 for v in candidate.variables}})
     if candidate.regressors is not None:
-        grid = [dict(ev.start), *_nulls(candidate, p.travel)]
+        grid = [dict(ev.start), *candidate.nulls(p.travel)]
         fits = [equation_error(p.batch.runs, electrical["K"], electrical["filter_hz"],
                                electrical["dead_zone"], p.travel.lower, p.travel.upper,
                                candidate, {**ev.start, **g})

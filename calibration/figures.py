@@ -17,6 +17,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 
 from calibration.analysis import BIC_DROP, VALIDATION_GAIN
 from calibration.pipeline import Calibration
@@ -36,13 +37,19 @@ def _validation_figure(models, noise: float, out: Path) -> str:
         top, bottom = axes[0, j], axes[1, j]
         top.plot(run.time, 1e3 * run.position, ".", ms=2, color=COLOURS["measured"],
                  label="measured")
+        same = np.array_equal(models.replays["before"][j].position, after.position)
         for key in ("before", "after"):
             r = models.replays[key][j]
             fit = r.fit(noise).value
-            top.plot(run.time, 1e3 * r.position, color=COLOURS[key],
-                     label=f"{key} ({'-' if fit is None else f'{fit:.1f}'} %)")
-            bottom.plot(run.time, 1e6 * r.position_error, color=COLOURS[key], label=key)
-        top.set_title(run.name, fontsize=8)
+            # when the calibration kept the base model the curves coincide: "after" is
+            # drawn dashed on top, so that both stay visible
+            style = {"ls": "--", "lw": 1.6} if key == "after" and same else {}
+            note = ", same as before" if key == "after" and same else ""
+            top.plot(run.time, 1e3 * r.position, color=COLOURS[key], **style,
+                     label=f"{key} ({'-' if fit is None else f'{fit:.1f}'} %{note})")
+            bottom.plot(run.time, 1e6 * r.position_error, color=COLOURS[key], **style,
+                        label=key + note)
+        top.set_title(Path(run.name).name, fontsize=8)
         top.legend(fontsize=7)
         bottom.set_xlabel("time (s)")
         bottom.axhline(0.0, color="black", lw=0.5)
@@ -59,14 +66,17 @@ def _residual_figure(cal: Calibration, models, out: Path) -> str:
     # the validation runs' replays of the base model are in ``models`` already
     replays = [*replay_all(models.before, cal.estimation, cal.base.problem.batch.quantum),
                *models.replays["before"]]
-    fig, (pos, cur) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for r in replays:
-        pos.plot(r.run.time, 1e6 * r.position_error, lw=0.8)
-        cur.plot(r.run.time, 1e3 * r.current_error, lw=0.8)
+    held_out = len(replays) - len(models.replays["before"])
+    fig, (pos, cur) = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    for i, r in enumerate(replays):
+        name = Path(r.run.name).stem + (" (held out)" if i >= held_out else "")
+        pos.plot(r.run.time, 1e6 * r.position_error, lw=0.8, label=name)
+        cur.plot(r.run.time, 1e3 * r.current_error, lw=0.8, label=name)
     sigma = cal.base.problem.sigma
     for ax, s in ((pos, 1e6 * sigma.position), (cur, 1e3 * sigma.current)):
         ax.axhspan(-s, s, color="tab:green", alpha=0.15, label="noise level (1 sigma)")
-        ax.legend(fontsize=8, loc="upper right")
+    # one legend naming every run, beside the panels
+    pos.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="run")
     pos.set_ylabel("position residual (µrad)")
     cur.set_ylabel("current residual (mA)")
     cur.set_xlabel("time in run (s)")
@@ -75,6 +85,15 @@ def _residual_figure(cal: Calibration, models, out: Path) -> str:
     fig.savefig(out / "residuals.png", dpi=110)
     plt.close(fig)
     return "residuals.png"
+
+
+def _symlog_ticks(low: float, high: float) -> list[float]:
+    """Ticks of a symlog axis (linear within +-10) every second decade, so that the labels
+    of a range from -1e4 to 1e8 do not overlap."""
+    decades = [10.0 ** k for k in range(1, 13, 2)]
+    ticks = [0.0, *decades, *(-d for d in decades)]
+    inside = [t for t in ticks if low - 1e-9 <= t <= high + 1e-9]
+    return sorted(inside if len(inside) >= 2 else [0.0, 10.0])
 
 
 def _candidate_figure(cal: Calibration, out: Path) -> str:
@@ -94,6 +113,8 @@ def _candidate_figure(cal: Calibration, out: Path) -> str:
         ax.barh(range(len(trials)), shown, color=colours)
         if title == "BIC drop":  # from -10 to 1e8: linear near 0, logarithmic beyond
             ax.set_xscale("symlog", linthresh=10.0)
+            ax.set_xticks(_symlog_ticks(min(shown), max(shown)))
+            ax.tick_params(axis="x", labelrotation=45, labelsize=8)
         if threshold is not None:
             ax.axvline(threshold, color="tab:red", ls="--", lw=1, label="threshold")
             ax.legend(fontsize=8)

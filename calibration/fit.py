@@ -20,7 +20,7 @@ from scipy.optimize import least_squares
 from calibration.data import Run
 from calibration.electrical import ELECTRICAL_NAMES, electrical_fit
 from calibration.simulate import RunBatch, Travel, simulate
-from calibration.variables import FitVariable
+from calibration.variables import TORQUE_SCALED, FitVariable
 
 Progress = Callable[[str], None]
 
@@ -414,10 +414,6 @@ def torque_scaled(values: Mapping[str, float], lam: float) -> dict[str, float]:
     return out
 
 
-#: the variables the torque similarity scales: inertia, torque constant and torques (N.m)
-TORQUE_SCALED = ("J", "K", "coulomb", "stribeck_F", "bias", "spring_k", "spring_torque",
-                 "cog_sin", "cog_cos")
-
 
 def result_at(problem: Problem, x: np.ndarray, J: np.ndarray) -> FitResult:
     """The :class:`FitResult` of ``problem`` at ``x`` with Jacobian ``J``."""
@@ -525,31 +521,14 @@ def fit_staged(problem: Problem, start: Mapping[str, float], progress: Progress 
     return fit(problem, values, progress=progress, label=label)
 
 
-def _scan_points(name: str, value: float) -> np.ndarray:
-    """Grid of a one-dimensional scan of variable ``name`` around ``value``."""
-    if name == "dead_zone":
-        return np.concatenate([value * np.linspace(0.4, 1.6, 25), np.linspace(0, 0.3, 7)])
-    if name == "cog_cycles":
-        return value * np.linspace(0.85, 1.15, 61)
-    if name == "stribeck_ws":
-        return value * np.geomspace(0.3, 3.0, 15)
-    return np.linspace(0.0, max(2 * value, 0.03), 16)  # delay
-
-
-#: variables whose cost is not smooth or has many valleys (the dead zone switches the
-#: current on and off; a cogging period, a Stribeck velocity, a delay trade against
-#: phases and filters): after a fit, each is scanned on a grid around its value
-SCANNED = ("dead_zone", "cog_cycles", "stribeck_ws", "delay")
-
-
 def scan(problem: Problem, values: Mapping[str, float]) -> tuple[dict[str, float], float]:
-    """The best point of one-dimensional scans of the :data:`SCANNED` variables of
-    ``problem`` around ``values`` (all scans in one batch), and its weighted cost."""
+    """The best point of one-dimensional scans of the variables of ``problem`` that have a
+    scan grid (:attr:`FitVariable.scan`) around ``values`` (all scans in one batch), and
+    its weighted cost."""
     points = [dict(values)]
     for v in problem.variables:
-        if v.name in SCANNED:
-            points += [{**values, v.name: v.clip(float(x))}
-                       for x in _scan_points(v.name, values[v.name])]
+        if v.scan is not None:
+            points += [{**values, v.name: v.clip(float(x))} for x in v.scan(values[v.name])]
     c = costs(problem, points)
     k = int(np.nanargmin(c))
     return points[k], float(c[k])

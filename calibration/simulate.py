@@ -40,6 +40,7 @@ import numba
 import numpy as np
 
 from calibration.data import Run
+from calibration.variables import COEFFICIENTS
 
 #: sub-steps per sample: 2 ms at the thesis's 10 ms sample. Against the virtual gimbal
 #: (every effect on) the error is the same from 2 to 10 sub-steps, 5 µrad RMS beside the
@@ -47,16 +48,6 @@ from calibration.data import Run
 #: proportional to it.
 SUBSTEPS = 5
 
-#: coefficients the simulator reads, in SI units (missing ones are zero / absent)
-COEFFICIENTS = (
-    "J", "B", "coulomb", "dead_zone", "filter_hz", "R", "K",
-    "spring_k", "spring_torque",          # -k (theta - theta_mid) + torque at mid-travel
-    "bias",                               # constant torque
-    "stribeck_F", "stribeck_ws",          # break-away Fc + F, sliding Fc + F exp(-(w/ws)^2)
-    "delay",                              # s
-    "current_offset",                     # A
-    "cog_sin", "cog_cos", "cog_cycles",   # a sin(n (theta - theta_mid)) + b cos(...)
-)
 
 
 @dataclass(frozen=True)
@@ -127,8 +118,8 @@ def simulate(batch: RunBatch, travel: Travel, coefficients: Mapping[str, np.ndar
     travel : Travel
         End stops.
     coefficients : mapping of str to array
-        Each of :data:`COEFFICIENTS` (absent: 0) as an array of one value per parameter
-        set, all of the same length S.
+        Each of :data:`calibration.variables.COEFFICIENTS` (absent: 0) as an array of one
+        value per parameter set, all of the same length S.
 
     Returns
     -------

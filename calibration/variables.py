@@ -9,13 +9,18 @@ parameters of its effect in models/effects.py.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from calibration.base import COULOMB
+from models.effects import EFFECTS
 from models.params import ParameterSet
+
+if TYPE_CHECKING:
+    from calibration.simulate import Travel
 
 
 @dataclass(frozen=True)
@@ -25,7 +30,7 @@ class FitVariable:
     Attributes
     ----------
     name : str
-        Simulator coefficient (calibration.simulate.COEFFICIENTS).
+        Simulator coefficient (:data:`COEFFICIENTS`).
     key : str
         Parameter-file key it is written to ("" for effect variables, which their
         candidate converts).
@@ -41,6 +46,10 @@ class FitVariable:
         Its uncertainty, in optimiser coordinates (for a ``log`` variable a relative
         spread: 0.1 is about 10 %). The fit adds ``(x - prior) / prior_spread`` to its
         residuals: where the data cannot tell the value it stays near the prior.
+    scan : callable or None
+        ``value -> grid`` for a variable whose cost is not smooth or has many valleys: after
+        a fit it is scanned on this one-dimensional grid around its value
+        (calibration.fit.scan). None: the optimiser alone moves it.
     """
 
     name: str
@@ -51,6 +60,7 @@ class FitVariable:
     log: bool = False
     prior: float | None = None
     prior_spread: float = math.inf
+    scan: Callable[[float], np.ndarray] | None = None
 
     def to_x(self, value: float) -> float:
         """Optimiser coordinate of ``value``."""
@@ -65,6 +75,26 @@ class FitVariable:
 
     def clip(self, value: float) -> float:
         return min(max(value, self.lower), self.upper)
+
+
+# The scan grids of the variables whose cost is not smooth (FitVariable.scan): the dead
+# zone switches the current on and off; a cogging period, a Stribeck velocity and a delay
+# trade against phases and filters.
+
+def _dead_zone_scan(value: float) -> np.ndarray:
+    return np.concatenate([value * np.linspace(0.4, 1.6, 25), np.linspace(0, 0.3, 7)])
+
+
+def _cycles_scan(value: float) -> np.ndarray:
+    return value * np.linspace(0.85, 1.15, 61)
+
+
+def _stribeck_velocity_scan(value: float) -> np.ndarray:
+    return value * np.geomspace(0.3, 3.0, 15)
+
+
+def _delay_scan(value: float) -> np.ndarray:
+    return np.linspace(0.0, max(2 * value, 0.03), 16)
 
 
 #: relative uncertainty of the starting file's torque constant: weak (a data sheet's K is
@@ -90,7 +120,7 @@ def base_variables(params: ParameterSet) -> tuple[FitVariable, ...]:
         FitVariable("J", "motor.J", "kg.m^2", J / 20, J * 20, log=True),
         FitVariable("B", "motor.B", "N.m.s/rad", 0.0, B * 20 + 0.01),
         FitVariable("coulomb", COULOMB, "N.m", 0.0, 0.2),
-        FitVariable("dead_zone", "input.dead_zone", "V", 0.0, 1.5),
+        FitVariable("dead_zone", "input.dead_zone", "V", 0.0, 1.5, scan=_dead_zone_scan),
         FitVariable("filter_hz", "input.filter_hz", "Hz", 0.5, 200.0, log=True),
         FitVariable("R", "motor.R", "ohm", R / 20, R * 20, log=True),
         FitVariable("K", "motor.K", "N.m/A", K / 3, K * 3, log=True, prior=K,
@@ -105,7 +135,8 @@ class Candidate:
     Attributes
     ----------
     name : str
-        Effect name (models/effects.py, docs/design.md).
+        Effect name: a key of models.effects.EFFECTS (the one list of effect names,
+        docs/design.md); :func:`to_effect` returns its parameters.
     variables : tuple of FitVariable
         Its fitted coefficients.
     signal : str
@@ -132,6 +163,10 @@ class Candidate:
         Simpler candidates this one contains, each with how its variables map onto theirs
         when its own extra ones are zero (``{"torque_bias": {"bias": "spring_torque"}}``:
         a spring with no stiffness is a constant torque).
+    null_grid : callable or None
+        ``(candidate, travel) -> values`` of its one non-linear variable (the one not in
+        ``size_variables``) at which the residual analysis tests it, its size held at zero;
+        None for an effect linear in all its variables (or a probed one).
     """
 
     name: str
@@ -145,6 +180,23 @@ class Candidate:
     regressors: Callable[..., dict[str, np.ndarray]] | None = None
     size_variables: tuple[str, ...] = ()
     contains: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+    null_grid: Callable[[Candidate, Travel], Sequence[float]] | None = None
+
+    def __post_init__(self):
+        if self.name not in EFFECTS:
+            raise ValueError(f"candidate {self.name!r} is not an effect of "
+                             f"models.effects.EFFECTS ({', '.join(EFFECTS)})")
+
+    def nulls(self, travel: Travel) -> list[dict[str, float]]:
+        """Points where the candidate is off, one per value of its non-linear variable
+        (:attr:`null_grid`), or for a probed candidate its probe points."""
+        if self.probe:
+            return [dict(s) for s in self.starts]
+        off = {name: 0.0 for name in self.size_variables}
+        if self.null_grid is None:
+            return [{v.name: 0.0 for v in self.variables}]
+        (scanned,) = (v.name for v in self.variables if v.name not in self.size_variables)
+        return [{**off, scanned: float(value)} for value in self.null_grid(self, travel)]
 
     def nested_values(self, other: str, values: Mapping[str, float]) -> dict[str, float]:
         """The values of candidate ``other``'s variables that this candidate's ``values``
@@ -171,6 +223,19 @@ def _cogging(v: Mapping[str, float], middle: float) -> dict[str, float]:
     a, b, n = v["cog_sin"], v["cog_cos"], v["cog_cycles"]
     phase = math.remainder(math.atan2(b, a) - n * middle, 2 * math.pi)
     return {"amplitude": math.hypot(a, b), "cycles": n, "phase": phase}
+
+
+def cogging_grid(candidate: Candidate, travel: Travel) -> np.ndarray:
+    """Cogging periods per revolution the score test scans: the candidate's range of
+    ``cog_cycles`` (:func:`cogging_cycles_range`), in steps that keep the phase error over
+    the travel below a quarter period."""
+    cycles = next(v for v in candidate.variables if v.name == "cog_cycles")
+    step = 0.25 * 2 * math.pi / (travel.upper - travel.lower)
+    return np.arange(cycles.lower, cycles.upper + step, step)
+
+
+def _stribeck_grid(candidate: Candidate, travel: Travel) -> list[float]:
+    return [s["stribeck_ws"] for s in candidate.starts]
 
 
 def _spring_regressors(run, values, middle):
@@ -203,14 +268,15 @@ CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
               size_variables=("bias",)),
     Candidate("stribeck_friction",
               (FitVariable("stribeck_F", "", "N.m", 0.0, 0.2),
-               FitVariable("stribeck_ws", "", "rad/s", 0.002, 2.0, log=True)),
+               FitVariable("stribeck_ws", "", "rad/s", 0.002, 2.0, log=True,
+                           scan=_stribeck_velocity_scan)),
               "low rate (extra friction fading with |omega|)", "torque",
               tuple({"stribeck_F": 0.0, "stribeck_ws": w} for w in (0.02, 0.06, 0.2)),
               lambda v, m: {"torque": v["stribeck_F"], "velocity": v["stribeck_ws"]},
               null={"stribeck_ws": 0.06}, regressors=_stribeck_regressors,
-              size_variables=("stribeck_F",)),
+              size_variables=("stribeck_F",), null_grid=_stribeck_grid),
     Candidate("input_delay",
-              (FitVariable("delay", "", "s", 0.0, 0.1),),
+              (FitVariable("delay", "", "s", 0.0, 0.1, scan=_delay_scan),),
               "the voltage's rate of change (a time shift of the response)", "delay",
               tuple({"delay": d} for d in (0.002, 0.005, 0.01, 0.02, 0.04)),
               lambda v, m: {"delay": v["delay"]}, probe=True, size_variables=("delay",)),
@@ -222,11 +288,27 @@ CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
     Candidate("cogging",
               (FitVariable("cog_sin", "", "N.m", -0.2, 0.2),
                FitVariable("cog_cos", "", "N.m", -0.2, 0.2),
-               FitVariable("cog_cycles", "", "1/rev", 1.0, COGGING_MAX_CYCLES, log=True)),
+               FitVariable("cog_cycles", "", "1/rev", 1.0, COGGING_MAX_CYCLES, log=True,
+                           scan=_cycles_scan)),
               "position, periodically (a torque sin(n theta + phi))", "amplitude",
               (), _cogging, regressors=_cogging_regressors,
-              size_variables=("cog_sin", "cog_cos")),
+              size_variables=("cog_sin", "cog_cos"), null_grid=cogging_grid),
 )}
+
+#: the base model's coefficients of the fitting simulator (base_variables fits them; L and
+#: the travel come from the file)
+BASE_COEFFICIENTS = ("J", "B", "coulomb", "dead_zone", "filter_hz", "R", "K")
+#: every coefficient the fitting simulator takes: the base model's, then each candidate's
+#: (calibration.simulate.simulate)
+COEFFICIENTS = (*BASE_COEFFICIENTS,
+                *(v.name for c in CANDIDATES.values() for v in c.variables))
+#: units of a torque: a coefficient in one of them scales with the torque similarity
+TORQUE_UNITS = ("N.m", "N.m/rad")
+#: the coefficients the torque similarity scales (calibration.fit.torque_scaled): inertia,
+#: torque constant, and every torque
+TORQUE_SCALED = ("J", "K", "coulomb",
+                 *(v.name for c in CANDIDATES.values() for v in c.variables
+                   if v.unit in TORQUE_UNITS))
 
 
 def cogging_cycles_range(lower: float, upper: float, visited: float | None = None,

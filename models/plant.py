@@ -26,10 +26,9 @@ from models.params import ParameterSet
 # Internal step of the non-linear plants. The armature (L/R ~ 0.1 ms) is solved exactly by
 # the exponential integrator; the step only has to follow the input filter (8-16 ms) and the
 # non-linear torques, the stiffest being the inner gimbal's omega^2 brake (3.18). The error
-# is second order: on a +-0.432 V step test against solve_ivp (Radau, rtol 1e-10) the inner
-# position is off by 46 µrad at 2 ms and 11 µrad at 1 ms, the outer by 3.5 and 0.02 µrad.
-# 1 ms keeps both below 1 % of the 2 mrad accuracy goal (tests/test_plants.py checks it;
-# docs/performance.md has the study and the cost).
+# is second order in the step. The rule: the step keeps the position error of the thesis
+# step test (against solve_ivp) below 1 % of the 2 mrad accuracy goal on both gimbals
+# (tests/test_plants.py checks it; docs/performance.md has the measured errors and costs).
 DEFAULT_MAX_STEP = 1e-3
 
 

@@ -94,7 +94,8 @@ def test_calibrated_file_switches_the_effect_on_in_a_plant_fmu_and_a_scenario(
 
 
 @pytest.mark.slow
-def test_build_bakes_the_calibrated_file_into_a_plant_fmu(fmu_dir, cogging_report, tmp_path):
+def test_build_bakes_the_calibrated_file_into_a_plant_fmu(fmu_dir, cogging_report, tmp_path,
+                                                         capsys):
     out, _ = cogging_report
     sys.path.insert(0, str(ROOT))
     import build
@@ -112,9 +113,10 @@ def test_build_bakes_the_calibrated_file_into_a_plant_fmu(fmu_dir, cogging_repor
     baked = read_run(tmp_path / "baked" / "log.csv")
     loaded = read_run(tmp_path / "loaded" / "log.csv")
     assert np.array_equal(baked.position, loaded.position)
-    with pytest.raises(SystemExit, match="expected a Python identifier"):
-        build.main(["--calibrated", str(out / "calibrated.toml"), "--name", "OuterNonlinearPlant",
-                    "--out", str(fmus)])
+    capsys.readouterr()
+    assert build.main(["--calibrated", str(out / "calibrated.toml"), "--name",
+                       "OuterNonlinearPlant", "--out", str(fmus)]) == 2
+    assert "expected a Python identifier" in capsys.readouterr().err
 
 
 @pytest.mark.slow
