@@ -38,9 +38,17 @@ def run(args: argparse.Namespace) -> int:
     from orchestration.emulator import EmulatorError
     from orchestration.loop import LoopError, LoopSettings, run_loop, summary
 
-    settings = LoopSettings() if args.rig is None else LoopSettings(rig=args.rig)
+    from hardware.device import DeviceConfigError, load_device_config
+
+    # a relative --rig is the user's, relative to where they are (the emulator process
+    # that reads it runs elsewhere)
+    settings = LoopSettings() if args.rig is None else LoopSettings(rig=args.rig.resolve())
     if not settings.rig.is_file():
-        raise UserError(f"{settings.rig}: no such device settings file")
+        raise UserError(f"--rig {args.rig}: no such device settings file")
+    try:  # checked before anything runs: the emulator would only fail at its start
+        load_device_config(settings.rig)
+    except DeviceConfigError as exc:
+        raise UserError(f"--rig: {exc}") from None
     say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
         result = run_loop(args.out, settings, say)

@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -86,19 +85,35 @@ class LoopResult:
     flare_mrms: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
+@dataclass
+class Outcome:
+    """One scenario run of the loop: its recorded columns and its metrics (metrics.json)."""
+
+    columns: dict[str, np.ndarray]
+    metrics: dict
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        return self.columns[column]
+
+    @property
+    def max_mrms(self) -> dict[str, float]:
+        """Max mRMS position error per gimbal (rad)."""
+        return self.metrics["max_mrms"]
+
+
 def _run(scenario_path: Path, out: Path, overrides: Sequence[str] = (),
-         hardware: str | None = None) -> dict[str, np.ndarray]:
+         hardware: str | None = None) -> Outcome:
     """Run a scenario (against ``hardware`` if given, unpaced), write its outputs into
-    ``out`` and return its recorded columns."""
+    ``out`` and return its recorded columns and metrics."""
     extra = {**SOFT_LIMITS, "realtime": False} if hardware else None
     scenario = load_scenario(scenario_path, list(overrides), hardware=hardware,
                              hardware_parameters=extra)
     result = run_scenario(scenario)
-    write_outputs(result, out)
+    metrics, _ = write_outputs(result, out)
     if result.error is not None:
         raise LoopError(f"{scenario.name} ({'rig' if hardware else 'models'}) stopped: "
                         f"{result.error}; see {out}")
-    return {c: result.data[:, j] for j, c in enumerate(result.columns)}
+    return Outcome({c: result.data[:, j] for j, c in enumerate(result.columns)}, metrics)
 
 
 def _compare(axis: str, name: str, model: str, device: np.ndarray, simulated: np.ndarray,
@@ -167,13 +182,13 @@ def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path,
     with EmulatorProcess(settings.rig, out / "device.log", _flare_start(settings)) as device:
         rig = _run(settings.flare_scenario, out / "rig", hardware=device.url)
     say(f"flare scenario on the rig: done ({out / 'rig'})")
-    mrms = {"rig": _max_mrms(out / "rig")}
+    mrms = {"rig": rig.max_mrms}
     comparisons = []
     for model in MODELS:
         extra = [f"{axis}_plant.parameter_file={path}" for axis, path in calibrated.items()] \
             if model == "calibrated" else []
         columns = _run(settings.flare_scenario, out / model, extra)
-        mrms[model] = _max_mrms(out / model)
+        mrms[model] = columns.max_mrms
         for axis in calibrated:
             comparisons.append(_compare(axis, settings.flare_scenario.stem, model,
                                         rig[f"hardware.{axis}.position"],
@@ -182,11 +197,6 @@ def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path,
             f"{c.axis} {1e6 * c.rms:.0f} µrad" for c in comparisons[-len(calibrated):])
             + " RMS from the rig")
     return comparisons, mrms
-
-
-def _max_mrms(run_dir: Path) -> dict[str, float]:
-    metrics = json.loads((run_dir / "metrics.json").read_text())
-    return metrics["max_mrms"]
 
 
 def run_loop(out: Path, settings: LoopSettings | None = None,

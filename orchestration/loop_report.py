@@ -67,6 +67,17 @@ def loop_markdown(summary: dict, rig: Path) -> str:
     return "\n".join(lines)
 
 
+def _log_axis_with_every_bar(ax, values) -> None:
+    """A log y axis whose floor lies below the smallest bar (matplotlib's automatic floor
+    can cut a small bar, the calibrated one, off entirely), each bar labelled."""
+    positive = [v for v in values if v > 0]
+    ax.set_yscale("log")
+    if positive:
+        ax.set_ylim(bottom=min(positive) / 3, top=max(positive) * 3)
+    for container in ax.containers:
+        ax.bar_label(container, fmt="%.0f", fontsize=6, padding=1)
+
+
 def loop_figure(summary: dict, out: Path) -> None:
     import matplotlib
 
@@ -80,24 +91,26 @@ def loop_figure(summary: dict, out: Path) -> None:
         runs = [r for r in summary["runs"] if r["role"] != "flare" and r["axis"] == axis]
         names = sorted({r["name"] for r in runs})
         x = np.arange(len(names))
+        shown = []
         for offset, model in ((-0.2, "thesis"), (0.2, "calibrated")):
             values = [next(1e6 * r["rms"] for r in runs
                            if r["name"] == n and r["model"] == model) for n in names]
             ax.bar(x + offset, values, 0.4, color=COLOURS[model], label=f"{model} model")
+            shown += values
         held = [n for n in names if any(r["name"] == n and r["role"] == "validation"
                                         for r in runs)]
         ax.set_xticks(x, [n.replace(".csv", "") + (" *" if n in held else "") for n in names],
                       rotation=60, ha="right", fontsize=7)
-        ax.set_yscale("log")
+        _log_axis_with_every_bar(ax, shown)
         ax.set_ylabel("position RMS, model - device (µrad)")
         ax.set_title(f"{axis} gimbal step tests (* held out of the calibration)")
         ax.legend(loc="upper right", fontsize=8)
     flare = panels[-1]
     flare_runs = [r for r in summary["runs"] if r["role"] == "flare"]
     labels = [f"{r['axis']}\n{r['model']}" for r in flare_runs]
-    flare.bar(labels, [1e6 * r["rms"] for r in flare_runs],
-              color=[COLOURS[r["model"]] for r in flare_runs])
-    flare.set_yscale("log")
+    flare_values = [1e6 * r["rms"] for r in flare_runs]
+    flare.bar(labels, flare_values, color=[COLOURS[r["model"]] for r in flare_runs])
+    _log_axis_with_every_bar(flare, flare_values)
     flare.set_ylabel("position RMS, model - device (µrad)")
     flare.set_title("flare scenario")
     fig.suptitle("model-versus-device error before (thesis model) and after (calibrated)")
