@@ -7,13 +7,41 @@ import sys
 import time
 from pathlib import Path
 
-from cli.main import EXIT_FAILED, EXIT_OK, UserError
+from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir
+from cosim.errors import ScenarioError
+from cosim.hardware_swap import HARDWARE_COMPONENT
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
-from cosim.scenario import HARDWARE_COMPONENT, ScenarioError, load_scenario
+from cosim.scenario import load_scenario
+from hardware.link_defaults import BAUDRATE
 from hardware.realtime import Pacer
 
 PROGRESS_AFTER_S = 2.0  # show progress only for runs longer than this
+
+
+def _integer(minimum: int, what: str):
+    """An argparse type: an integer >= ``minimum`` (else a usage error, exit code 2)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+        return value
+    return parse
+
+
+def port_problem(url: str) -> str | None:
+    """What is wrong with the ``--hardware`` URL (missing device, a regular file, a
+    directory, a refused socket://), or None; :func:`hardware.port_check.port_problem`."""
+    try:
+        from hardware.port_check import port_problem as check
+    except ModuleNotFoundError as exc:  # hardware/port_check.py: from the hardware branch
+        if exc.name != "hardware.port_check":
+            raise
+        return None
+    return check(url)
 
 
 def add_parser(subparsers) -> None:
@@ -35,13 +63,15 @@ def add_parser(subparsers) -> None:
                     help="replace the scenario's [hardware] components by the gimbals at this "
                          "pyserial URL (a device path such as the virtual gimbal's /dev/pts/N, "
                          "socket://host:port); the run is then paced in real time")
-    hw.add_argument("--baudrate", type=int, default=None, help="line speed (default: the "
-                    "hardware FMU's, 1000000)")
+    hw.add_argument("--baudrate", type=_integer(1, "a positive line speed in baud"),
+                    default=None, help="line speed in baud (default: the hardware FMU's, "
+                    f"{BAUDRATE})")
     hw.add_argument("--no-pace", action="store_true",
                     help="do not pace against wall time, and let the hardware FMU take the "
                          "SETPOINT reply as the state a step later (a lockstep virtual "
                          "gimbal)")
-    hw.add_argument("--max-overruns", type=int, default=0, metavar="N",
+    hw.add_argument("--max-overruns", type=_integer(0, "a number of steps >= 0"), default=0,
+                    metavar="N",
                     help="stop safely after more than N steps overrun their period (default 0)")
     parser.set_defaults(run=run)
 
@@ -72,6 +102,17 @@ class TerminalProgress:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.no_pace and args.hardware is None:
+        raise UserError("--no-pace applies only with --hardware URL (a run without hardware "
+                        "is never paced)")
+    if args.hardware is not None:
+        problem = port_problem(args.hardware)
+        if problem is not None:
+            raise UserError(f"--hardware {args.hardware}: {problem} (expected a serial device "
+                            "such as /dev/ttyUSB0 or the virtual gimbal's /dev/pts/N, or "
+                            "socket://host:port of a listening gimbal)")
+    if args.out is not None:
+        check_output_dir(args.out)
     try:
         extra = {"baudrate": args.baudrate} if args.baudrate else {}
         if args.no_pace:
@@ -82,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{len(exc.problems)} problem(s) in the scenario:\n  " +
                         "\n  ".join(exc.problems)) from None
     out = args.out or Path("out") / scenario.name
+    check_output_dir(out)
     print(f"running {scenario.name}: {len(scenario.components)} FMUs, {scenario.steps} steps "
           f"of {scenario.step:g} s", flush=True)
     progress = TerminalProgress()
@@ -96,13 +138,14 @@ def run(args: argparse.Namespace) -> int:
     result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed)
     progress.finish()
     metrics, paths = write_outputs(result, out)
-    for line in result.log:  # what the hardware FMU said (first lines: no tracebacks)
-        message = line.split(": ", 1)[1] if ": " in line else line
-        if line.startswith(f"{HARDWARE_COMPONENT}: ") and not message.startswith("Traceback"):
-            print(f"  {line.splitlines()[0]}")
+    for record in result.log:  # what the hardware FMU said (first lines: no tracebacks)
+        if record.component == HARDWARE_COMPONENT and not record.text.startswith("Traceback"):
+            print(f"  {str(record).splitlines()[0]}")
     report(metrics)
     for path in paths:
         print(f"wrote {path}")
+    if result.interrupted:
+        return EXIT_INTERRUPTED
     return EXIT_OK if metrics["passed"] else EXIT_FAILED
 
 
@@ -111,12 +154,20 @@ def report(metrics: dict) -> None:
     if metrics["status"] != "completed":
         print(f"RUN STOPPED after {metrics['steps_completed']} of {metrics['steps_planned']} "
               f"steps: {metrics['error']}", file=sys.stderr)
+    covered = {c["metric"].partition(".")[2] for c in metrics["criteria"]}
+    uncovered = [g for g in metrics["max_mrms"] if g not in covered]
     for gimbal, value in metrics["max_mrms"].items():
         text = "n/a" if value is None else f"{value * 1e3:.3f} mrad"
-        print(f"  max mRMS {gimbal}: {text}")
+        print(f"  max mRMS {gimbal}: {text}" + (" (no criterion)" if gimbal in uncovered
+                                                else ""))
     for c in metrics["criteria"]:
         value = "n/a" if c["value"] is None else f"{c['value']:.6g}"
         print(f"  {'PASS' if c['pass'] else 'FAIL'}  {c['criterion']}  (value {value})")
+    judged = [g for g in metrics["max_mrms"] if g in covered]
+    if uncovered:
+        print(f"  the criteria judge {_gimbals(judged) if judged else 'no gimbal'}; not "
+              f"{_gimbals(uncovered)}: PASS/FAIL says nothing about "
+              f"{'it' if len(uncovered) == 1 else 'them'}")
     rtf = metrics["real_time_factor"]
     print(f"  simulation loop {metrics['wall_time_s']:.3f} s"
           + (f", {rtf:.1f}x real time" if rtf else ""))
@@ -130,6 +181,10 @@ def report(metrics: dict) -> None:
         rt = timing["round_trip"]
         print(f"  link round trip: median {_ms(rt['median_s'])}, p99 {_ms(rt['p99_s'])}, "
               f"max {_ms(rt['max_s'])}")
+
+
+def _gimbals(names: list[str]) -> str:
+    return f"the {' and '.join(names)} gimbal{'s' if len(names) > 1 else ''}"
 
 
 def _ms(seconds: float | None) -> str:

@@ -16,13 +16,19 @@ Order of exchange at each communication point t_n = t0 + n h (n = 0 .. N-1):
 A component with step m h steps at every m-th point with step m h and holds its outputs in
 between (multi-rate). Each FMU is instantiated once per run and terminated and freed
 whatever happens; a failing step stops the run, names the component and keeps the rows
-recorded so far.
+recorded so far. Ctrl-C (SIGINT) stops the run between two steps, blames no component and
+keeps the rows recorded so far too (``RunResult.interrupted``).
+
+Only fmpy's ``FMICallException`` (and a NULL instance) count as an FMU failure; any other
+exception is a bug of the master and propagates with its traceback.
 """
 
 from __future__ import annotations
 
 import shutil
+import signal
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from ctypes import c_double, c_uint
@@ -31,8 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.scenario import Component, Scenario, ScenarioError
+from cosim.errors import CosimError, ScenarioError, StepFailedError
+from cosim.model import Component, Scenario
+from cosim.runlog import LogRecord
 from hardware.realtime import PacingError, summarize
+
+__all__ = ["FMUCallError", "Instance", "RunResult", "StepFailedError", "run", "stepping_order"]
 
 
 @dataclass
@@ -51,10 +61,14 @@ class RunResult:
     error : str or None
         Why the run stopped early, naming the component; None when it completed.
     failed_component : str or None
-    log : list of str
-        Messages the FMUs logged, prefixed with the component name.
+        The component whose call failed; None when none did (completed, interrupted, or
+        stopped by the pacer).
+    log : list of LogRecord
+        Messages the FMUs logged, by component.
     timing : dict
         Extra per-step statistics from a pacer (real-time runs).
+    interrupted : bool
+        The user stopped the run (Ctrl-C, SIGINT); ``data`` holds the rows recorded so far.
     """
 
     scenario: Scenario
@@ -63,8 +77,9 @@ class RunResult:
     wall_time_s: float
     error: str | None = None
     failed_component: str | None = None
-    log: list[str] = field(default_factory=list)
+    log: list[LogRecord] = field(default_factory=list)
     timing: dict = field(default_factory=dict)
+    interrupted: bool = False
 
     @property
     def completed(self) -> bool:
@@ -85,19 +100,50 @@ class RunResult:
         return self.data[:, self.columns.index(name)]
 
 
-class StepFailedError(Exception):
-    """An FMU call failed during the run."""
+class FMUCallError(CosimError):
+    """fmi2Instantiate returned no instance (fmpy raises a bare ``Exception`` for it)."""
 
-    def __init__(self, component: str, message: str):
-        self.component = component
-        super().__init__(message)
+    function = "fmi2Instantiate"
+    status = None
+
+
+def fmu_errors() -> tuple[type[Exception], ...]:
+    """The exceptions that mean an FMU call failed: fmpy's FMICallException (a non-ok
+    status) and :class:`FMUCallError`. Anything else is a bug of the master."""
+    from fmpy.fmi1 import FMICallException
+
+    return FMICallException, FMUCallError
+
+
+class Interrupt:
+    """Ctrl-C (SIGINT) as a flag the loop checks between steps, so that it never lands
+    inside an FMU's code (a pythonfmu FMU runs in this interpreter and would report the
+    KeyboardInterrupt as its own failure). A second Ctrl-C raises KeyboardInterrupt.
+    Only in the main thread (elsewhere signals cannot be caught): there it is inert."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def __enter__(self) -> Interrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        self.requested = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 class Instance:
     """One instantiated FMU with pre-built value-reference arrays for its connected
     inputs and read outputs (fmpy's low-level calls, without per-call conversions)."""
 
-    def __init__(self, component: Component, unzip_dir: Path, log: list[str]):
+    def __init__(self, component: Component, unzip_dir: Path, log: list[LogRecord]):
         from fmpy import calloc, free
         from fmpy.fmi2 import (
             FMU2Slave,
@@ -117,8 +163,9 @@ class Instance:
 
         def logger(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
-            log.append(f"{name}: {text}")
-            if status >= 2:  # discard, error, fatal: candidates for the failure reason
+            record = LogRecord(name, text, status)
+            log.append(record)
+            if record.is_problem:  # discard, error, fatal: candidates for the failure reason
                 self.problems.append(text)
 
         callbacks = fmi2CallbackFunctions()
@@ -136,7 +183,12 @@ class Instance:
         self.input_values: list[float] = []
 
     def instantiate(self) -> None:
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception:
+            if getattr(self.fmu, "component", None) is not None:
+                raise  # not the NULL instance fmpy reports with a bare Exception
+            raise FMUCallError("fmi2Instantiate returned no instance") from None
         self.instantiated = True
 
     def prepare(self, input_names: list[str], output_names: list[str]) -> None:
@@ -175,19 +227,19 @@ class Instance:
             var = comp.variables[name]
             setters[var.type]([var.value_reference], [value])
 
-    def close(self) -> list[str]:
-        """Terminate and free; returns the problems met (never raises)."""
+    def close(self) -> list[LogRecord]:
+        """Terminate and free; returns the problems met (an FMU's failure never raises)."""
         problems = []
         if self.initialized:
             try:
                 self.fmu.terminate()
-            except Exception as exc:
-                problems.append(f"{self.name}: terminate failed ({exc})")
+            except fmu_errors() as exc:
+                problems.append(LogRecord(self.name, f"terminate failed ({exc})"))
         if self.instantiated:
             try:
                 self.fmu.freeInstance()
-            except Exception as exc:
-                problems.append(f"{self.name}: freeInstance failed ({exc})")
+            except fmu_errors() as exc:
+                problems.append(LogRecord(self.name, f"freeInstance failed ({exc})"))
         self.instantiated = self.initialized = False
         return problems
 
@@ -233,63 +285,70 @@ def run(scenario: Scenario, progress: Progress | None = None,
     feed, others = stepping_order(scenario)
     names = list(scenario.components)
     index = {n: i for i, n in enumerate(names)}
-    log: list[str] = []
+    log: list[LogRecord] = []
     workdir = Path(tempfile.mkdtemp(prefix="gimbal_run_"))
     instances: list[Instance] = []
     columns = ["time"] + [f"{c}.{v}" for c, v in scenario.record]
     rows = np.full((scenario.steps + 1, len(columns)), np.nan)
     reached = 0
     error = failed = None
-    wall = 0.0
-    try:
-        instances = _instantiate(scenario, names, workdir, log)
-        slot = _wire(scenario, instances, index)
-        readers = _recorders(scenario, instances, index, slot)
-        h = scenario.step
-        feed_i = [index[n] for n in feed]
-        other_i = [index[n] for n in others]
-        ratios = [scenario.components[n].step_ratio for n in names]
-        timers = {index[n]: [] for n in timed}
-        if pacer is not None:
-            pacer.start()
-        t_wall0 = time.perf_counter()
-        for n in range(scenario.steps + 1):
-            t = scenario.time(n)
-            last = n == scenario.steps
-            if pacer is not None and not last:
-                pacer.wait(n)
-            if not last:
-                _step_group(instances, feed_i, ratios, n, t, h, timers)
-            rows[n, 0] = t
-            rows[n, 1:] = [read() for read in readers]
-            reached = n + 1
-            if not last:
-                _step_group(instances, other_i, ratios, n, t, h, timers, sequential=False)
-                if pacer is not None:
-                    pacer.done(n)
-            if progress is not None and (n % progress_every == 0 or last):
-                progress(n, scenario.steps, time.perf_counter() - t_wall0)
-        wall = time.perf_counter() - t_wall0
-    except StepFailedError as exc:
-        wall = time.perf_counter() - t_wall0 if "t_wall0" in locals() else 0.0
-        failed = exc.component
-        error = f"{exc.component}: {exc}"
-    except PacingError as exc:
-        wall = time.perf_counter() - t_wall0
-        error = f"stopped safely: {exc}"
-    finally:
-        for inst in reversed(instances):
-            log.extend(inst.close())
-        shutil.rmtree(workdir, ignore_errors=True)
+    t_wall0: float | None = None
+    timers: dict[int, list[float]] = {index[n]: [] for n in timed}
+    with Interrupt() as interrupt:
+        try:
+            instances = _instantiate(scenario, names, workdir, log)
+            slot = _wire(scenario, instances, index)
+            readers = _recorders(scenario, instances, index, slot)
+            h = scenario.step
+            feed_i = [index[n] for n in feed]
+            other_i = [index[n] for n in others]
+            ratios = [scenario.components[n].step_ratio for n in names]
+            if pacer is not None and not interrupt.requested:
+                pacer.start()
+            t_wall0 = time.perf_counter()
+            for n in range(scenario.steps + 1):
+                if interrupt.requested:
+                    break
+                t = scenario.time(n)
+                last = n == scenario.steps
+                if pacer is not None and not last:
+                    pacer.wait(n)
+                if not last:
+                    _step_group(instances, feed_i, ratios, n, t, h, timers)
+                rows[n, 0] = t
+                rows[n, 1:] = [read() for read in readers]
+                reached = n + 1
+                if not last:
+                    _step_group(instances, other_i, ratios, n, t, h, timers, sequential=False)
+                    if pacer is not None:
+                        pacer.done(n)
+                if progress is not None and (n % progress_every == 0 or last):
+                    progress(n, scenario.steps, time.perf_counter() - t_wall0)
+        except StepFailedError as exc:
+            failed = exc.component
+            error = f"{exc.component}: {exc}"
+        except PacingError as exc:
+            error = f"stopped safely: {exc}"
+        finally:
+            wall = time.perf_counter() - t_wall0 if t_wall0 is not None else 0.0
+            for inst in reversed(instances):
+                log.extend(inst.close())
+            shutil.rmtree(workdir, ignore_errors=True)
+        interrupted = interrupt.requested and error is None and reached < scenario.steps + 1
+    if interrupted:
+        at = f" at t = {scenario.time(reached - 1):.6g} s" if reached else " before the first step"
+        error = f"interrupted by the user (Ctrl-C){at}, after {max(reached - 1, 0)} of " \
+            f"{scenario.steps} steps"
     timing = pacer.summary() if pacer is not None else {}
-    if timed and "timers" in locals():
+    if timed and t_wall0 is not None:
         timing["component_step_time"] = {n: summarize(timers[index[n]]) for n in timed}
-    if error is not None:
+    if error is not None and failed is not None:
         error += _reason(log, failed, next((i for i in instances if i.name == failed), None))
-    return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing)
+    return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing,
+                     interrupted)
 
 
-def _reason(log: list[str], component: str | None, instance: Instance | None) -> str:
+def _reason(log: list[LogRecord], component: str | None, instance: Instance | None) -> str:
     """The most telling message the failed component logged, as a suffix for the error:
     its first error-level message that is its own text (not the loader's generic 'Fatal py
     exception' line)."""
@@ -297,14 +356,14 @@ def _reason(log: list[str], component: str | None, instance: Instance | None) ->
         return ""
     candidates = instance.problems if instance is not None else []
     if not candidates:
-        candidates = [m.split(": ", 1)[1] for m in log if m.startswith(f"{component}:")]
+        candidates = [m.text for m in log if m.component == component]
     own = [m.strip() for m in candidates if m.strip() and
            not m.startswith("Fatal py exception")]
     chosen = own[0] if own else ""
     return f" — {chosen.splitlines()[0]}" if chosen else ""
 
 
-def _instantiate(scenario: Scenario, names: list[str], workdir: Path, log: list[str]
+def _instantiate(scenario: Scenario, names: list[str], workdir: Path, log: list[LogRecord]
                  ) -> list[Instance]:
     from fmpy import extract
 
@@ -329,9 +388,10 @@ def _instantiate(scenario: Scenario, names: list[str], workdir: Path, log: list[
 
 
 def _call(inst: Instance, function) -> None:
+    """Run one FMU call of ``inst``; an FMU failure becomes :class:`StepFailedError`."""
     try:
         function()
-    except Exception as exc:
+    except fmu_errors() as exc:
         raise StepFailedError(inst.name, f"{getattr(exc, 'function', 'FMI call')} failed "
                          f"({exc})") from None
 
@@ -405,7 +465,7 @@ def _step_group(instances: list[Instance], members: list[int], ratios: list[int]
             inst.read_outputs()
             if timer is not None:
                 timer.append(time.perf_counter() - t_start)
-        except Exception as exc:
+        except fmu_errors() as exc:
             status = getattr(exc, "status", None)
             kind = {1: "warning", 2: "discard", 3: "error", 4: "fatal"}.get(status, "failure")
             raise StepFailedError(inst.name, f"step at t = {t:.6g} s failed ({kind})") from None

@@ -53,6 +53,19 @@ def metric_value(name: str, gimbals: dict, result: RunResult) -> float | None:
     return {"real_time_factor": result.real_time_factor, "wall_time_s": result.wall_time_s}[name]
 
 
+def status(result: RunResult) -> str:
+    """``completed``, ``interrupted`` (Ctrl-C: the rows so far are kept) or ``failed``."""
+    if result.completed:
+        return "completed"
+    return "interrupted" if result.interrupted else "failed"
+
+
+def uncovered_gimbals(scenario) -> list[str]:
+    """The gimbals no criterion judges (their figures do not enter ``passed``)."""
+    covered = {c.metric.partition(".")[2] for c in scenario.criteria}
+    return [g for g in scenario.gimbals if g not in covered]
+
+
 def evaluate(result: RunResult) -> dict:
     """The metrics.json content; ``passed`` is False when the run failed or a criterion
     does not hold."""
@@ -69,7 +82,7 @@ def evaluate(result: RunResult) -> dict:
     return {
         "scenario": scenario.name,
         "scenario_file": str(scenario.path),
-        "status": "completed" if result.completed else "failed",
+        "status": status(result),
         "error": result.error,
         "failed_component": result.failed_component,
         "start_time_s": scenario.start_time,

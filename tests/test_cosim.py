@@ -182,8 +182,9 @@ def test_a_failure_mid_run_keeps_what_was_recorded(fmu_dir, tmp_path):
     assert np.all(np.isfinite(result.data))
     for name in ("failer", "setpoint", "inner_controller", "outer_controller",
                  "inner_plant", "outer_plant"):
-        assert any(m.startswith(f"{name}:") and m.endswith("terminated") for m in result.log), \
-            name
+        assert any(m.component == name and m.text.endswith("terminated")
+                   for m in result.log), name
+        assert any(str(m).startswith(f"{name}: ") for m in result.log), name
 
 
 def test_an_fmu_failing_at_initialisation_is_named_with_its_reason(fmu_dir, tmp_path):

@@ -1,0 +1,116 @@
+"""Checks of values the set's own FMUs would reject only once running: a plant's
+``parameter_file`` (readable, for its gimbal) and ``initial_position`` (within the travel),
+a controller's ``tuning`` (a table the thesis has). They run at load time so that a bad
+value is one clear message before anything runs, not a failed first step.
+
+Plants and controllers are recognised by their model name (``fmus.catalog``); an FMU from
+elsewhere is not checked beyond its model description.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any
+
+from cosim.fmu_files import VariableInfo
+from cosim.problems import Problems
+
+PLANT_VARIABLES = {"initial_position", "travel.lower", "travel.upper", "parameter_file"}
+
+
+@cache
+def catalog_role(model_name: str) -> tuple[str, str, str] | None:
+    """``("plant", axis, kind)`` or ``("controller", axis, strategy)`` for an FMU of the set
+    (``fmus.catalog`` names), None for any other model. Imported only when needed (the
+    controllers pull in scipy)."""
+    from controllers import STRATEGIES
+    from fmus.catalog import controller_name, plant_name
+    from models import AXES, PLANT_KINDS
+
+    for axis in AXES:
+        for kind in PLANT_KINDS:
+            if plant_name(axis, kind) == model_name:
+                return "plant", axis, kind
+        for strategy in STRATEGIES:
+            if controller_name(axis, strategy) == model_name:
+                return "controller", axis, strategy
+    return None
+
+
+def check_values(problems: Problems, key: str, model_name: str,
+                 variables: dict[str, VariableInfo], parameters: dict[str, Any],
+                 where_set: dict[str, str]) -> None:
+    """Add a problem for every parameter value the FMU would fail on.
+
+    Parameters
+    ----------
+    problems : Problems
+    key : str
+        ``components.<name>``.
+    model_name : str
+        The FMU's model name.
+    variables : dict
+        Its variables (start values from the model description).
+    parameters : dict
+        The parameter values the scenario and ``--set`` give (already type-checked).
+    where_set : dict
+        Variable -> the key that set it (``components.x.parameters.y`` or ``--set x.y``).
+    """
+    if "tuning" in parameters and "tuning" in variables:
+        _check_tuning(problems, where_set["tuning"], model_name, parameters["tuning"])
+    if PLANT_VARIABLES <= set(variables) and PLANT_VARIABLES & set(parameters):
+        _check_plant(problems, key, model_name, variables, parameters, where_set)
+
+
+def _check_tuning(problems: Problems, where: str, model_name: str, tuning: str) -> None:
+    role = catalog_role(model_name)
+    if role is None or role[0] != "controller":
+        return
+    from controllers import TARGETS
+
+    allowed = list(TARGETS) + (["design"] if role[2] == "linear" else [])
+    if tuning not in allowed:
+        problems.add(where, f"tuning {tuning!r} does not exist for {model_name}; expected one "
+                     f"of {', '.join(allowed)}")
+
+
+def _check_plant(problems: Problems, key: str, model_name: str,
+                 variables: dict[str, VariableInfo], parameters: dict[str, Any],
+                 where_set: dict[str, str]) -> None:
+    """The parameter file (as fmus/plant.py reads it) and the initial position in the travel
+    the plant will have: an FMU parameter that differs from its start value wins over the
+    parameter file, which wins over the start value."""
+    from models.params import ParameterFileError, load, load_for_axis
+
+    role = catalog_role(model_name)
+    axis = role[1] if role is not None and role[0] == "plant" else None
+    from_file: dict[str, float] = {}
+    path = parameters.get("parameter_file", "")
+    if path:
+        where = where_set["parameter_file"]
+        try:
+            params = load_for_axis(path, axis) if axis else load(path)
+        except ParameterFileError as exc:
+            expected = f"a parameter file of the {axis} gimbal" if axis else "a parameter file"
+            problems.add(where, f"{exc} (expected {expected}, e.g. one written by "
+                         "`gimbal calibrate`)")
+            return
+        for name in ("travel.lower", "travel.upper"):
+            if name in params:
+                from_file[name] = float(params.value(name))
+
+    def effective(name: str) -> float:
+        start = float(variables[name].start)
+        given = parameters.get(name)
+        if given is not None and given != start:
+            return float(given)
+        return from_file.get(name, start)
+
+    lower, upper = effective("travel.lower"), effective("travel.upper")
+    position = effective("initial_position") if "initial_position" not in parameters \
+        else float(parameters["initial_position"])
+    if not lower - 1e-12 <= position <= upper + 1e-12:
+        where = where_set.get("initial_position", f"{key}.parameters.initial_position")
+        gimbal = f"the {axis} gimbal's" if axis else "the"
+        problems.add(where, f"{position:g} rad is outside {gimbal} travel [{lower:g}, "
+                     f"{upper:g}] rad (expected a position within it)")

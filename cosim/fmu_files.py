@@ -1,0 +1,97 @@
+"""Where FMUs are found and what their model descriptions say (variables, feedthrough)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO_FMU_DIR = Path(__file__).resolve().parents[1] / "build" / "fmus"
+FMU_DIR_ENV = "GIMBAL_FMU_DIR"
+
+
+@dataclass(frozen=True)
+class VariableInfo:
+    """One variable of an FMU's model description.
+
+    Attributes
+    ----------
+    name, causality, variability, type : str
+        As in the model description (``type`` is Real, Integer, Boolean, String or
+        Enumeration).
+    value_reference : int
+    unit : str or None
+        The declared unit (e.g. ``rad``, ``V``), None when the variable has none.
+    start : str or None
+        The declared start value as written in the model description.
+    """
+
+    name: str
+    causality: str
+    variability: str
+    type: str
+    value_reference: int
+    unit: str | None
+    start: str | None = None
+
+
+def fmu_directories() -> list[Path]:
+    """Where FMU names (not paths) are looked up: ``$GIMBAL_FMU_DIR``, then build/fmus."""
+    dirs = [Path(p) for p in os.environ.get(FMU_DIR_ENV, "").split(os.pathsep) if p]
+    return [*dirs, REPO_FMU_DIR]
+
+
+def is_path_reference(reference: str) -> bool:
+    """True when ``reference`` names a file (has a '/' or ends in '.fmu'), not an FMU name."""
+    return "/" in reference or reference.endswith(".fmu")
+
+
+def resolve_fmu(reference: str, base: Path) -> Path | None:
+    """The FMU file a scenario's ``fmu = ...`` names.
+
+    Parameters
+    ----------
+    reference : str
+        A path (with '/' or '.fmu'), relative to ``base``, or a name looked up in
+        :func:`fmu_directories`.
+    base : Path
+        The scenario file's directory.
+
+    Returns
+    -------
+    Path or None
+        None when there is no such file.
+    """
+    if is_path_reference(reference):
+        path = (base / reference).resolve()
+        return path if path.is_file() else None
+    for folder in fmu_directories():
+        path = folder / f"{reference}.fmu"
+        if path.is_file():
+            return path
+    return None
+
+
+def read_variables(path: Path):
+    """Model description of ``path``.
+
+    Returns
+    -------
+    (ModelDescription, dict of str to VariableInfo, bool)
+        fmpy's model description, the variables by name, and whether an output depends
+        directly on an input (direct feedthrough: the component steps before the others).
+    """
+    from fmpy import read_model_description
+
+    md = read_model_description(str(path))
+    variables = {v.name: VariableInfo(v.name, v.causality, v.variability, v.type,
+                                      v.valueReference, v.unit, v.start)
+                 for v in md.modelVariables}
+    feedthrough = False
+    inputs = {v.name for v in md.modelVariables if v.causality == "input"}
+    for unknown in md.outputs:
+        deps = unknown.dependencies
+        # no dependencies attribute: the output may depend on every input (FMI 2.0)
+        if deps is None or any(d.name in inputs for d in deps):
+            feedthrough = feedthrough or bool(inputs)
+    return md, variables, feedthrough
