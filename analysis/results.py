@@ -120,15 +120,34 @@ def _thesis_figure(axis: str, strategy: str, target: str) -> str | None:
     return f"{value:.2f}"
 
 
-def _row(cases: list[Case], axis: str, strategy: str) -> list[str]:
+def _row(cases: list[Case], axis: str, strategy: str, tuning: bool = False) -> list[str]:
+    """One table row; ``tuning``: each cell also says which tuning its controller uses."""
     by_key = {(c.strategy, c.model): c for c in cases if c.axis == axis}
     cells = [STRATEGY_TITLES[strategy]]
     for model in MODELS:
-        ours = _cell(by_key[(strategy, model)])
+        case = by_key[(strategy, model)]
+        ours = _cell(case)
         thesis = _thesis_figure(axis, strategy, model)
-        cells.append(f"{ours} [{thesis}]" if thesis else ours)
+        text = f"{ours} [{thesis}]" if thesis else ours
+        cells.append(f"{text}<br>tuned: {case.tuning}" if tuning else text)
     cells.append(_thesis_figure(axis, strategy, "gimbal") or "-")
     return cells
+
+
+def tuning_legend(cases: list[Case], axis: str) -> str:
+    """The legend under a markdown table: what a cell holds, and the tuning of each."""
+    used = sorted({(c.strategy, c.model, c.tuning) for c in cases if c.axis == axis},
+                  key=lambda k: (STRATEGIES.index(k[0]), MODELS.index(k[1])))
+    borrowed = [f"{STRATEGY_TITLES[s]} on the {MODEL_TITLES[m]} model uses the "
+                f"{MODEL_TITLES[t] + ' model' if t in MODEL_TITLES else 'actual gimbal'}'s "
+                "values"
+                for s, m, t in used if t != m]
+    return ("Each cell: our maximum mRMS (mrad), [the thesis's figure] where it gives one, "
+            "and *tuned*: the thesis tuning the controller's values come from "
+            "(`controllers.TUNING_FOR_TARGET`; the model's own where the thesis tuned the "
+            "controller on it). *sat*: the controller reached the drive's 24 V; *stop*: the "
+            "gimbal ran into an end stop."
+            + (f" Borrowed tunings: {'; '.join(borrowed)}." if borrowed else ""))
 
 
 TABLE_HEADER = ["controller"] + [f"{MODEL_TITLES[m]} model" for m in MODELS] + [
@@ -139,7 +158,7 @@ def markdown_table(cases: list[Case], axis: str) -> str:
     """Table 4.11 (inner) or 4.12 (outer): maximum mRMS (mrad) per controller and model."""
     lines = ["| " + " | ".join(TABLE_HEADER) + " |", "|" + "---|" * len(TABLE_HEADER)]
     for strategy in STRATEGIES:
-        lines.append("| " + " | ".join(_row(cases, axis, strategy)) + " |")
+        lines.append("| " + " | ".join(_row(cases, axis, strategy, tuning=True)) + " |")
     return "\n".join(lines)
 
 
@@ -243,7 +262,7 @@ def _markdown_report(cases: list[Case]) -> str:
              ""]
     for axis, number in (("inner", "4.11"), ("outer", "4.12")):
         parts += [f"## {axis.capitalize()} gimbal (cf. Table {number})", "",
-                  markdown_table(cases, axis), "",
+                  markdown_table(cases, axis), "", tuning_legend(cases, axis), "",
                   f"![{axis} gimbal](results_{axis}.png)", ""]
     parts += ["See `docs/models.md` for why the inner gimbal's tuned gains do not carry over "
               "to the reconstructed models.", ""]

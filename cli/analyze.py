@@ -12,6 +12,7 @@ import json
 import math
 
 from analysis.linear import ANALYSIS_KEYS, LOOP_CONTROLLERS, THESIS_FIGURES, analyze
+from cli.main import say
 from models import AXES
 
 # key -> (label, unit) of the human-readable table, in ANALYSIS_KEYS order
@@ -79,5 +80,5 @@ def format_table(axis: str, controller: str, result: dict[str, float | None]) ->
 def run(args: argparse.Namespace) -> int:
     """Analyse and print; returns the exit code."""
     result = analyze(args.axis, args.controller)
-    print(to_json(result) if args.json else format_table(args.axis, args.controller, result))
+    say(to_json(result) if args.json else format_table(args.axis, args.controller, result))
     return 0

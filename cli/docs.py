@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from cli.main import UserError, check_output_dir, say
 from controllers import load_controller_params
 from models.effects import EFFECTS, TERMS, TORQUE_EFFECTS
 from models.params import ParameterSet, load_builtin
@@ -158,17 +159,37 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(run=run)
 
 
+def missing_fmus(fmu_dir: Path) -> list[str]:
+    """The catalog's FMUs that ``fmu_dir`` lacks (all of them when it is not a directory)."""
+    from fmus.catalog import entries
+
+    return [name for name in entries() if not (fmu_dir / f"{name}.fmu").is_file()]
+
+
 def run(args: argparse.Namespace) -> int:
+    from cosim.fmu_files import REPO_FMU_DIR
+
+    check_output_dir(args.out)
+    fmu_dir = args.fmus or REPO_FMU_DIR
+    missing = missing_fmus(fmu_dir)
+    if missing:
+        from fmus.catalog import entries
+
+        where = "does not exist" if not fmu_dir.exists() else \
+            "is not a directory" if not fmu_dir.is_dir() else \
+            "holds none of the catalog's FMUs" if len(missing) == len(entries()) else \
+            f"lacks {len(missing)} of the catalog's FMUs ({', '.join(missing)})"
+        raise UserError(f"--fmus {fmu_dir}: {where}; expected the folder of the built FMUs "
+                        "(run `python build.py`; default build/fmus), so that docs/fmus.md is "
+                        "not written with missing rows")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "parameters.md"
     path.write_text(parameters_page(), encoding="utf-8")
-    print(f"wrote {path}")
+    say(f"wrote {path}")
     path = args.out / "step_responses.png"
     step_response_plot(path)
-    print(f"wrote {path}")
-    from cosim.scenario import REPO_FMU_DIR
-
+    say(f"wrote {path}")
     path = args.out / "fmus.md"
-    path.write_text(fmus_page(args.fmus or REPO_FMU_DIR), encoding="utf-8")
-    print(f"wrote {path}")
+    path.write_text(fmus_page(fmu_dir), encoding="utf-8")
+    say(f"wrote {path}")
     return 0

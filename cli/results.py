@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from analysis.results import compute_cases, plain_table, write_results
+from cli.main import check_output_dir, say
 
 
 def add_parser(subparsers) -> None:
@@ -21,14 +22,17 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    def progress(case):
-        print(f"  {case.axis:5s} {case.strategy:15s} on {case.model:10s} "
-              f"max mRMS {case.max_mrms * 1e3:8.2f} mrad", flush=True)
+    check_output_dir(args.out)
 
-    print("simulating 18 closed loops (3 controllers x 3 models x 2 gimbals)...", flush=True)
+    def progress(case):
+        say(f"  {case.axis:5s} {case.strategy:15s} on {case.model:10s} "
+            f"max mRMS {case.max_mrms * 1e3:8.2f} mrad")
+
+    say("simulating 18 closed loops (3 controllers x 3 models x 2 gimbals)...")
     cases = compute_cases(progress)
-    print()
-    print(plain_table(cases))
-    for path in write_results(cases, args.out):
-        print(f"wrote {path}")
+    written = write_results(cases, args.out)  # first: a closed stdout must not lose them
+    say()
+    say(plain_table(cases))
+    for path in written:
+        say(f"wrote {path}")
     return 0

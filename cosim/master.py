@@ -337,8 +337,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
         interrupted = interrupt.requested and error is None and reached < scenario.steps + 1
     if interrupted:
         at = f" at t = {scenario.time(reached - 1):.6g} s" if reached else " before the first step"
-        error = f"interrupted by the user (Ctrl-C){at}, after {max(reached - 1, 0)} of " \
-            f"{scenario.steps} steps"
+        error = f"interrupted by the user (Ctrl-C){at}"
     timing = pacer.summary() if pacer is not None else {}
     if timed and t_wall0 is not None:
         timing["component_step_time"] = {n: summarize(timers[index[n]]) for n in timed}
