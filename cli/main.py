@@ -109,4 +109,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m cli.main`: run the imported module's main, whose UserError is the one the
+    # subcommands raise (this file as __main__ is a second module with a second class)
+    from cli.main import main as _main
+
+    sys.exit(_main())

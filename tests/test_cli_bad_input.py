@@ -306,3 +306,14 @@ def test_ctrl_c_during_a_run_keeps_the_rows_and_blames_nobody(fmu_dir, tmp_path)
     assert rows[0].startswith("time,")
     recorded = len(rows) - 1
     assert recorded == (metrics["steps_completed"] + 1 if recorded else 0)
+
+
+def test_python_m_cli_main_reports_user_errors_too(tmp_path):
+    """`python -m cli.main` (this file as __main__) exits 2 with the message, as `gimbal`."""
+    target = tmp_path / "file"
+    target.write_text("x")
+    done = subprocess.run([PYTHON, "-m", "cli.main", "run", str(FLARE), "--out", str(target)],
+                          cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2
+    assert "gimbal: error: --out" in done.stderr and "Traceback" not in done.stderr
