@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from calibration.data import DataError
-from cli.main import UserError
+from cli.main import UserError, check_output_dir
 from models import AXES
 from models.params import ParameterFileError, load_builtin, load_for_axis
 
@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     from calibration.session import calibrate_files
 
     params = _start_parameters(args)
+    check_output_dir(args.out)
     try:
         report = calibrate_files(args.axis, args.files, args.out, params, args.validate,
                                  progress=_progress(args), plots=not args.no_plots,

@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from cli.main import UserError
+from cli.main import UserError, check_output_dir
 
 
 def add_parser(subparsers) -> None:
@@ -35,10 +35,9 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from calibration.data import DataError
     from cosim.scenario import ScenarioError
+    from hardware.device import DeviceConfigError, load_device_config
     from orchestration.emulator import EmulatorError
     from orchestration.loop import LoopError, LoopSettings, run_loop, summary
-
-    from hardware.device import DeviceConfigError, load_device_config
 
     # a relative --rig is the user's, relative to where they are (the emulator process
     # that reads it runs elsewhere)
@@ -49,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         load_device_config(settings.rig)
     except DeviceConfigError as exc:
         raise UserError(f"--rig: {exc}") from None
+    check_output_dir(args.out)
     say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
         result = run_loop(args.out, settings, say)

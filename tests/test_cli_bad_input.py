@@ -281,7 +281,11 @@ def test_ctrl_c_during_a_run_keeps_the_rows_and_blames_nobody(fmu_dir, tmp_path)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     with stdout.open("w") as so, stderr.open("w") as se:
         proc = subprocess.Popen([PYTHON, "-m", "cli.main", "run", str(path), "--out", str(out)],
-                                cwd=ROOT, env=env, stdout=so, stderr=se)
+                                cwd=ROOT, env=env, stdout=so, stderr=se,
+                                # Ctrl-C's default even under a runner that ignores it (a
+                                # child inherits an ignored SIGINT)
+                                preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                 signal.SIG_DFL))
         try:
             deadline = time.monotonic() + 120
             while "running" not in stdout.read_text() and time.monotonic() < deadline:
@@ -317,3 +321,28 @@ def test_python_m_cli_main_reports_user_errors_too(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 2
     assert "gimbal: error: --out" in done.stderr and "Traceback" not in done.stderr
+
+
+# -- gimbal loop and gimbal calibrate ----------------------------------------------------------
+
+@pytest.mark.parametrize("command", ["loop", "calibrate"])
+def test_loop_and_calibrate_out_a_regular_file(tmp_path, capsys, command):
+    target = tmp_path / "file"
+    target.write_text("keep me")
+    extra = ["--axis", "outer", FLARE] if command == "calibrate" else []
+    code, _, err = gimbal(capsys, command, "--out", target, *extra)
+    assert code == 2 and f"--out {target}: is a file, not a directory" in err
+    assert target.read_text() == "keep me"
+
+
+def test_loop_rig_relative_to_the_users_directory(tmp_path, capsys, monkeypatch):
+    """A relative --rig is found where the user is, and a malformed one is refused (exit 2,
+    every problem named) before any emulator starts."""
+    (tmp_path / "rig.toml").write_text('[device]\nclock = "fast"\nperiod = -1\n')
+    monkeypatch.chdir(tmp_path)
+    code, _, err = gimbal(capsys, "loop", "--rig", "rig.toml", "--out", tmp_path / "out")
+    assert code == 2
+    assert "device.clock" in err and "device.period" in err and str(tmp_path) in err
+    assert not (tmp_path / "out").exists()
+    code, _, err = gimbal(capsys, "loop", "--rig", "missing.toml", "--out", tmp_path / "out")
+    assert code == 2 and "--rig missing.toml: no such device settings file" in err
