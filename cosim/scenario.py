@@ -17,6 +17,7 @@ The names importers used from this module are re-exported here.
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -94,7 +95,8 @@ def _times(problems: Problems, head: dict) -> tuple[float | None, float | None, 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None,
                   hardware: str | None = None,
-                  hardware_parameters: dict[str, Any] | None = None) -> Scenario:
+                  hardware_parameters: dict[str, Any] | None = None,
+                  settings: Mapping[str, Mapping[str, Any]] | None = None) -> Scenario:
     """Read and validate a scenario file; raises :class:`ScenarioError` with every problem.
 
     Parameters
@@ -108,9 +110,14 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
         talking to it (``--hardware``).
     hardware_parameters : dict, optional
         Extra parameters of the GimbalHardware FMU (baudrate, timeout...).
+    settings : mapping, optional
+        ``{component: {variable: value}}``: settings applied like ``overrides``, for callers
+        that hold the values rather than ``--set`` text (they win over ``overrides``).
     """
     path = Path(path)
     by_component, bad = group_overrides(overrides or [])
+    for component, values in (settings or {}).items():
+        by_component.setdefault(component, {}).update(values)
     raw = _read(path)
     problems = Problems(str(path))
     problems.items.extend(bad)

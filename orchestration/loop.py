@@ -101,13 +101,14 @@ class Outcome:
         return self.metrics["max_mrms"]
 
 
-def _run(scenario_path: Path, out: Path, overrides: Sequence[str] = (),
+def _run(scenario_path: Path, out: Path,
+         settings: Mapping[str, Mapping[str, object]] | None = None,
          hardware: str | None = None) -> Outcome:
     """Run a scenario (against ``hardware`` if given, unpaced), write its outputs into
     ``out`` and return its recorded columns and metrics."""
     extra = {**SOFT_LIMITS, "realtime": False} if hardware else None
-    scenario = load_scenario(scenario_path, list(overrides), hardware=hardware,
-                             hardware_parameters=extra)
+    scenario = load_scenario(scenario_path, hardware=hardware, hardware_parameters=extra,
+                             settings=settings)
     result = run_scenario(scenario)
     metrics, _ = write_outputs(result, out)
     if result.error is not None:
@@ -131,7 +132,7 @@ def record_step_tests(settings: LoopSettings, axis: str, out: Path, say) -> list
         say(f"rig up at {device.url} ({settings.rig})")
         for k, amplitude in enumerate(amplitudes):
             run_dir = out / f"step_{k:02d}"
-            _run(settings.step_scenarios[axis], run_dir, [f"steps.amplitude={amplitude}"],
+            _run(settings.step_scenarios[axis], run_dir, {"steps": {"amplitude": amplitude}},
                  hardware=device.url)
             log = out / f"{axis}_step_{k:02d}_{amplitude:+.2f}V.csv"
             shutil.copyfile(run_dir / "log.csv", log)
@@ -152,11 +153,12 @@ def rerun_step_tests(settings: LoopSettings, axis: str, logs: Sequence[Path],
     comparisons = []
     for k, (log, amplitude) in enumerate(zip(logs, settings.amplitudes[axis], strict=True)):
         device = read_run(log)
-        base = [f"steps.amplitude={amplitude}", f"plant.initial_position={device.position[0]}"]
         for model in MODELS:
-            extra = [f"plant.parameter_file={calibrated}"] if model == "calibrated" else []
+            plant = {"initial_position": float(device.position[0])}
+            if model == "calibrated":
+                plant["parameter_file"] = str(calibrated)
             columns = _run(settings.step_scenarios[axis], out / model / f"step_{k:02d}",
-                           base + extra)
+                           {"steps": {"amplitude": amplitude}, "plant": plant})
             comparisons.append(_compare(axis, log.name, model, device.position,
                                         columns["plant.position"],
                                         roles.get(log.name, "left out")))
@@ -185,9 +187,9 @@ def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path,
     mrms = {"rig": rig.max_mrms}
     comparisons = []
     for model in MODELS:
-        extra = [f"{axis}_plant.parameter_file={path}" for axis, path in calibrated.items()] \
-            if model == "calibrated" else []
-        columns = _run(settings.flare_scenario, out / model, extra)
+        plants = {f"{axis}_plant": {"parameter_file": str(path)}
+                  for axis, path in calibrated.items()} if model == "calibrated" else {}
+        columns = _run(settings.flare_scenario, out / model, plants)
         mrms[model] = columns.max_mrms
         for axis in calibrated:
             comparisons.append(_compare(axis, settings.flare_scenario.stem, model,
