@@ -30,15 +30,11 @@ from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-#: the main parameter of each effect, as report.json's effect_parameters names it
-MAIN = {
-    "harness_spring": "stiffness",
-    "torque_bias": "torque",
-    "stribeck_friction": "torque",
-    "input_delay": "delay",
-    "current_offset": "offset",
-    "cogging": "amplitude",
-}
+from calibration.variables import CANDIDATES
+from tests.independent_rig.cases import MAIN_PARAMETER
+
+#: the main parameter of each candidate effect, as report.json's effect_parameters names it
+MAIN = {name: MAIN_PARAMETER[name] for name in CANDIDATES}
 SIZE_TOLERANCE = 0.15
 NONE = "none"
 
