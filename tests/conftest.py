@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import sys
 from pathlib import Path
 
@@ -12,9 +13,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="session")
 def fmu_dir() -> Path:
-    """build/fmus with every FMU of the catalog, built if stale."""
+    """build/fmus with every FMU of the catalog, built if stale.
+
+    Each pytest-xdist worker runs this fixture in its own session: a lock file makes the
+    second wait while the first builds, and then find the FMUs up to date (without it one
+    worker would read an FMU that the other is rewriting)."""
     sys.path.insert(0, str(ROOT))
     import build
 
-    assert build.main(["--if-stale"]) == 0
+    build.DEFAULT_OUT.mkdir(parents=True, exist_ok=True)
+    with (build.DEFAULT_OUT.parent / ".fmus.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            assert build.main(["--if-stale"]) == 0
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
     return build.DEFAULT_OUT
