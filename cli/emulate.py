@@ -19,14 +19,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from cli.main import EXIT_USAGE, UserError
-from hardware.device import (
+from hardware.device_config import (
     CLOCKS,
     DeviceConfig,
     DeviceConfigError,
     gimbal_parameters,
     load_device_config,
 )
-from hardware.emulator import LISTEN_MODES, LinkError, run_emulator
+from hardware.emulator import LISTEN_MODES, EmulatorLinkError, run_emulator
 from models import AXES
 
 
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     config = settings(args)
     try:
         return run_emulator(config, listen=args.listen, port=port)
-    except (DeviceConfigError, LinkError) as exc:
+    except (DeviceConfigError, EmulatorLinkError) as exc:
         raise UserError(str(exc)) from None
 
 

@@ -1,10 +1,12 @@
 """The virtual gimbal: the rig's microprocessor emulated, without I/O (docs/protocol.md).
 
-:class:`VirtualGimbal` is the protocol engine and the physics of the device behind the
-serial link. It owns no port, thread or clock: the process around it (hardware/emulator.py)
-feeds it the bytes from the PC with :meth:`VirtualGimbal.receive` and the time with
-:meth:`VirtualGimbal.advance`, and sends back the bytes they return. Time is any monotonic
-clock in seconds, passed in, so the tests drive it with a fake clock.
+:class:`VirtualGimbal` is the protocol state machine of the device behind the serial link,
+with the fault injection of its settings; each gimbal behind it is a
+:class:`hardware.virtual_axis.VirtualAxis`, the settings are hardware/device_config.py's and
+the faults hardware/faults.py's. It owns no port, thread or clock: the process around it
+(hardware/emulator.py) feeds it the bytes from the PC with :meth:`VirtualGimbal.receive` and
+the time with :meth:`VirtualGimbal.advance`, and sends back the bytes they return. Time is
+any monotonic clock in seconds, passed in, so the tests drive it with a fake clock.
 
 Two clocks:
 
@@ -17,38 +19,41 @@ Two clocks:
     stands still in between (the device clock is the simulated time). The watchdog still
     runs on the wall time passed in.
 
-Each gimbal is a ``models.make_plant(axis, "nonlinear", params)`` with the encoder and the
-current sensor of its parameter file (models/sensors.py) and the alpha-beta rate filter of
-the microprocessor.
+The settings' names (``DeviceConfig``, ``load_device_config``, ...) and ``FaultPlan`` and
+``GARBAGE`` are importable from here too, where the code using the device imports them.
 """
 
 from __future__ import annotations
 
 import math
-import random
-import tomllib
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from collections.abc import Callable
 
 from hardware import protocol as p
-from models import drive, make_plant
-from models.effects import Effects, with_effects
-from models.params import ParameterFileError, ParameterSet, load, load_builtin
-from models.plant import Plant
-from models.sensors import AlphaBetaFilter, sensors_of
+from hardware.device_config import (
+    CLOCKS,
+    MIN_PERIOD_US,
+    U16_MAX,
+    U32_MAX,
+    DeviceConfig,
+    DeviceConfigError,
+    GimbalConfig,
+    gimbal_parameters,
+    load_device_config,
+    parse_device_config,
+)
+from hardware.faults import GARBAGE, WIRE_FAULTS, FaultKind, FaultPlan, corrupt
+from hardware.virtual_axis import VirtualAxis, clamp
+from models import AXES, drive
+from models.params import ParameterSet
 
-AXES = ("inner", "outer")
-CLOCKS = ("realtime", "lockstep")
-GIMBAL_INDEX = {"inner": 0, "outer": 1}
+__all__ = [
+    "CLOCKS", "GARBAGE", "MAX_VOLTAGE_LIMIT", "MIN_PERIOD_US", "DeviceConfig",
+    "DeviceConfigError", "FaultKind", "FaultPlan", "GimbalConfig", "VirtualGimbal",
+    "configuration_problem", "gimbal_parameters", "load_device_config",
+    "parse_device_config",
+]
+
 NO_GIMBAL = 0xFF
-U16_MAX = 0xFFFF
-U32_MAX = 0xFFFFFFFF
-
-#: shortest control period the device accepts (µs), from the file or from CONFIGURE: the
-#: emulator has to run one plant step per period in real time
-MIN_PERIOD_US = 100
 #: largest voltage limit CONFIGURE may set (V), docs/protocol.md: the drive's
 MAX_VOLTAGE_LIMIT = drive.VOLTAGE_LIMIT
 #: consecutive over-range current samples that trip OVERCURRENT ("longer than one period")
@@ -56,456 +61,6 @@ OVERCURRENT_SAMPLES = 2
 #: realtime: when the device is more than this behind its schedule (s), e.g. after the
 #: process was suspended, the missed ticks are skipped instead of being run all at once
 MAX_CATCH_UP = 1.0
-#: fault injection ``garbage_before``: bytes sent before the reply (a 0x00 in the middle, so
-#: the PC's decoder sees two bad candidates and resynchronises on the reply's delimiter)
-GARBAGE = bytes([0x5A, 0x13, 0x00, 0xC3, 0x7E])
-
-DEVICE_KEYS = ("clock", "period", "watchdog", "firmware_version", "device_id", "seed")
-GIMBAL_KEYS = ("parameter_file", "initial_position", "effects", "position_noise",
-               "current_noise")
-FAULT_LISTS = ("garbage_before", "flip_bit", "truncate", "drop", "repeat_seq", "stale_ack")
-FAULT_KEYS = (*FAULT_LISTS, "reset_at")
-TABLES = ("device", "gimbals", "faults")
-
-
-class DeviceConfigError(ValueError):
-    """A device configuration that cannot be used; the message names the file and key."""
-
-
-# -- configuration -------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class GimbalConfig:
-    """One gimbal of the virtual device.
-
-    Attributes
-    ----------
-    parameter_file : Path or None
-        Gimbal parameter file (models/params.py format); None: the built-in thesis file.
-    initial_position : float or None
-        Position at power-on (rad); None: the middle of the travel.
-    effects : mapping
-        Physical effects the PC-side models do not know, ``{name: {parameter: value}}``
-        (names and parameters of models/effects.py), added on top of the parameter file's.
-    position_noise : float
-        Standard deviation of white noise on the position the encoder reads (rad, before
-        its quantisation: vibration of the mount); 0: none.
-    current_noise : float
-        Standard deviation of white noise on the current sensor's reading (A); 0: none.
-    """
-
-    parameter_file: Path | None = None
-    initial_position: float | None = None
-    effects: Mapping[str, Any] = field(default_factory=dict)
-    position_noise: float = 0.0
-    current_noise: float = 0.0
-
-
-@dataclass(frozen=True)
-class FaultPlan:
-    """Faults to inject, by SETPOINT exchange number (1-based, new ``seq`` only).
-
-    Attributes
-    ----------
-    garbage_before : tuple of int
-        Send :data:`GARBAGE` (it contains a 0x00) before the reply.
-    flip_bit : tuple of int
-        Flip the lowest bit of the first payload byte after the CRC was computed.
-    truncate : tuple of int
-        Send only the first half of the reply frame, then a 0x00.
-    drop : tuple of int
-        Ignore the SETPOINT entirely (no reply, no effect), and its retransmission too.
-    reset_at : int
-        Reboot before handling this exchange (0: never).
-    repeat_seq : tuple of int
-        Reply with the previous device ``seq`` again.
-    stale_ack : tuple of int
-        Reply with ``ack`` = the ``seq`` of the previous PC frame.
-    """
-
-    garbage_before: tuple[int, ...] = ()
-    flip_bit: tuple[int, ...] = ()
-    truncate: tuple[int, ...] = ()
-    drop: tuple[int, ...] = ()
-    reset_at: int = 0
-    repeat_seq: tuple[int, ...] = ()
-    stale_ack: tuple[int, ...] = ()
-
-    def at(self, kind: str, exchange: int) -> bool:
-        """Whether fault ``kind`` (a list key) is planned for ``exchange``."""
-        return exchange in getattr(self, kind)
-
-
-@dataclass(frozen=True)
-class DeviceConfig:
-    """Settings of the virtual gimbal (``[device]``, ``[gimbals.*]``, ``[faults]``).
-
-    Attributes
-    ----------
-    clock : {"realtime", "lockstep"}
-        How the physics advances (see the module notes).
-    period : float
-        Control period until CONFIGURE sets one (s).
-    watchdog : float
-        Watchdog timeout until CONFIGURE sets one (s); 0: off.
-    firmware_version : int
-        Reported in HELLO_REPLY (u16).
-    device_id : int
-        Reported in HELLO_REPLY (u32).
-    seed : int
-        Seed of the sensor noise (the same seed gives the same noise).
-    inner, outer : GimbalConfig
-        The two gimbals.
-    faults : FaultPlan
-        Fault injection for tests.
-    origin : str
-        Where the settings came from (a path), used in messages.
-
-    Raises
-    ------
-    DeviceConfigError
-        On a value out of range, naming ``origin`` and the key.
-    """
-
-    clock: str = "realtime"
-    period: float = 0.01
-    watchdog: float = 0.1
-    firmware_version: int = 1
-    device_id: int = 1
-    seed: int = 0
-    inner: GimbalConfig = field(default_factory=GimbalConfig)
-    outer: GimbalConfig = field(default_factory=GimbalConfig)
-    faults: FaultPlan = field(default_factory=FaultPlan)
-    origin: str = "device settings"
-
-    def __post_init__(self):
-        problems = _config_problems(self)
-        if problems:
-            raise DeviceConfigError(f"{self.origin}: " + "; ".join(problems))
-
-    def gimbal(self, axis: str) -> GimbalConfig:
-        """The settings of gimbal ``axis`` ("inner" or "outer")."""
-        return getattr(self, axis)
-
-    @property
-    def period_us(self) -> int:
-        """Default control period (µs)."""
-        return round(self.period * 1e6)
-
-    @property
-    def watchdog_us(self) -> int:
-        """Default watchdog timeout (µs)."""
-        return round(self.watchdog * 1e6)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _is_integer(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _config_problems(c: DeviceConfig) -> list[str]:
-    problems = []
-    if c.clock not in CLOCKS:
-        problems.append(f"key 'device.clock' is {c.clock!r}; expected one of {', '.join(CLOCKS)}")
-    if not (_is_number(c.period) and MIN_PERIOD_US <= round(c.period * 1e6) <= U32_MAX):
-        problems.append(f"key 'device.period' is {c.period!r}; expected seconds from "
-                        f"{MIN_PERIOD_US * 1e-6:g} to {U32_MAX * 1e-6:g}")
-    if not (_is_number(c.watchdog) and 0 <= round(c.watchdog * 1e6) <= U32_MAX):
-        problems.append(f"key 'device.watchdog' is {c.watchdog!r}; expected seconds >= 0 "
-                        f"(0: off) up to {U32_MAX * 1e-6:g}")
-    for key, top in (("firmware_version", U16_MAX), ("device_id", U32_MAX),
-                     ("seed", U32_MAX)):
-        value = getattr(c, key)
-        if not (_is_integer(value) and 0 <= value <= top):
-            problems.append(f"key 'device.{key}' is {value!r}; expected an integer "
-                            f"from 0 to {top}")
-    for axis in AXES:
-        problems += _gimbal_problems(f"gimbals.{axis}", c.gimbal(axis))
-    for key in FAULT_LISTS:
-        value = getattr(c.faults, key)
-        if not (isinstance(value, tuple | list) and all(_is_integer(n) and n >= 1
-                                                        for n in value)):
-            problems.append(f"key 'faults.{key}' is {value!r}; expected a list of exchange "
-                            f"numbers >= 1")
-    if not (_is_integer(c.faults.reset_at) and c.faults.reset_at >= 0):
-        problems.append(f"key 'faults.reset_at' is {c.faults.reset_at!r}; expected an exchange "
-                        f"number >= 1, or 0 for never")
-    return problems
-
-
-def _gimbal_problems(prefix: str, g: GimbalConfig) -> list[str]:
-    problems = []
-    if g.initial_position is not None and not _is_number(g.initial_position):
-        problems.append(f"key '{prefix}.initial_position' is {g.initial_position!r}; "
-                        f"expected a position in rad")
-    for key in ("position_noise", "current_noise"):
-        value = getattr(g, key)
-        if not (_is_number(value) and value >= 0):
-            problems.append(f"key '{prefix}.{key}' is {value!r}; expected a standard "
-                            f"deviation >= 0")
-    if not (isinstance(g.effects, Mapping) and all(isinstance(v, Mapping)
-                                                   for v in g.effects.values())):
-        problems.append(f"key '{prefix}.effects' is {g.effects!r}; expected a table of "
-                        f"effect tables, e.g. [{prefix}.effects.torque_bias] torque = 0.01")
-    return problems
-
-
-def _table(origin: str, node: Any, key: str) -> dict[str, Any]:
-    if node is None:
-        return {}
-    if not isinstance(node, Mapping):
-        raise DeviceConfigError(f"{origin}: key '{key}' must be a table, got {node!r}")
-    return dict(node)
-
-
-def _reject_unknown(origin: str, prefix: str, table: Mapping[str, Any],
-                    allowed: tuple[str, ...]) -> None:
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        names = ", ".join(f"'{prefix}{k}'" for k in unknown)
-        raise DeviceConfigError(f"{origin}: unknown key {names} (allowed in this table: "
-                                f"{', '.join(allowed)})")
-
-
-def _parse_gimbal(origin: str, base: Path, axis: str, table: dict[str, Any]) -> GimbalConfig:
-    prefix = f"gimbals.{axis}."
-    _reject_unknown(origin, prefix, table, GIMBAL_KEYS)
-    file = table.get("parameter_file", "")
-    if not isinstance(file, str):
-        raise DeviceConfigError(f"{origin}: key '{prefix}parameter_file' is {file!r}; expected "
-                                f"a path (\"\" for the built-in thesis file)")
-    path = None if file == "" else (base / file if not Path(file).is_absolute() else Path(file))
-    return GimbalConfig(parameter_file=path, initial_position=table.get("initial_position"),
-                        effects=table.get("effects", {}),
-                        position_noise=table.get("position_noise", 0.0),
-                        current_noise=table.get("current_noise", 0.0))
-
-
-def parse_device_config(text: str, origin: str, base: Path | None = None) -> DeviceConfig:
-    """Parse device-settings TOML.
-
-    Parameters
-    ----------
-    text : str
-        The TOML text.
-    origin : str
-        Its name in messages (the file path).
-    base : Path, optional
-        Directory relative parameter-file paths are taken from (default: the current one).
-
-    Returns
-    -------
-    DeviceConfig
-        The settings, with the gimbal parameter files checked.
-
-    Raises
-    ------
-    DeviceConfigError
-        Naming ``origin`` and the key at fault.
-    """
-    try:
-        tree = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DeviceConfigError(f"{origin}: not valid TOML ({exc})") from None
-    _reject_unknown(origin, "", tree, TABLES)
-    device = _table(origin, tree.get("device"), "device")
-    _reject_unknown(origin, "device.", device, DEVICE_KEYS)
-    gimbals = _table(origin, tree.get("gimbals"), "gimbals")
-    _reject_unknown(origin, "gimbals.", gimbals, AXES)
-    faults = _table(origin, tree.get("faults"), "faults")
-    _reject_unknown(origin, "faults.", faults, FAULT_KEYS)
-    base = Path(".") if base is None else base
-    fault_values = {k: tuple(v) if isinstance(v, list) else v for k, v in faults.items()}
-    config = DeviceConfig(
-        **device,
-        **{axis: _parse_gimbal(origin, base, axis,
-                               _table(origin, gimbals.get(axis), f"gimbals.{axis}"))
-           for axis in AXES},
-        faults=FaultPlan(**fault_values),
-        origin=origin)
-    gimbal_parameters(config)
-    return config
-
-
-def load_device_config(path: str | Path) -> DeviceConfig:
-    """Load device settings from a TOML file (every key optional).
-
-    Relative ``parameter_file`` paths are relative to the settings file.
-
-    Raises
-    ------
-    DeviceConfigError
-        When the file cannot be read or a key is unknown or has a bad value.
-    """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        message = f"{path}: cannot read device settings ({exc.strerror})"
-        raise DeviceConfigError(message) from None
-    return parse_device_config(text, str(path), path.parent)
-
-
-def gimbal_parameters(config: DeviceConfig) -> dict[str, ParameterSet]:
-    """Load and check the parameter file of each gimbal.
-
-    Returns
-    -------
-    dict of str to ParameterSet
-        By axis.
-
-    Raises
-    ------
-    DeviceConfigError
-        When a file cannot be loaded, is for the other axis, lacks the sensor parameters,
-        or the initial position is outside the travel; or when the two gimbals' encoders or
-        current sensors differ (HELLO_REPLY carries one of each).
-    """
-    sets = {axis: _load_gimbal(config, axis) for axis in AXES}
-    for name in ("sensors.encoder_counts", "sensors.current_lsb"):
-        values = {axis: sets[axis].value(name) for axis in AXES}
-        if values["inner"] != values["outer"]:
-            raise DeviceConfigError(
-                f"{config.origin}: the gimbals' parameter files differ in {name} "
-                f"({values['inner']} and {values['outer']}); the protocol's HELLO_REPLY "
-                f"carries one value for both")
-    return sets
-
-
-SENSOR_PARAMETERS = ("sensors.encoder_counts", "sensors.current_lsb",
-                     "sensors.rate_filter_alpha", "sensors.rate_filter_beta",
-                     "sensors.limit_switch_margin", "drive.current_sensor_limit")
-
-
-def _load_gimbal(config: DeviceConfig, axis: str) -> ParameterSet:
-    g = config.gimbal(axis)
-    key = f"gimbals.{axis}.parameter_file"
-    try:
-        params = load_builtin(axis) if g.parameter_file is None else load(g.parameter_file)
-    except ParameterFileError as exc:
-        raise DeviceConfigError(f"{config.origin}: key '{key}': {exc}") from None
-    if g.effects:
-        try:
-            params = with_effects(params, {k: dict(v) for k, v in g.effects.items()},
-                                  f"{config.origin} [gimbals.{axis}.effects]")
-            Effects.of(params)
-        except ParameterFileError as exc:
-            raise DeviceConfigError(f"{config.origin}: key 'gimbals.{axis}.effects': "
-                                    f"{exc}") from None
-    if params.meta.get("axis") != axis:
-        raise DeviceConfigError(f"{config.origin}: key '{key}': {params.origin} is for the "
-                                f"{params.meta.get('axis', 'unknown')!s} gimbal, not {axis}")
-    missing = [n for n in SENSOR_PARAMETERS if n not in params]
-    if missing:
-        raise DeviceConfigError(f"{config.origin}: key '{key}': {params.origin} lacks "
-                                f"{', '.join(missing)}")
-    lower, upper = params.value("travel.lower"), params.value("travel.upper")
-    position = g.initial_position
-    margin = Plant.START_MARGIN
-    if position is not None and not lower - margin <= position <= upper + margin:
-        raise DeviceConfigError(
-            f"{config.origin}: key 'gimbals.{axis}.initial_position' is {position!r} rad, "
-            f"outside the travel [{lower}, {upper}] rad of {params.origin}")
-    return params
-
-
-# -- one gimbal ----------------------------------------------------------------------------
-
-class Gimbal:
-    """One gimbal of the device: plant, sensors, rate filter and the latest sample.
-
-    Parameters
-    ----------
-    axis : {"inner", "outer"}
-        Which gimbal.
-    params : ParameterSet
-        Its parameter file.
-    position : float
-        Position at power-on (rad).
-    period : float
-        Sample period of the rate filter (s).
-    """
-
-    def __init__(self, axis: str, params: ParameterSet, position: float, period: float,
-                 noise: GimbalConfig | None = None, seed: int = 0):
-        self.axis = axis
-        self.index = GIMBAL_INDEX[axis]
-        self.plant = make_plant(axis, "nonlinear", params)
-        self.plant.reset(position)
-        self.encoder, self.sensor = sensors_of(params)
-        self.lower, self.upper = self.plant.lower, self.plant.upper
-        self.margin = params.value("sensors.limit_switch_margin")
-        self.voltage_limit = self.plant.voltage_limit  # V, the drive's own range
-        self.filter = AlphaBetaFilter(params.value("sensors.rate_filter_alpha"),
-                                      params.value("sensors.rate_filter_beta"), period)
-        self.filter.reset(self.encoder.quantize(position))
-        noise = noise or GimbalConfig()
-        self.position_noise, self.current_noise = noise.position_noise, noise.current_noise
-        self.noise = random.Random(seed * len(AXES) + self.index)  # one stream per gimbal
-        self.setpoint = 0.0       # V, clamped set-point held by the drive
-        self.switch_seen = False  # limit switch state at the last check
-        self.over_samples = 0     # consecutive samples with the current beyond the sensor
-        self.counts = self.encoder.counts(position)
-        self.rate = 0.0
-        self.current_counts = self.sensor.counts(self.plant.current)
-
-    @property
-    def measured_position(self) -> float:
-        """Encoder position of the latest sample (rad)."""
-        return self.encoder.position(self.counts)
-
-    def set_period(self, period: float) -> None:
-        """Change the rate filter's sample period (s), keeping its estimate."""
-        old = self.filter
-        self.filter = AlphaBetaFilter(old.alpha, old.beta, period)
-        self.filter.x, self.filter.v = old.x, old.v
-
-    def step(self, voltage: float, period: float) -> None:
-        """Advance the plant by ``period`` (s) with ``voltage`` (V) held."""
-        self.plant.step(voltage, period)
-
-    def sample(self, dt: float | None = None) -> None:
-        """Read the encoder and the current sensor; update the rate filter (``dt``: seconds
-        since the previous sample, default the period)."""
-        position, current = self.plant.position, self.plant.current
-        if self.position_noise:
-            position += self.noise.gauss(0.0, self.position_noise)
-        if self.current_noise:
-            current += self.noise.gauss(0.0, self.current_noise)
-        self.counts = self.encoder.counts(position)
-        self.rate = self.filter.update(self.encoder.position(self.counts), dt)
-        self.current_counts = self.sensor.counts(current)
-
-    def switch_pressed(self) -> bool:
-        """Whether the true position is beyond a limit switch."""
-        position = self.plant.position
-        return position < self.lower - self.margin or position > self.upper + self.margin
-
-    def over_current(self) -> bool:
-        """Whether the current is beyond the sensor's range."""
-        return self.sensor.saturated(self.plant.current)
-
-    def gate(self, voltage: float, lower: float, upper: float) -> float:
-        """``voltage`` (V), or 0 when the gimbal is beyond a soft limit (rad) and the
-        voltage would drive it further out (judged on the encoder position)."""
-        position = self.measured_position
-        if (position > upper and voltage > 0.0) or (position < lower and voltage < 0.0):
-            return 0.0
-        return voltage
-
-    def telemetry(self, applied: float) -> p.GimbalTelemetry:
-        """This gimbal's part of a TELEMETRY message."""
-        return p.GimbalTelemetry(self.counts, self.rate, self.current_counts, applied)
-
-
-def clamp(voltage: float, limit: float) -> float:
-    """Clamp to +-``limit`` (V); a non-finite set-point is applied as 0 V (fail safe)."""
-    if not math.isfinite(voltage):
-        return 0.0
-    return drive.clamp(voltage, limit)
 
 
 # -- the device ----------------------------------------------------------------------------
@@ -531,7 +86,7 @@ class VirtualGimbal:
         plan's numbering), physics steps, all since power-on.
     log : list of (float, str)
         What happened, with the device time (s since boot); see :meth:`drain_log`.
-    gimbals : dict of str to Gimbal
+    gimbals : dict of str to VirtualAxis
         The two gimbals by axis.
     """
 
@@ -539,8 +94,10 @@ class VirtualGimbal:
         self.config = config
         self.realtime = config.clock == "realtime"
         params = gimbal_parameters(config)
-        self.gimbals = {axis: Gimbal(axis, params[axis], self._start(config, axis, params[axis]),
-                                     config.period_us / 1e6, config.gimbal(axis), config.seed)
+        self.gimbals = {axis: VirtualAxis(axis, params[axis],
+                                          self._start(config, axis, params[axis]),
+                                          config.period_us / 1e6, config.gimbal(axis),
+                                          config.seed)
                         for axis in AXES}
         inner = self.gimbals["inner"]
         self.counts_per_rev = inner.encoder.counts_per_rev
@@ -715,15 +272,8 @@ class VirtualGimbal:
         since the last sample, which a set-point may have taken in between)."""
         if self.realtime:
             self._sample_at(self._anchor_wall + self._k * self.period, t_us)
-            return
-        voltages = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
-        for axis, g in self.gimbals.items():
-            g.step(voltages[axis], self.period)
-        for g in self.gimbals.values():
-            g.sample()
-        self.ticks += 1
-        self.sample_us = t_us
-        self._check_sample(t_us)
+        else:
+            self._step_and_sample(self.period, None, t_us)
 
     def _sample_at(self, wall: float, t_us: int) -> None:
         """Realtime: integrate the plants to wall time ``wall`` with the drive voltages
@@ -731,12 +281,18 @@ class VirtualGimbal:
         dt = wall - self._physics_wall
         if dt <= 0.0:
             return
+        self._physics_wall = wall
+        self._step_and_sample(dt, dt, t_us)
+
+    def _step_and_sample(self, dt: float, since_sample: float | None, t_us: int) -> None:
+        """Step both plants by ``dt`` (s) with the drive voltages held, sample them
+        (``since_sample``: seconds since the previous sample, None: the period), and check
+        the protections on that sample, taken at device time ``t_us`` (µs)."""
         voltages = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
         for axis, g in self.gimbals.items():
             g.step(voltages[axis], dt)
         for g in self.gimbals.values():
-            g.sample(dt)
-        self._physics_wall = wall
+            g.sample(since_sample)
         self.ticks += 1
         self.sample_us = t_us
         self._check_sample(t_us)
@@ -752,7 +308,7 @@ class VirtualGimbal:
         self._anchor_us = self.device_us(now) + self.period_us // 2
         self._k = 0
 
-    def _drive_voltage(self, g: Gimbal) -> float:
+    def _drive_voltage(self, g: VirtualAxis) -> float:
         """What the drive of ``g`` outputs now (V): its set-point through the drive state
         and the soft limits."""
         if not self.enabled:
@@ -959,7 +515,7 @@ class VirtualGimbal:
             self._boot(now)
             prior, self._last_rx = None, frame.seq
         self._last_setpoint_seq = frame.seq
-        self._dropped = plan.at("drop", n)
+        self._dropped = plan.at(FaultKind.DROP, n)
         if self._dropped:
             self._note(self.device_us(now), f"fault injection: exchange {n} dropped")
             return
@@ -1006,29 +562,20 @@ class VirtualGimbal:
             self.gimbals["inner"].telemetry(applied["inner"]),
             self.gimbals["outer"].telemetry(applied["outer"]))
         ack = frame.seq
-        if plan.at("stale_ack", n):
+        if plan.at(FaultKind.STALE_ACK, n):
             ack = prior if prior is not None else (frame.seq - 1) & U16_MAX
         wire = self._frame(p.MessageType.TELEMETRY, telemetry.pack(), ack,
-                           repeat_seq=plan.at("repeat_seq", n))
+                           repeat_seq=plan.at(FaultKind.REPEAT_SEQ, n))
         self._last_telemetry = wire
         self._out += self._corrupt(wire, n)
 
     def _corrupt(self, wire: bytes, n: int) -> bytes:
         """The reply as it goes on the wire: the link faults planned for exchange ``n``."""
-        plan = self.config.faults
-        injected = [k for k in ("flip_bit", "truncate", "garbage_before", "repeat_seq",
-                                "stale_ack") if plan.at(k, n)]
+        injected = [k for k in WIRE_FAULTS if self.config.faults.at(k, n)]
         if injected:
-            self._note(self.sample_us, f"fault injection: exchange {n} {', '.join(injected)}")
-        if plan.at("flip_bit", n):
-            body = bytearray(p.cobs_decode(wire[1:-1]))
-            body[p.HEADER.size] ^= 0x01
-            wire = bytes([p.DELIMITER]) + p.cobs_encode(bytes(body)) + bytes([p.DELIMITER])
-        if plan.at("truncate", n):
-            wire = wire[:len(wire) // 2] + bytes([p.DELIMITER])
-        if plan.at("garbage_before", n):
-            wire = GARBAGE + wire
-        return wire
+            self._note(self.sample_us, f"fault injection: exchange {n} "
+                                       f"{', '.join(k.value for k in injected)}")
+        return corrupt(wire, set(injected))
 
 
 def configuration_problem(cfg: p.Configuration) -> str:

@@ -29,7 +29,8 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from typing import TextIO
 
-from hardware.device import DeviceConfig, VirtualGimbal
+from hardware.device import VirtualGimbal
+from hardware.device_config import DeviceConfig
 
 LISTEN_MODES = ("pty", "tcp")
 READ_SIZE = 4096
@@ -38,8 +39,9 @@ READ_SIZE = 4096
 EIO_BACKOFF = 0.1
 
 
-class LinkError(RuntimeError):
-    """The link could not be opened (e.g. the TCP port is taken)."""
+class EmulatorLinkError(RuntimeError):
+    """The emulator's side of the link (its pseudo-terminal or TCP port) could not be
+    opened, e.g. the TCP port is taken. (The PC's failures are :class:`hardware.link.LinkError`.)"""
 
 
 class PtyLink:
@@ -53,7 +55,7 @@ class PtyLink:
         try:
             self.master, self.slave = os.openpty()
         except OSError as exc:
-            raise LinkError(f"cannot open a pseudo-terminal ({exc.strerror})") from None
+            raise EmulatorLinkError(f"cannot open a pseudo-terminal ({exc.strerror})") from None
         tty.setraw(self.slave)
         os.set_blocking(self.master, False)
         self.url = os.ttyname(self.slave)
@@ -108,7 +110,7 @@ class TcpLink:
             self.listener.listen(1)
         except OSError as exc:
             self.listener.close()
-            raise LinkError(f"cannot listen on 127.0.0.1:{port} ({exc.strerror})") from None
+            raise EmulatorLinkError(f"cannot listen on 127.0.0.1:{port} ({exc.strerror})") from None
         self.listener.setblocking(False)
         self.url = f"socket://127.0.0.1:{self.listener.getsockname()[1]}"
         self.client: socket.socket | None = None
@@ -271,9 +273,9 @@ def run_emulator(config: DeviceConfig, listen: str = "pty", port: int = 0,
 
     Raises
     ------
-    LinkError
+    EmulatorLinkError
         When the link cannot be opened.
-    hardware.device.DeviceConfigError
+    hardware.device_config.DeviceConfigError
         When the settings cannot be used.
     """
     stream = sys.stderr if stream is None else stream

@@ -1,5 +1,6 @@
-"""The virtual gimbal (hardware/device.py) driven with protocol frames in-process, and the
-emulator process (hardware/emulator.py, ``gimbal emulate``) end to end over a
+"""The virtual gimbal (hardware/device.py) driven with protocol frames in-process, its
+settings (hardware/device_config.py), and the emulator process (hardware/emulator.py,
+``gimbal emulate``) end to end over a
 pseudo-terminal and over TCP with pyserial."""
 
 from __future__ import annotations
@@ -20,15 +21,14 @@ import serial
 
 from cli import emulate as cli_emulate
 from hardware import protocol as p
-from hardware.device import (
-    GARBAGE,
+from hardware.device import VirtualGimbal
+from hardware.device_config import (
     DeviceConfig,
     DeviceConfigError,
-    FaultPlan,
     GimbalConfig,
-    VirtualGimbal,
     load_device_config,
 )
+from hardware.faults import GARBAGE, FaultKind, FaultPlan
 from models import load_builtin, make_plant
 from models.sensors import AlphaBetaFilter, sensors_of
 
@@ -426,12 +426,14 @@ def test_bad_frames_are_counted_and_the_stream_resynchronises():
 
 # -- fault injection -----------------------------------------------------------------------
 
-def faulty(**plan) -> PC:
-    return ready(lockstep(faults=FaultPlan(**plan)))
+def faulty(kind: FaultKind | None = None, *exchanges: int, reset_at: int = 0) -> PC:
+    """A ready device with fault ``kind`` planned for ``exchanges`` (and a reset)."""
+    plan = {} if kind is None else {kind: exchanges}
+    return ready(lockstep(faults=FaultPlan(plan, reset_at=reset_at)))
 
 
 def test_fault_garbage_before_the_reply():
-    pc = faulty(garbage_before=(2,))
+    pc = faulty(FaultKind.GARBAGE_BEFORE, 2)
     assert pc.decode(pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0)))[0].type == MT.TELEMETRY
     raw = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0))
     assert raw.startswith(GARBAGE) and 0 in GARBAGE
@@ -441,7 +443,7 @@ def test_fault_garbage_before_the_reply():
 
 
 def test_fault_flip_bit_then_the_retransmission_is_clean():
-    pc = faulty(flip_bit=(1,))
+    pc = faulty(FaultKind.FLIP_BIT, 1)
     bad = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0))
     assert pc.decode(bad) == [] and [e.reason for e in pc.errors] == ["crc"]
     good = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0), seq=pc.seq)
@@ -453,7 +455,7 @@ def test_fault_flip_bit_then_the_retransmission_is_clean():
 
 
 def test_fault_truncate_sends_half_a_frame():
-    pc = faulty(truncate=(1,))
+    pc = faulty(FaultKind.TRUNCATE, 1)
     short = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0))
     assert pc.decode(short) == [] and len(pc.errors) == 1
     full = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0), seq=pc.seq)
@@ -462,7 +464,7 @@ def test_fault_truncate_sends_half_a_frame():
 
 
 def test_fault_drop_ignores_the_exchange_and_its_retransmission():
-    pc = faulty(drop=(1,))
+    pc = faulty(FaultKind.DROP, 1)
     ticks = pc.device.ticks
     assert pc.send(MT.SETPOINT, p.SETPOINT.pack(1, 1)) == b""
     assert pc.send(MT.SETPOINT, p.SETPOINT.pack(1, 1), seq=pc.seq) == b""
@@ -483,7 +485,7 @@ def test_fault_reset_reboots_before_the_exchange():
 
 
 def test_fault_repeat_seq_reuses_the_previous_device_seq():
-    pc = faulty(repeat_seq=(2,))
+    pc = faulty(FaultKind.REPEAT_SEQ, 2)
     one = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
     two = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
     three = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
@@ -491,7 +493,7 @@ def test_fault_repeat_seq_reuses_the_previous_device_seq():
 
 
 def test_fault_stale_ack_answers_the_previous_request():
-    pc = faulty(stale_ack=(2,))
+    pc = faulty(FaultKind.STALE_ACK, 2)
     pc.setpoint(0.0, 0.0)
     previous = pc.seq
     two = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
@@ -617,7 +619,9 @@ stale_ack = [6]
         ("lockstep", 2000, 0, 7, 42)
     assert c.inner.parameter_file == tmp_path / "params" / "inner.toml"
     assert c.inner.initial_position == 4.97 and c.outer.parameter_file is None
-    assert c.faults.garbage_before == (1, 3) and c.faults.reset_at == 9
+    assert c.faults.of(FaultKind.GARBAGE_BEFORE) == (1, 3) and c.faults.reset_at == 9
+    assert c.faults.at(FaultKind.DROP, 4) and not c.faults.at(FaultKind.DROP, 3)
+    assert c.faults.of(FaultKind.TRUNCATE) == ()
     device = VirtualGimbal(c)
     assert device.gimbals["inner"].plant.position == 4.97
     assert device.gimbals["outer"].plant.position == OUTER_MID
@@ -657,6 +661,37 @@ def test_bad_settings_name_the_file_and_the_key(tmp_path, text, key):
     with pytest.raises(DeviceConfigError) as info:
         load_device_config(path)
     assert str(path) in str(info.value) and f"'{key}'" in str(info.value)
+
+
+def test_every_mistake_of_a_settings_file_is_reported_at_once(tmp_path):
+    path = write(tmp_path, """
+[device]
+clock = "fast"
+perod = 0.01
+[gimbals.inner]
+parameter_file = "missing.toml"
+[faults]
+drop = [0]
+""")
+    with pytest.raises(DeviceConfigError) as info:
+        load_device_config(path)
+    problems = info.value.problems
+    assert len(problems) == 4, problems
+    for problem, key, expected in zip(problems, (
+            "device.perod", "device.clock", "faults.drop", "gimbals.inner.parameter_file"),
+            ("allowed in this table", "expected one of realtime, lockstep",
+             "expected a list of exchange numbers >= 1", "missing.toml"), strict=True):
+        assert problem.startswith(f"{path}: ") and f"'{key}'" in problem, problem
+        assert expected in problem, problem
+    assert str(info.value) == "\n".join(problems)
+
+
+def test_a_setting_that_is_not_a_table_is_reported_with_the_others(tmp_path):
+    path = write(tmp_path, 'gimbals = 3\n[device]\nseed = -1\n')
+    with pytest.raises(DeviceConfigError) as info:
+        load_device_config(path)
+    assert [("'gimbals' must be a table" in p, "'device.seed'" in p)
+            for p in info.value.problems] == [(True, False), (False, True)]
 
 
 def test_parameter_file_of_the_wrong_axis_is_refused(tmp_path):
