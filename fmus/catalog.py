@@ -14,6 +14,7 @@ from fmus.excitation import StepTestSlave
 from fmus.plant import PlantSlave, base_parameter_set
 from fmus.setpoint import SetpointSlave
 from fmus.variables import FmuSpec, Variable, parameter, real_input, real_output
+from hardware import link_defaults
 from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
 from models.drive import VOLTAGE_LIMIT
 from models.params import load_builtin
@@ -193,23 +194,27 @@ def hardware_entry() -> Entry:
         parameter("port", "", "", "pyserial URL of the gimbal microprocessor: a device path "
                   "(/dev/ttyUSB0, the virtual gimbal's /dev/pts/N), socket://host:port or "
                   "loop:// (tests)"),
-        parameter("baudrate", 1_000_000, "", "Line speed (baud); docs/protocol.md gives the "
-                  "wire time per exchange"),
-        parameter("period", 0.01, "s", "Control period sent in CONFIGURE; the communication "
-                  "step must equal it"),
-        parameter("watchdog", 0.1, "s", "Device watchdog: drives off when set-points stop "
-                  "for this long"),
-        parameter("timeout", 0.05, "s", "Wait for a reply before retransmitting, then failing"),
-        parameter("retries", 1, "", "Retransmissions of an unanswered set-point"),
-        parameter("max_bad_frames", 10, "", "CRC/framing errors tolerated in a run"),
+        parameter("baudrate", link_defaults.BAUDRATE, "", "Line speed (baud); "
+                  "docs/protocol.md gives the wire time per exchange"),
+        parameter("period", link_defaults.PERIOD, "s", "Control period sent in CONFIGURE; "
+                  "the communication step must equal it"),
+        parameter("watchdog", link_defaults.WATCHDOG, "s", "Device watchdog: drives off when "
+                  "set-points stop for this long"),
+        parameter("timeout", link_defaults.TIMEOUT, "s", "Wait for a reply before "
+                  "retransmitting, then failing"),
+        parameter("retries", link_defaults.RETRIES, "", "Retransmissions of an unanswered "
+                  "set-point"),
+        parameter("max_bad_frames", link_defaults.MAX_BAD_FRAMES, "", "CRC/framing errors "
+                  "tolerated in a run"),
         parameter("voltage_limit", VOLTAGE_LIMIT, "V", "Device voltage clamp (Sect. 2.2)"),
         parameter("realtime", True, "", "The rig runs in real time: each step waits and "
                   "takes a SAMPLE sample_lead before its end (false: a lockstep device, whose "
                   "SETPOINT reply is the state a step later)"),
         parameter("sample_lead", 0.004, "s", "How long before the end of a step the "
-                  "real-time SAMPLE is taken: covers its round trip (p99.9 ~2 ms over a "
-                  "pseudo-terminal here) and the controllers; 0: no SAMPLE, the SETPOINT "
-                  "reply (a measurement a step old) is the output (for short steps, 1 kHz)"),
+                  "real-time SAMPLE is taken: it must cover the SAMPLE's round trip (its "
+                  "p99.9 on the rig's link, docs/performance.md) and the controllers; 0: no "
+                  "SAMPLE, the SETPOINT reply (a measurement a step old) is the output (for "
+                  "short steps, 1 kHz)"),
     ]
     for channel in CHANNELS:
         travel = load_builtin(channel).section("travel")

@@ -12,7 +12,7 @@ from pythonfmu.enums import Fmi2Status
 
 from fmus.base import DeclaredSlave
 from hardware import protocol as p
-from hardware.link import GimbalLink, LinkError
+from hardware.link import GimbalLink, LinkError, LinkFailure
 
 CHANNELS = ("inner", "outer")
 
@@ -65,8 +65,8 @@ class HardwareSlave(DeclaredSlave):
             self._anchor = time.perf_counter() - current_time
         period = self.values["period"]
         if abs(step_size - period) > 1e-9 * period:
-            raise LinkError("protocol", f"communication step {step_size:g} s differs from "
-                            f"the configured period {period:g} s")
+            raise LinkError(LinkFailure.PROTOCOL, f"communication step {step_size:g} s "
+                            f"differs from the configured period {period:g} s")
         try:
             self.telemetry = self.link.exchange(self.values["inner.voltage"],
                                                 self.values["outer.voltage"])

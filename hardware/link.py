@@ -8,15 +8,55 @@ from __future__ import annotations
 import random
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
+from hardware import link_defaults
 from hardware import protocol as p
 
 
-class LinkError(Exception):
-    """The link cannot go on; ``reason`` is a short code (``timeout``, ``crc``, ``stale``,
-    ``repeated``, ``gap``, ``fault``, ``reset``, ``disabled``, ``port``, ``protocol``)."""
+class LinkFailure(StrEnum):
+    """Why the link cannot go on (the value is the short code messages and logs show)."""
 
-    def __init__(self, reason: str, message: str):
+    #: no reply within the timeout, retransmissions included
+    TIMEOUT = "timeout"
+    #: more corrupted frames (CRC or framing errors) than tolerated
+    CRC = "crc"
+    #: a reply to an older request, or the device's sequence number went back
+    STALE = "stale"
+    #: the device sent the same sequence number twice
+    REPEATED = "repeated"
+    #: device frames are missing (sequence gap)
+    GAP = "gap"
+    #: the device latched a fault: drives off
+    FAULT = "fault"
+    #: the device rebooted: its configuration is lost
+    RESET = "reset"
+    #: the device reports the drives disabled
+    DISABLED = "disabled"
+    #: the port cannot be opened, or was lost
+    PORT = "port"
+    #: a reply the protocol does not allow (version, type, length, refusal, ...)
+    PROTOCOL = "protocol"
+
+
+class LinkError(Exception):
+    """The link cannot go on.
+
+    Parameters
+    ----------
+    reason : LinkFailure
+        What kind of failure.
+    message : str
+        What happened, for people.
+
+    Attributes
+    ----------
+    reason : LinkFailure
+        What kind of failure (a ``str`` enum: it compares equal to its code and shows as
+        it, e.g. ``"timeout"``).
+    """
+
+    def __init__(self, reason: LinkFailure, message: str):
         self.reason = reason
         super().__init__(message)
 
@@ -51,17 +91,18 @@ class GimbalLink:
         A pyserial URL: a device path (``/dev/ttyUSB0``, a pseudo-terminal), ``socket://``
         or ``loop://``.
     baudrate : int
-        Line speed (ignored by socket:// and loop://).
+        Line speed (baud; ignored by socket:// and loop://).
     timeout : float
-        Seconds to wait for a reply before retransmitting (then failing).
+        Wait for a reply before retransmitting, then failing (s).
     retries : int
         Retransmissions of an unanswered frame (same seq) before failing.
     max_bad_frames : int
         CRC or framing errors tolerated in one session; more is a failure.
     """
 
-    def __init__(self, port: str, baudrate: int = 1_000_000, timeout: float = 0.05,
-                 retries: int = 1, max_bad_frames: int = 10):
+    def __init__(self, port: str, baudrate: int = link_defaults.BAUDRATE,
+                 timeout: float = link_defaults.TIMEOUT, retries: int = link_defaults.RETRIES,
+                 max_bad_frames: int = link_defaults.MAX_BAD_FRAMES):
         self.port_url = port
         self.baudrate = baudrate
         self.timeout = timeout
@@ -86,7 +127,7 @@ class GimbalLink:
             self.serial = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
                                                 timeout=0, write_timeout=self.timeout * 4)
         except (serial.SerialException, ValueError, OSError) as exc:
-            raise LinkError("port", f"cannot open {self.port_url!r}: {exc}") from None
+            raise LinkError(LinkFailure.PORT, f"cannot open {self.port_url!r}: {exc}") from None
 
     def close(self) -> None:
         if self.serial is not None:
@@ -103,10 +144,10 @@ class GimbalLink:
                               p.MessageType.HELLO_REPLY, first=True)
         version, echoed, firmware, counts, amps, device_id = p.HELLO_REPLY.unpack(frame.payload)
         if version != p.PROTOCOL_VERSION:
-            raise LinkError("protocol", f"device speaks protocol {version}, "
+            raise LinkError(LinkFailure.PROTOCOL, f"device speaks protocol {version}, "
                             f"this PC {p.PROTOCOL_VERSION}")
         if echoed != nonce:
-            raise LinkError("protocol", "HELLO_REPLY does not echo our nonce")
+            raise LinkError(LinkFailure.PROTOCOL, "HELLO_REPLY does not echo our nonce")
         self.info = DeviceInfo(version, firmware, counts, amps, device_id)
         return self.info
 
@@ -160,14 +201,14 @@ class GimbalLink:
 
     def _check_status(self, status: int, fault: int) -> None:
         if not status & p.Status.CONFIGURED:
-            raise LinkError("reset", "device reset: it is no longer configured (its "
+            raise LinkError(LinkFailure.RESET, "device reset: it is no longer configured (its "
                             "configuration was lost; drives off)")
         if status & p.Status.FAULT:
             name = p.Fault(fault).name if fault in p.Fault._value2member_map_ else str(fault)
             detail = f" ({self.stats.events[-1][1]})" if self.stats.events else ""
-            raise LinkError("fault", f"device fault {name}{detail}: drives off")
+            raise LinkError(LinkFailure.FAULT, f"device fault {name}{detail}: drives off")
         if not status & p.Status.ENABLED:
-            raise LinkError("disabled", "device reports the drives disabled")
+            raise LinkError(LinkFailure.DISABLED, "device reports the drives disabled")
 
     # -- frames ------------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -178,16 +219,16 @@ class GimbalLink:
         frame = self._request(type_, payload, p.MessageType.ACK)
         acked, result, status = p.ACK.unpack(frame.payload)
         if acked != type_:
-            raise LinkError("protocol", f"ACK for {acked:#x}, expected {int(type_):#x}")
+            raise LinkError(LinkFailure.PROTOCOL, f"ACK for {acked:#x}, expected {int(type_):#x}")
         if result != p.ErrorCode.OK:
             name = p.ErrorCode(result).name if result in p.ErrorCode._value2member_map_ else result
-            raise LinkError("protocol", f"device refused {type_.name}: {name}")
+            raise LinkError(LinkFailure.PROTOCOL, f"device refused {type_.name}: {name}")
         return status
 
     def _request(self, type_: p.MessageType, payload: bytes, reply: p.MessageType,
                  first: bool = False) -> p.Frame:
         if self.serial is None:
-            raise LinkError("port", "the port is not open")
+            raise LinkError(LinkFailure.PORT, "the port is not open")
         seq = self._next_seq()
         wire = p.encode_frame(type_, seq, self.device_seq or 0, payload)
         for attempt in range(self.retries + 1):
@@ -197,7 +238,7 @@ class GimbalLink:
             frame = self._await(seq, reply, first)
             if frame is not None:
                 return frame
-        raise LinkError("timeout", f"no reply to {type_.name} (seq {seq}) within "
+        raise LinkError(LinkFailure.TIMEOUT, f"no reply to {type_.name} (seq {seq}) within "
                         f"{self.timeout:g} s, {self.retries} retransmission(s)")
 
     def _write(self, data: bytes) -> None:
@@ -206,7 +247,7 @@ class GimbalLink:
         try:
             self.serial.write(data)
         except (serial.SerialException, OSError) as exc:
-            raise LinkError("port", f"lost port {self.port_url!r}: {exc}") from None
+            raise LinkError(LinkFailure.PORT, f"lost port {self.port_url!r}: {exc}") from None
 
     def _read(self) -> bytes:
         import serial
@@ -215,7 +256,7 @@ class GimbalLink:
             waiting = self.serial.in_waiting
             return self.serial.read(waiting or 1)
         except (serial.SerialException, OSError, TypeError) as exc:
-            raise LinkError("port", f"lost port {self.port_url!r}: {exc}") from None
+            raise LinkError(LinkFailure.PORT, f"lost port {self.port_url!r}: {exc}") from None
 
     def _await(self, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
         deadline = time.monotonic() + self.timeout
@@ -239,13 +280,15 @@ class GimbalLink:
             self.stats.bad_frames += 1
             self._dropped_since_good += 1
             if self.stats.bad_frames > self.max_bad_frames:
-                raise LinkError("crc", f"{self.stats.bad_frames} corrupted frames (CRC or "
+                raise LinkError(LinkFailure.CRC,
+                                f"{self.stats.bad_frames} corrupted frames (CRC or "
                                 f"framing errors), more than the {self.max_bad_frames} "
                                 f"tolerated; last: {item}")
             return None
         if item.type == p.MessageType.EVENT and len(item.payload) == p.EVENT.size and \
                 p.EVENT.unpack(item.payload)[1] == p.Event.RESET and not first:
-            raise LinkError("reset", "device reset (it sent EVENT RESET): configuration lost, "
+            raise LinkError(LinkFailure.RESET,
+                            "device reset (it sent EVENT RESET): configuration lost, "
                             "drives off")
         self._check_device_seq(item, first)
         if item.type == p.MessageType.EVENT:
@@ -254,15 +297,19 @@ class GimbalLink:
         if item.type == p.MessageType.ERROR:
             code, rejected = p.ERROR.unpack(item.payload)
             name = p.ErrorCode(code).name if code in p.ErrorCode._value2member_map_ else code
-            raise LinkError("protocol", f"device error {name} for frame type {rejected:#x}")
+            raise LinkError(LinkFailure.PROTOCOL,
+                            f"device error {name} for frame type {rejected:#x}")
         if item.ack != seq:
-            kind = "stale" if p.seq_after(item.ack, seq) < 0 else "protocol"
-            raise LinkError(kind, f"reply acknowledges seq {item.ack}, expected {seq} "
-                            f"({'a stale reply' if kind == 'stale' else 'unexpected ack'})")
+            stale = p.seq_after(item.ack, seq) < 0
+            raise LinkError(LinkFailure.STALE if stale else LinkFailure.PROTOCOL,
+                            f"reply acknowledges seq {item.ack}, expected {seq} "
+                            f"({'a stale reply' if stale else 'unexpected ack'})")
         if item.type != reply:
-            raise LinkError("protocol", f"reply of type {item.type:#x}, expected {reply.name}")
+            raise LinkError(LinkFailure.PROTOCOL,
+                            f"reply of type {item.type:#x}, expected {reply.name}")
         if p.check_length(item) != p.ErrorCode.OK:
-            raise LinkError("protocol", f"{reply.name} payload of {len(item.payload)} bytes")
+            raise LinkError(LinkFailure.PROTOCOL,
+                            f"{reply.name} payload of {len(item.payload)} bytes")
         return item
 
     def _check_device_seq(self, frame: p.Frame, first: bool) -> None:
@@ -270,12 +317,15 @@ class GimbalLink:
         if previous is not None and not first:
             step = p.seq_after(frame.seq, previous)
             if step == 0:
-                raise LinkError("repeated", f"device repeated sequence number {frame.seq}")
+                raise LinkError(LinkFailure.REPEATED,
+                                f"device repeated sequence number {frame.seq}")
             if step < 0:
-                raise LinkError("stale", f"device sequence number went back from {previous} "
+                raise LinkError(LinkFailure.STALE,
+                                f"device sequence number went back from {previous} "
                                 f"to {frame.seq}")
             if step > 1 + self._dropped_since_good:
-                raise LinkError("gap", f"sequence gap: device seq {previous} -> {frame.seq}, "
+                raise LinkError(LinkFailure.GAP,
+                                f"sequence gap: device seq {previous} -> {frame.seq}, "
                                 f"{step - 1} frame(s) missing, {self._dropped_since_good} "
                                 "corrupted frame(s) seen")
         self.device_seq = frame.seq
