@@ -35,7 +35,7 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from calibration.data import DataError
     from cosim.scenario import ScenarioError
-    from orchestration.emulator import EmulatorError
+    from orchestration.emulator_process import EmulatorError
     from orchestration.loop import LoopError, LoopSettings, run_loop, summary
 
     settings = LoopSettings() if args.rig is None else LoopSettings(rig=args.rig)

@@ -32,7 +32,7 @@ from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
 from models.params import load_builtin
-from orchestration.emulator import EmulatorProcess
+from orchestration.emulator_process import EmulatorProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "orchestration" / "rig" / "device.toml"

@@ -26,7 +26,7 @@ from hardware.link import GimbalLink, LinkError
 from hardware.realtime import Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
-from orchestration.emulator import EmulatorProcess
+from orchestration.emulator_process import EmulatorProcess
 from orchestration.loop import SOFT_LIMITS
 
 ROOT = Path(__file__).resolve().parents[1]
