@@ -22,7 +22,7 @@ from cli.main import main
 from cosim.master import run
 from cosim.report import evaluate
 from cosim.scenario import load_scenario
-from hardware.link import GimbalLink, LinkError
+from hardware.link import GimbalLink, LinkError, LinkFailure
 from hardware.realtime import Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
@@ -84,7 +84,7 @@ def test_link_session_against_the_emulator(fmu_dir, tmp_path):
             link.disable()
             telemetry = link.exchange(0.0, 0.0)  # not enabled: drives off, a clear error
         except LinkError as exc:
-            assert exc.reason == "reset"  # not configured yet: reported as a reset
+            assert exc.reason is LinkFailure.RESET  # not configured yet: reported as a reset
         else:
             raise AssertionError(f"an unconfigured device answered {telemetry}")
         finally:
