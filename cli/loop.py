@@ -35,8 +35,8 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from calibration.data import DataError
     from cosim.scenario import ScenarioError
-    from hardware.device import DeviceConfigError, load_device_config
-    from orchestration.emulator import EmulatorError
+    from hardware.device_config import DeviceConfigError, load_device_config
+    from orchestration.emulator_process import EmulatorError
     from orchestration.loop import LoopError, LoopSettings, run_loop, summary
 
     # a relative --rig is the user's, relative to where they are (the emulator process

@@ -14,6 +14,7 @@ from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
 from hardware.link_defaults import BAUDRATE
+from hardware.port_check import port_problem
 from hardware.realtime import Pacer
 
 PROGRESS_AFTER_S = 2.0  # show progress only for runs longer than this
@@ -30,18 +31,6 @@ def _integer(minimum: int, what: str):
             raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
         return value
     return parse
-
-
-def port_problem(url: str) -> str | None:
-    """What is wrong with the ``--hardware`` URL (missing device, a regular file, a
-    directory, a refused socket://), or None; :func:`hardware.port_check.port_problem`."""
-    try:
-        from hardware.port_check import port_problem as check
-    except ModuleNotFoundError as exc:  # hardware/port_check.py: from the hardware branch
-        if exc.name != "hardware.port_check":
-            raise
-        return None
-    return check(url)
 
 
 def add_parser(subparsers) -> None:

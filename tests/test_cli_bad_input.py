@@ -212,7 +212,6 @@ def test_hardware_port_problem_is_refused_before_loading(fmu_dir, tmp_path, caps
 
 @pytest.mark.parametrize("kind", ["missing", "file", "directory"])
 def test_hardware_port_check_for_real(fmu_dir, tmp_path, capsys, kind):
-    pytest.importorskip("hardware.port_check")
     url = {"missing": tmp_path / "ttyNOPE", "file": FLARE, "directory": tmp_path}[kind]
     code, _, err = gimbal(capsys, "run", FLARE, "--out", tmp_path / "out", "--hardware", url)
     assert code == 2 and f"--hardware {url}: " in err
