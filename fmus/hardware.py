@@ -99,8 +99,10 @@ class HardwareSlave(DeclaredSlave):
             self.link.disable(best_effort=True)
             stats = self.link.stats
             self.log(f"{self.SPEC.name}: link: {stats.exchanges} exchanges, {stats.bad_frames} "
-                     f"corrupted frames, {stats.retransmissions} retransmissions; drives "
-                     "disabled, port closed", Fmi2Status.ok, category="logAll")
+                     f"corrupted frames, {stats.retransmissions} retransmissions, "
+                     f"{stats.late_replies} late replies used, {stats.duplicate_replies} "
+                     "duplicate replies discarded; drives disabled, port closed",
+                     Fmi2Status.ok, category="logAll")
             for _, text in stats.events:
                 self.log(f"{self.SPEC.name}: device event {text}", Fmi2Status.ok,
                          category="logAll")

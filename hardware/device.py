@@ -111,6 +111,8 @@ class VirtualGimbal:
         self.log: list[tuple[float, str]] = []
         self._decoder = p.FrameDecoder()
         self._out = bytearray()
+        # fault delay_reply: output waiting on the wire, (release wall time in s, bytes), FIFO
+        self._held: list[tuple[float, bytes]] = []
         self._handlers: dict[int, Callable[[p.Frame, int | None, float], None]] = {
             p.MessageType.HELLO: self._on_hello,
             p.MessageType.CONFIGURE: self._on_configure,
@@ -192,10 +194,12 @@ class VirtualGimbal:
         return self._last_setpoint_wall + self.watchdog_us / 1e6
 
     def next_deadline(self) -> float | None:
-        """Wall time (s) of the next thing the device must do by itself (a realtime tick
-        or the watchdog), or None: when to call :meth:`advance` next."""
+        """Wall time (s) of the next thing the device must do by itself (a realtime tick,
+        the watchdog, or releasing a reply held back by the fault ``delay_reply``), or
+        None: when to call :meth:`advance` next."""
         times = [t for t in (self._watchdog_deadline(),
-                             self._next_tick_wall() if self.realtime else None)
+                             self._next_tick_wall() if self.realtime else None,
+                             self._held[0][0] if self._held else None)
                  if t is not None]
         return min(times) if times else None
 
@@ -219,7 +223,7 @@ class VirtualGimbal:
             else:
                 self.frames_received += 1
                 self._handle(item, now)
-        return self._flush()
+        return self._flush(now)
 
     def advance(self, now: float) -> bytes:
         """Run what is due by wall time ``now`` (s): realtime ticks and the watchdog.
@@ -227,20 +231,36 @@ class VirtualGimbal:
         Returns
         -------
         bytes
-            EVENT frames (and the power-on EVENT RESET on the first call).
+            EVENT frames (and the power-on EVENT RESET on the first call), and replies
+            held back by the fault ``delay_reply`` that are due.
         """
         self._catch_up(now)
-        return self._flush()
+        return self._flush(now)
 
     def drain_log(self) -> list[tuple[float, str]]:
         """Return and forget the log entries: (device time in s, text)."""
         entries, self.log = self.log, []
         return entries
 
-    def _flush(self) -> bytes:
+    def _flush(self, now: float) -> bytes:
+        """What goes on the wire by wall time ``now`` (s): the new output, unless held
+        replies are waiting, which it then queues behind (a serial line is FIFO)."""
+        if self._out and self._held:
+            self._held.append((self._held[-1][0], bytes(self._out)))
+            self._out.clear()
+        while self._held and self._held[0][0] <= now:
+            self._out += self._held.pop(0)[1]
         out = bytes(self._out)
         self._out.clear()
         return out
+
+    def _hold(self, wire: bytes, release: float) -> None:
+        """Send ``wire`` at wall time ``release`` (s), after what is queued before it."""
+        if self._out:
+            self._held.append((self._held[-1][0] if self._held else -math.inf,
+                               bytes(self._out)))
+            self._out.clear()
+        self._held.append((max(release, self._held[-1][0]) if self._held else release, wire))
 
     # -- schedule -------------------------------------------------------------------------
     def _catch_up(self, now: float) -> None:
@@ -530,7 +550,7 @@ class VirtualGimbal:
         if not self.realtime:
             self._sim_us += self.period_us
             self._tick(self._sim_us)
-        self._send_telemetry(frame, prior, applied, n)
+        self._send_telemetry(frame, prior, applied, n, now)
 
     def _on_sample(self, frame: p.Frame, prior: int | None, now: float) -> None:
         """SAMPLE: a fresh TELEMETRY without changing the set-points (realtime: integrated
@@ -543,7 +563,7 @@ class VirtualGimbal:
         if self.realtime:
             self._sample_on_setpoint(now)
         applied = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
-        self._send_telemetry(frame, prior, applied, 0)
+        self._send_telemetry(frame, prior, applied, 0, now)
 
     def _retransmission(self, now: float, feeds_watchdog: bool = True) -> None:
         self.retransmissions += 1
@@ -555,7 +575,7 @@ class VirtualGimbal:
         self._out += self._last_telemetry
 
     def _send_telemetry(self, frame: p.Frame, prior: int | None, applied: dict[str, float],
-                        n: int) -> None:
+                        n: int, now: float) -> None:
         plan = self.config.faults
         telemetry = p.Telemetry(
             self.sample_us, self.status, self.fault, self.events_sent,
@@ -567,7 +587,13 @@ class VirtualGimbal:
         wire = self._frame(p.MessageType.TELEMETRY, telemetry.pack(), ack,
                            repeat_seq=plan.at(FaultKind.REPEAT_SEQ, n))
         self._last_telemetry = wire
-        self._out += self._corrupt(wire, n)
+        delay = plan.delay(n) if n else 0.0
+        if delay > 0.0:
+            self._note(self.device_us(now), f"fault injection: exchange {n} reply held back "
+                                            f"{delay * 1e3:g} ms")
+            self._hold(self._corrupt(wire, n), now + delay)
+        else:
+            self._out += self._corrupt(wire, n)
 
     def _corrupt(self, wire: bytes, n: int) -> bytes:
         """The reply as it goes on the wire: the link faults planned for exchange ``n``."""

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from hardware import link_defaults
-from hardware.faults import FAULT_KEYS, RESET_AT, FaultKind, FaultPlan
+from hardware.faults import EXCHANGE_FAULTS, FAULT_KEYS, RESET_AT, FaultKind, FaultPlan
 from models import AXES
 from models.effects import Effects, with_effects
 from models.params import ParameterFileError, ParameterSet, load, load_builtin
@@ -200,7 +200,7 @@ def _effects_are_tables(effects: Any) -> bool:
 
 def _fault_problems(plan: FaultPlan) -> list[str]:
     problems = []
-    kinds = {k.value for k in FaultKind}
+    kinds = {k.value for k in EXCHANGE_FAULTS}
     for kind, value in plan.exchanges.items():
         if kind not in kinds:
             problems.append(f"key 'faults.{kind}' is not a fault; expected one of "
@@ -212,7 +212,18 @@ def _fault_problems(plan: FaultPlan) -> list[str]:
     if not (_is_integer(plan.reset_at) and plan.reset_at >= 0):
         problems.append(f"key 'faults.{RESET_AT}' is {plan.reset_at!r}; expected an exchange "
                         f"number >= 1, or 0 for never")
+    if not _are_delays(plan.delays):
+        problems.append(f"key 'faults.{FaultKind.DELAY_REPLY.value}' is {plan.delays!r}; "
+                        f"expected a list of [exchange number >= 1, ms >= 0] pairs, e.g. "
+                        f"[[40, 60.0]]")
     return problems
+
+
+def _are_delays(value: Any) -> bool:
+    """Whether ``value`` is a list of (exchange number >= 1, milliseconds >= 0) pairs."""
+    return isinstance(value, tuple | list) and all(
+        isinstance(pair, tuple | list) and len(pair) == 2 and _is_integer(pair[0])
+        and pair[0] >= 1 and _is_number(pair[1]) and pair[1] >= 0 for pair in value)
 
 
 # -- parsing ---------------------------------------------------------------------------------
@@ -256,9 +267,13 @@ def _parse_gimbal(problems: list[str], origin: str, base: Path, axis: str,
 
 
 def _parse_faults(table: Mapping[str, Any]) -> FaultPlan:
+    delay = FaultKind.DELAY_REPLY.value
     exchanges = {FaultKind(k): tuple(v) if isinstance(v, list) else v
-                 for k, v in table.items() if k != RESET_AT}
-    return FaultPlan(exchanges, table.get(RESET_AT, 0))
+                 for k, v in table.items() if k not in (RESET_AT, delay)}
+    delays = table.get(delay, ())
+    if isinstance(delays, list):  # checked by _fault_problems: kept as given when malformed
+        delays = tuple(tuple(pair) if isinstance(pair, list) else pair for pair in delays)
+    return FaultPlan(exchanges, table.get(RESET_AT, 0), delays)
 
 
 def parse_device_config(text: str, origin: str, base: Path | None = None) -> DeviceConfig:

@@ -29,6 +29,8 @@ class FaultKind(StrEnum):
     REPEAT_SEQ = "repeat_seq"
     #: reply with ``ack`` = the ``seq`` of the previous PC frame
     STALE_ACK = "stale_ack"
+    #: hold the reply back for a time (``[[exchange, ms], ...]``: :attr:`FaultPlan.delays`)
+    DELAY_REPLY = "delay_reply"
 
 
 #: the faults that alter the reply as it goes out, in the order the device log names them
@@ -36,6 +38,8 @@ WIRE_FAULTS = (FaultKind.FLIP_BIT, FaultKind.TRUNCATE, FaultKind.GARBAGE_BEFORE,
                FaultKind.REPEAT_SEQ, FaultKind.STALE_ACK)
 #: the key of the one fault that is a single exchange number, not a list
 RESET_AT = "reset_at"
+#: the faults given as a list of exchange numbers (the others have a table of their own)
+EXCHANGE_FAULTS = tuple(k for k in FaultKind if k is not FaultKind.DELAY_REPLY)
 #: every key of ``[faults]``
 FAULT_KEYS = (*(k.value for k in FaultKind), RESET_AT)
 #: fault ``garbage_before``: bytes sent before the reply (a 0x00 in the middle, so the PC's
@@ -50,21 +54,33 @@ class FaultPlan:
     Attributes
     ----------
     exchanges : mapping of FaultKind to tuple of int
-        The exchanges each fault is planned for (a kind left out: never).
+        The exchanges each fault of :data:`EXCHANGE_FAULTS` is planned for (a kind left
+        out: never).
     reset_at : int
         Reboot before handling this exchange (0: never).
+    delays : tuple of (int, float)
+        ``delay_reply``: (exchange, hold in ms) pairs. The reply to that exchange leaves
+        the device this long after the SETPOINT arrived; what the device sends meanwhile
+        (events, the answer to a retransmission) queues behind it, as on a serial line.
     """
 
     exchanges: Mapping[FaultKind, tuple[int, ...]] = field(default_factory=dict)
     reset_at: int = 0
+    delays: tuple[tuple[int, float], ...] = ()
 
     def at(self, kind: FaultKind, exchange: int) -> bool:
         """Whether fault ``kind`` is planned for exchange number ``exchange``."""
-        return exchange in self.exchanges.get(kind, ())
+        return exchange in self.of(kind)
 
     def of(self, kind: FaultKind) -> tuple[int, ...]:
         """The exchange numbers fault ``kind`` is planned for."""
+        if kind is FaultKind.DELAY_REPLY:
+            return tuple(n for n, _ in self.delays)
         return tuple(self.exchanges.get(kind, ()))
+
+    def delay(self, exchange: int) -> float:
+        """How long the reply to exchange number ``exchange`` is held back (s; 0: not)."""
+        return sum(ms for n, ms in self.delays if n == exchange) / 1e3
 
 
 def corrupt(wire: bytes, kinds: set[FaultKind]) -> bytes:

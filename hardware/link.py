@@ -72,13 +72,37 @@ class DeviceInfo:
     device_id: int
 
 
+#: requests retransmitted whose answer is remembered, to recognise its duplicates later
+REMEMBERED_RETRANSMISSIONS = 16
+
+
 @dataclass
 class LinkStats:
-    """Counters of one session."""
+    """Counters of one session.
+
+    Attributes
+    ----------
+    exchanges : int
+        SETPOINT exchanges completed.
+    bad_frames : int
+        Candidates dropped (COBS, length or CRC errors).
+    retransmissions : int
+        Frames sent again after a timeout (same ``seq``).
+    late_replies : int
+        Replies used although they came after their request's timeout, i.e. after a
+        retransmission of it.
+    duplicate_replies : int
+        Replies discarded because their request had been answered already: the answer to
+        a retransmission, or the late original after the retransmission's answer.
+    events : list of (int, str)
+        The device's EVENT frames: device time (µs) and a description.
+    """
 
     exchanges: int = 0
     bad_frames: int = 0
     retransmissions: int = 0
+    late_replies: int = 0
+    duplicate_replies: int = 0
     events: list[tuple[int, str]] = field(default_factory=list)
 
 
@@ -98,6 +122,12 @@ class GimbalLink:
         Retransmissions of an unanswered frame (same seq) before failing.
     max_bad_frames : int
         CRC or framing errors tolerated in one session; more is a failure.
+
+    Attributes
+    ----------
+    clock, sleep : callable
+        ``time.monotonic`` and ``time.sleep`` (s): the reply timeout's clock, injectable
+        for tests with a fake clock.
     """
 
     def __init__(self, port: str, baudrate: int = link_defaults.BAUDRATE,
@@ -118,6 +148,10 @@ class GimbalLink:
         self.last_telemetry: p.Telemetry | None = None
         self._pending: list = []  # decoded items after an awaited reply, for the next wait
         self.last_round_trip = 0.0
+        self.clock = time.monotonic
+        self.sleep = time.sleep
+        # retransmitted requests: PC seq -> (reply type, device seq of the reply used)
+        self._answered: dict[int, tuple[p.MessageType, int]] = {}
 
     # -- opening and closing ---------------------------------------------------------
     def open(self) -> None:
@@ -237,6 +271,8 @@ class GimbalLink:
             self._write(wire)
             frame = self._await(seq, reply, first)
             if frame is not None:
+                if attempt:
+                    self._remember_answer(seq, frame)
                 return frame
         raise LinkError(LinkFailure.TIMEOUT, f"no reply to {type_.name} (seq {seq}) within "
                         f"{self.timeout:g} s, {self.retries} retransmission(s)")
@@ -258,8 +294,15 @@ class GimbalLink:
         except (serial.SerialException, OSError, TypeError) as exc:
             raise LinkError(LinkFailure.PORT, f"lost port {self.port_url!r}: {exc}") from None
 
+    def _remember_answer(self, seq: int, frame: p.Frame) -> None:
+        """A retransmitted request was answered (late): its other answer may still come."""
+        self.stats.late_replies += 1
+        self._answered[seq] = (p.MessageType(frame.type), frame.seq)
+        while len(self._answered) > REMEMBERED_RETRANSMISSIONS:
+            del self._answered[next(iter(self._answered))]
+
     def _await(self, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
-        deadline = time.monotonic() + self.timeout
+        deadline = self.clock() + self.timeout
         while True:
             data = b""
             if not self._pending:
@@ -269,10 +312,10 @@ class GimbalLink:
                 frame = self._accept(self._pending.pop(0), seq, reply, first)
                 if frame is not None:
                     return frame
-            if time.monotonic() >= deadline:
+            if self.clock() >= deadline:
                 return None
             if not data:
-                time.sleep(min(0.0002, max(0.0, deadline - time.monotonic())))
+                self.sleep(min(0.0002, max(0.0, deadline - self.clock())))
 
     def _accept(self, item, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
         """Check one decoded item; returns the awaited reply, None to keep waiting."""
@@ -290,6 +333,9 @@ class GimbalLink:
             raise LinkError(LinkFailure.RESET,
                             "device reset (it sent EVENT RESET): configuration lost, "
                             "drives off")
+        if self._is_duplicate(item, seq):
+            self.stats.duplicate_replies += 1
+            return None
         self._check_device_seq(item, first)
         if item.type == p.MessageType.EVENT:
             self._record_event(item)
@@ -311,6 +357,29 @@ class GimbalLink:
             raise LinkError(LinkFailure.PROTOCOL,
                             f"{reply.name} payload of {len(item.payload)} bytes")
         return item
+
+    def _is_duplicate(self, frame: p.Frame, seq: int) -> bool:
+        """Whether ``frame`` is a second answer to a retransmitted request that was answered
+        already (docs/protocol.md, late and duplicate replies): to be discarded.
+
+        A TELEMETRY must be the identical frame again (same device ``seq``: the device
+        resends it for a retransmission), and the device ``seq`` is left as it is. A
+        command's reply (ACK, HELLO_REPLY) may carry the next device ``seq`` (the device
+        carries a retransmitted command out again); it passes the sequence checks, which
+        then advance the device ``seq``. Anything else acknowledging an older request is
+        not explained by a retransmission and stays a fault."""
+        if frame.type in (p.MessageType.EVENT, p.MessageType.ERROR) or frame.ack == seq:
+            return False
+        answered = self._answered.get(frame.ack)
+        if answered is None or p.seq_after(frame.ack, seq) >= 0:
+            return False
+        reply_type, device_seq = answered
+        if frame.type != reply_type:
+            return False
+        if reply_type == p.MessageType.TELEMETRY:
+            return frame.seq == device_seq
+        self._check_device_seq(frame, first=False)
+        return True
 
     def _check_device_seq(self, frame: p.Frame, first: bool) -> None:
         previous = self.device_seq
