@@ -15,7 +15,7 @@ from cosim.report import write_outputs
 from cosim.scenario import load_scenario
 from hardware.link_defaults import BAUDRATE
 from hardware.port_check import port_problem
-from hardware.realtime import Pacer
+from hardware.realtime import OVERRUN_JITTER_PERIODS, OVERRUN_PERIODS, OVERRUN_SHARE, Pacer
 
 PROGRESS_AFTER_S = 2.0  # show progress only for runs longer than this
 
@@ -59,9 +59,13 @@ def add_parser(subparsers) -> None:
                     help="do not pace against wall time, and let the hardware FMU take the "
                          "SETPOINT reply as the state a step later (a lockstep virtual "
                          "gimbal)")
-    hw.add_argument("--max-overruns", type=_integer(0, "a number of steps >= 0"), default=0,
-                    metavar="N",
-                    help="stop safely after more than N steps overrun their period (default 0)")
+    hw.add_argument("--max-overruns", type=_integer(0, "a number of steps >= 0"),
+                    default=None, metavar="N",
+                    help="a strict run: stop safely after more than N steps overrun their "
+                         "period, however little (default: the overrun budget, up to "
+                         f"{OVERRUN_SHARE * 100:g} %% of the steps later than "
+                         f"{OVERRUN_JITTER_PERIODS:g} period, none {OVERRUN_PERIODS:g} "
+                         "periods late)")
     parser.set_defaults(run=run)
 
 

@@ -16,8 +16,9 @@ Order of exchange at each communication point t_n = t0 + n h (n = 0 .. N-1):
 A component with step m h steps at every m-th point with step m h and holds its outputs in
 between (multi-rate). Each FMU is instantiated once per run and terminated and freed
 whatever happens; a failing step stops the run, names the component and keeps the rows
-recorded so far. Ctrl-C (SIGINT) stops the run between two steps, blames no component and
-keeps the rows recorded so far too (``RunResult.interrupted``).
+recorded so far. Ctrl-C (SIGINT) or SIGTERM stops the run between two steps: every FMU is
+terminated (a hardware FMU disables the drives), no component is blamed and the rows
+recorded so far are kept too (``RunResult.interrupted``).
 
 Only fmpy's ``FMICallException`` (and a NULL instance) count as an FMU failure; any other
 exception is a bug of the master and propagates with its traceback.
@@ -68,7 +69,8 @@ class RunResult:
     timing : dict
         Extra per-step statistics from a pacer (real-time runs).
     interrupted : bool
-        The user stopped the run (Ctrl-C, SIGINT); ``data`` holds the rows recorded so far.
+        The user stopped the run (Ctrl-C: SIGINT, or SIGTERM); ``data`` holds the rows
+        recorded so far.
     """
 
     scenario: Scenario
@@ -115,28 +117,46 @@ def fmu_errors() -> tuple[type[Exception], ...]:
     return FMICallException, FMUCallError
 
 
+#: the signals that stop a run between two steps, and how the error message names them
+STOP_SIGNALS = {signal.SIGINT: "by the user (Ctrl-C)", signal.SIGTERM: "by SIGTERM"}
+
+
 class Interrupt:
-    """Ctrl-C (SIGINT) as a flag the loop checks between steps, so that it never lands
-    inside an FMU's code (a pythonfmu FMU runs in this interpreter and would report the
-    KeyboardInterrupt as its own failure). A second Ctrl-C raises KeyboardInterrupt.
-    Only in the main thread (elsewhere signals cannot be caught): there it is inert."""
+    """Ctrl-C (SIGINT) and SIGTERM as a flag the loop checks between steps, so that they
+    never land inside an FMU's code (a pythonfmu FMU runs in this interpreter and would
+    report the KeyboardInterrupt as its own failure). After the first, a Ctrl-C raises
+    KeyboardInterrupt; a SIGTERM again is ignored (the run is stopping already). Only in
+    the main thread (elsewhere signals cannot be caught): there it is inert.
+
+    Attributes
+    ----------
+    requested : bool
+        A signal came.
+    cause : str or None
+        What the first one was, for messages (:data:`STOP_SIGNALS`).
+    """
 
     def __init__(self):
         self.requested = False
-        self._previous = None
+        self.cause: str | None = None
+        self._previous: dict[int, object] = {}
 
     def __enter__(self) -> Interrupt:
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+            for signum in STOP_SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handle)
         return self
 
     def _handle(self, signum, frame) -> None:
+        if not self.requested:
+            self.cause = STOP_SIGNALS.get(signum, f"by signal {signum}")
         self.requested = True
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        for signum, previous in self._previous.items():
+            if previous is not None:  # None: a handler not set from Python, cannot restore
+                signal.signal(signum, previous)
 
 
 class Instance:
@@ -276,8 +296,8 @@ def run(scenario: Scenario, progress: Progress | None = None,
     progress : callable, optional
         ``progress(n, steps, wall_seconds)`` every ``progress_every`` steps.
     pacer : object, optional
-        Real-time pacing (``start()``, ``wait(n)`` before each step n, ``done(n)`` after
-        it, ``summary()``; see hardware/realtime.py). None: as fast as possible.
+        Real-time pacing (``start(steps)``, ``wait(n)`` before each step n, ``done(n)``
+        after it, ``summary()``; see hardware/realtime.py). None: as fast as possible.
     timed : tuple of str
         Components whose every step (inputs, doStep, outputs) is timed (a hardware FMU).
         Median, 99th percentile and maximum go into ``timing["component_step_time"]``.
@@ -304,7 +324,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
             other_i = [index[n] for n in others]
             ratios = [scenario.components[n].step_ratio for n in names]
             if pacer is not None and not interrupt.requested:
-                pacer.start()
+                pacer.start(scenario.steps)
             t_wall0 = time.perf_counter()
             for n in range(scenario.steps + 1):
                 if interrupt.requested:
@@ -337,7 +357,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
         interrupted = interrupt.requested and error is None and reached < scenario.steps + 1
     if interrupted:
         at = f" at t = {scenario.time(reached - 1):.6g} s" if reached else " before the first step"
-        error = f"interrupted by the user (Ctrl-C){at}"
+        error = f"interrupted {interrupt.cause}{at}"
     timing = pacer.summary() if pacer is not None else {}
     if timed and t_wall0 is not None:
         timing["component_step_time"] = {n: summarize(timers[index[n]]) for n in timed}

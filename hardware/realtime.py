@@ -1,6 +1,11 @@
 """Real-time pacing of a co-simulation against hardware: each step starts on an absolute
 schedule t_wall0 + n h (never sleep(h), which accumulates drift), and the lateness of each
-start, the duration of each step and the overruns are recorded."""
+start, the duration of each step and the overruns are recorded.
+
+An overrun is a step that ends after the next step's scheduled start; its lateness is by how
+much (s). By default a run tolerates the overrun budget below (a shared machine stalls a
+process now and then); a strict run gives its own largest number of overruns instead.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +16,18 @@ from collections.abc import Callable
 import numpy as np
 
 SPIN = 0.0005  # s: sleep until this close to the deadline, then spin (sleep overshoots)
+#: overrun budget. An overrun later than this many periods is late; one earlier is jitter,
+#: counted and reported only (the next set-point goes out less than half a period late)
+OVERRUN_JITTER_PERIODS = 0.5
+#: at most this share of a run's steps may be late (rounded down; more: the machine does not
+#: keep real time) ...
+OVERRUN_SHARE = 0.1
+#: ... and no overrun may be this many periods late (at 100 Hz 50 ms: the rig holds one
+#: voltage for 60 ms, inside the device watchdog's default 100 ms). Measured on a shared
+#: 2-core machine: docs/hardware.md.
+OVERRUN_PERIODS = 5.0
+#: how many overrun step indices the summary lists (the first ones)
+OVERRUN_STEPS_LISTED = 20
 
 
 def summarize(values: list[float]) -> dict:
@@ -33,27 +50,52 @@ class Pacer:
     ----------
     period : float
         Communication step h (s).
-    max_overruns : int
-        Steps allowed to end after the next step's start time; one more stops the run.
+    max_overruns : int or None
+        A strict run: steps allowed to end after the next step's start time, however
+        late; one more stops the run. None: the overrun budget (up to
+        :data:`OVERRUN_SHARE` of the steps :meth:`start` is given later than
+        :data:`OVERRUN_JITTER_PERIODS` periods, none :data:`OVERRUN_PERIODS` periods
+        late).
     clock, sleep : callables
         ``time.perf_counter`` and ``time.sleep`` by default (injectable for tests).
+
+    Attributes
+    ----------
+    overruns : int
+        Steps that ended after the next step's start.
+    late_overruns : int
+        Those later than the jitter (the budget's count; all of them in a strict run).
+    overrun_steps : list of int
+        Their indices, in order.
+    worst_overrun : float
+        The largest lateness of an overrun (s; 0 when none).
     """
 
-    def __init__(self, period: float, max_overruns: int = 0,
+    def __init__(self, period: float, max_overruns: int | None = None,
                  clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], None] = time.sleep):
         if not period > 0:
             raise ValueError(f"period must be positive, got {period!r}")
         self.period = period
-        self.max_overruns = max_overruns
+        self.strict = max_overruns is not None
+        self.max_overruns = max_overruns if self.strict else 0
+        self.max_lateness = math.inf if self.strict else OVERRUN_PERIODS * period
+        self.jitter = 0.0 if self.strict else OVERRUN_JITTER_PERIODS * period
         self.clock, self.sleep = clock, sleep
         self.t0 = 0.0
         self.lateness: list[float] = []   # start of step n minus its scheduled time (s)
         self.durations: list[float] = []  # wall time of step n (s)
         self.overruns = 0
+        self.late_overruns = 0
+        self.overrun_steps: list[int] = []
+        self.worst_overrun = 0.0
         self._started = 0.0
 
-    def start(self) -> None:
+    def start(self, steps: int | None = None) -> None:
+        """The run begins; it has ``steps`` steps (the overrun budget's base; None: a
+        budget of no overrun)."""
+        if not self.strict:
+            self.max_overruns = math.floor(OVERRUN_SHARE * steps) if steps else 0
         # the first step starts one period from now: initialisation jitter is not lateness
         self.t0 = self.clock() + self.period
 
@@ -75,18 +117,34 @@ class Pacer:
         """Step n finished: count an overrun if it ended after step n + 1 should start."""
         end = self.clock()
         self.durations.append(end - self._started)
-        if end > self.deadline(n + 1):
+        late = end - self.deadline(n + 1)
+        if late > 0:
             self.overruns += 1
-            if self.overruns > self.max_overruns:
-                raise PacingError(f"real-time overrun: step {n} ended "
-                                  f"{(end - self.deadline(n + 1)) * 1e3:.2f} ms after the next "
-                                  f"step's start ({self.overruns} overruns, "
-                                  f"{self.max_overruns} allowed)")
+            self.overrun_steps.append(n)
+            self.worst_overrun = max(self.worst_overrun, late)
+            if late > self.jitter:
+                self.late_overruns += 1
+            if self.late_overruns > self.max_overruns or late >= self.max_lateness:
+                budget = (f"{self.overruns} overruns; {self.max_overruns} allowed"
+                          if self.strict else
+                          f"{self.late_overruns} later than {self.jitter * 1e3:g} ms; the "
+                          f"budget allows {self.max_overruns}, none {self.max_lateness * 1e3:g}"
+                          " ms late")
+                raise PacingError(f"real-time overrun: step {n} ended {late * 1e3:.2f} ms "
+                                  f"after the next step's start ({budget})")
 
     def summary(self) -> dict:
-        """Median, 99th percentile and maximum of lateness and step time, overruns."""
+        """Median, 99th percentile and maximum of lateness and step time; the overruns
+        (count, worst lateness in s, the first :data:`OVERRUN_STEPS_LISTED` step indices)
+        and what was allowed."""
         step_time = summarize(self.durations)
         return {"period_s": self.period, "steps": len(self.durations),
                 "lateness": summarize(self.lateness), "step_time": step_time,
-                "overruns": self.overruns, "max_overruns": self.max_overruns,
+                "overruns": self.overruns, "late_overruns": self.late_overruns,
+                "max_overruns": self.max_overruns,
+                "overrun_worst_s": self.worst_overrun,
+                "overrun_steps": self.overrun_steps[:OVERRUN_STEPS_LISTED],
+                "overrun_budget": "strict" if self.strict else {
+                    "share": OVERRUN_SHARE, "jitter_s": self.jitter,
+                    "max_lateness_s": self.max_lateness},
                 "budget_used_p99": (step_time["p99_s"] or math.nan) / self.period}
