@@ -25,9 +25,12 @@ fmus: $(STAMP)
 demo: fmus
 	$(BIN)/gimbal run scenarios/flare_final_mil.toml --out out/flare_final_mil
 
+# two phases: everything else on two workers, then the real-time hardware-in-the-loop
+# tests alone (each keeps real time against the virtual gimbal; some add a CPU hog)
 test: fmus
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not realtime"
+	$(BIN)/python -m pytest -m realtime -n 0
 
 loop: fmus
 	$(BIN)/gimbal loop --out out/loop

@@ -33,9 +33,6 @@ from models.effects import with_effects
 from models.params import load, load_builtin
 from orchestration.loop import AMPLITUDES, ROOT
 
-#: one xdist worker takes these tests, so that the cached calibrations are shared
-pytestmark = pytest.mark.xdist_group("virtual_gimbal_calibration")
-
 RIG = {"outer": ROOT / "orchestration" / "rig" / "outer_gimbal.toml"}
 NOISE = {"position_noise": 2e-5, "current_noise": 0.005}  # rad, A RMS before rounding
 ON, OFF = {"outer": 0.3, "inner": 0.12}, 0.7              # s

@@ -26,9 +26,6 @@ from cli.main import main
 from tests.independent_rig.cases import case_named, write_case
 from tests.independent_rig.confusion import run_case
 
-#: one xdist worker takes these tests, so that the cached calibrations are shared
-pytestmark = pytest.mark.xdist_group("independent_rig")
-
 CASES = [
     # every candidate at its middle size on the outer gimbal, and on the inner for the
     # torques; the large and small sizes of the ones the rig makes hardest

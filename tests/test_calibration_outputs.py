@@ -19,9 +19,6 @@ from cli.main import main
 from models.params import load
 from tests.test_calibration import EFFECTS, calibrated, record
 
-#: one xdist worker takes these tests, so that the cached calibrations are shared
-pytestmark = pytest.mark.xdist_group("virtual_gimbal_calibration")
-
 ROOT = Path(__file__).resolve().parents[1]
 STEP = ROOT / "scenarios" / "step_test_outer_rig.toml"
 DESIGN_KEYS = {"axis", "fit_before", "fit_after", "effect", "effect_parameters", "parameters",

@@ -11,7 +11,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -113,6 +112,7 @@ def test_swap_equivalence_lockstep(fmu_dir, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_real_time_run_holds_the_thesis_criterion(fmu_dir, tmp_path):
     """flare_final_mil paced in real time at 100 Hz against the realtime virtual gimbal:
     the outer gimbal stays below 2.00 mrad. (Overruns are measured, not asserted: speed is
@@ -196,22 +196,34 @@ def test_limit_switch_stops_the_run_with_the_drives_off(fmu_dir, tmp_path):
     assert "EVENT LIMIT_SWITCH inner" in device.log()
 
 
+@pytest.mark.realtime
 def test_device_killed_mid_run(fmu_dir, tmp_path):
-    """The device process dies at 0.5 s of a real-time run: the next exchange gets no reply
-    (or the port is gone); the run stops within the timeouts, naming it."""
+    """The device process dies at step 50 of a real-time run (killed from the master's
+    progress callback, so that a slow start-up on a busy machine does not move it): the
+    next exchange gets no reply (or the port is gone); the run stops within the timeouts,
+    naming it."""
+    killed = []
+
+    def kill_at_step_50(n: int, steps: int, wall: float) -> None:
+        if n >= 50 and not killed:
+            device.process.kill()
+            killed.append(n)
+
     with emulator(tmp_path, clock="realtime") as device:
         scenario = hil(device.path, realtime=True)
-        killer = threading.Timer(0.5, device.process.kill)
-        killer.start()
         started = time.monotonic()
-        result = run(scenario, pacer=Pacer(scenario.step, max_overruns=250))
-        killer.join()
+        result = run(scenario, progress=kill_at_step_50, progress_every=10,
+                     pacer=Pacer(scenario.step, max_overruns=250))
+    assert killed, "the run never reached step 50"
     assert not result.completed and result.failed_component == "hardware"
     assert any(w in result.error for w in ("no reply", "lost port")), result.error
-    assert 10 < len(result.data) < 250
-    assert time.monotonic() - started < 30
+    assert 50 <= len(result.data) < 250
+    # the timeouts (0.05 s, one retransmission) are far below this; the bound only
+    # catches a hang
+    assert time.monotonic() - started < 60
 
 
+@pytest.mark.realtime
 def test_pc_killed_mid_run_the_device_watchdog_turns_the_drives_off(fmu_dir, tmp_path):
     """The PC process is killed (SIGKILL: no terminate, no DISABLE): the device's own
     watchdog turns the drives off within its timeout, measured on the device's clock."""

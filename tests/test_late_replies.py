@@ -263,6 +263,7 @@ def link_counts(out: str) -> list[int]:
 SLOW = ("--set", "hardware.timeout=0.2", "--set", "hardware.watchdog=2.0")
 
 
+@pytest.mark.realtime
 def test_end_to_end_a_late_reply_completes_the_run(fmu_dir, tmp_path, capsys):
     with emulator(tmp_path, extra="[faults]\ndelay_reply = [[40, 240.0]]") as device:
         code, metrics, rows = run_cli(tmp_path, device, *SLOW)
@@ -275,6 +276,7 @@ def test_end_to_end_a_late_reply_completes_the_run(fmu_dir, tmp_path, capsys):
     assert "exchange 40 reply held back 240 ms" in device.log()
 
 
+@pytest.mark.realtime
 def test_end_to_end_a_reply_too_late_stops_the_run_safely(fmu_dir, tmp_path):
     with emulator(tmp_path, extra="[faults]\ndelay_reply = [[40, 1000.0]]") as device:
         code, metrics, rows = run_cli(tmp_path, device, *SLOW)
@@ -384,6 +386,7 @@ def realtime_emulator(tmp_path: Path):
         yield device
 
 
+@pytest.mark.realtime
 def test_the_documented_run_completes_with_one_core_kept_busy(fmu_dir, tmp_path):
     """`gimbal emulate` and `gimbal run scenarios/flare_final_mil.toml --hardware` with the
     default overrun budget, while another process spins: it completes within the budget
@@ -411,6 +414,7 @@ def test_the_documented_run_completes_with_one_core_kept_busy(fmu_dir, tmp_path)
     assert "link:" in output
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_during_a_hardware_run_disables_the_drives_and_keeps_the_rows(
         fmu_dir, tmp_path, signum):
