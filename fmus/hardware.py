@@ -13,6 +13,7 @@ from pythonfmu.enums import Fmi2Status
 from fmus.base import DeclaredSlave
 from hardware import protocol as p
 from hardware.link import GimbalLink, LinkError, LinkFailure
+from models.sensors import counts_to_amps, counts_to_radians
 
 CHANNELS = ("inner", "outer")
 
@@ -84,12 +85,11 @@ class HardwareSlave(DeclaredSlave):
 
     def outputs(self) -> dict[str, Any]:
         info, t = self.link.info, self.telemetry
-        resolution = 2.0 * 3.141592653589793 / info.counts_per_rev
         out = {}
         for name, g in (("inner", t.inner), ("outer", t.outer)):
-            out[f"{name}.position"] = g.position_counts * resolution
+            out[f"{name}.position"] = counts_to_radians(g.position_counts, info.counts_per_rev)
             out[f"{name}.rate"] = g.rate
-            out[f"{name}.current"] = g.current_counts * info.amps_per_count
+            out[f"{name}.current"] = counts_to_amps(g.current_counts, info.amps_per_count)
             out[f"{name}.applied_voltage"] = g.applied_voltage
         out["round_trip"] = self.link.last_round_trip
         return out

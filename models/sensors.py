@@ -9,6 +9,59 @@ import math
 from models.params import ParameterSet
 
 
+def radians_per_count(counts_per_rev: int) -> float:
+    """The encoder's resolution.
+
+    Parameters
+    ----------
+    counts_per_rev : int
+        Encoder counts per revolution.
+
+    Returns
+    -------
+    float
+        Angle of one count (rad).
+    """
+    return 2.0 * math.pi / counts_per_rev
+
+
+def counts_to_radians(counts, counts_per_rev: int):
+    """An encoder reading as an angle: the one conversion of counts to radians.
+
+    Parameters
+    ----------
+    counts : int or ndarray
+        Encoder reading (counts).
+    counts_per_rev : int
+        Encoder counts per revolution (HELLO_REPLY's, or the parameter file's
+        ``sensors.encoder_counts``).
+
+    Returns
+    -------
+    float or ndarray
+        Position (rad): ``counts`` times :func:`radians_per_count`.
+    """
+    return counts * radians_per_count(counts_per_rev)
+
+
+def counts_to_amps(counts, amps_per_count: float):
+    """A current-sensor reading as a current: the one conversion of counts to amperes.
+
+    Parameters
+    ----------
+    counts : int or ndarray
+        Current-sensor reading (counts).
+    amps_per_count : float
+        The sensor's resolution (A per count; HELLO_REPLY's, or ``sensors.current_lsb``).
+
+    Returns
+    -------
+    float or ndarray
+        Current (A).
+    """
+    return counts * amps_per_count
+
+
 class Encoder:
     """Absolute encoder: position (rad) to counts and back."""
 
@@ -16,7 +69,7 @@ class Encoder:
         if counts_per_rev < 1:
             raise ValueError(f"encoder counts per revolution must be >= 1, got {counts_per_rev}")
         self.counts_per_rev = int(counts_per_rev)
-        self.resolution = 2.0 * math.pi / self.counts_per_rev  # rad per count
+        self.resolution = radians_per_count(self.counts_per_rev)  # rad per count
 
     def counts(self, position: float) -> int:
         return round(position / self.resolution)
@@ -43,7 +96,7 @@ class CurrentSensor:
         return max(-self.max_counts, min(self.max_counts, c))
 
     def current(self, counts: int) -> float:
-        return counts * self.lsb
+        return counts_to_amps(counts, self.lsb)
 
     def saturated(self, current: float) -> bool:
         return abs(current) > self.limit

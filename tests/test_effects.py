@@ -13,6 +13,7 @@ from hardware.device import DeviceConfig, DeviceConfigError, VirtualGimbal, load
 from models import load_builtin, make_plant
 from models.effects import EFFECTS, TERMS, Effects, with_effects
 from models.params import ParameterFileError, parse
+from models.sensors import radians_per_count
 from tests import plant_reference as ref
 
 DT = 0.01  # s
@@ -213,7 +214,7 @@ position_noise = 0.0005
     a, b, c = readings(1), readings(1), readings(2)
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     # the noise plus the quantisation (48 µrad / 2 mA steps, uniform: step / sqrt(12))
-    assert np.std(a[:, 0]) == pytest.approx(math.hypot(5e-4, 2 * math.pi / 131072 / 12**0.5),
-                                            rel=0.06)
+    assert np.std(a[:, 0]) == pytest.approx(
+        math.hypot(5e-4, radians_per_count(131072) / 12**0.5), rel=0.06)
     assert np.std(a[:, 1]) == pytest.approx(math.hypot(0.01, 0.002 / 12**0.5), rel=0.06)
     assert abs(np.mean(a[:, 1])) < 4 * 0.01 / math.sqrt(2000)
