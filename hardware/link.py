@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -88,8 +89,9 @@ class GimbalLink:
     Parameters
     ----------
     port : str
-        A pyserial URL: a device path (``/dev/ttyUSB0``, a pseudo-terminal), ``socket://``
-        or ``loop://``.
+        A pyserial URL: a device path (``/dev/ttyUSB0``, a pseudo-terminal), ``socket://``,
+        ``loop://`` or ``virtual://`` (the in-process virtual gimbal,
+        hardware/virtual_port.py).
     baudrate : int
         Line speed (baud; ignored by socket:// and loop://).
     timeout : float
@@ -98,12 +100,19 @@ class GimbalLink:
         Retransmissions of an unanswered frame (same seq) before failing.
     max_bad_frames : int
         CRC or framing errors tolerated in one session; more is a failure.
+    clock : callable
+        Monotonic time (s) the reply timeout is measured on. A clock that does not move by
+        itself (``hardware.virtual_port.FakeClock``) has a ``sleep(seconds)`` method that
+        advances it, which the link then waits with (else ``time.sleep``).
     """
 
     def __init__(self, port: str, baudrate: int = link_defaults.BAUDRATE,
                  timeout: float = link_defaults.TIMEOUT, retries: int = link_defaults.RETRIES,
-                 max_bad_frames: int = link_defaults.MAX_BAD_FRAMES):
+                 max_bad_frames: int = link_defaults.MAX_BAD_FRAMES,
+                 clock: Callable[[], float] = time.monotonic):
         self.port_url = port
+        self.clock = clock
+        self._sleep = getattr(clock, "sleep", time.sleep)
         self.baudrate = baudrate
         self.timeout = timeout
         self.retries = retries
@@ -122,6 +131,8 @@ class GimbalLink:
     # -- opening and closing ---------------------------------------------------------
     def open(self) -> None:
         import serial
+
+        from hardware import virtual_port  # noqa: F401  (registers virtual://)
 
         try:
             self.serial = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
@@ -259,7 +270,7 @@ class GimbalLink:
             raise LinkError(LinkFailure.PORT, f"lost port {self.port_url!r}: {exc}") from None
 
     def _await(self, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
-        deadline = time.monotonic() + self.timeout
+        deadline = self.clock() + self.timeout
         while True:
             data = b""
             if not self._pending:
@@ -269,10 +280,10 @@ class GimbalLink:
                 frame = self._accept(self._pending.pop(0), seq, reply, first)
                 if frame is not None:
                     return frame
-            if time.monotonic() >= deadline:
+            if self.clock() >= deadline:
                 return None
             if not data:
-                time.sleep(min(0.0002, max(0.0, deadline - time.monotonic())))
+                self._sleep(min(0.0002, max(0.0, deadline - self.clock())))
 
     def _accept(self, item, seq: int, reply: p.MessageType, first: bool) -> p.Frame | None:
         """Check one decoded item; returns the awaited reply, None to keep waiting."""

@@ -30,7 +30,7 @@ def test_link_failures_are_the_documented_codes():
 
 def test_the_link_uses_the_shared_defaults():
     defaults = {name: p.default for name, p in
-                inspect.signature(GimbalLink).parameters.items() if name != "port"}
+                inspect.signature(GimbalLink).parameters.items() if name not in ("port", "clock")}
     assert defaults == {"baudrate": link_defaults.BAUDRATE, "timeout": link_defaults.TIMEOUT,
                         "retries": link_defaults.RETRIES,
                         "max_bad_frames": link_defaults.MAX_BAD_FRAMES}
