@@ -45,7 +45,7 @@ import calibration.simulate as simulate  # noqa: E402
 from calibration.data import Run, split_runs  # noqa: E402
 from calibration.fit import Problem  # noqa: E402
 from calibration.pipeline import Calibration, calibrate, file_values, travel_of  # noqa: E402
-from calibration.rig import record_step_tests, step_tests  # noqa: E402
+from calibration.rig import record_virtual_step_tests, step_tests  # noqa: E402
 from calibration.variables import base_variables  # noqa: E402
 from hardware.device import DeviceConfig, GimbalConfig  # noqa: E402
 from models.params import load_builtin  # noqa: E402
@@ -91,7 +91,7 @@ def record(on_time: float, off_time: float, delay: float, tail: float) -> list[R
         long at the device's 100 Hz).
     """
     tests = step_tests(AMPLITUDES["outer"], on_time=on_time, off_time=off_time, delay=delay)
-    return record_step_tests(device_config(), AXIS, tests, tail=tail)
+    return record_virtual_step_tests(device_config(), AXIS, tests, tail=tail)
 
 
 def cold_compile(problem: Problem, x: np.ndarray) -> float:

@@ -2,11 +2,12 @@
 
 :func:`step_tests` designs the identification experiment (the thesis's step tests, Sect.
 3.3: +A, the voltage removed, -A, removed) at several amplitudes. :func:`record` plays a
-voltage sequence to a :class:`hardware.device.VirtualGimbal` in lockstep through the
-protocol frames of docs/protocol.md, exactly as the hardware FMU would over a serial port,
-and returns the measured-data run (encoder position, filtered rate, current-sensor
-reading). The tests and the benchmark use it; ``gimbal loop`` records through the real
-path instead (the step-test scenario against ``gimbal emulate``).
+voltage sequence to a :class:`hardware.device.VirtualGimbal` in lockstep, in-process,
+through :class:`hardware.link.GimbalLink` over a ``virtual://`` port
+(hardware/virtual_port.py): the protocol client of the hardware FMU, on a fake clock. It
+returns the measured-data run (encoder position, filtered rate, current-sensor reading).
+The tests and the benchmark use it (:func:`record_virtual_step_tests`); ``gimbal loop``
+records through the real path instead (the step-test scenario against ``gimbal emulate``).
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ from calibration.data import Run
 from controllers.excitation import StepTest
 from hardware import protocol as p
 from hardware.device import DeviceConfig, VirtualGimbal
+from hardware.link import GimbalLink, LinkError
+from hardware.virtual_port import FakeClock, registered
 from models.drive import VOLTAGE_LIMIT
+from models.sensors import counts_to_amps, counts_to_radians
 
-MT = p.MessageType
 WIDE_LIMITS = (-100.0, 100.0)  # rad: soft limits that never act (the switches still do)
 
 
@@ -40,44 +43,10 @@ def voltages(test: StepTest, dt: float, tail: float = 0.0) -> np.ndarray:
     return np.array([test(k * dt) for k in range(n)])
 
 
-class _LockstepSession:
-    """The PC side of the protocol, in-process: handshake, configure, enable, set-points."""
-
-    def __init__(self, device: VirtualGimbal, period: float):
-        self.device = device
-        self.decoder = p.FrameDecoder()
-        self.seq = 0
-        device.advance(0.0)
-        self.request(MT.HELLO, p.HELLO.pack(p.PROTOCOL_VERSION, 1))
-        config = p.Configuration(round(period * 1e6), 0, VOLTAGE_LIMIT, *WIDE_LIMITS,
-                                 *WIDE_LIMITS)
-        self.request(MT.CONFIGURE, config.pack())
-        self.request(MT.ENABLE)
-
-    def request(self, type_: int, payload: bytes = b"") -> p.Frame:
-        self.seq = (self.seq + 1) & 0xFFFF
-        out = self.device.receive(p.encode_frame(type_, self.seq, 0, payload), 0.0)
-        replies = [f for f in self.decoder.feed(out)
-                   if isinstance(f, p.Frame) and f.type != MT.EVENT]
-        if len(replies) != 1 or replies[0].ack != self.seq:
-            raise RuntimeError(f"virtual gimbal: no single reply to {MT(type_).name}: "
-                               f"{replies}; log: {self.device.drain_log()}")
-        reply = replies[0]
-        if reply.type == MT.ACK:
-            _, result, _ = p.ACK.unpack(reply.payload)
-            if result != p.ErrorCode.OK:
-                raise RuntimeError(f"virtual gimbal refused {MT(type_).name}: "
-                                   f"{p.ErrorCode(result).name}")
-        return reply
-
-    def telemetry(self, type_: int, payload: bytes = b"") -> p.Telemetry:
-        reply = self.request(type_, payload)
-        if reply.type != MT.TELEMETRY:
-            raise RuntimeError(f"virtual gimbal answered {MT(reply.type).name}, not TELEMETRY")
-        t = p.Telemetry.unpack(reply.payload)
-        if t.fault:
-            raise RuntimeError(f"virtual gimbal fault {t.fault}: {self.device.drain_log()}")
-        return t
+def _configuration(period: float) -> p.Configuration:
+    """CONFIGURE for a step test: the period (s), no watchdog, the drive's voltage limit,
+    soft limits that never act."""
+    return p.Configuration(round(period * 1e6), 0, VOLTAGE_LIMIT, *WIDE_LIMITS, *WIDE_LIMITS)
 
 
 def record(config: DeviceConfig, axis: str, volts: Sequence[float], name: str,
@@ -91,31 +60,45 @@ def record(config: DeviceConfig, axis: str, volts: Sequence[float], name: str,
     device's clock (a vibration of the rig is not in phase with the test sequencer).
     """
     config = dataclasses.replace(config, clock="lockstep", watchdog=0.0)
-    device = VirtualGimbal(config)
-    period = config.period
-    session = _LockstepSession(device, period)
-    resolution = 2.0 * np.pi / device.counts_per_rev
-    lsb = device.amps_per_count
+    clock = FakeClock(0.0)  # lockstep: the device's time is the simulated time
+    device = VirtualGimbal(config, now=clock())
+    # the device's own scales, not HELLO_REPLY's float32 current resolution: the recorded
+    # runs stay those calibrated so far
+    counts_per_rev, amps_per_count = device.counts_per_rev, device.amps_per_count
 
     def measured(t: p.Telemetry) -> tuple[float, float, float]:
         g = getattr(t, axis)
-        return g.position_counts * resolution, g.rate, g.current_counts * lsb
+        return (counts_to_radians(g.position_counts, counts_per_rev), g.rate,
+                counts_to_amps(g.current_counts, amps_per_count))
 
-    for _ in range(lead_in):
-        session.telemetry(MT.SETPOINT, p.SETPOINT.pack(0.0, 0.0))
-    rows = [measured(session.telemetry(MT.SAMPLE))]
-    for v in volts[:-1]:
-        pair = (v, 0.0) if axis == "inner" else (0.0, v)
-        rows.append(measured(session.telemetry(MT.SETPOINT, p.SETPOINT.pack(*pair))))
-    session.request(MT.DISABLE)
+    with registered(device, clock) as url:
+        link = GimbalLink(url, clock=clock)
+        link.open()
+        try:
+            link.handshake()
+            link.configure(_configuration(config.period))
+            link.enable()
+            for _ in range(lead_in):
+                link.exchange(0.0, 0.0)
+            rows = [measured(link.sample())]
+            for v in volts[:-1]:
+                pair = (v, 0.0) if axis == "inner" else (0.0, v)
+                rows.append(measured(link.exchange(*pair)))
+            link.disable()
+        except LinkError as exc:
+            raise RuntimeError(f"virtual gimbal: {exc}; log: {device.drain_log()}") from exc
+        finally:
+            link.close()
     data = np.array(rows)
-    time = np.arange(len(volts)) * period
+    time = np.arange(len(volts)) * config.period
     return Run(name, time, np.asarray(volts, dtype=float), data[:, 0], data[:, 1], data[:, 2])
 
 
-def record_step_tests(config: DeviceConfig, axis: str, tests: Sequence[StepTest],
-                      tail: float = 0.3, lead_in: float = 0.0) -> list[Run]:
-    """Record each step test on a freshly booted device.
+def record_virtual_step_tests(config: DeviceConfig, axis: str, tests: Sequence[StepTest],
+                              tail: float = 0.3, lead_in: float = 0.0) -> list[Run]:
+    """Record each step test in-process, on a freshly booted virtual gimbal in lockstep
+    (:func:`record`; ``orchestration.loop.record_step_tests`` records them against
+    ``gimbal emulate`` instead).
 
     Run ``k`` draws its sensor noise from seed ``config.seed * 1000 + k`` (independent
     noise per run) and, with ``lead_in`` > 0 (s), starts after a lead-in at 0 V drawn

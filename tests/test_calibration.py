@@ -25,7 +25,7 @@ from calibration.fit import Problem, Sigma
 from calibration.pipeline import calibrate, travel_of
 from calibration.replay import pooled_fit, replay_all
 from calibration.report import Models
-from calibration.rig import record_step_tests, step_tests
+from calibration.rig import record_virtual_step_tests, step_tests
 from calibration.simulate import RunBatch
 from calibration.variables import base_variables
 from hardware.device import DeviceConfig, GimbalConfig
@@ -75,7 +75,7 @@ def record(axis: str, effects: dict, seed: int, tmp_dir, lead_in: float = 0.0):
         path.write_text(inner_rig().to_toml())
     config = DeviceConfig(clock="lockstep", seed=seed, **{axis: GimbalConfig(
         parameter_file=path, effects=effects, **NOISE)})
-    return record_step_tests(config, axis, step_tests(amplitudes, ON[axis], OFF),
+    return record_virtual_step_tests(config, axis, step_tests(amplitudes, ON[axis], OFF),
                              lead_in=lead_in)
 
 
@@ -261,7 +261,8 @@ def test_fitting_simulator_matches_the_plant_and_the_virtual_gimbal():
     """
     config = DeviceConfig(clock="lockstep", outer=GimbalConfig(parameter_file=RIG["outer"],
                                                                effects=EFFECTS))
-    runs = record_step_tests(config, "outer", step_tests((0.4, -0.6, 0.8), ON["outer"], OFF))
+    runs = record_virtual_step_tests(config, "outer",
+                                     step_tests((0.4, -0.6, 0.8), ON["outer"], OFF))
     params = with_effects(load(RIG["outer"]), EFFECTS, "test")
     exact = [Run(r.name, r.time, r.voltage, p.position, r.rate, p.current)
              for r, p in zip(runs, replay_all(params, runs), strict=True)]
