@@ -1,7 +1,8 @@
-"""The virtual gimbal (hardware/device.py) driven with protocol frames in-process, its
-settings (hardware/device_config.py), and the emulator process (hardware/emulator.py,
-``gimbal emulate``) end to end over a
-pseudo-terminal and over TCP with pyserial."""
+"""The virtual gimbal (hardware/device.py) driven in-process by the PC's protocol client
+(hardware/link.py's GimbalLink over a ``virtual://`` port on a fake clock,
+hardware/virtual_port.py), its settings (hardware/device_config.py), and the emulator
+process (hardware/emulator.py, ``gimbal emulate``) end to end over a pseudo-terminal and
+over TCP, with the same client."""
 
 from __future__ import annotations
 
@@ -17,7 +18,6 @@ import time
 from pathlib import Path
 
 import pytest
-import serial
 
 from cli import emulate as cli_emulate
 from hardware import protocol as p
@@ -29,6 +29,8 @@ from hardware.device_config import (
     load_device_config,
 )
 from hardware.faults import GARBAGE, FaultKind, FaultPlan
+from hardware.link import GimbalLink, LinkError, LinkFailure
+from hardware.virtual_port import FakeClock, register, unregister
 from models import load_builtin, make_plant
 from models.sensors import AlphaBetaFilter, sensors_of
 
@@ -44,66 +46,189 @@ def f32(x: float) -> float:
 
 
 def configuration(period_us=10_000, watchdog_us=0, voltage_limit=24.0, inner=WIDE,
-                  outer=WIDE) -> bytes:
-    return p.Configuration(period_us, watchdog_us, voltage_limit, *inner, *outer).pack()
+                  outer=WIDE) -> p.Configuration:
+    return p.Configuration(period_us, watchdog_us, voltage_limit, *inner, *outer)
+
+
+def frames_of(data: bytes) -> list[p.Frame]:
+    """The frames in one chunk of wire bytes (corrupted candidates left out)."""
+    return [f for f in p.FrameDecoder().feed(data) if isinstance(f, p.Frame)]
+
+
+#: the PCs of the running test, closed after it
+_OPEN: list[PC] = []
+
+
+@pytest.fixture(autouse=True)
+def _close_pcs():
+    yield
+    while _OPEN:
+        _OPEN.pop().close()
 
 
 class PC:
-    """The PC side in-process: numbers its frames, decodes what the device sends."""
+    """The PC side in-process: the one protocol client, :class:`GimbalLink`, over a
+    ``virtual://`` port to ``device`` on a fake clock (set with ``now``), and what the
+    device sent as a serial monitor sees it (:attr:`frames`, :attr:`events`,
+    :attr:`errors`).
 
-    def __init__(self, device: VirtualGimbal, seq: int = 100):
+    :meth:`raw` is a minimal raw writer beside the link, for the frames a protocol client
+    never sends (another protocol version, unknown types, wrong lengths, bytes that are no
+    frame, a retransmission with another payload, a restarted PC's sequence numbers) and
+    for device answers that the link judges (a stale acknowledgement, a repeated sequence
+    number, a reset): those tests look at the bytes the device sends, not at the link's
+    verdict (tests/test_hardware.py has the link's). After a raw exchange the link has not
+    seen the device's frames; a HELLO (:meth:`hello`) lets it start over.
+    """
+
+    def __init__(self, device: VirtualGimbal, now: float = 0.0, hello: bool = True):
         self.device = device
-        self.seq = seq
-        self.decoder = p.FrameDecoder()
-        self.events: list[p.Frame] = []
-        self.errors: list[p.DecodeError] = []
-        self.now = 0.0
+        self.clock = FakeClock(now)
+        self.url = register(device, self.clock)
+        self.link = GimbalLink(self.url, clock=self.clock)
+        self.link.open()
+        _OPEN.append(self)
+        self.port = self.link.serial
+        self._decoder = p.FrameDecoder()
+        self._seen = 0
+        self._frames: list[p.Frame] = []
+        self._errors: list[p.DecodeError] = []
+        if hello:
+            self.hello()
 
-    def send(self, type_: int, payload: bytes = b"", seq: int | None = None,
-             now: float | None = None) -> bytes:
-        """Send one frame (a new seq unless given); the raw bytes the device returns."""
-        if seq is None:
-            self.seq = (self.seq + 1) & 0xFFFF
-            seq = self.seq
+    def close(self) -> None:
+        self.link.close()
+        unregister(self.url)
+
+    @property
+    def seq(self) -> int:
+        """The sequence number of the PC's last frame."""
+        return self.link.seq
+
+    def _at(self, now: float | None) -> None:
         if now is not None:
-            self.now = now
-        return self.device.receive(p.encode_frame(type_, seq, 0, payload), self.now)
+            self.clock.now = now
 
-    def decode(self, data: bytes) -> list[p.Frame]:
-        """Frames in ``data``; events are also kept in :attr:`events`, errors in
-        :attr:`errors`."""
-        frames = []
-        for item in self.decoder.feed(data):
+    # -- the wire, as a serial monitor sees it -----------------------------------------
+    def _monitor(self) -> list[p.Frame]:
+        """Decode what the device sent since the last look; the new frames."""
+        data = bytes(self.port.from_device[self._seen:])
+        self._seen += len(data)
+        new = []
+        for item in self._decoder.feed(data):
             if isinstance(item, p.DecodeError):
-                self.errors.append(item)
+                self._errors.append(item)
             else:
-                frames.append(item)
-                if item.type == MT.EVENT:
-                    self.events.append(item)
-        return frames
+                new.append(item)
+        self._frames += new
+        return new
 
-    def request(self, type_: int, payload: bytes = b"", seq: int | None = None,
-                now: float | None = None) -> p.Frame:
-        """Send one frame and return the single reply (events set aside)."""
-        replies = [f for f in self.decode(self.send(type_, payload, seq, now))
-                   if f.type != MT.EVENT]
-        assert len(replies) == 1, replies
-        return replies[0]
+    @property
+    def frames(self) -> list[p.Frame]:
+        """Every frame the device sent."""
+        self._monitor()
+        return self._frames
 
-    def ack(self, type_: int, payload: bytes = b"", now: float | None = None):
-        reply = self.request(type_, payload, now=now)
-        assert reply.type == MT.ACK and reply.ack == self.seq
+    @property
+    def events(self) -> list[p.Frame]:
+        """The EVENT frames the device sent."""
+        return [f for f in self.frames if f.type == MT.EVENT]
+
+    @property
+    def errors(self) -> list[p.DecodeError]:
+        """The corrupted candidates the device sent."""
+        self._monitor()
+        return self._errors
+
+    def event_codes(self) -> list[p.Event]:
+        return [p.Event(p.EVENT.unpack(e.payload)[1]) for e in self.events]
+
+    def reply(self) -> p.Frame:
+        """The device's last frame that is not an EVENT."""
+        return [f for f in self.frames if f.type != MT.EVENT][-1]
+
+    def mark(self) -> int:
+        """Where the record of the device's bytes is now (for :meth:`since`)."""
+        return len(self.port.from_device)
+
+    def since(self, mark: int) -> bytes:
+        """The bytes the device sent since ``mark``."""
+        return bytes(self.port.from_device[mark:])
+
+    def advance(self, now: float) -> list[p.Frame]:
+        """Move the clock to ``now`` (s) and let the port run the device's timers; the
+        frames it sent meanwhile (they wait in the port for the link)."""
+        self.clock.now = now
+        assert self.port.in_waiting >= 0  # the port runs the device's timers
+        return self._monitor()
+
+    # -- the link ------------------------------------------------------------------------
+    def hello(self) -> p.Frame:
+        """HELLO through the link; the HELLO_REPLY."""
+        self.link.handshake()
+        return self.reply()
+
+    def ack(self, type_: int, config: p.Configuration | None = None,
+            now: float | None = None) -> tuple[p.ErrorCode, int]:
+        """A command through the link; its ACK's result and status (a refusal, which the
+        link raises as a protocol error, is returned too)."""
+        self._at(now)
+        commands = {MT.CONFIGURE: lambda: self.link.configure(config),
+                    MT.ENABLE: self.link.enable, MT.DISABLE: self.link.disable,
+                    MT.ESTOP: self.link.estop, MT.CLEAR_FAULT: self.link.clear_fault}
+        try:
+            commands[type_]()
+        except LinkError as exc:
+            if exc.reason is not LinkFailure.PROTOCOL:
+                raise
+        reply = self.reply()
+        assert reply.type == MT.ACK and reply.ack == self.seq, reply
         acked, result, status = p.ACK.unpack(reply.payload)
         assert acked == type_
         return p.ErrorCode(result), status
 
-    def setpoint(self, inner: float, outer: float, now: float | None = None) -> p.Telemetry:
-        reply = self.request(MT.SETPOINT, p.SETPOINT.pack(inner, outer), now=now)
-        assert reply.type == MT.TELEMETRY and reply.ack == self.seq
+    def _telemetry(self, request) -> p.Telemetry:
+        """The TELEMETRY answering ``request()``, also when the link raises on the status
+        it reports (a fault, the drives off, not configured)."""
+        try:
+            request()
+        except LinkError as exc:
+            if exc.reason not in (LinkFailure.FAULT, LinkFailure.DISABLED, LinkFailure.RESET):
+                raise
+        reply = self.reply()
+        assert reply.type == MT.TELEMETRY and reply.ack == self.seq, reply
         return p.Telemetry.unpack(reply.payload)
 
-    def event_codes(self) -> list[p.Event]:
-        return [p.Event(p.EVENT.unpack(e.payload)[1]) for e in self.events]
+    def setpoint(self, inner: float, outer: float, now: float | None = None) -> p.Telemetry:
+        self._at(now)
+        return self._telemetry(lambda: self.link.exchange(inner, outer))
+
+    def sample(self, now: float | None = None) -> p.Telemetry:
+        self._at(now)
+        return self._telemetry(self.link.sample)
+
+    # -- the raw writer ----------------------------------------------------------------------
+    def write(self, data: bytes, now: float | None = None) -> bytes:
+        """Put ``data`` on the wire past the link; the bytes the device answered (taken
+        from the port, so the link does not see them)."""
+        self._at(now)
+        self.port.write(data)
+        return self.port.read(self.port.in_waiting)
+
+    def raw(self, type_: int, payload: bytes = b"", seq: int | None = None,
+            now: float | None = None) -> bytes:
+        """Send one frame past the link (the link's next seq unless given)."""
+        if seq is None:
+            self.link.seq = seq = (self.link.seq + 1) & 0xFFFF
+        return self.write(p.encode_frame(type_, seq, 0, payload), now)
+
+    def raw_request(self, type_: int, payload: bytes = b"", seq: int | None = None,
+                    now: float | None = None) -> p.Frame:
+        """:meth:`raw`, and the single reply (events set aside)."""
+        replies = [f for f in frames_of(self.raw(type_, payload, seq, now))
+                   if f.type != MT.EVENT]
+        assert len(replies) == 1, replies
+        return replies[0]
 
 
 def lockstep(**kwargs) -> DeviceConfig:
@@ -114,10 +239,7 @@ def ready(config: DeviceConfig | None = None, now: float = 0.0, boot: float | No
           **configure) -> PC:
     """A device powered on at ``boot`` (default ``now``), after HELLO, CONFIGURE and ENABLE
     at ``now``."""
-    pc = PC(VirtualGimbal(config or lockstep(), now=now if boot is None else boot))
-    pc.decode(pc.device.advance(now))
-    pc.now = now
-    assert pc.request(MT.HELLO, p.HELLO.pack(1, 7)).type == MT.HELLO_REPLY
+    pc = PC(VirtualGimbal(config or lockstep(), now=now if boot is None else boot), now=now)
     assert pc.ack(MT.CONFIGURE, configuration(**configure))[0] == p.ErrorCode.OK
     assert pc.ack(MT.ENABLE)[0] == p.ErrorCode.OK
     return pc
@@ -150,31 +272,32 @@ def samples(t: p.Telemetry) -> tuple[tuple[int, float, int], tuple[int, float, i
 # -- boot and handshake --------------------------------------------------------------------
 
 def test_boot_sends_reset_event_with_seq_zero_once():
-    device = VirtualGimbal(lockstep(), now=5.0)
-    pc = PC(device)
-    frames = pc.decode(device.advance(5.0))
+    pc = PC(VirtualGimbal(lockstep(), now=5.0), now=5.0, hello=False)
+    frames = pc.advance(5.0)
     assert [(f.type, f.seq) for f in frames] == [(MT.EVENT, 0)]
     t_us, code, gimbal, value = p.EVENT.unpack(frames[0].payload)
     assert (t_us, code, gimbal, value) == (0, p.Event.RESET, 0xFF, 0.0)
-    assert device.advance(6.0) == b""
+    assert pc.advance(6.0) == []
 
 
 def test_hello_reply_echoes_the_nonce_and_describes_the_device():
     config = lockstep(firmware_version=3, device_id=0xC0FFEE)
-    pc = PC(VirtualGimbal(config))
-    pc.decode(pc.device.advance(0.0))
-    reply = pc.request(MT.HELLO, p.HELLO.pack(1, 0xDEADBEEF))
+    pc = PC(VirtualGimbal(config), hello=False)
+    pc.advance(0.0)
+    reply = pc.hello()
     assert reply.type == MT.HELLO_REPLY and reply.ack == pc.seq and reply.seq == 1
+    (hello,) = frames_of(bytes(pc.port.to_device))
+    sent_version, sent_nonce = p.HELLO.unpack(hello.payload)
     version, nonce, firmware, counts, lsb, device_id = p.HELLO_REPLY.unpack(reply.payload)
     encoder, sensor = sensors_of(load_builtin("inner"))
-    assert (version, nonce, firmware, device_id) == (1, 0xDEADBEEF, 3, 0xC0FFEE)
-    assert counts == encoder.counts_per_rev == 131072
-    assert lsb == f32(sensor.lsb)
+    assert (version, nonce, firmware, device_id) == (sent_version, sent_nonce, 3, 0xC0FFEE)
+    assert counts == encoder.counts_per_rev == 131072 == pc.link.info.counts_per_rev
+    assert lsb == f32(sensor.lsb) == pc.link.info.amps_per_count
 
 
 def test_hello_with_another_version_gets_error_version():
-    pc = PC(VirtualGimbal(lockstep()))
-    reply = pc.request(MT.HELLO, p.HELLO.pack(2, 1))
+    pc = PC(VirtualGimbal(lockstep()), hello=False)
+    reply = pc.raw_request(MT.HELLO, p.HELLO.pack(2, 1))  # a version GimbalLink never sends
     assert reply.type == MT.ERROR and reply.ack == pc.seq
     assert p.ERROR.unpack(reply.payload) == (p.ErrorCode.VERSION, MT.HELLO)
 
@@ -183,7 +306,8 @@ def test_device_seq_counts_every_frame_sent_and_replies_ack_the_request():
     pc = ready()
     seqs = [0]  # the boot event
     for _ in range(3):
-        reply = pc.request(MT.SETPOINT, p.SETPOINT.pack(0.0, 0.0))
+        pc.setpoint(0.0, 0.0)
+        reply = pc.reply()
         assert reply.ack == pc.seq
         seqs.append(reply.seq)
     assert seqs == [0, 4, 5, 6]  # HELLO_REPLY 1, ACK 2, ACK 3 in between
@@ -262,15 +386,15 @@ def test_non_finite_setpoint_is_applied_as_zero():
 
 
 def test_retransmission_resends_the_same_bytes_without_stepping():
-    pc = ready()
-    first = pc.send(MT.SETPOINT, p.SETPOINT.pack(1.0, 1.0))
+    pc = ready()  # raw frames: a retransmission with another payload is no link's
+    first = pc.raw(MT.SETPOINT, p.SETPOINT.pack(1.0, 1.0))
     ticks, sent = pc.device.ticks, pc.device.frames_sent
-    again = pc.send(MT.SETPOINT, p.SETPOINT.pack(5.0, 5.0), seq=pc.seq)  # same seq
+    again = pc.raw(MT.SETPOINT, p.SETPOINT.pack(5.0, 5.0), seq=pc.seq)  # same seq
     assert again == first
     assert (pc.device.ticks, pc.device.frames_sent) == (ticks, sent)
     assert pc.device.retransmissions == 1
-    nxt = pc.decode(pc.send(MT.SETPOINT, p.SETPOINT.pack(1.0, 1.0)))
-    assert nxt[0].seq == pc.decode(first)[0].seq + 1
+    nxt = frames_of(pc.raw(MT.SETPOINT, p.SETPOINT.pack(1.0, 1.0)))
+    assert nxt[0].seq == frames_of(first)[0].seq + 1
     assert pc.device.ticks == ticks + 1
 
 
@@ -278,9 +402,9 @@ def test_hello_resets_the_view_of_the_pc_seq():
     pc = ready()
     pc.setpoint(0.0, 0.0)
     seq = pc.seq
-    pc.request(MT.HELLO, p.HELLO.pack(1, 1))
+    pc.hello()
     ticks = pc.device.ticks
-    reply = pc.request(MT.SETPOINT, p.SETPOINT.pack(0.0, 0.0), seq=seq)  # PC restarted
+    reply = pc.raw_request(MT.SETPOINT, p.SETPOINT.pack(0.0, 0.0), seq=seq)  # PC restarted
     assert reply.type == MT.TELEMETRY and pc.device.ticks == ticks + 1
 
 
@@ -289,9 +413,9 @@ def test_hello_resets_the_view_of_the_pc_seq():
 def test_watchdog_trips_on_wall_time_without_setpoints():
     pc = ready(watchdog_us=100_000)
     pc.setpoint(0.5, 0.5, now=0.05)
-    assert pc.decode(pc.device.advance(0.1499)) == []
+    assert pc.advance(0.1499) == []
     assert pc.device.next_deadline() == pytest.approx(0.15)
-    events = pc.decode(pc.device.advance(0.1501))
+    events = pc.advance(0.1501)
     assert [p.EVENT.unpack(e.payload)[1] for e in events] == [p.Event.WATCHDOG]
     t = pc.setpoint(0.5, 0.5, now=0.2)
     assert t.fault == p.Fault.WATCHDOG
@@ -308,7 +432,7 @@ def test_setpoints_keep_the_watchdog_quiet_and_zero_turns_it_off():
     for k in range(1, 20):
         assert pc.setpoint(0.0, 0.0, now=0.09 * k).status & p.Status.ENABLED
     quiet = ready(watchdog_us=0)
-    assert quiet.decode(quiet.device.advance(1e6)) == []
+    assert quiet.advance(1e6) == []
     assert quiet.device.enabled
 
 
@@ -409,7 +533,7 @@ def test_events_carry_the_last_pc_seq_and_are_counted_in_telemetry():
 ])
 def test_error_for_unknown_type_and_bad_length(type_, payload, code):
     pc = ready()
-    reply = pc.request(type_, payload)
+    reply = pc.raw_request(type_, payload)  # frames GimbalLink never sends
     assert reply.type == MT.ERROR and reply.ack == pc.seq
     assert p.ERROR.unpack(reply.payload) == (code, type_)
     assert pc.device.enabled  # nothing else happened
@@ -418,7 +542,7 @@ def test_error_for_unknown_type_and_bad_length(type_, payload, code):
 def test_bad_frames_are_counted_and_the_stream_resynchronises():
     pc = ready()
     received = pc.device.frames_received
-    assert pc.device.receive(b"\x00\x12\x34\x00\x05\x01\x00", 0.0) == b""
+    assert pc.write(b"\x00\x12\x34\x00\x05\x01\x00") == b""  # no frames: raw bytes
     assert pc.device.bad_frames == 2
     assert pc.setpoint(0.0, 0.0).status & p.Status.ENABLED
     assert pc.device.frames_received == received + 1
@@ -434,20 +558,30 @@ def faulty(kind: FaultKind | None = None, *exchanges: int, reset_at: int = 0) ->
 
 def test_fault_garbage_before_the_reply():
     pc = faulty(FaultKind.GARBAGE_BEFORE, 2)
-    assert pc.decode(pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0)))[0].type == MT.TELEMETRY
-    raw = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0))
+    assert pc.setpoint(0.0, 0.0).status & p.Status.ENABLED
+    mark = pc.mark()
+    assert pc.setpoint(0.0, 0.0).status & p.Status.ENABLED  # the link reads past it
+    raw = pc.since(mark)
     assert raw.startswith(GARBAGE) and 0 in GARBAGE
-    frames = pc.decode(raw)
+    frames = frames_of(raw)
     assert [f.type for f in frames] == [MT.TELEMETRY] and frames[0].ack == pc.seq
-    assert len(pc.errors) == 2
+    assert len(pc.errors) == 2 == pc.link.stats.bad_frames
+
+
+def wire_frames(data: bytes) -> list[bytes]:
+    """The candidate frames of a chunk of wire bytes (between 0x00 delimiters)."""
+    return [b"\x00" + c + b"\x00" for c in data.split(b"\x00") if c]
 
 
 def test_fault_flip_bit_then_the_retransmission_is_clean():
     pc = faulty(FaultKind.FLIP_BIT, 1)
-    bad = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0))
-    assert pc.decode(bad) == [] and [e.reason for e in pc.errors] == ["crc"]
-    good = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0), seq=pc.seq)
-    frames = pc.decode(good)
+    mark = pc.mark()
+    t = pc.setpoint(0.0, 0.0)  # the link times out (on the fake clock) and retransmits
+    assert t.status & p.Status.ENABLED
+    assert (pc.link.stats.retransmissions, pc.device.retransmissions) == (1, 1)
+    bad, good = wire_frames(pc.since(mark))
+    assert frames_of(bad) == [] and [e.reason for e in pc.errors] == ["crc"]
+    frames = frames_of(good)
     assert [f.type for f in frames] == [MT.TELEMETRY] and frames[0].ack == pc.seq
     diff = [a ^ b for a, b in zip(p.cobs_decode(bad[1:-1]), p.cobs_decode(good[1:-1]),
                                   strict=True)]
@@ -456,39 +590,47 @@ def test_fault_flip_bit_then_the_retransmission_is_clean():
 
 def test_fault_truncate_sends_half_a_frame():
     pc = faulty(FaultKind.TRUNCATE, 1)
-    short = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0))
-    assert pc.decode(short) == [] and len(pc.errors) == 1
-    full = pc.send(MT.SETPOINT, p.SETPOINT.pack(0, 0), seq=pc.seq)
+    mark = pc.mark()
+    assert pc.setpoint(0.0, 0.0).status & p.Status.ENABLED  # after a retransmission
+    short, full = wire_frames(pc.since(mark))
+    assert frames_of(short) == [] and len(pc.errors) == 1
     assert short == full[:len(full) // 2] + b"\x00"
-    assert pc.decode(full)[0].type == MT.TELEMETRY
+    assert frames_of(full)[0].type == MT.TELEMETRY
 
 
 def test_fault_drop_ignores_the_exchange_and_its_retransmission():
     pc = faulty(FaultKind.DROP, 1)
-    ticks = pc.device.ticks
-    assert pc.send(MT.SETPOINT, p.SETPOINT.pack(1, 1)) == b""
-    assert pc.send(MT.SETPOINT, p.SETPOINT.pack(1, 1), seq=pc.seq) == b""
+    ticks, mark = pc.device.ticks, pc.mark()
+    with pytest.raises(LinkError) as info:
+        pc.link.exchange(1.0, 1.0)
+    assert info.value.reason is LinkFailure.TIMEOUT
+    assert pc.since(mark) == b""
+    assert pc.device.retransmissions == pc.link.retries == 1
     assert pc.device.ticks == ticks
     assert pc.setpoint(1.0, 1.0).device_time_us == 10_000
 
 
+# a reset, a repeated device seq and a stale acknowledgement are the link's to judge
+# (tests/test_hardware.py): here the raw writer shows the bytes the device sends
+
 def test_fault_reset_reboots_before_the_exchange():
     pc = faulty(reset_at=2)
     pc.setpoint(1.0, 1.0)
-    frames = pc.decode(pc.send(MT.SETPOINT, p.SETPOINT.pack(1, 1)))
+    frames = frames_of(pc.raw(MT.SETPOINT, p.SETPOINT.pack(1, 1)))
     assert [(f.type, f.seq) for f in frames] == [(MT.EVENT, 0), (MT.TELEMETRY, 1)]
     assert p.EVENT.unpack(frames[0].payload)[1] == p.Event.RESET
     t = p.Telemetry.unpack(frames[1].payload)
     assert t.status == 0 and t.events == 1 and t.inner.applied_voltage == 0.0
     assert t.device_time_us == 10_000  # the clock restarted, then one step
+    pc.hello()  # the PC starts over
     assert pc.ack(MT.ENABLE)[0] == p.ErrorCode.NOT_CONFIGURED
 
 
 def test_fault_repeat_seq_reuses_the_previous_device_seq():
     pc = faulty(FaultKind.REPEAT_SEQ, 2)
-    one = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
-    two = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
-    three = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
+    one = pc.raw_request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
+    two = pc.raw_request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
+    three = pc.raw_request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
     assert (one.seq, two.seq, three.seq) == (one.seq, one.seq, one.seq + 1)
 
 
@@ -496,7 +638,7 @@ def test_fault_stale_ack_answers_the_previous_request():
     pc = faulty(FaultKind.STALE_ACK, 2)
     pc.setpoint(0.0, 0.0)
     previous = pc.seq
-    two = pc.request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
+    two = pc.raw_request(MT.SETPOINT, p.SETPOINT.pack(0, 0))
     assert two.type == MT.TELEMETRY and two.ack == previous != pc.seq
 
 
@@ -533,9 +675,9 @@ def test_realtime_setpoint_samples_at_its_arrival_and_the_tick_free_runs_without
     assert t.device_time_us == 5_000
     ticks = device.ticks
     assert device.next_deadline() == pytest.approx(t0 + 0.02)
-    pc.decode(device.advance(t0 + 0.0199))
+    pc.advance(t0 + 0.0199)
     assert device.ticks == ticks
-    pc.decode(device.advance(t0 + 0.0451))   # ticks at t0 + 0.02, 0.03, 0.04
+    pc.advance(t0 + 0.0451)   # ticks at t0 + 0.02, 0.03, 0.04
     assert device.ticks == ticks + 3 and device.sample_us == 40_000
     t = pc.setpoint(0.0, 0.0, now=t0 + 0.0475)
     assert t.device_time_us == 47_500
@@ -548,7 +690,7 @@ def test_realtime_new_period_keeps_the_free_running_schedule_on_the_last_tick():
     t0 = 0.0
     pc = ready(DeviceConfig(clock="realtime", period=0.01), now=t0)
     pc.setpoint(0.5, 0.5, now=t0 + 0.001)   # next free tick at t0 + 0.016
-    pc.decode(pc.device.advance(t0 + 0.0265))  # ticks at 0.016, 0.026
+    pc.advance(t0 + 0.0265)  # ticks at 0.016, 0.026
     assert pc.device.sample_us == 26_000
     assert pc.ack(MT.DISABLE)[0] == p.ErrorCode.OK
     assert pc.ack(MT.CONFIGURE, configuration(period_us=20_000))[0] == p.ErrorCode.OK
@@ -566,9 +708,10 @@ def test_realtime_skips_ticks_when_far_behind_and_stays_on_the_schedule():
 
 def test_limit_switch_pressed_at_power_on_latches():
     config = lockstep(inner=GimbalConfig(initial_position=5.135 + 0.008))
-    pc = PC(VirtualGimbal(config))
-    pc.decode(pc.device.advance(0.0))
+    pc = PC(VirtualGimbal(config), hello=False)
+    pc.advance(0.0)
     assert pc.event_codes() == [p.Event.RESET, p.Event.LIMIT_SWITCH]
+    pc.hello()
     pc.ack(MT.CONFIGURE, configuration())
     assert pc.ack(MT.ENABLE) == (p.ErrorCode.FAULT_LATCHED, p.Status.CONFIGURED | p.Status.FAULT
                                  | p.Status.LIMIT_INNER)
@@ -576,7 +719,7 @@ def test_limit_switch_pressed_at_power_on_latches():
 
 def test_lockstep_advance_steps_nothing():
     pc = ready()
-    assert pc.device.advance(100.0) == b"" and pc.device.ticks == 0
+    assert pc.advance(100.0) == [] and pc.device.ticks == 0
     assert pc.device.next_deadline() is None
 
 
@@ -767,43 +910,22 @@ def wait_for_log(log: Path, text: str, timeout: float = 10.0) -> None:
         time.sleep(0.02)
 
 
-class SerialPC:
-    """The PC over pyserial: request/reply with a deadline, events skipped."""
+def serial_link(url: str) -> GimbalLink:
+    """GimbalLink, open on the emulator's port, with a patient timeout (a busy machine)."""
+    link = GimbalLink(url, timeout=REPLY_TIMEOUT)
+    link.open()
+    return link
 
-    def __init__(self, url: str, seq: int = 1000):
-        self.port = serial.serial_for_url(url, timeout=0.1)
-        self.seq = seq
-        self.decoder = p.FrameDecoder()
 
-    def request(self, type_: int, payload: bytes = b"") -> p.Frame:
-        self.seq += 1
-        self.port.write(p.encode_frame(type_, self.seq, 0, payload))
-        deadline = time.monotonic() + REPLY_TIMEOUT
-        while time.monotonic() < deadline:
-            # consume the whole chunk: the decoder is a generator and keeps state
-            items = list(self.decoder.feed(self.port.read(max(1, self.port.in_waiting))))
-            replies = [f for f in items if isinstance(f, p.Frame) and f.type != MT.EVENT
-                       and f.ack == self.seq]
-            if replies:
-                return replies[0]
-        raise AssertionError(f"no reply to type 0x{type_:02x} seq {self.seq}")
-
-    def ack(self, type_: int, payload: bytes = b"") -> tuple[int, int]:
-        reply = self.request(type_, payload)
-        assert reply.type == MT.ACK
-        return p.ACK.unpack(reply.payload)[1:]
-
-    def setpoint(self, inner: float, outer: float) -> p.Telemetry:
-        reply = self.request(MT.SETPOINT, p.SETPOINT.pack(inner, outer))
-        assert reply.type == MT.TELEMETRY
-        return p.Telemetry.unpack(reply.payload)
-
-    def hello(self, nonce: int) -> None:
-        reply = self.request(MT.HELLO, p.HELLO.pack(1, nonce))
-        assert reply.type == MT.HELLO_REPLY and p.HELLO_REPLY.unpack(reply.payload)[1] == nonce
-
-    def close(self) -> None:
-        self.port.close()
+def telemetry(link: GimbalLink, inner: float, outer: float) -> p.Telemetry:
+    """A set-point's TELEMETRY, also when it reports a fault or the drives off (which the
+    link raises)."""
+    try:
+        return link.exchange(inner, outer)
+    except LinkError as exc:
+        if exc.reason not in (LinkFailure.FAULT, LinkFailure.DISABLED):
+            raise
+        return link.last_telemetry
 
 
 def listen_args(listen: str) -> list[str]:
@@ -815,17 +937,16 @@ def listen_args(listen: str) -> list[str]:
 def test_emulator_exchange_and_clean_exit_on_sigterm(tmp_path, listen):
     with emulator(tmp_path, *listen_args(listen)) as (proc, url, log):
         assert url.startswith("/dev/" if listen == "pty" else "socket://127.0.0.1:")
-        pc = SerialPC(url)
+        link = serial_link(url)
         try:
-            pc.hello(0x1234)
-            assert pc.ack(MT.CONFIGURE, configuration(watchdog_us=2_000_000)) == \
-                (p.ErrorCode.OK, p.Status.CONFIGURED)
-            assert pc.ack(MT.ENABLE)[0] == p.ErrorCode.OK
-            t = pc.setpoint(1.0, -1.0)
+            link.handshake()  # checks the echoed nonce
+            assert link.configure(configuration(watchdog_us=2_000_000)) == p.Status.CONFIGURED
+            link.enable()  # raises unless OK
+            t = link.exchange(1.0, -1.0)
             assert t.status == p.Status.CONFIGURED | p.Status.ENABLED
             assert t.inner.applied_voltage == 1.0 and t.outer.applied_voltage == -1.0
         finally:
-            pc.close()
+            link.close()
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=EXIT_TIMEOUT) == 0
         assert "ENABLE OK" in log.read_text()
@@ -842,23 +963,23 @@ def test_emulator_ends_cleanly_on_sigint(tmp_path):
 @pytest.mark.parametrize("listen", ["pty", "tcp"])
 def test_emulator_survives_the_pc_closing_the_port(tmp_path, listen):
     with emulator(tmp_path, *listen_args(listen)) as (proc, url, log):
-        first = SerialPC(url)
+        first = serial_link(url)
         try:
-            first.hello(1)
-            assert first.ack(MT.CONFIGURE, configuration(watchdog_us=500_000))[0] == 0
-            assert first.ack(MT.ENABLE)[0] == 0
-            assert first.setpoint(0.5, 0.5).status & p.Status.ENABLED
+            first.handshake()
+            first.configure(configuration(watchdog_us=500_000))  # each raises unless OK
+            first.enable()
+            assert first.exchange(0.5, 0.5).status & p.Status.ENABLED
         finally:
             first.close()
         wait_for_log(log, "EVENT WATCHDOG")  # no PC: the watchdog turns the drives off
-        second = SerialPC(url, seq=7)
+        second = serial_link(url)
         try:
-            second.hello(2)
-            t = second.setpoint(0.5, 0.5)
+            second.handshake()
+            t = telemetry(second, 0.5, 0.5)
             assert t.fault == p.Fault.WATCHDOG and t.status & p.Status.CONFIGURED
             assert not t.status & p.Status.ENABLED
-            assert second.ack(MT.CLEAR_FAULT)[0] == p.ErrorCode.OK
-            assert second.ack(MT.ENABLE)[0] == p.ErrorCode.OK
+            second.clear_fault()
+            second.enable()
         finally:
             second.close()
         assert proc.poll() is None
@@ -870,7 +991,7 @@ def test_sample_in_lockstep_returns_the_current_sample_without_a_step():
     pc = ready(lockstep(), now=0.0)
     t1 = pc.setpoint(1.0, -1.0)
     ticks = pc.device.ticks
-    t2 = p.Telemetry.unpack(pc.request(MT.SAMPLE).payload)
+    t2 = pc.sample()
     assert pc.device.ticks == ticks
     assert samples(t2) == samples(t1) and t2.device_time_us == t1.device_time_us
 
@@ -878,8 +999,8 @@ def test_sample_in_lockstep_returns_the_current_sample_without_a_step():
 def test_sample_in_realtime_integrates_to_its_arrival_and_does_not_feed_the_watchdog():
     pc = ready(DeviceConfig(clock="realtime", period=0.01), now=0.0, watchdog_us=20_000)
     pc.setpoint(1.0, 1.0, now=0.001)
-    t = p.Telemetry.unpack(pc.request(MT.SAMPLE, now=0.006).payload)
+    t = pc.sample(now=0.006)
     assert t.device_time_us == 6_000
     assert samples(t)[0] == reference_segments("inner", [(0.0, 0.001), (1.0, 0.005)])
-    pc.decode(pc.device.advance(0.0215))  # 20 ms after the set-point, not after the sample
+    pc.advance(0.0215)  # 20 ms after the set-point, not after the sample
     assert pc.device.status & p.Status.WATCHDOG
