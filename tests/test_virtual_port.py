@@ -18,6 +18,7 @@ from hardware import virtual_port
 from hardware.device import DeviceConfig, FaultKind, FaultPlan, VirtualGimbal
 from hardware.link import GimbalLink, LinkError, LinkFailure
 from hardware.virtual_port import FakeClock, registered
+from models.sensors import radians_per_count
 
 ROOT = Path(__file__).resolve().parents[1]
 MT = p.MessageType
@@ -141,3 +142,31 @@ def test_the_link_registers_the_scheme_itself():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, timeout=120, check=True)
     assert out.stdout.strip() == "131072"
+
+
+@pytest.mark.slow
+def test_the_hardware_fmu_runs_in_process_over_a_settings_file_url(fmu_dir, tmp_path):
+    """flare_final_mil through GimbalHardware over ``virtual:///PATH`` (no emulator
+    process, the device in lockstep): equal to the model-in-the-loop run whose plants
+    quantise like the encoder (as tests/test_hardware.py's swap equivalence)."""
+    import numpy as np
+
+    from cosim.master import run
+    from cosim.scenario import load_scenario
+    from models.params import load_builtin
+    from orchestration.loop import SOFT_LIMITS
+
+    flare = ROOT / "scenarios" / "flare_final_mil.toml"
+    counts = int(load_builtin("inner").value("sensors.encoder_counts"))
+    quantum = radians_per_count(counts)
+    path = tmp_path / "device.toml"
+    path.write_text('[device]\nclock = "lockstep"\nwatchdog = 0.0\n[gimbals.inner]\n'
+                    'initial_position = 4.805\n[gimbals.outer]\ninitial_position = 2.08\n')
+    hil = run(load_scenario(flare, hardware=f"virtual://{path}",
+                            hardware_parameters={**SOFT_LIMITS, "realtime": False}))
+    mil = run(load_scenario(flare, [f"inner_plant.encoder_counts={counts}",
+                                    f"outer_plant.encoder_counts={counts}"]))
+    assert hil.completed and mil.completed, hil.error
+    for axis in ("inner", "outer"):
+        a, b = mil.column(f"{axis}_plant.position"), hil.column(f"hardware.{axis}.position")
+        assert np.ptp(a) > 0.1 and np.max(np.abs(a - b)) <= quantum * (1 + 1e-9), axis
