@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -112,8 +113,9 @@ class GimbalLink:
     Parameters
     ----------
     port : str
-        A pyserial URL: a device path (``/dev/ttyUSB0``, a pseudo-terminal), ``socket://``
-        or ``loop://``.
+        A pyserial URL: a device path (``/dev/ttyUSB0``, a pseudo-terminal), ``socket://``,
+        ``loop://`` or ``virtual://`` (the in-process virtual gimbal,
+        hardware/virtual_port.py).
     baudrate : int
         Line speed (baud; ignored by socket:// and loop://).
     timeout : float
@@ -122,18 +124,24 @@ class GimbalLink:
         Retransmissions of an unanswered frame (same seq) before failing.
     max_bad_frames : int
         CRC or framing errors tolerated in one session; more is a failure.
+    clock : callable
+        Monotonic time (s) the reply timeout is measured on. A clock that does not move by
+        itself (``hardware.virtual_port.FakeClock``) has a ``sleep(seconds)`` method that
+        advances it, which the link then waits with (else ``time.sleep``).
 
     Attributes
     ----------
     clock, sleep : callable
-        ``time.monotonic`` and ``time.sleep`` (s): the reply timeout's clock, injectable
-        for tests with a fake clock.
+        The reply timeout's clock and the wait between polls (s); a test may replace both.
     """
 
     def __init__(self, port: str, baudrate: int = link_defaults.BAUDRATE,
                  timeout: float = link_defaults.TIMEOUT, retries: int = link_defaults.RETRIES,
-                 max_bad_frames: int = link_defaults.MAX_BAD_FRAMES):
+                 max_bad_frames: int = link_defaults.MAX_BAD_FRAMES,
+                 clock: Callable[[], float] = time.monotonic):
         self.port_url = port
+        self.clock = clock
+        self.sleep = getattr(clock, "sleep", time.sleep)
         self.baudrate = baudrate
         self.timeout = timeout
         self.retries = retries
@@ -148,14 +156,14 @@ class GimbalLink:
         self.last_telemetry: p.Telemetry | None = None
         self._pending: list = []  # decoded items after an awaited reply, for the next wait
         self.last_round_trip = 0.0
-        self.clock = time.monotonic
-        self.sleep = time.sleep
         # retransmitted requests: PC seq -> (reply type, device seq of the reply used)
         self._answered: dict[int, tuple[p.MessageType, int]] = {}
 
     # -- opening and closing ---------------------------------------------------------
     def open(self) -> None:
         import serial
+
+        from hardware import virtual_port  # noqa: F401  (registers virtual://)
 
         try:
             self.serial = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
