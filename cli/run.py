@@ -13,11 +13,16 @@ from cosim.hardware_swap import HARDWARE_COMPONENT
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
+from hardware import protocol as p
+from hardware.approach import REST_RATE
+from hardware.link import GimbalLink, LinkError
 from hardware.link_defaults import BAUDRATE
 from hardware.port_check import port_problem
 from hardware.realtime import Pacer
+from models.sensors import Encoder
 
 PROGRESS_AFTER_S = 2.0  # show progress only for runs longer than this
+APPROACH_FILE = "approach.csv"  # the move to the start's trace, in the output directory
 
 
 def _integer(minimum: int, what: str):
@@ -78,9 +83,10 @@ class TerminalProgress:
         if not self.enabled or time.perf_counter() - self.started < PROGRESS_AFTER_S:
             return
         fraction = n / steps if steps else 1.0
-        eta = wall * (1 - fraction) / fraction if fraction > 0 else float("nan")
+        eta = f"~{wall * (1 - fraction) / fraction:5.1f} s to go" if fraction > 0 else \
+            "starting"
         self.stream.write(f"\r  step {n}/{steps} ({fraction:5.1%}), {wall:6.1f} s elapsed, "
-                          f"~{eta:5.1f} s to go ")
+                          f"{eta} ")
         self.stream.flush()
         self.shown = True
 
@@ -115,18 +121,27 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir(out)
     print(f"running {scenario.name}: {len(scenario.components)} FMUs, {scenario.steps} steps "
           f"of {scenario.step:g} s", flush=True)
-    progress = TerminalProgress()
     pacer = None
     timed: tuple[str, ...] = ()
+    trace = out / APPROACH_FILE
     if args.hardware is not None:
         timed = (HARDWARE_COMPONENT,)
         if not args.no_pace:
             pacer = Pacer(scenario.step, args.max_overruns)
         print(f"  hardware at {args.hardware} replaces {', '.join(scenario.hardware)}"
               + ("" if pacer is None else f"; paced at {1 / scenario.step:g} Hz"), flush=True)
+        for line in operator_view(scenario, args.hardware, args.max_overruns, pacer is not None):
+            print(f"  {line}", flush=True)
+        # the hardware FMU writes the move to the start's trace there (a stale one goes)
+        out.mkdir(parents=True, exist_ok=True)
+        trace.unlink(missing_ok=True)
+        scenario.components[HARDWARE_COMPONENT].parameters["approach.file"] = str(trace)
+    progress = TerminalProgress()
     result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed)
     progress.finish()
     metrics, paths = write_outputs(result, out)
+    if trace.exists():
+        paths.insert(1, trace)
     for record in result.log:  # what the hardware FMU said (first lines: no tracebacks)
         if record.component == HARDWARE_COMPONENT and not record.text.startswith("Traceback"):
             print(f"  {str(record).splitlines()[0]}")
@@ -136,6 +151,93 @@ def run(args: argparse.Namespace) -> int:
     if result.interrupted:
         return EXIT_INTERRUPTED
     return EXIT_OK if metrics["passed"] else EXIT_FAILED
+
+
+def parameter(component, name: str):
+    """The value a component's parameter ``name`` has in the run: as the scenario (or the
+    swap) sets it, else its FMU's start value."""
+    if name in component.parameters:
+        return component.parameters[name]
+    info = component.variables[name]
+    convert = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true"}
+    return convert.get(info.type, str)(info.start)
+
+
+def operator_view(scenario, url: str, max_overruns: int, paced: bool) -> list[str]:
+    """What the rig operator reads before anything moves: the device and its firmware,
+    where the gimbals are, the move to the start it will make and the limits in force.
+
+    The device is asked with a HELLO and a SAMPLE (no CONFIGURE, no ENABLE: nothing
+    moves), and the port closed again; the hardware FMU then opens its own session. When
+    the device cannot be asked, the view says so and the run goes on (it then stops with
+    the hardware FMU's own message).
+    """
+    hw = scenario.components[HARDWARE_COMPONENT]
+    value = lambda name: parameter(hw, name)  # noqa: E731
+    channels = [ch for ch in ("inner", "outer") if ch in scenario.hardware.values()]
+    lines = []
+    positions: dict[str, float] = {}
+    link = GimbalLink(url, value("baudrate"), value("timeout"), value("retries"),
+                      value("max_bad_frames"))
+    try:
+        link.open()
+        info = link.handshake()
+        try:
+            telemetry = link.sample()
+        except LinkError:  # not configured yet, a latched fault: the sample still tells
+            telemetry = link.last_telemetry
+            if telemetry is None:
+                raise
+        encoder = Encoder(info.counts_per_rev)
+        positions = {ch: encoder.position(getattr(telemetry, ch).position_counts)
+                     for ch in ("inner", "outer")}
+        status = p.Status(telemetry.status)
+        fault = p.Fault(telemetry.fault).name if telemetry.fault in \
+            p.Fault._value2member_map_ else str(telemetry.fault)
+        flags = [f.name.lower() for f in p.Status if f in status]
+        if not status & p.Status.CONFIGURED:
+            flags.insert(0, "not configured")
+        lines.append(f"device {info.device_id}, firmware {info.firmware}, protocol "
+                     f"{info.version}, {info.counts_per_rev} counts/rev; status "
+                     f"{', '.join(flags)}" + (f"; latched fault {fault} (CLEAR_FAULT will "
+                                              "be tried)" if status & p.Status.FAULT else ""))
+        lines.append("the gimbals are at: " + ", ".join(
+            f"{ch} {positions[ch]:.5f} rad ({getattr(telemetry, ch).rate:+.4f} rad/s)"
+            for ch in ("inner", "outer")))
+    except LinkError as exc:
+        lines.append(f"cannot ask the device before the run ({exc}); the hardware FMU will "
+                     "try")
+    finally:
+        link.close()
+    moves = []
+    for ch in channels:
+        if not value(f"{ch}.approach"):
+            moves.append(f"{ch}: none (left where it is)")
+            continue
+        target = value(f"{ch}.approach_target")
+        if ch in positions:
+            distance = target - positions[ch]
+            moves.append(f"{ch} {positions[ch]:.5f} -> {target:.5f} rad "
+                         f"({distance * 1e3:+.1f} mrad, about "
+                         f"{abs(distance) / value('approach.rate_limit'):.1f} s)")
+        else:
+            moves.append(f"{ch} to {target:.5f} rad")
+    lines.append("move to the start: " + "; ".join(moves))
+    lines.append(f"  caps {value('approach.voltage_limit'):g} V, "
+                 f"{value('approach.current_limit'):g} A, {value('approach.rate_limit'):g} "
+                 f"rad/s; there: within {value('approach.tolerance') * 1e3:g} mrad, below "
+                 f"{REST_RATE:g} rad/s, for {value('approach.settle_time'):g} s; refused "
+                 f"(drives off) after {value('approach.timeout'):g} s, after "
+                 f"{value('approach.stuck_time'):g} s without "
+                 f"{value('approach.stuck_distance') * 1e3:g} mrad of motion, or on any "
+                 "device fault")
+    lines.append("limits: drive +-" + f"{value('voltage_limit'):g} V; soft limits " + ", ".join(
+        f"{ch} [{value(f'{ch}.soft_lower'):.5f}, {value(f'{ch}.soft_upper'):.5f}] rad"
+        for ch in ("inner", "outer")) + f"; watchdog {value('watchdog'):g} s; link timeout "
+        f"{value('timeout'):g} s, {value('retries')} retransmission(s), "
+        f"{value('max_bad_frames')} bad frames; "
+        + (f"{max_overruns} overrun(s) allowed" if paced else "not paced"))
+    return lines
 
 
 def report(metrics: dict) -> None:

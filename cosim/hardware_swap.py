@@ -4,7 +4,13 @@ The swap works on the parsed scenario: every reference ``(component, variable)``
 replaced component becomes ``("hardware", "<channel>.<variable>")`` in the connections,
 the record, the gimbals and the log (the plants and the hardware FMU share one interface per
 channel, fmus/catalog.py). The replaced components' own parameters do not carry over (the
-gimbals are where they are).
+gimbals are where they are), except one: each replaced component's ``initial_position``
+becomes its channel's ``approach_target``, where the move to the start brings the gimbal
+before t = 0 (hardware/approach.py): the gimbal then starts where the model-in-the-loop
+plant starts. (That is the scenario's state at t0, which the MIL run's tracking figures
+are computed from; the flare scenario puts it at the set point's start, (2.9)/(2.10) at
+t = 0. The set point FMU's initial output would need an FMU instantiated to read; the
+plant parameter is in the scenario already.)
 """
 
 from __future__ import annotations
@@ -14,12 +20,36 @@ from dataclasses import dataclass
 from typing import Any
 
 from cosim.model import Component, Connection, Reference
-from cosim.problems import Problems
+from cosim.problems import Problems, check_keys, number
 from cosim.wiring import check_connections, check_inputs_fed
+from hardware.approach import setting_fields
 
 HARDWARE_COMPONENT = "hardware"
 HARDWARE_FMU = "GimbalHardware"
 HARDWARE_CHANNELS = ("inner", "outer")
+#: the key of ``[hardware]`` that holds the move to the start's settings, not a component
+APPROACH_KEY = "approach"
+#: the replaced component's parameter that says where its gimbal starts
+START_PARAMETER = "initial_position"
+
+
+def load_approach(problems: Problems, raw: Any) -> dict[str, float]:
+    """``[hardware.approach]``: the move to the start's settings (the fields of
+    hardware/approach.py's ``ApproachSettings``, each a positive number) as the hardware
+    FMU's ``approach.<key>`` parameters."""
+    where = f"hardware.{APPROACH_KEY}"
+    if not isinstance(raw, dict):
+        problems.add(where, "expected a table of the move to the start's settings")
+        return {}
+    names = {f.name for f in setting_fields()}
+    check_keys(problems, where, raw, names)
+    out = {}
+    for key, value in raw.items():
+        if key in names:
+            value = number(problems, f"{where}.{key}", value, positive=True)
+            if value is not None:
+                out[f"{APPROACH_KEY}.{key}"] = value
+    return out
 
 
 @dataclass
@@ -74,8 +104,18 @@ def swap_in_hardware(problems: Problems, parts: Parts, table: dict[str, str], ur
     ratios = {parts.components[c].step_ratio for c in replaced}
     ratio = ratios.pop() if len(ratios) == 1 else 1
     idle = [ch for ch in HARDWARE_CHANNELS if ch not in replaced.values()]
+    starts = {}
+    for comp, channel in replaced.items():
+        start = _start_position(parts.components[comp])
+        if start is None:
+            problems.add(f"hardware.{comp}", f"{comp} has no {START_PARAMETER} parameter: the "
+                         "move to the start does not know where its gimbal starts")
+        else:
+            starts[f"{channel}.approach"] = True
+            starts[f"{channel}.approach_target"] = start
     hardware_table = {"fmu": HARDWARE_FMU,
-                      "parameters": {"port": url, "period": ratio * step, **(parameters or {})},
+                      "parameters": {"port": url, "period": ratio * step, **starts,
+                                     **(parameters or {})},
                       # a gimbal the scenario does not use is held at 0 V
                       "start": {f"{ch}.voltage": 0.0 for ch in idle}}
     if ratio != 1:
@@ -104,7 +144,27 @@ def swap_in_hardware(problems: Problems, parts: Parts, table: dict[str, str], ur
     connections = [c for _, c in swapped]
     if len(check_connections(problems, valid, components)) == len(valid):
         check_inputs_fed(problems, {HARDWARE_COMPONENT: hardware}, connections, set())
-    record = [swap(r) for r in parts.record] + [(HARDWARE_COMPONENT, "round_trip")]
+    record = [swap(r) for r in parts.record] + [(HARDWARE_COMPONENT, "round_trip")] + \
+        approach_record(replaced.values())
     gimbals = {g: (swap(sp), swap(pos)) for g, (sp, pos) in parts.gimbals.items()}
     log = {column: swap(ref) for column, ref in parts.log.items()}
     return Parts(components, connections, record, gimbals, log)
+
+
+def approach_record(channels) -> list[Reference]:
+    """The hardware FMU's outputs on the move to the start that a run records (constant
+    over the run; cosim/report.py puts them into metrics.json)."""
+    return [(HARDWARE_COMPONENT, "approach_duration"),
+            *((HARDWARE_COMPONENT, f"{ch}.approach_error") for ch in HARDWARE_CHANNELS
+              if ch in channels)]
+
+
+def _start_position(component: Component) -> float | None:
+    """Where ``component`` (a plant) starts (rad): its ``initial_position`` as the scenario
+    sets it, else its FMU's start value; None when it has none."""
+    if START_PARAMETER in component.parameters:
+        return float(component.parameters[START_PARAMETER])
+    info = component.variables.get(START_PARAMETER)
+    if info is None or info.start is None:
+        return None
+    return float(info.start)

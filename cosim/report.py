@@ -66,6 +66,21 @@ def uncovered_gimbals(scenario) -> list[str]:
     return [g for g in scenario.gimbals if g not in covered]
 
 
+def approach_metrics(result: RunResult) -> dict | None:
+    """The move to the start of a hardware run (hardware/approach.py), from the hardware
+    FMU's outputs the swap records (constant over the run): ``duration_s`` and
+    ``final_error_rad`` per channel (start position minus position when the scenario
+    starts). None without hardware; values None when the FMU never got that far."""
+    name = "hardware.approach_duration"
+    if name not in result.columns:
+        return None
+    first = (lambda c: float(result.column(c)[0])) if len(result.data) else \
+        (lambda c: float("nan"))
+    errors = {c.split(".")[1]: first(c) for c in result.columns
+              if c.startswith("hardware.") and c.endswith(".approach_error")}
+    return {"duration_s": first(name), "final_error_rad": errors}
+
+
 def evaluate(result: RunResult) -> dict:
     """The metrics.json content; ``passed`` is False when the run failed or a criterion
     does not hold."""
@@ -101,6 +116,7 @@ def evaluate(result: RunResult) -> dict:
                            "feedthrough": c.feedthrough}
                        for n, c in scenario.components.items()},
         **({"timing": timing} if timing else {}),
+        **({"approach": approach} if (approach := approach_metrics(result)) else {}),
     }
 
 

@@ -33,10 +33,12 @@ from cosim.fmu_files import (
     resolve_fmu,
 )
 from cosim.hardware_swap import (
+    APPROACH_KEY,
     HARDWARE_CHANNELS,
     HARDWARE_COMPONENT,
     HARDWARE_FMU,
     Parts,
+    load_approach,
     swap_in_hardware,
 )
 from cosim.model import Component, Connection, Reference, Scenario
@@ -129,7 +131,8 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
     check_keys(problems, "scenario", head, SCENARIO_KEYS)
     start, stop, step = _times(problems, head)
     hardware_raw = raw.get("hardware", {})
-    replaced = set(hardware_raw) if hardware is not None and isinstance(hardware_raw, dict) \
+    replaced = set(hardware_raw) - {APPROACH_KEY} \
+        if hardware is not None and isinstance(hardware_raw, dict) \
         else set()
     for comp in by_component:
         if comp in replaced:
@@ -164,12 +167,13 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
                                                 broken)
     criteria = _load_criteria(problems, head.get("criteria", []),
                               set(gimbals) | unresolved_gimbals)
-    hardware_table = _load_hardware(problems, hardware_raw, components, broken)
+    hardware_table, approach = _load_hardware(problems, hardware_raw, components, broken)
     log = load_log(problems, raw.get("log", {}), components, broken)
     parts = Parts(components, connections, record, gimbals, log)
     if hardware is not None and step is not None:
         parts = swap_in_hardware(
-            problems, parts, hardware_table, hardware, step, hardware_parameters,
+            problems, parts, hardware_table, hardware, step,
+            {**approach, **(hardware_parameters or {})},
             lambda table: load_component(problems, HARDWARE_COMPONENT, table, path.parent,
                                          step, by_component.get(HARDWARE_COMPONENT, {})))
     for ref in parts.log.values():
@@ -230,19 +234,28 @@ def _load_gimbals(problems: Problems, raw: Any, components: dict[str, Component]
 
 
 def _load_hardware(problems: Problems, raw: Any, components: dict[str, Component],
-                   broken: set[str]) -> dict[str, str]:
-    """``[hardware]``: component = channel, the components the hardware FMU replaces."""
+                   broken: set[str]) -> tuple[dict[str, str], dict[str, float]]:
+    """``[hardware]``: component = channel, the components the hardware FMU replaces, and
+    its ``approach`` table, the move to the start's settings (hardware/approach.py).
+
+    Returns
+    -------
+    (dict, dict)
+        component -> channel; the hardware FMU's ``approach.<key>`` parameters the table
+        sets.
+    """
     if not isinstance(raw, dict):
         problems.add("hardware", "expected a table component = \"inner\" | \"outer\"")
-        return {}
-    for comp, channel in raw.items():
+        return {}, {}
+    table = {k: v for k, v in raw.items() if k != APPROACH_KEY}
+    for comp, channel in table.items():
         if comp not in components and comp not in broken:
             problems.add(f"hardware.{comp}", f"unknown component {comp!r}")
         if channel not in HARDWARE_CHANNELS:
             problems.add(f"hardware.{comp}", f"expected one of {', '.join(HARDWARE_CHANNELS)}, "
                          f"got {channel!r}")
-    channels = list(raw.values())
+    channels = list(table.values())
     for channel in set(channels):
         if channels.count(channel) > 1:
             problems.add("hardware", f"channel {channel!r} replaces more than one component")
-    return dict(raw)
+    return dict(table), load_approach(problems, raw.get(APPROACH_KEY, {}))

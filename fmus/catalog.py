@@ -15,6 +15,7 @@ from fmus.plant import PlantSlave, base_parameter_set
 from fmus.setpoint import SetpointSlave
 from fmus.variables import FmuSpec, Variable, parameter, real_input, real_output
 from hardware import link_defaults
+from hardware.approach import setting_fields
 from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
 from models.drive import VOLTAGE_LIMIT
 from models.params import load_builtin
@@ -190,6 +191,14 @@ def hardware_entry() -> Entry:
                                          "rate)"))
     variables.append(real_output("round_trip", "s", "Time from sending this step's SETPOINT "
                                  "to its TELEMETRY (the link's round trip)", discrete=True))
+    variables.append(real_output("approach_duration", "s", "How long the move to the start "
+                                 "took, in initialisation (0: the gimbals were there; "
+                                 "hardware/approach.py)", discrete=True))
+    for channel in CHANNELS:
+        variables.append(real_output(f"{channel}.approach_error", "rad", f"{channel} gimbal: "
+                                     "start position minus position at the end of the move "
+                                     "to the start (NaN: its approach is false)",
+                                     discrete=True))
     variables += [
         parameter("port", "", "", "pyserial URL of the gimbal microprocessor: a device path "
                   "(/dev/ttyUSB0, the virtual gimbal's /dev/pts/N), socket://host:port or "
@@ -216,9 +225,21 @@ def hardware_entry() -> Entry:
                   "SAMPLE, the SETPOINT reply (a measurement a step old) is the output (for "
                   "short steps, 1 kHz)"),
     ]
+    variables.append(parameter("approach.file", "", "", "Where to write the trace of the move "
+                               "to the start (CSV); empty: nowhere"))
+    for f in setting_fields():
+        variables.append(parameter(f"approach.{f.name}", f.default, f.metadata["unit"],
+                                   f.metadata["doc"] + " (hardware/approach.py)"))
     for channel in CHANNELS:
         travel = load_builtin(channel).section("travel")
         variables += [
+            parameter(f"{channel}.approach", False, "", f"Bring the {channel} gimbal to "
+                      f"{channel}.approach_target before the first step (false: leave it "
+                      "where it is, at 0 V)"),
+            parameter(f"{channel}.approach_target", travel["lower"], "rad",
+                      f"{channel} gimbal's start position: where the move to the start "
+                      "brings it (the swap sets it to the replaced plant's "
+                      "initial_position)"),
             parameter(f"{channel}.soft_lower", travel["lower"], "rad",
                       f"{channel} soft limit: no voltage driving it further below "
                       "(Sect. 2.4.2 travel)"),

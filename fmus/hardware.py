@@ -12,6 +12,14 @@ from pythonfmu.enums import Fmi2Status
 
 from fmus.base import DeclaredSlave
 from hardware import protocol as p
+from hardware.approach import (
+    ApproachError,
+    ApproachResult,
+    ApproachSettings,
+    ApproachTrace,
+    approach,
+    plan_problems,
+)
 from hardware.link import GimbalLink, LinkError, LinkFailure
 
 CHANNELS = ("inner", "outer")
@@ -23,12 +31,29 @@ class HardwareSlave(DeclaredSlave):
     fails the step; terminate always disables the drives and closes the port."""
 
     link: GimbalLink | None = None
+    approach: ApproachResult | None = None
     _anchor: float | None = None  # wall time of simulated time 0 (s, perf_counter)
 
     def create(self):
+        """Open, handshake, configure, enable; then the move to the start
+        (hardware/approach.py) of every channel whose ``<channel>.approach`` is true, in
+        initialisation mode, before the first step (the master's real-time schedule starts
+        after it). Its trace goes to ``approach.file``; its duration and final errors are
+        outputs. Any failure or refusal disables the drives and closes the port."""
         v = self.values
+        targets = {ch: v[f"{ch}.approach_target"] for ch in CHANNELS if v[f"{ch}.approach"]}
+        soft = {ch: (v[f"{ch}.soft_lower"], v[f"{ch}.soft_upper"]) for ch in CHANNELS}
+        try:
+            settings = ApproachSettings.from_values(v)
+        except ValueError as exc:
+            raise RuntimeError(f"{self.SPEC.name}: approach settings: {exc}") from None
+        problems = plan_problems(targets, soft)
+        if problems:
+            raise RuntimeError(f"{self.SPEC.name}: no move to the start: " + "; ".join(problems)
+                               + " (nothing was moved)")
         link = GimbalLink(v["port"], v["baudrate"], v["timeout"], v["retries"],
                           v["max_bad_frames"])
+        trace = ApproachTrace()
         try:
             link.open()
             info = link.handshake()
@@ -40,14 +65,25 @@ class HardwareSlave(DeclaredSlave):
             link.clear_fault()
             link.enable()
             telemetry = link.exchange(0.0, 0.0)  # first sample, drives on at 0 V
-        except LinkError as exc:
+            self.log(f"{self.SPEC.name}: connected to device {info.device_id} (firmware "
+                     f"{info.firmware}) on {v['port']}", Fmi2Status.ok, category="logAll")
+            moved = approach(link, telemetry, targets, settings, v["period"], v["realtime"],
+                             trace)
+        except (LinkError, ApproachError) as exc:
             link.disable(best_effort=True)
             link.close()
-            raise RuntimeError(f"{self.SPEC.name}: {v['port']}: {exc}") from None
-        self.log(f"{self.SPEC.name}: connected to device {info.device_id} (firmware "
-                 f"{info.firmware}) on {v['port']}", Fmi2Status.ok, category="logAll")
+            what = "move to the start refused" if isinstance(exc, ApproachError) or trace.rows \
+                else None
+            raise RuntimeError(f"{self.SPEC.name}: {v['port']}: "
+                               + (f"{what}: " if what else "") + f"{exc}; drives off") from None
+        finally:
+            if v["approach.file"] and trace.rows:
+                trace.write_csv(v["approach.file"])
+        self.log(f"{self.SPEC.name}: {describe(moved, targets, settings)}", Fmi2Status.ok,
+                 category="logAll")
         self.link = link
-        self.telemetry = telemetry
+        self.telemetry = moved.telemetry
+        self.approach = moved
         return _Session(link)
 
     def advance(self, current_time: float, step_size: float) -> None:
@@ -92,6 +128,9 @@ class HardwareSlave(DeclaredSlave):
             out[f"{name}.current"] = g.current_counts * info.amps_per_count
             out[f"{name}.applied_voltage"] = g.applied_voltage
         out["round_trip"] = self.link.last_round_trip
+        out["approach_duration"] = self.approach.duration
+        for name in CHANNELS:
+            out[f"{name}.approach_error"] = self.approach.error.get(name, float("nan"))
         return out
 
     def terminate(self):
@@ -118,6 +157,20 @@ class HardwareSlave(DeclaredSlave):
     def _set_fmu_state(self, state):
         self.log("GimbalHardware cannot save or restore its state (no rollback)",
                  Fmi2Status.error)
+
+
+def describe(result: ApproachResult, targets: dict[str, float],
+             settings: ApproachSettings) -> str:
+    """One line on the move to the start, for the log."""
+    if not targets:
+        return "no move to the start (no channel asks for one)"
+    where = ", ".join(f"{ch} {result.start[ch]:.5f} -> {targets[ch]:.5f} rad (final error "
+                      f"{result.error[ch] * 1e3:+.3f} mrad)" for ch in targets)
+    if not result.moved:
+        return f"move to the start: none needed, already there: {where}"
+    return (f"move to the start: {where} in {result.duration:.2f} s (caps "
+            f"{settings.voltage_limit:g} V, {settings.current_limit:g} A, "
+            f"{settings.rate_limit:g} rad/s)")
 
 
 class _Session:
