@@ -37,6 +37,11 @@ FLARE_START = {"inner": 4.805, "outer": 2.08}
 FLARE_END = {"inner": 5.135, "outer": 1.934}
 WIDE = {"inner": (4.7, 5.2), "outer": (1.8, 2.2)}
 DEFAULTS = ApproachSettings()
+#: until issue 11 item 2 (a reply later than the link timeout is matched by sequence
+#: number, not fatal) is merged, a loaded machine's stalls of tens of ms stop a run with
+#: "device repeated sequence number": the end-to-end test widens the link's timeout and the
+#: watchdog by this much; with item 2 in, it should pass with () here (the lead's check)
+LINK_UNDER_LOAD = ("--set", "hardware.timeout=0.2", "--set", "hardware.watchdog=0.5")
 #: the switches close this far beyond the travel (models/data/*.toml)
 SWITCH_MARGIN = load_builtin("inner").value("sensors.limit_switch_margin")
 
@@ -233,10 +238,7 @@ def test_run_moves_to_the_start_and_reports_it(fmu_dir, tmp_path, capsys):
     left the gimbals and passes as well."""
     with emulator(tmp_path, gimbals="") as device:
         for run in (1, 2):
-            # a generous link timeout and watchdog: a loaded machine stalls processes for
-            # tens of ms (a reply later than the timeout is fatal until issue 11 item 2)
-            code, metrics, rows = run_cli(tmp_path, device, "--set", "hardware.timeout=0.2",
-                                          "--set", "hardware.watchdog=0.5")
+            code, metrics, rows = run_cli(tmp_path, device, *LINK_UNDER_LOAD)
             out = capsys.readouterr().out
             assert code == 0, metrics["error"]
             assert metrics["status"] == "completed" and len(rows) == 252
@@ -305,7 +307,7 @@ def test_documented_run_against_a_plain_emulator_twice_under_load(fmu_dir, tmp_p
                 # run on a loaded machine; a tolerance budget comes with issue 11 item 3):
                 # allow every step to be late
                 code = main(["run", str(FLARE), "--hardware", device.path, "--out", str(out),
-                             "--max-overruns", "250"])
+                             "--max-overruns", "250", *LINK_UNDER_LOAD])
                 metrics = json.loads((out / "metrics.json").read_text())
                 assert code == 0, (run, metrics["error"], capsys.readouterr())
                 assert metrics["passed"] and metrics["approach"]["duration_s"] > 1.0
