@@ -26,6 +26,14 @@ OVERRUN_SHARE = 0.1
 #: voltage for 60 ms, inside the device watchdog's default 100 ms). Measured on a shared
 #: 2-core machine: docs/hardware.md.
 OVERRUN_PERIODS = 5.0
+
+
+def overrun_budget_text() -> str:
+    """The default overrun budget in words (help texts, the operator view)."""
+    return (f"up to {OVERRUN_SHARE * 100:g} % of the steps later than "
+            f"{OVERRUN_JITTER_PERIODS:g} period, none {OVERRUN_PERIODS:g} periods late")
+
+
 #: how many overrun step indices the summary lists (the first ones)
 OVERRUN_STEPS_LISTED = 20
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import multiprocessing
 import os
 import signal
 import subprocess
@@ -33,6 +32,7 @@ from hardware.realtime import (
     Pacer,
     PacingError,
 )
+from tests.cpu_hog import one_core_busy
 from tests.test_hardware import FLARE, ROOT, WIDE, assert_failed_safely, emulator, run_cli
 
 WIRE = 1e-5  # s of fake time each read of the simulated port costs
@@ -345,23 +345,6 @@ def test_max_overruns_makes_a_strict_run():
 
 # -- under load, and interrupted -------------------------------------------------------------
 
-def _spin() -> None:
-    while True:
-        pass
-
-
-@contextlib.contextmanager
-def cpu_hog():
-    """Another process keeping one core busy (not pinned), killed at the end."""
-    hog = multiprocessing.get_context("spawn").Process(target=_spin, daemon=True)
-    hog.start()
-    try:
-        yield hog
-    finally:
-        hog.kill()
-        hog.join(10)
-
-
 def gimbal(*args: str, **kwargs) -> subprocess.Popen:
     """``gimbal ARGS`` in a child process with Ctrl-C's default disposition (a child
     inherits an ignored SIGINT from a runner that ignores it)."""
@@ -390,16 +373,12 @@ def realtime_emulator(tmp_path: Path):
 def test_the_documented_run_completes_with_one_core_kept_busy(fmu_dir, tmp_path):
     """`gimbal emulate` and `gimbal run scenarios/flare_final_mil.toml --hardware` with the
     default overrun budget, while another process spins: it completes within the budget
-    and metrics.json says how many steps overran, the worst lateness and which.
-
-    The device watchdog and the reply timeout are raised (0.5 s, 0.2 s, as in
-    tests/test_hardware.py's real-time run): besides the hog, the other xdist worker and
-    the machine's other users may stall a process beyond the default 0.1 s watchdog, a
-    device fault this test is not about."""
+    and metrics.json says how many steps overran, the worst lateness and which. Default
+    link and watchdog settings: make test runs the real-time tests alone, so the hog is
+    the load."""
     out = tmp_path / "out"
-    with cpu_hog(), realtime_emulator(tmp_path) as device:
+    with one_core_busy(), realtime_emulator(tmp_path) as device:
         run = gimbal("run", str(FLARE), "--hardware", device.url, "--out", str(out),
-                     "--set", "hardware.watchdog=0.5", "--set", "hardware.timeout=0.2",
                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         # 2.5 s of scenario; the rest is start-up on a loaded machine: generous
         output = run.communicate(timeout=300)[0]
