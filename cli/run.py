@@ -18,7 +18,7 @@ from hardware.approach import REST_RATE
 from hardware.link import GimbalLink, LinkError
 from hardware.link_defaults import BAUDRATE
 from hardware.port_check import port_problem
-from hardware.realtime import Pacer, overrun_budget_text
+from hardware.realtime import Pacer, overrun_budget_text, raise_priority
 from models.sensors import Encoder
 
 PROGRESS_AFTER_S = 2.0  # show progress only for runs longer than this
@@ -130,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         timed = (HARDWARE_COMPONENT,)
         if not args.no_pace:
             pacer = Pacer(scenario.step, args.max_overruns)
+            print(f"  real time: {raise_priority()}", flush=True)
         print(f"  hardware at {args.hardware} replaces {', '.join(scenario.hardware)}"
               + ("" if pacer is None else f"; paced at {1 / scenario.step:g} Hz"), flush=True)
         for line in operator_view(scenario, args.hardware, args.max_overruns, pacer is not None):

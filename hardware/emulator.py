@@ -31,6 +31,7 @@ from typing import TextIO
 
 from hardware.device import VirtualGimbal
 from hardware.device_config import DeviceConfig
+from hardware.realtime import raise_priority
 
 LISTEN_MODES = ("pty", "tcp")
 READ_SIZE = 4096
@@ -279,6 +280,8 @@ def run_emulator(config: DeviceConfig, listen: str = "pty", port: int = 0,
         When the settings cannot be used.
     """
     stream = sys.stderr if stream is None else stream
+    # the device is a microprocessor of its own on a rig: favour its process here
+    stream.write(f"device: {raise_priority()}\n")
     device = VirtualGimbal(config, now=clock())
     link = open_link(listen, port)
     try:

@@ -10,6 +10,7 @@ process now and then); a strict run gives its own largest number of overruns ins
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 
@@ -26,6 +27,30 @@ OVERRUN_SHARE = 0.1
 #: voltage for 60 ms, inside the device watchdog's default 100 ms). Measured on a shared
 #: 2-core machine: docs/hardware.md.
 OVERRUN_PERIODS = 5.0
+
+#: niceness a real-time process asks for (the virtual gimbal stands in for a microprocessor
+#: that nothing else runs on; the PC side of a paced run keeps the rig's schedule)
+REALTIME_NICENESS = -10
+
+
+def raise_priority(niceness: int = REALTIME_NICENESS) -> str:
+    """Ask the scheduler to favour this process (a lower niceness); what it got, in words.
+
+    Permitted to root or with CAP_SYS_NICE; otherwise the process keeps its priority and
+    the text says so. Never raises.
+
+    Parameters
+    ----------
+    niceness : int
+        The niceness asked for (-20 .. 19; lower is favoured).
+    """
+    try:
+        current = os.getpriority(os.PRIO_PROCESS, 0)
+        if current > niceness:
+            os.setpriority(os.PRIO_PROCESS, 0, niceness)
+        return f"priority: niceness {os.getpriority(os.PRIO_PROCESS, 0)}"
+    except (OSError, AttributeError) as exc:
+        return f"priority: unchanged ({exc.__class__.__name__}: not permitted here)"
 
 
 def overrun_budget_text() -> str:
