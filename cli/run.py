@@ -16,7 +16,7 @@ from cosim.scenario import load_scenario
 from hardware import protocol as p
 from hardware.approach import REST_RATE
 from hardware.link import GimbalLink, LinkError
-from hardware.link_defaults import BAUDRATE
+from hardware.link_defaults import BAUDRATE, LOCKSTEP
 from hardware.port_check import port_problem
 from hardware.realtime import Pacer, overrun_budget_text, raise_priority
 from models.sensors import Encoder
@@ -112,8 +112,8 @@ def run(args: argparse.Namespace) -> int:
         check_output_dir(args.out)
     try:
         extra = {"baudrate": args.baudrate} if args.baudrate else {}
-        if args.no_pace:
-            extra["realtime"] = False
+        if args.no_pace:  # a lockstep device: no real-time reply deadline (--set wins)
+            extra.update(LOCKSTEP)
         scenario = load_scenario(args.scenario, args.overrides, hardware=args.hardware,
                                  hardware_parameters=extra)
     except ScenarioError as exc:

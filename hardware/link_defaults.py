@@ -16,3 +16,12 @@ MAX_BAD_FRAMES = 10
 PERIOD = 0.01
 #: device watchdog (s): the drives go off when set-points stop for this long
 WATCHDOG = 0.1
+#: reply timeout against a lockstep device (an unpaced run, --no-pace): such a device keeps
+#: no wall-clock schedule, so a busy machine's stall of a few hundred ms is no fault; a dead
+#: device is still found within a few seconds
+LOCKSTEP_TIMEOUT = 1.0
+#: device watchdog of such a run (s): above the reply timeout, so that the device has not
+#: tripped when the PC retransmits a frame whose reply was lost or corrupted
+LOCKSTEP_WATCHDOG = 3.0 * LOCKSTEP_TIMEOUT
+#: the hardware FMU's parameters of an unpaced run against a lockstep device
+LOCKSTEP = {"realtime": False, "timeout": LOCKSTEP_TIMEOUT, "watchdog": LOCKSTEP_WATCHDOG}

@@ -30,6 +30,7 @@ from calibration.session import calibrate_files
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
+from hardware.link_defaults import LOCKSTEP
 from models.params import load_builtin
 from orchestration.emulator_process import EmulatorProcess
 
@@ -106,7 +107,8 @@ def _run(scenario_path: Path, out: Path,
          hardware: str | None = None) -> Outcome:
     """Run a scenario (against ``hardware`` if given, unpaced), write its outputs into
     ``out`` and return its recorded columns and metrics."""
-    extra = {**SOFT_LIMITS, "realtime": False} if hardware else None
+    # the rig is a lockstep virtual gimbal: no real-time reply deadline
+    extra = {**SOFT_LIMITS, **LOCKSTEP} if hardware else None
     scenario = load_scenario(scenario_path, hardware=hardware, hardware_parameters=extra,
                              settings=settings)
     result = run_scenario(scenario)

@@ -22,6 +22,7 @@ from cosim.master import run
 from cosim.report import evaluate
 from cosim.scenario import load_scenario
 from hardware.link import GimbalLink, LinkError, LinkFailure
+from hardware.link_defaults import LOCKSTEP
 from hardware.realtime import Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
@@ -69,8 +70,12 @@ def emulator(tmp_path: Path, clock: str = "lockstep", extra: str = "", gimbals: 
 
 
 def hil(path: str, scenario: Path = FLARE, realtime: bool = False, **extra):
+    """The scenario against the device at ``path``; a lockstep one (not ``realtime``) with
+    the lockstep reply timeout and watchdog, as ``gimbal run --no-pace`` gives them."""
+    lockstep = {} if realtime else LOCKSTEP
     return load_scenario(scenario, hardware=path,
-                         hardware_parameters={**WIDE, "realtime": realtime, **extra})
+                         hardware_parameters={**WIDE, "realtime": realtime, **lockstep,
+                                              **extra})
 
 
 def test_link_session_against_the_emulator(fmu_dir, tmp_path):
