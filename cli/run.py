@@ -10,6 +10,7 @@ from pathlib import Path
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir
 from cosim.errors import ScenarioError
 from cosim.hardware_swap import HARDWARE_COMPONENT
+from cosim.master import ALGORITHMS
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
@@ -47,6 +48,11 @@ def add_parser(subparsers) -> None:
                         metavar="COMPONENT.VARIABLE=VALUE",
                         help="set a parameter or input start value (repeatable), e.g. "
                              "--set steps.amplitude=0.4")
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default=ALGORITHMS[0],
+                        help="master algorithm: gauss-seidel (default) steps the controllers "
+                             "first, on this communication point's positions; jacobi steps "
+                             "every FMU on the outputs of the previous point, as libcosim and "
+                             "Ecos do (one sample more of delay; docs/scenarios.md)")
     hw = parser.add_argument_group("hardware in the loop")
     hw.add_argument("--hardware", metavar="URL", default=None,
                     help="replace the scenario's [hardware] components by the gimbals at this "
@@ -124,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
             pacer = Pacer(scenario.step, args.max_overruns)
         print(f"  hardware at {args.hardware} replaces {', '.join(scenario.hardware)}"
               + ("" if pacer is None else f"; paced at {1 / scenario.step:g} Hz"), flush=True)
-    result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed)
+    result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed,
+                          algorithm=args.algorithm)
     progress.finish()
     metrics, paths = write_outputs(result, out)
     for record in result.log:  # what the hardware FMU said (first lines: no tracebacks)

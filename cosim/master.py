@@ -13,6 +13,12 @@ Order of exchange at each communication point t_n = t0 + n h (n = 0 .. N-1):
    outputs are then those at t_{n+1}, which the controllers see at the next point: the
    controller sees the measurement the plant produced in the previous step.
 
+That is the Gauss-Seidel order (``algorithm="gauss-seidel"``, the default). With
+``algorithm="jacobi"`` every component, the controllers too, takes its inputs from the
+outputs at t_n, taken before any of them steps, after the row at t_n is written: what
+libcosim and Ecos do (docs/scenarios.md). A controller's voltage then acts one step later
+than in Gauss-Seidel (one sample of delay).
+
 A component with step m h steps at every m-th point with step m h and holds its outputs in
 between (multi-rate). Each FMU is instantiated once per run and terminated and freed
 whatever happens; a failing step stops the run, names the component and keeps the rows
@@ -42,7 +48,11 @@ from cosim.model import Component, Scenario
 from cosim.runlog import LogRecord
 from hardware.realtime import PacingError, summarize
 
-__all__ = ["FMUCallError", "Instance", "RunResult", "StepFailedError", "run", "stepping_order"]
+__all__ = ["ALGORITHMS", "FMUCallError", "Instance", "RunResult", "StepFailedError", "run",
+           "step_groups", "stepping_order"]
+
+#: the master algorithms: the default first
+ALGORITHMS = ("gauss-seidel", "jacobi")
 
 
 @dataclass
@@ -69,6 +79,8 @@ class RunResult:
         Extra per-step statistics from a pacer (real-time runs).
     interrupted : bool
         The user stopped the run (Ctrl-C, SIGINT); ``data`` holds the rows recorded so far.
+    algorithm : str
+        The master algorithm of the run (one of :data:`ALGORITHMS`).
     """
 
     scenario: Scenario
@@ -80,6 +92,7 @@ class RunResult:
     log: list[LogRecord] = field(default_factory=list)
     timing: dict = field(default_factory=dict)
     interrupted: bool = False
+    algorithm: str = ALGORITHMS[0]
 
     @property
     def completed(self) -> bool:
@@ -263,11 +276,28 @@ def stepping_order(scenario: Scenario) -> tuple[list[str], list[str]]:
     return ordered, others
 
 
+def step_groups(scenario: Scenario, algorithm: str = ALGORITHMS[0]
+                ) -> tuple[list[str], list[str]]:
+    """(the components stepped before the row at t_n is written, each on the outputs of those
+    before it; the components stepped after it, all on the outputs at t_n).
+
+    ``gauss-seidel``: :func:`stepping_order` (the feedthrough components first).
+    ``jacobi``: none before; every component after, on the outputs at t_n.
+    """
+    if algorithm == "jacobi":
+        return [], list(scenario.components)
+    if algorithm != "gauss-seidel":
+        raise ValueError(f"unknown algorithm {algorithm!r} (expected one of "
+                         f"{', '.join(ALGORITHMS)})")
+    return stepping_order(scenario)
+
+
 Progress = Callable[[int, int, float], None]
 
 
 def run(scenario: Scenario, progress: Progress | None = None,
-        pacer=None, progress_every: int = 100, timed: tuple[str, ...] = ()) -> RunResult:
+        pacer=None, progress_every: int = 100, timed: tuple[str, ...] = (),
+        algorithm: str = ALGORITHMS[0]) -> RunResult:
     """Run ``scenario`` headless.
 
     Parameters
@@ -281,8 +311,10 @@ def run(scenario: Scenario, progress: Progress | None = None,
     timed : tuple of str
         Components whose every step (inputs, doStep, outputs) is timed (a hardware FMU).
         Median, 99th percentile and maximum go into ``timing["component_step_time"]``.
+    algorithm : str
+        ``gauss-seidel`` (the default) or ``jacobi`` (:func:`step_groups`).
     """
-    feed, others = stepping_order(scenario)
+    feed, others = step_groups(scenario, algorithm)
     names = list(scenario.components)
     index = {n: i for i, n in enumerate(names)}
     log: list[LogRecord] = []
@@ -344,7 +376,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
     if error is not None and failed is not None:
         error += _reason(log, failed, next((i for i in instances if i.name == failed), None))
     return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing,
-                     interrupted)
+                     interrupted, algorithm)
 
 
 def _reason(log: list[LogRecord], component: str | None, instance: Instance | None) -> str:

@@ -88,6 +88,7 @@ def evaluate(result: RunResult) -> dict:
         "start_time_s": scenario.start_time,
         "stop_time_s": scenario.stop_time,
         "step_s": scenario.step,
+        "algorithm": result.algorithm,
         "steps_completed": max(len(result.data) - 1, 0),
         "steps_planned": scenario.steps,
         "max_mrms": {g: m["max_mrms"] for g, m in gimbals.items()},
