@@ -20,6 +20,7 @@ SUBCOMMANDS = (
     "cli.calibrate",
     "cli.docs",
     "cli.emulate",
+    "cli.export",
     "cli.loop",
     "cli.results",
     "cli.run",
