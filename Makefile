@@ -7,17 +7,26 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test fmus lint results docs bench loop confusion clean
+.PHONY: demo test tbb fmus lint results docs bench loop confusion clean
 
 # editable_mode=compat puts the repository root on sys.path, so that a new package needs
 # no reinstall; setuptools warns on every install that this mode is transitional (silenced)
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
+	@$(MAKE) --no-print-directory tbb
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	PYTHONWARNINGS='ignore:Compat editable installs' \
 		$(BIN)/python -m pip install --quiet --config-settings editable_mode=compat -e '.[test]'
 	touch $(STAMP)
+
+# Debian's libtbb12, which the Ecos engine of the tests (ecospy) loads: installed when missing
+# and we are root (apt-get update first if the package lists are empty), else a clear message
+tbb:
+	@dpkg -s libtbb12 >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
+		{ apt-get install -y -q libtbb12 >/dev/null 2>&1 || \
+		  { apt-get update -q >/dev/null && apt-get install -y -q libtbb12 >/dev/null; }; }; } || \
+		{ echo "libtbb12 (Intel TBB, loaded by the Ecos engine of the tests) is missing and cannot be installed here: run 'sudo apt-get install libtbb12' and make again" >&2; exit 1; }
 
 fmus: $(STAMP)
 	$(BIN)/python build.py --if-stale
