@@ -10,6 +10,7 @@ from pathlib import Path
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir
 from cosim.errors import ScenarioError
 from cosim.hardware_swap import HARDWARE_COMPONENT
+from cosim.master import ALGORITHMS
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
@@ -52,6 +53,11 @@ def add_parser(subparsers) -> None:
                         metavar="COMPONENT.VARIABLE=VALUE",
                         help="set a parameter or input start value (repeatable), e.g. "
                              "--set steps.amplitude=0.4")
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default=ALGORITHMS[0],
+                        help="master algorithm: gauss-seidel (default) steps the controllers "
+                             "first, on this communication point's positions; jacobi steps "
+                             "every FMU on the outputs of the previous point, as libcosim and "
+                             "Ecos do (one sample more of delay; docs/scenarios.md)")
     hw = parser.add_argument_group("hardware in the loop")
     hw.add_argument("--hardware", metavar="URL", default=None,
                     help="replace the scenario's [hardware] components by the gimbals at this "
@@ -140,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
         trace.unlink(missing_ok=True)
         scenario.components[HARDWARE_COMPONENT].parameters["approach.file"] = str(trace)
     progress = TerminalProgress()
-    result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed)
+    result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed,
+                          algorithm=args.algorithm)
     progress.finish()
     metrics, paths = write_outputs(result, out)
     if trace.exists():
