@@ -9,6 +9,7 @@ Subclasses only say how to build the wrapped object from the parameter values
 
 from __future__ import annotations
 
+import math
 import traceback
 from abc import abstractmethod
 from typing import Any, ClassVar
@@ -18,15 +19,17 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variabili
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from fmus.variables import FmuSpec, Variable
+from fmus.variables import DISPLAY_UNITS, TYPE_DEFINITIONS, FmuSpec, Variable
 
 AUTHOR = "Gimbal HILS FMU set"
+#: the model description's version attribute (the FMU set's interface version)
+MODEL_VERSION = "0.12"
 TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 CONVERT = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
 
 class ModelError(Exception):
-    """A failure inside the wrapped model that the FMU reports as a discarded step."""
+    """A failure inside the wrapped model that the FMU reports as an error."""
 
 
 class DeclaredSlave(Fmi2Slave):
@@ -45,14 +48,18 @@ class DeclaredSlave(Fmi2Slave):
         self.modelName = spec.name
         self.description = spec.description
         self.author = AUTHOR
-        # outputs read NaN until the model exists (a getter must never raise, see below)
+        self.version = MODEL_VERSION
+        # outputs read NaN only until the model exists; in initialisation mode reading an
+        # output builds it from the values set so far (outputs are initial unknowns)
         self.values: dict[str, Any] = {v.name: (v.start if v.causality != "output" else
                                                 float("nan")) for v in spec.variables}
+        #: variables the host set (a parameter set to its start value still acts)
         self.explicitly_set: set[str] = set()
         self.model: Any = None
         self.failed: str | None = None
-        if spec.fixed_step is not None:  # tells hosts (and the scenario loader) the step
-            self.default_experiment = DefaultExperiment(step_size=spec.fixed_step)
+        self._initializing = False
+        self._stale = True  # a parameter changed since the model was built
+        self.default_experiment = DefaultExperiment(**spec.default_experiment)
         for var in spec.variables:
             self._register(var)
 
@@ -60,23 +67,34 @@ class DeclaredSlave(Fmi2Slave):
     def _register(self, var: Variable) -> None:
         convert = CONVERT[var.type]
         name = var.name
+        is_output = var.causality == "output"
+        is_input = var.causality == "input"
 
         def getter():
+            if is_output and self._initializing and (self.model is None or self._stale):
+                self._build_for_initialization()
             return self.values[name]
 
         def setter(value):
-            self.values[name] = convert(value)
+            value = convert(value)
+            if is_input and not math.isfinite(value):
+                # the call returns fmi2Error (fmus/shim/status_shim.c); the value is refused
+                self.log(f"{self.SPEC.name}: input {name} = {value!r} refused: not a finite "
+                         "number", Fmi2Status.error)
+                return
+            self.values[name] = value
             self.explicitly_set.add(name)
+            if var.causality == "parameter":
+                self._stale = True
             self.on_set(name)
 
         kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
                       variability=getattr(Fmi2Variability, var.variability),
                       description=var.description, getter=getter)
-        if var.causality == "output":
+        if is_output:
             kwargs["initial"] = Fmi2Initial.calculated
         else:
             kwargs["setter"] = setter
-        if var.causality != "output":
             kwargs["start"] = var.start
         self.register_variable(TYPES[var.type](name, **kwargs), nested=False)
 
@@ -87,37 +105,56 @@ class DeclaredSlave(Fmi2Slave):
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         root = super().to_xml(model_options or {})
         _add_units(root, self.SPEC)
+        _add_type_definitions(root, self.SPEC)
         _write_model_structure(root, self.SPEC)
         return root
 
     # -- life cycle ------------------------------------------------------------------
+    # No exception may leave a method of this class: pythonfmu 0.7's handler
+    # (handle_py_exception) releases the instance's Python objects without clearing its
+    # pointers, so freeing the instance afterwards releases them twice and corrupts the
+    # interpreter (a later FMU load segfaults), and it returns fmi2Fatal. A failure is
+    # logged with status fmi2Error instead: the binary's status layer (fmus/shim/
+    # status_shim.c) then returns fmi2Error from the call that logged it.
+    def enter_initialization_mode(self):
+        self._initializing = True
+
     def exit_initialization_mode(self):
-        # No exception may leave a method of this class: pythonfmu 0.7's handler
-        # (handle_py_exception) releases the instance's Python objects without clearing its
-        # pointers, so freeing the instance afterwards releases them twice and corrupts the
-        # interpreter (a later FMU load segfaults). A failed initialisation is logged and
-        # reported by the first doStep as a discarded step, with this message.
+        self._initializing = False
+        if self.model is None or self._stale:
+            self._initialize_model()
+
+    def _build_for_initialization(self) -> None:
+        """Build the model in initialisation mode, for a host that reads the outputs there
+        (subclasses that must not build twice, the hardware, override this)."""
+        self._initialize_model()
+
+    def _initialize_model(self) -> bool:
         try:
             self.model = self.create()
         except Exception as exc:
+            self.model = None
             self.failed = f"initialisation failed: {exc}"
             self.log(f"{self.SPEC.name}: {self.failed}", Fmi2Status.error)
-            return
+            return False
+        self.failed = None
+        self._stale = False
         self.refresh_outputs()
+        return True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.failed is not None:
-            self.log(f"{self.SPEC.name}: {self.failed}", Fmi2Status.discard)
-            return False
+        if self.failed is not None or self.model is None:
+            return self._fail(self.failed or "not initialised")
         fixed = self.SPEC.fixed_step
         if fixed is not None and abs(step_size - fixed) > 1e-9 * fixed:
             return self._fail(f"communication step {step_size:g} s differs from the sample "
-                              f"period {fixed:g} s this FMU runs at")
+                              f"period {fixed:g} s this FMU runs at "
+                              "(canHandleVariableCommunicationStepSize is false)")
         try:
             self.advance(current_time, step_size)
         except Exception as exc:
             # An exception would become fmi2Fatal and the host would never call terminate;
-            # a discarded step lets the master stop cleanly and terminate every FMU.
+            # an error status lets the host stop cleanly and terminate every FMU.
             return self._fail(f"{type(exc).__name__}: {exc}", traceback.format_exc())
         self.refresh_outputs()
         return True
@@ -126,10 +163,13 @@ class DeclaredSlave(Fmi2Slave):
         self.log(f"{self.SPEC.name}: terminated", Fmi2Status.ok, category="logAll")
 
     def _fail(self, message: str, details: str = "") -> bool:
+        """Log why the step failed (status fmi2Error: the step returns fmi2Error) and
+        return False (pythonfmu's fmi2Discard, which the status layer turns into the
+        logged fmi2Error)."""
         self.failed = message
-        self.log(f"{self.SPEC.name}: step failed: {message}", Fmi2Status.discard)
+        self.log(f"{self.SPEC.name}: step failed: {message}", Fmi2Status.error)
         if details:
-            self.log(details, Fmi2Status.discard, category="logAll")
+            self.log(details, Fmi2Status.error, category="logAll")
         return False
 
     def refresh_outputs(self) -> None:
@@ -208,7 +248,10 @@ BASE_FACTORS = {"deg": 0.017453292519943295}
 
 
 def _add_units(root: Element, spec: FmuSpec) -> None:
-    units = sorted({v.unit for v in spec.variables if v.type == "Real" and v.unit})
+    """UnitDefinitions (with the display units, mrad) and each Real's unit."""
+    units = sorted({v.unit for v in spec.variables if v.type == "Real" and v.unit} |
+                   {TYPE_DEFINITIONS[v.declared_type].unit for v in spec.variables
+                    if v.declared_type})
     if not units:
         return
     definitions = Element("UnitDefinitions")
@@ -219,6 +262,9 @@ def _add_units(root: Element, spec: FmuSpec) -> None:
             if unit in BASE_FACTORS:
                 attrs["factor"] = repr(BASE_FACTORS[unit])
             SubElement(node, "BaseUnit", attrs)
+        for display, (base, factor) in DISPLAY_UNITS.items():
+            if base == unit:
+                SubElement(node, "DisplayUnit", {"name": display, "factor": repr(factor)})
     # FMI 2.0 element order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories...
     children = list(root)
     index = next(i for i, c in enumerate(children) if c.tag == "CoSimulation") + 1
@@ -228,6 +274,38 @@ def _add_units(root: Element, spec: FmuSpec) -> None:
         var = by_name[sv.get("name")]
         if var.type == "Real" and var.unit:
             sv.find("Real").set("unit", var.unit)
+
+
+def _add_type_definitions(root: Element, spec: FmuSpec) -> None:
+    """TypeDefinitions of the declared types the variables use, and on each Real its
+    declaredType, displayUnit and hard limits (min/max)."""
+    used = sorted({v.declared_type for v in spec.variables if v.declared_type})
+    if used:
+        types = Element("TypeDefinitions")
+        for name in used:
+            t = TYPE_DEFINITIONS[name]
+            node = SubElement(types, "SimpleType", {"name": t.name})
+            attrs = {"quantity": t.quantity, "unit": t.unit, "nominal": repr(t.nominal)}
+            if t.display_unit:
+                attrs["displayUnit"] = t.display_unit
+            SubElement(node, "Real", attrs)
+        index = next(i for i, c in enumerate(root) if c.tag == "UnitDefinitions") + 1
+        root.insert(index, types)
+    by_name = {v.name: v for v in spec.variables}
+    for sv in root.find("ModelVariables"):
+        var = by_name[sv.get("name")]
+        if var.type != "Real":
+            continue
+        real = sv.find("Real")
+        if var.declared_type:
+            t = TYPE_DEFINITIONS[var.declared_type]
+            real.set("declaredType", t.name)
+            if t.display_unit:
+                real.set("displayUnit", t.display_unit)
+        for attr in ("min", "max"):
+            value = getattr(var, attr)
+            if value is not None:
+                real.set(attr, repr(float(value)))
 
 
 def _write_model_structure(root: Element, spec: FmuSpec) -> None:

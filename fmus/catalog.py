@@ -18,7 +18,13 @@ from hardware import link_defaults
 from hardware.approach import setting_fields
 from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
 from models.drive import VOLTAGE_LIMIT
+from models.effects import EFFECTS
+from models.nonlinear import COULOMB_KEY
 from models.params import load_builtin
+
+#: the runtime requirement, in every model description's description (docs/fmu_hosts.md)
+RUNTIME = ("Needs CPython 3.11 (shared libpython) with numpy and scipy in the host's process "
+           "(pythonfmu 0.7; docs/fmu_hosts.md)")
 
 KIND_TITLES = {"nonlinear": "Nonlinear", "simplified": "Simplified", "linear": "Linear"}
 STRATEGY_TITLES = {"linear": "Linear", "gain_scheduling": "GainScheduling", "final": "Final"}
@@ -61,13 +67,28 @@ def controller_name(axis: str, strategy: str) -> str:
     return f"{axis.capitalize()}{STRATEGY_TITLES[strategy]}Controller"
 
 
+DRIVE_RANGE = (-VOLTAGE_LIMIT, VOLTAGE_LIMIT)  # V: the drive's clamp, a hard limit
+
 PLANT_OUTPUTS = (
     real_output("position", "rad", "Gimbal position theta_m (encoder angle)"),
     real_output("rate", "rad/s", "Gimbal rate omega_m"),
     real_output("current", "A", "Armature current i_a (quasi-static (u_a - K w)/R where the "
                 "model has no armature, see docs/models.md)"),
-    real_output("applied_voltage", "V", "Voltage after the input filter and the dead zone, u_a"),
+    real_output("applied_voltage", "V", "Voltage after the input filter and the dead zone, u_a",
+                limits=DRIVE_RANGE),
 )
+
+
+@cache
+def thesis_experiment() -> dict[str, float]:
+    """The DefaultExperiment of the plants, controllers and set point: the thesis flare run
+    (scenarios/flare_final_mil.toml): from 0 over the flare's duration at the controllers'
+    sample period."""
+    periods = {load_controller_params(a).value("sample.period") for a in AXES}
+    if len(periods) != 1:
+        raise ValueError(f"the controllers' sample periods differ: {sorted(periods)}")
+    return {"start_time": 0.0, "stop_time": load_builtin("flare").value("ejection.duration"),
+            "step_size": periods.pop()}
 
 
 def used_model_parameters(axis: str, kind: str, baked: str | None = None) -> list[str]:
@@ -76,6 +97,23 @@ def used_model_parameters(axis: str, kind: str, baked: str | None = None) -> lis
     make_plant(axis, kind, params)
     return [name for name in params if name in params.accessed
             and not isinstance(params[name].value, list)]
+
+
+def optional_model_parameters(kind: str) -> list[Variable]:
+    """Parameters a parameter file (gimbal calibrate's) may give the non-linear model beyond
+    the thesis ones: the Coulomb friction of its ``load_torque = "coulomb"`` model and every
+    effect (models/effects.py). Start 0: absent."""
+    if kind != "nonlinear":
+        return []
+    out = [parameter(COULOMB_KEY, 0.0, "N.m", "Coulomb friction torque of a parameter file's "
+                     "load_torque = \"coulomb\" model (0: not in this model; docs/models.md)")]
+    for effect, spec in EFFECTS.items():
+        for key, (unit, meaning) in spec.items():
+            out.append(parameter(f"effects.{effect}.{key}", 0.0, unit,
+                                 f"Effect {effect}: {meaning} (0: the effect is absent unless "
+                                 "the parameter file has it; setting it adds the effect, "
+                                 "models/effects.py)"))
+    return out
 
 
 def plant_entry(axis: str, kind: str, name: str | None = None, baked: str | None = None,
@@ -102,9 +140,13 @@ def plant_entry(axis: str, kind: str, name: str | None = None, baked: str | None
         description = p.source + (" [reconstructed, see docs/models.md]" if p.reconstructed
                                   else "")
         variables.append(parameter(pname, p.value, p.unit, description))
+    variables += [v for v in optional_model_parameters(kind)
+                  if v.name not in model_parameters]
+    model_parameters += [v.name for v in optional_model_parameters(kind)
+                         if v.name not in model_parameters]
     title = f"{axis} gimbal, {kind} model {KIND_EQUATIONS[(axis, kind)]}"
-    spec = FmuSpec(name or plant_name(axis, kind), f"Flare motion simulator: {title}{note}",
-                   tuple(variables), feedthrough=False)
+    spec = FmuSpec(name or plant_name(axis, kind), f"Flare motion simulator: {title}{note}. "
+                   f"{RUNTIME}", tuple(variables), feedthrough=False, **thesis_experiment())
     return Entry(spec, PlantSlave, {"AXIS": axis, "KIND": kind, "BAKED_PARAMETERS": baked,
                                     "MODEL_PARAMETERS": tuple(model_parameters)})
 
@@ -117,14 +159,16 @@ def controller_entry(axis: str, strategy: str) -> Entry:
     variables = [
         real_input("setpoint", "rad", "Position set point theta_sp"),
         real_input("position", "rad", "Measured position theta_m"),
-        real_output("voltage", "V", "Commanded voltage u_i, clamped to +-24 V", discrete=True),
+        real_output("voltage", "V", "Commanded voltage u_i, clamped to +-24 V: computed in "
+                    "doStep from the inputs at the step's start and held over the step (no "
+                    "direct feedthrough)", discrete=True, limits=DRIVE_RANGE),
     ]
     variables.append(parameter(
         "tuning", "nonlinear", "", "Which thesis table the gains come from: linear, "
         "simplified, nonlinear or gimbal (the actual gimbal)" + (", or design (the design "
-        "gain of (4.2)/(4.5))" if strategy == "linear" else "") + "; a gain parameter set to "
-        "another value than its start value overrides it (see TUNING_FOR_TARGET for models "
-        "the thesis did not tune this strategy on)"))
+        "gain of (4.2)/(4.5))" if strategy == "linear" else "") + "; a gain parameter the "
+        "host sets overrides it, even when set to its start value (see TUNING_FOR_TARGET for "
+        "models the thesis did not tune this strategy on)"))
     for gain, value in gains.items():
         key = tuning if strategy == "linear" else f"{tuning}.{gain}"
         variables.append(parameter(gain, value, GAIN_UNITS[gain],
@@ -133,8 +177,9 @@ def controller_entry(axis: str, strategy: str) -> Entry:
     period = params.value("sample.period")
     spec = FmuSpec(controller_name(axis, strategy),
                    f"Flare motion simulator: {axis} gimbal {STRATEGY_EQUATIONS[(axis, strategy)]}"
-                   f", sampled at {period * 1e3:g} ms (Tustin)",
-                   tuple(variables), feedthrough=True, fixed_step=period)
+                   f", sampled at {period * 1e3:g} ms (Tustin). {RUNTIME}",
+                   tuple(variables), feedthrough=False, fixed_step=period,
+                   **{**thesis_experiment(), "step_size": period})
     return Entry(spec, ControllerSlave, {"AXIS": axis, "STRATEGY": strategy,
                                          "GAINS": tuple(gains)})
 
@@ -142,9 +187,13 @@ def controller_entry(axis: str, strategy: str) -> Entry:
 def setpoint_entry() -> Entry:
     flare = load_builtin("flare")
     ej = flare.section("ejection")
+    travel = {a: (load_builtin(a).value("travel.lower"), load_builtin(a).value("travel.upper"))
+              for a in AXES}
     variables = (
-        real_output("inner", "rad", "Inner gimbal set point (2.9), clipped to the travel"),
-        real_output("outer", "rad", "Outer gimbal set point (2.10), clipped to the travel"),
+        real_output("inner", "rad", "Inner gimbal set point (2.9), clipped to the travel",
+                    limits=travel["inner"]),
+        real_output("outer", "rad", "Outer gimbal set point (2.10), clipped to the travel",
+                    limits=travel["outer"]),
         parameter("physical", False, "", "false: the thesis polynomials (2.9)/(2.10); true: "
                   "simulate the flare (2.1)-(2.6) for the ejection below and fit them"),
         parameter("height", ej["height"], "m", flare["ejection.height"].source),
@@ -155,23 +204,32 @@ def setpoint_entry() -> Entry:
         parameter("drag", True, "", "Air drag (2.2) in the physical flare model"),
     )
     spec = FmuSpec("FlareSetpoint", "Flare motion simulator: flare set points of both gimbals "
-                   "(Ch. 2)", variables, feedthrough=False)
+                   f"(Ch. 2). {RUNTIME}", variables, feedthrough=False, **thesis_experiment())
     return Entry(spec, SetpointSlave, {})
 
 
+STEP_TEST = {"amplitude": 0.3, "on_time": 0.25, "off_time": 0.5, "delay": 0.1, "cycles": 1,
+             "alternate": True}  # the thesis step test (scenarios/step_test_*.toml)
+
+
 def step_test_entry() -> Entry:
+    st = STEP_TEST
+    steps_per_cycle = 2 if st["alternate"] else 1
+    stop = st["delay"] + st["cycles"] * steps_per_cycle * (st["on_time"] + st["off_time"])
     variables = (
         real_output("voltage", "V", "Step-test voltage: +amplitude, 0, -amplitude, 0 per cycle "
                     "(the thesis step tests, Sect. 3.3, Figs 3.7, 3.18)", discrete=True),
-        parameter("amplitude", 0.3, "V", "Step voltage"),
-        parameter("on_time", 0.25, "s", "Duration of each step"),
-        parameter("off_time", 0.5, "s", "Pause after each step (the voltage removed)"),
-        parameter("delay", 0.1, "s", "Rest before the first step"),
-        parameter("cycles", 1, "", "Number of step cycles"),
-        parameter("alternate", True, "", "Follow each step by the opposite one"),
+        parameter("amplitude", st["amplitude"], "V", "Step voltage"),
+        parameter("on_time", st["on_time"], "s", "Duration of each step"),
+        parameter("off_time", st["off_time"], "s", "Pause after each step (the voltage removed)"),
+        parameter("delay", st["delay"], "s", "Rest before the first step"),
+        parameter("cycles", st["cycles"], "", "Number of step cycles"),
+        parameter("alternate", st["alternate"], "", "Follow each step by the opposite one"),
     )
     spec = FmuSpec("VoltageSteps", "Flare motion simulator: voltage step tests for "
-                   "identification (Sect. 3.3)", variables, feedthrough=False)
+                   f"identification (Sect. 3.3). {RUNTIME}", variables, feedthrough=False,
+                   start_time=0.0, stop_time=round(stop, 9),
+                   step_size=thesis_experiment()["step_size"])
     return Entry(spec, StepTestSlave, {})
 
 
@@ -250,7 +308,8 @@ def hardware_entry() -> Entry:
     spec = FmuSpec("GimbalHardware", "Flare motion simulator: both gimbals over the serial "
                    "link (docs/protocol.md). It cannot roll back (no FMU state), runs at a "
                    "fixed step equal to its period, and only one instance per process "
-                   "(one port)", tuple(variables), feedthrough=False)
+                   f"(one port). {RUNTIME}", tuple(variables), feedthrough=False,
+                   **{**thesis_experiment(), "step_size": link_defaults.PERIOD})
     options = {"canHandleVariableCommunicationStepSize": False,
                "canGetAndSetFMUstate": False, "canSerializeFMUstate": False,
                "canBeInstantiatedOnlyOncePerProcess": True}

@@ -12,8 +12,10 @@ from fmus.base import DeclaredSlave
 class ControllerSlave(DeclaredSlave):
     """Wraps a :class:`controllers.Controller`. ``AXIS``, ``STRATEGY`` and ``GAINS`` (the
     tunable gain names) are set by the catalog. One sample per communication step (the
-    step must equal the sample period): the voltage computed from the inputs at the start
-    of the step is the output held over it."""
+    step must equal the sample period): doStep computes the voltage from the inputs at the
+    start of the step and holds it over the step; setting the inputs alone does not change
+    it (no direct feedthrough). Before the first step the output is the 0 V held before the
+    first sample."""
 
     AXIS = ""
     STRATEGY = ""
@@ -29,11 +31,10 @@ class ControllerSlave(DeclaredSlave):
             self._retune = True
 
     def _build(self):
-        # `tuning` picks the thesis table; a gain parameter acts when it differs from its
-        # start value (the non-linear model's table) or was changed during the run
-        starts = {v.name: v.start for v in self.SPEC.variables}
-        values = {g: self.values[g] for g in self.GAINS
-                  if self.values[g] != starts[g] or self._retune}
+        # `tuning` picks the thesis table; a gain parameter the host set acts (even when set
+        # to its start value, the non-linear model's table), and all do once one was changed
+        # during the run
+        values = {g: self.values[g] for g in self.GAINS if g in self.explicitly_set}
         tuning = self.values["tuning"]
         if tuning not in TARGETS and not (tuning == "design" and self.STRATEGY == "linear"):
             raise ValueError(f"tuning {tuning!r} is not one of {', '.join(TARGETS)}"

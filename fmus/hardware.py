@@ -87,6 +87,10 @@ class HardwareSlave(DeclaredSlave):
         self.approach = moved
         return _Session(link)
 
+    def _build_for_initialization(self) -> None:
+        """Connect (and move to the start) once, in exitInitializationMode, never on a read:
+        until then the measured outputs are NaN (docs/fmu_hosts.md)."""
+
     def advance(self, current_time: float, step_size: float) -> None:
         """Apply the voltages now; return the gimbals' state at the end of the step.
 

@@ -85,11 +85,13 @@ def value_reference(name: str) -> int:
 
 
 def run_host(host: Path, unzipped: Path, input_name: str, input_value: float,
-             output_name: str) -> subprocess.CompletedProcess[str]:
-    args = [str(host), str(unzipped), MODEL, str(STEPS), repr(STEP_SIZE),
+             output_name: str, steps: int = STEPS, extra_env: dict[str, str] | None = None
+             ) -> subprocess.CompletedProcess[str]:
+    args = [str(host), str(unzipped), MODEL, str(steps), repr(STEP_SIZE),
             str(value_reference(input_name)), repr(input_value), str(value_reference(output_name))]
     return subprocess.run(args, capture_output=True, text=True, cwd=unzipped.parent,
-                          env={**os.environ, **host_environment()}, timeout=300)
+                          env={**os.environ, **host_environment(), **(extra_env or {})},
+                          timeout=300)
 
 
 def test_c_host_matches_fmpy(host, unzipped):
@@ -113,13 +115,27 @@ def test_c_host_matches_fmpy(host, unzipped):
 
 def test_c_host_gets_the_models_reason_when_initialisation_fails(host, unzipped):
     """A negative max_step makes the model raise while it is built. The FMU logs the reason
-    and discards the first step (no exception may reach pythonfmu's handler, fmus/base.py):
-    the host sees fmi2Discard and the message, and can still terminate and free."""
+    at error level (no exception may reach pythonfmu's handler, fmus/base.py) and its status
+    layer makes fmi2ExitInitializationMode return fmi2Error: the host sees the error and the
+    message, and can still free the instance."""
     result = run_host(host, unzipped, "max_step", -1.0, "position")
     assert result.returncode == 1
     assert "initialisation failed: max_step must be positive" in result.stderr
-    assert "fmi2DoStep returned Discard" in result.stderr
-    assert "max_step must be positive" in result.stderr  # the FMU's log reached the host
+    assert "fmi2ExitInitializationMode returned Error" in result.stderr
+    assert "[Error]" in result.stderr  # logged at error level
+
+
+def test_c_host_that_does_not_finalize_exits_cleanly(host, unzipped):
+    """pythonfmu alone crashes such a host at exit (SIGSEGV in 9 of 50 fmuCheck runs,
+    docs/fmu_hosts.md); the status layer finalizes before the extension modules' C++ statics
+    are destroyed. Twenty runs: with the bug, all twenty clean has a probability of 2 %."""
+    crashes = []
+    for _ in range(20):
+        result = run_host(host, unzipped, "voltage", VOLTAGE, "position", steps=2,
+                          extra_env={"FMI_HOST_NO_FINALIZE": "1"})
+        if result.returncode != 0:
+            crashes.append((result.returncode, result.stderr[-500:]))
+    assert not crashes, crashes
 
 
 def test_doc_shows_the_environment_commands():

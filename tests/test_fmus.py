@@ -1,5 +1,6 @@
 """The FMUs: valid model descriptions, standalone simulation, the same numbers as the Python
-models they wrap, FMU state, tunable gains and failures reported as discarded steps."""
+models they wrap, FMU state, tunable gains and failures reported as fmi2Error
+(tests/test_fmi_semantics.py has the FMI semantics in detail)."""
 
 from __future__ import annotations
 
@@ -121,12 +122,9 @@ def test_an_unknown_tuning_fails_initialisation(fmu_dir):
     from fmpy.fmi1 import FMICallException
 
     log: list[str] = []
-    fmu = _Slave(fmu_dir, "InnerFinalController", tuning="bench", log=log)
-    try:
-        with pytest.raises(FMICallException):
-            fmu.step(0.0, DT)
-    finally:
-        fmu.close()
+    with pytest.raises(FMICallException) as info:
+        _Slave(fmu_dir, "InnerFinalController", tuning="bench", log=log)
+    assert info.value.status == 3  # fmi2Error from fmi2ExitInitializationMode
     assert any("tuning 'bench' is not one of" in m for m in log), log
 
 
@@ -174,14 +172,14 @@ def test_fmu_state_round_trip_reproduces_the_run(fmu_dir):
         fmu.close()
 
 
-def test_controller_rejects_a_step_other_than_its_period_as_a_discarded_step(fmu_dir):
+def test_controller_rejects_a_step_other_than_its_period_as_an_error(fmu_dir):
     from fmpy.fmi1 import FMICallException
 
     fmu = _Slave(fmu_dir, "InnerLinearController")
     try:
         with pytest.raises(FMICallException) as info:
             fmu.step(0.0, 0.02)
-        assert info.value.status == 2  # fmi2Discard, not fatal: terminate still works
+        assert info.value.status == 3  # fmi2Error, not fatal: terminate still works
         assert any("differs from the sample period" in m for m in fmu.log)
     finally:
         fmu.close()
@@ -193,13 +191,9 @@ def test_bad_parameter_file_fails_initialisation_with_its_reason(fmu_dir, tmp_pa
     bad = tmp_path / "outer.toml"
     bad.write_text(load_builtin("outer").to_toml())
     log: list[str] = []
-    fmu = _Slave(fmu_dir, "InnerNonlinearPlant", parameter_file=str(bad), log=log)
-    try:  # initialisation reports OK (see fmus/base.py); the first step is discarded
-        with pytest.raises(FMICallException) as info:
-            fmu.step(0.0, DT)
-        assert info.value.status == 2
-    finally:
-        fmu.close()
+    with pytest.raises(FMICallException) as info:
+        _Slave(fmu_dir, "InnerNonlinearPlant", parameter_file=str(bad), log=log)
+    assert info.value.status == 3  # fmi2Error from fmi2ExitInitializationMode
     assert any("parameter file is for axis 'outer'" in m for m in log), log
 
 

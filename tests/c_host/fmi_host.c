@@ -225,10 +225,14 @@ static int release(const Fmi2Api *api, fmi2Component component)
 /* pythonfmu's binary finalizes its embedded interpreter from a static destructor at process
  * exit (dlclose never unloads it: it has STB_GNU_UNIQUE symbols). By then the C++ static
  * destructors of scipy's _uarray extension have dropped their references and Py_Finalize
- * sometimes crashes (use after free). So finalize explicitly, once, after every instance is
- * freed; the symbol is pythonfmu's own, other FMUs do not have it. */
+ * sometimes crashes (use after free). The set's FMUs avoid it themselves (their status
+ * layer, fmus/shim/status_shim.c, registers the finalization with atexit); a host can still
+ * finalize explicitly, once, after every instance is freed, as this one does unless
+ * FMI_HOST_NO_FINALIZE is set (tests/test_c_host.py: a host that does not, like fmuCheck).
+ * The symbol is pythonfmu's own, other FMUs do not have it. */
 static void finalize_python(void *library)
 {
+    if (getenv("FMI_HOST_NO_FINALIZE") != NULL) return;
     void *symbol = dlsym(library, "finalizePythonInterpreter");
     void (*finalize)(void);
     if (symbol != NULL) {
