@@ -78,8 +78,13 @@ def read_variables(path: Path):
     Returns
     -------
     (ModelDescription, dict of str to VariableInfo, bool)
-        fmpy's model description, the variables by name, and whether an output depends
-        directly on an input (direct feedthrough: the component steps before the others).
+        fmpy's model description, the variables by name, and whether the component steps
+        before the others in the master's (Gauss-Seidel) order: an output depends directly
+        on an input (direct feedthrough), or the component is sampled: it has inputs, only
+        discrete outputs and a fixed communication step
+        (canHandleVariableCommunicationStepSize="false"), so that the outputs after a step
+        are the values it computed from the inputs at the step's start and held over the
+        step (the set's controllers, docs/fmu_hosts.md).
     """
     from fmpy import read_model_description
 
@@ -94,4 +99,9 @@ def read_variables(path: Path):
         # no dependencies attribute: the output may depend on every input (FMI 2.0)
         if deps is None or any(d.name in inputs for d in deps):
             feedthrough = feedthrough or bool(inputs)
-    return md, variables, feedthrough
+    outputs = [v for v in md.modelVariables if v.causality == "output"]
+    cs = md.coSimulation
+    sampled = bool(inputs) and bool(outputs) and cs is not None and \
+        not cs.canHandleVariableCommunicationStepSize and \
+        all(v.variability == "discrete" for v in outputs)
+    return md, variables, feedthrough or sampled

@@ -31,7 +31,8 @@ class Component:
         The component steps every ``step_ratio``-th communication point, over
         ``step_ratio`` base steps.
     feedthrough : bool
-        An output depends directly on an input.
+        The component steps first (cosim.fmu_files.read_variables): an output depends
+        directly on an input, or it is a sampled component (the controllers).
     model_name : str
         The model description's modelName (the catalog's FMU name for the set's FMUs).
     """

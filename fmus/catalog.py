@@ -81,14 +81,9 @@ PLANT_OUTPUTS = (
 
 @cache
 def thesis_experiment() -> dict[str, float]:
-    """The DefaultExperiment of the plants, controllers and set point: the thesis flare run
-    (scenarios/flare_final_mil.toml): from 0 over the flare's duration at the controllers'
-    sample period."""
-    periods = {load_controller_params(a).value("sample.period") for a in AXES}
-    if len(periods) != 1:
-        raise ValueError(f"the controllers' sample periods differ: {sorted(periods)}")
-    return {"start_time": 0.0, "stop_time": load_builtin("flare").value("ejection.duration"),
-            "step_size": periods.pop()}
+    """Start and stop of the DefaultExperiment of the plants, controllers and set point: the
+    thesis flare run (scenarios/flare_final_mil.toml), from 0 over the flare's duration."""
+    return {"start_time": 0.0, "stop_time": load_builtin("flare").value("ejection.duration")}
 
 
 def used_model_parameters(axis: str, kind: str, baked: str | None = None) -> list[str]:
@@ -178,8 +173,7 @@ def controller_entry(axis: str, strategy: str) -> Entry:
     spec = FmuSpec(controller_name(axis, strategy),
                    f"Flare motion simulator: {axis} gimbal {STRATEGY_EQUATIONS[(axis, strategy)]}"
                    f", sampled at {period * 1e3:g} ms (Tustin). {RUNTIME}",
-                   tuple(variables), feedthrough=False, fixed_step=period,
-                   **{**thesis_experiment(), "step_size": period})
+                   tuple(variables), feedthrough=False, fixed_step=period, **thesis_experiment())
     return Entry(spec, ControllerSlave, {"AXIS": axis, "STRATEGY": strategy,
                                          "GAINS": tuple(gains)})
 
@@ -228,8 +222,7 @@ def step_test_entry() -> Entry:
     )
     spec = FmuSpec("VoltageSteps", "Flare motion simulator: voltage step tests for "
                    f"identification (Sect. 3.3). {RUNTIME}", variables, feedthrough=False,
-                   start_time=0.0, stop_time=round(stop, 9),
-                   step_size=thesis_experiment()["step_size"])
+                   start_time=0.0, stop_time=round(stop, 9))
     return Entry(spec, StepTestSlave, {})
 
 
@@ -309,7 +302,7 @@ def hardware_entry() -> Entry:
                    "link (docs/protocol.md). It cannot roll back (no FMU state), runs at a "
                    "fixed step equal to its period, and only one instance per process "
                    f"(one port). {RUNTIME}", tuple(variables), feedthrough=False,
-                   **{**thesis_experiment(), "step_size": link_defaults.PERIOD})
+                   **thesis_experiment())
     options = {"canHandleVariableCommunicationStepSize": False,
                "canGetAndSetFMUstate": False, "canSerializeFMUstate": False,
                "canBeInstantiatedOnlyOncePerProcess": True}

@@ -12,7 +12,6 @@ from models.effects import EFFECTS, with_effects
 from models.params import ParameterFileError, ParameterSet, load_builtin, load_for_axis
 from models.sensors import Encoder
 
-
 #: model parameters that are absent (0) unless a parameter file or the host gives them
 OPTIONAL_PREFIXES = ("effects.", "friction.")
 

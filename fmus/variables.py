@@ -153,8 +153,10 @@ class FmuSpec:
         Communication step the FMU requires (a sampled controller), or None for any
         (written as canHandleVariableCommunicationStepSize="false" and the
         DefaultExperiment stepSize).
-    start_time, stop_time, step_size : float
-        The DefaultExperiment: the thesis scenario the FMU is used in.
+    start_time, stop_time : float
+        The DefaultExperiment: the thesis scenario the FMU is used in (its stepSize is
+        ``fixed_step``, only where the FMU requires one: the scenario loader reads it as the
+        component's step).
     """
 
     name: str
@@ -164,7 +166,6 @@ class FmuSpec:
     fixed_step: float | None = None
     start_time: float = 0.0
     stop_time: float = 1.0
-    step_size: float = 0.01
 
     def __post_init__(self):
         names = [v.name for v in self.variables]
@@ -176,7 +177,7 @@ class FmuSpec:
     def default_experiment(self) -> dict[str, float]:
         """Keyword arguments of pythonfmu's DefaultExperiment."""
         return {"start_time": self.start_time, "stop_time": self.stop_time,
-                "step_size": self.fixed_step or self.step_size}
+                "step_size": self.fixed_step}
 
     @property
     def options(self) -> dict[str, bool]:

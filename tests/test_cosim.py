@@ -113,7 +113,7 @@ def test_a_failing_step_stops_the_run_names_the_component_and_keeps_the_rows(fmu
     result = run(load_scenario(path))
     assert not result.completed
     assert result.failed_component == "inner_controller"
-    assert "inner_controller: step at t = 0 s failed (discard)" in result.error
+    assert "inner_controller: step at t = 0 s failed (error)" in result.error
     assert "differs from the sample period" in result.error
     assert len(result.data) == 0  # it failed before the first row
     out = tmp_path / "out"
