@@ -374,8 +374,9 @@ def _reason(log: list[LogRecord], component: str | None, instance: Instance | No
     if component is None:
         return ""
     candidates = instance.problems if instance is not None else []
-    if not candidates:
-        candidates = [m.text for m in log if m.component == component]
+    if not candidates:  # an error-level message first (a failed initialisation's reason)
+        mine = [m for m in log if m.component == component]
+        candidates = [m.text for m in mine if m.is_problem] or [m.text for m in mine]
     own = [m.strip() for m in candidates if m.strip() and
            not m.startswith("Fatal py exception")]
     chosen = own[0] if own else ""
