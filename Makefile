@@ -52,6 +52,8 @@ bench: fmus
 	$(BIN)/python bench/plant_step.py
 	$(BIN)/python bench/cosim.py
 	$(BIN)/python bench/calibration.py
+	$(BIN)/python bench/realtime.py
+	$(BIN)/python bench/hil_under_load.py
 
 clean:
 	rm -rf $(VENV) build out

@@ -22,10 +22,10 @@ SPIN = 0.0005  # s: sleep until this close to the deadline, then spin (sleep ove
 OVERRUN_JITTER_PERIODS = 0.5
 #: at most this share of a run's steps may be late (rounded down; more: the machine does not
 #: keep real time) ...
-OVERRUN_SHARE = 0.1
+OVERRUN_SHARE = 0.02
 #: ... and no overrun may be this many periods late (at 100 Hz 50 ms: the rig holds one
-#: voltage for 60 ms, inside the device watchdog's default 100 ms). Measured on a shared
-#: 2-core machine: docs/hardware.md.
+#: voltage for 60 ms, inside the device watchdog's default 100 ms). Measured overruns:
+#: docs/performance.md.
 OVERRUN_PERIODS = 5.0
 
 #: niceness a real-time process asks for (the virtual gimbal stands in for a microprocessor
