@@ -8,6 +8,8 @@ is `gimbal run --algorithm jacobi`.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -260,15 +262,38 @@ def bad_parameter_ssp(fmu_dir, tmp_path) -> Path:
     return bad
 
 
+def libcosim_in_a_child(ssp: Path, ref: tuple[str, str], step_size: float | None = None
+                        ) -> subprocess.CompletedProcess:
+    """:func:`libcosim_ssp` for 5 steps in a child process: libcosimpy 0.0.6 lets the
+    cosim::error that libcosim throws on an FMU's fmi2Error escape, and the C++ runtime
+    then aborts the whole process (std::terminate), which would take the test runner with
+    it. The child prints ``ok=True`` or ``ok=False`` when it gets that far."""
+    code = (f"from pathlib import Path; from tests.test_hosts import libcosim_ssp; "
+            f"print('ok=' + str(libcosim_ssp(Path({str(ssp)!r}), [{ref!r}], 5, "
+            f"step_size={step_size!r})[1]), flush=True)")
+    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+
+
+def assert_libcosim_reports(child: subprocess.CompletedProcess, reason: str) -> None:
+    """The error surfaced: the FMU's reason reached the user (libcosim's error message or
+    its log), and the execution did not go on as if nothing happened (it stopped, or
+    aborted the host)."""
+    said = child.stdout + child.stderr
+    assert reason in said, said[-2000:]
+    assert "ok=True" not in child.stdout, said[-2000:]
+    assert child.returncode != 0 or "ok=False" in child.stdout
+
+
 def test_bad_parameter_is_an_error_in_libcosim(bad_parameter_ssp):
-    _rows, ok = libcosim_ssp(bad_parameter_ssp, [("inner_plant", "position")], 5)
-    assert not ok  # the plant's failed initialisation stops the execution
+    child = libcosim_in_a_child(bad_parameter_ssp, ("inner_plant", "position"))
+    assert_libcosim_reports(child, "max_step must be positive")
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "Ecos 0.7.2 runs on with NaN outputs: the FMU returns fmi2OK from a failed "
-    "initialisation (issue 12 item 1 defect) and Ecos ignores the status of "
-    "exit_initialization_mode/doStep (its fmi_model_instance drops the result)"))
+    "Ecos 0.7.2 runs on with NaN outputs: the FMU returns fmi2Error from its failed "
+    "initialisation, but Ecos ignores the status of exit_initialization_mode and doStep "
+    "(its fmi_model_instance drops the result) and instantiates with loggingOn=false"))
 def test_bad_parameter_is_an_error_in_ecos(bad_parameter_ssp):
     _rows, ok = ecos_ssp(bad_parameter_ssp, [("inner_plant", "position")], 5, H,
                         "flare_final_mil")
@@ -285,15 +310,13 @@ def demo_ssp_only(fmu_dir, tmp_path_factory) -> Path:
 
 def test_wrong_step_size_is_an_error_in_libcosim(demo_ssp_only):
     """5 ms: the controllers (a 10 ms sample period) refuse the step."""
-    _rows, ok = libcosim_ssp(demo_ssp_only, [("inner_controller", "voltage")], 5,
-                            step_size=0.005)
-    assert not ok
+    child = libcosim_in_a_child(demo_ssp_only, ("inner_controller", "voltage"), 0.005)
+    assert_libcosim_reports(child, "0.005")
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "Ecos 0.7.2 runs on with the voltage at 0: the controllers declare "
-    "canHandleVariableCommunicationStepSize=true and discard any step but 0.01 s "
-    "(issue 12 item 1 defect), and Ecos ignores doStep's status"))
+    "Ecos 0.7.2 runs on with the voltage at 0: the controllers refuse a 5 ms step with "
+    "fmi2Error (they declare a fixed 10 ms step), but Ecos ignores doStep's status"))
 def test_wrong_step_size_is_an_error_in_ecos(demo_ssp_only):
     _rows, ok = ecos_ssp(demo_ssp_only, [("inner_controller", "voltage")], 5, 0.005,
                         "flare_final_mil")
