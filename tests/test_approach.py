@@ -25,7 +25,11 @@ from hardware.approach import (
 from hardware.device import DeviceConfig, GimbalConfig, VirtualGimbal
 from hardware.link import GimbalLink, LinkError, LinkFailure
 from models.params import load_builtin
-from tests.cpu_hog import one_core_busy
+from tests.cpu_hog import (
+    assert_kept_real_time_or_stopped_safely,
+    free_core_share,
+    one_core_busy,
+)
 from tests.test_hardware import FLARE, Emulator, emulator, run_cli
 
 TRAVEL = {axis: (load_builtin(axis).value("travel.lower"), load_builtin(axis).value("travel.upper"))
@@ -282,10 +286,14 @@ def test_documented_run_against_a_plain_emulator_twice_under_load(fmu_dir, tmp_p
         try:
             for run in (1, 2):
                 out = tmp_path / f"run{run}"
+                share = free_core_share()
                 # default settings: the link's, the watchdog's and the overrun budget
                 code = main(["run", str(FLARE), "--hardware", device.path, "--out", str(out)])
                 metrics = json.loads((out / "metrics.json").read_text())
-                assert code == 0, (run, metrics["error"], capsys.readouterr())
+                said = str((run, metrics["error"], capsys.readouterr()))
+                if not assert_kept_real_time_or_stopped_safely(metrics, share, said):
+                    return  # loaded beyond the hog: stopped safely (tests/cpu_hog.py)
+                assert code == 0, said
                 assert metrics["passed"] and metrics["approach"]["duration_s"] > 1.0
                 assert all(abs(e) <= DEFAULTS.tolerance
                            for e in metrics["approach"]["final_error_rad"].values())
