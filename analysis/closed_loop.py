@@ -3,10 +3,17 @@
 This is the reference the co-simulation is checked against: the controller samples at
 t_k = k T, sees the position measured at t_k (the plant's output at the end of the previous
 step, as on the rig) and the set point at t_k; its voltage is held over [t_k, t_k + T).
+
+Two other timings, those of other hosts and of the rig, are options of
+:func:`simulate_closed_loop`: ``delay_samples`` (a Jacobi host, libcosim or Ecos, applies
+the voltage one step later: ``delay_samples = 1``) and ``sample_lead`` (the hardware FMU
+measures the position ``sample_lead`` seconds before the end of each step,
+fmus/catalog.py ``sample_lead``).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -53,9 +60,33 @@ class ClosedLoopRun:
         return float(np.max(self.mrms()))
 
 
+#: how far beyond an end of the travel counts as touching its end stop (rad): 0.1 mrad,
+#: two counts of the 17-bit encoder (models/data/*.toml sensors.encoder_counts)
+STOP_TOLERANCE = 1e-4
+
+
+def touches_stop(position: np.ndarray, travel: tuple[float, float],
+                 tolerance: float = STOP_TOLERANCE) -> bool:
+    """Whether the gimbal touched an end stop: went beyond an end of its travel, where the
+    stop (3.11) acts, by more than ``tolerance`` (rad).
+
+    Parameters
+    ----------
+    position : ndarray
+        Position (rad), one per sample.
+    travel : (float, float)
+        Lower and upper end of the travel (rad).
+    tolerance : float
+        Allowance beyond each end (rad).
+    """
+    lo, hi = travel
+    return bool(np.any(position < lo - tolerance) or np.any(position > hi + tolerance))
+
+
 def simulate_closed_loop(plant: Plant, controller: Controller,
                          setpoint: Callable[[float], float], duration: float,
-                         start_position: float | None = None) -> ClosedLoopRun:
+                         start_position: float | None = None, delay_samples: int = 0,
+                         sample_lead: float = 0.0) -> ClosedLoopRun:
     """Run ``controller`` on ``plant`` tracking ``setpoint(t)`` for ``duration`` seconds.
 
     Parameters
@@ -70,19 +101,44 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
         Simulated time (s); the number of samples is ``round(duration / T)``.
     start_position : float, optional
         Initial plant position (rad).
+    delay_samples : int
+        Extra samples (of T) between the controller's output and the plant: 0 is the
+        project master's Gauss-Seidel timing, 1 a Jacobi host's (cosim/master.py). The
+        plant gets 0 V until the first output arrives.
+    sample_lead : float
+        How long before t_k the position the controller sees at t_k was measured (s),
+        ``0 <= sample_lead < T``: the hardware FMU's real-time SAMPLE (its ``sample_lead``
+        parameter). The recorded position is that measurement.
     """
     T = controller.period
+    if delay_samples < 0:
+        raise ValueError(f"delay_samples must be >= 0, got {delay_samples!r}")
+    if not 0.0 <= sample_lead < T:
+        raise ValueError(f"sample_lead must be in [0, {T:g}) s, got {sample_lead!r}")
     n = round(duration / T)
     t = np.arange(n + 1) * T  # t_k = k T, never accumulated
     sp0 = setpoint(0.0)
     plant.reset(sp0 if start_position is None else start_position)
     controller.reset(sp0, plant.position)
+    pending = deque([0.0] * delay_samples)
+    measured = plant.position
+    applied = 0.0
     rows = np.empty((n + 1, 6))
     for k in range(n + 1):
         sp = setpoint(float(t[k]))
-        measured = plant.position
-        u = controller.update(sp, measured) if k < n else controller.last_output
-        rows[k] = (t[k], sp, measured, plant.rate, plant.current, u)
         if k < n:
-            plant.step(u, T)
+            u = controller.update(sp, measured)
+            if delay_samples:
+                pending.append(u)
+                u = pending.popleft()
+            applied = u
+        rows[k] = (t[k], sp, measured, plant.rate, plant.current, applied)
+        if k < n:
+            if sample_lead > 0.0:
+                plant.step(applied, T - sample_lead)
+                measured = plant.position
+                plant.step(applied, sample_lead)
+            else:
+                plant.step(applied, T)
+                measured = plant.position
     return ClosedLoopRun(*rows.T.copy())

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from functools import cache
 
 from controllers import STRATEGIES, load_controller_params, tuned_values
+from controllers.tuning_file import GAIN_UNITS
 from fmus.base import DeclaredSlave
 from fmus.controller import ControllerSlave
 from fmus.excitation import StepTestSlave
@@ -40,8 +41,6 @@ STRATEGY_EQUATIONS = {
     ("inner", "final"): "feed-forward + PD (4.16)-(4.20)",
     ("outer", "final"): "feed-forward + PD + inverse gain (4.21)-(4.25)",
 }
-GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF": "V/rad",
-              "ff_corner_hz": "Hz"}
 
 
 @dataclass(frozen=True)
@@ -270,9 +269,9 @@ def hardware_entry() -> Entry:
         parameter("realtime", True, "", "The rig runs in real time: each step waits and "
                   "takes a SAMPLE sample_lead before its end (false: a lockstep device, whose "
                   "SETPOINT reply is the state a step later)"),
-        parameter("sample_lead", 0.004, "s", "How long before the end of a step the "
-                  "real-time SAMPLE is taken: it must cover the SAMPLE's round trip (its "
-                  "p99.9 on the rig's link, docs/performance.md) and the controllers; 0: no "
+        parameter("sample_lead", link_defaults.SAMPLE_LEAD, "s", "How long before the end of "
+                  "a step the real-time SAMPLE is taken: it must cover the SAMPLE's round trip "
+                  "(its p99.9 on the rig's link, docs/performance.md) and the controllers; 0: no "
                   "SAMPLE, the SETPOINT reply (a measurement a step old) is the output (for "
                   "short steps, 1 kHz)"),
     ]

@@ -14,6 +14,9 @@ RETRIES = 1
 MAX_BAD_FRAMES = 10
 #: control period (s): one SETPOINT per period, the scenario's communication step
 PERIOD = 0.01
+#: how long before the end of a real-time step the hardware FMU takes its SAMPLE (s): it
+#: must cover the SAMPLE's round trip and the controllers (docs/performance.md)
+SAMPLE_LEAD = 0.004
 #: device watchdog (s): the drives go off when set-points stop for this long
 WATCHDOG = 0.1
 #: reply timeout against a lockstep device (an unpaced run, --no-pace): such a device keeps

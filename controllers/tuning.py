@@ -1,0 +1,468 @@
+"""Controller tuning on a (calibrated) plant model: the gains that minimise the worst-case
+maximum mRMS position error (4.3) on the flare set point, within the drive's +-24 V and
+without touching an end stop.
+
+The thesis tuned by hand (Sect. 4.4, Tables 4.7-4.10). Here the closed loop is the
+project's own Python simulation (analysis/closed_loop.py, the reference the co-simulation
+is checked against), never a co-simulation of FMUs. The objective is the worst case over
+
+* timings: the project master's (Gauss-Seidel), one extra sample of delay (a Jacobi host:
+  libcosim, Ecos) and the hardware FMU's measurement taken ``SAMPLE_LEAD`` before the end
+  of each step (:data:`TIMINGS`);
+* plants: the nominal plant and the corners of its parameter variations: J, B and the
+  friction torques (the thesis load torque T_LG (3.16)/(3.27), or a calibrated model's
+  Coulomb and Stribeck torques), each within +-10 %, or within a calibration's 95 %
+  ``parameter_intervals`` (report.json) when given (:func:`plant_cases`).
+
+A run that touches +-24 V (``models.drive.VOLTAGE_LIMIT``) or an end stop
+(``analysis.closed_loop.touches_stop``) is infeasible: its cost is raised by
+:data:`INFEASIBLE` (rad).
+
+Search: scipy's differential evolution (seeded, one worker: reproducible) over the log10
+of the gains on the nominal plant under every timing, then rounds of an active set: every
+(timing, plant) case is simulated at the best gains, the worst case not yet in the
+objective joins it and Nelder-Mead refines from there. Simulating every corner inside the
+global search would cost 9x as much per evaluation; the active set finds the corners that
+matter (typically one or two) at the price of a final local, not global, search on them.
+The result reports the worst case over *every* case, not only the active ones.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize
+
+from analysis.closed_loop import ClosedLoopRun, simulate_closed_loop, touches_stop
+from controllers import make_controller
+from controllers.tuning_file import STRATEGY_GAINS
+from hardware.link_defaults import SAMPLE_LEAD
+from models.drive import VOLTAGE_LIMIT
+from models.flare import FlareSetpoint
+from models.nonlinear import COULOMB_KEY, NonlinearPlant, load_torque_of
+from models.params import ParameterSet
+
+#: cost added to a run that touches the drive's limit or an end stop (rad): 1 rad is far
+#: above any max mRMS of a feasible run (the travels are 0.33 and 1.0 rad wide)
+INFEASIBLE = 1.0
+#: relative variation of J, B and the friction torques without calibration intervals
+DEFAULT_VARIATION = 0.10
+#: search bounds of each gain (its units: controllers.tuning_file.GAIN_UNITS), wide around
+#: the thesis values (Tables 4.1-4.10); kN below the Nyquist rate of T = 10 ms (314 rad/s)
+GAIN_BOUNDS = {"gain": (0.5, 500.0), "kP": (1.0, 2000.0), "kD": (0.01, 50.0),
+               "kN": (1.0, 300.0), "kFF": (1.0, 5000.0), "ff_corner_hz": (0.5, 100.0)}
+#: the thesis tuning the result is compared with and the search starts from: the rig's
+#: (Tables 4.3-4.10), which the demo scenario uses
+BASELINE_TUNING = "gimbal"
+#: parameter-file keys of the friction torques of a calibrated model
+FRICTION_KEYS = (COULOMB_KEY, "effects.stribeck_friction.torque")
+#: the quantity name of the thesis load torque T_LG, scaled as a whole
+LOAD_TORQUE = "load_torque"
+
+
+@dataclass(frozen=True)
+class Timing:
+    """When the controller sees the position and when its voltage acts.
+
+    Attributes
+    ----------
+    name : str
+    delay_samples : int
+        Extra samples between the controller's output and the plant.
+    sample_lead : float
+        How long before the sample instant the position is measured (s).
+    """
+
+    name: str
+    delay_samples: int = 0
+    sample_lead: float = 0.0
+
+
+TIMINGS = (Timing("nominal"), Timing("delayed", delay_samples=1),
+           Timing("sample_lead", sample_lead=SAMPLE_LEAD))
+
+
+class ScaledLoadTorque:
+    """A load torque model (models/nonlinear.py) with its torque multiplied by ``factor``
+    (1): a variation of the thesis's friction-like T_LG; everything else is delegated."""
+
+    def __init__(self, load, factor: float):
+        self._load = load
+        self.factor = factor
+
+    def __getattr__(self, name: str):
+        return getattr(self._load, name)
+
+    def __call__(self, u_a: float, omega: float, band: int | None = None) -> float:
+        return self.factor * self._load(u_a, omega, band)
+
+
+@dataclass(frozen=True)
+class PlantCase:
+    """One plant of the worst case: the nominal one, or a corner of the variations.
+
+    Attributes
+    ----------
+    name : str
+        ``nominal`` or e.g. ``J+ B- friction-``.
+    values : dict
+        Parameter-file key -> value replaced in the parameter file.
+    load_factor : float
+        Factor on the thesis load torque T_LG (1: unchanged).
+    """
+
+    name: str
+    values: Mapping[str, float] = field(default_factory=dict)
+    load_factor: float = 1.0
+
+    def plant(self, params: ParameterSet) -> NonlinearPlant:
+        """The non-linear plant of this case."""
+        varied = params.with_values(dict(self.values), f"tuning variation {self.name}") \
+            if self.values else params
+        load = load_torque_of(varied)
+        if self.load_factor != 1.0:
+            load = ScaledLoadTorque(load, self.load_factor)
+        return NonlinearPlant(varied, load_torque=load)
+
+
+def variation_ranges(params: ParameterSet,
+                     intervals: Mapping[str, Sequence[float]] | None = None
+                     ) -> dict[str, dict[str, tuple[float, float]]]:
+    """The varied quantities and their ranges: ``{"J": {"motor.J": (low, high)}, "B":
+    ..., "friction": {key: (low, high), ...}}``; friction keys vary together.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The plant's parameter file.
+    intervals : mapping, optional
+        A calibration's ``parameter_intervals`` (key -> [low, high]); keys it lacks vary by
+        +-:data:`DEFAULT_VARIATION`. The thesis T_LG has no interval: it varies by the
+        default, as the factor ``(1 -+ 0.1)`` under the key :data:`LOAD_TORQUE`.
+    """
+    intervals = intervals or {}
+
+    def span(key: str) -> tuple[float, float]:
+        if key in intervals:
+            low, high = (float(v) for v in intervals[key])
+            return min(low, high), max(low, high)
+        value = float(params.value(key))
+        return value * (1 - DEFAULT_VARIATION), value * (1 + DEFAULT_VARIATION)
+
+    friction = {k: span(k) for k in FRICTION_KEYS if k in params
+                and (k != COULOMB_KEY or params.meta.get("load_torque") == "coulomb")}
+    if params.meta.get("load_torque", "thesis") == "thesis":
+        friction[LOAD_TORQUE] = (1 - DEFAULT_VARIATION, 1 + DEFAULT_VARIATION)
+    return {"J": {"motor.J": span("motor.J")}, "B": {"motor.B": span("motor.B")},
+            "friction": friction}
+
+
+def plant_cases(params: ParameterSet,
+                intervals: Mapping[str, Sequence[float]] | None = None) -> list[PlantCase]:
+    """The nominal plant, then every corner (2^3) of :func:`variation_ranges`."""
+    ranges = variation_ranges(params, intervals)
+    cases = [PlantCase("nominal")]
+    for ends in itertools.product((0, 1), repeat=len(ranges)):
+        values: dict[str, float] = {}
+        load = 1.0
+        names = []
+        for (quantity, keys), end in zip(ranges.items(), ends, strict=True):
+            names.append(f"{quantity}{'-+'[end]}")
+            for key, bounds in keys.items():
+                if key == LOAD_TORQUE:
+                    load = bounds[end]
+                else:
+                    values[key] = bounds[end]
+        cases.append(PlantCase(" ".join(names), values, load))
+    return cases
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """One closed-loop run of the worst case.
+
+    Attributes
+    ----------
+    timing, plant : str
+        Names of the :class:`Timing` and the :class:`PlantCase`.
+    max_mrms : float
+        Maximum mRMS position error (4.3) (rad).
+    max_voltage : float
+        Largest commanded |voltage| (V).
+    hit_stop : bool
+        The gimbal touched an end stop (``analysis.closed_loop.touches_stop``).
+    """
+
+    timing: str
+    plant: str
+    max_mrms: float
+    max_voltage: float
+    hit_stop: bool
+
+    @property
+    def feasible(self) -> bool:
+        """Below the drive's limit and clear of the end stops."""
+        return self.max_voltage < VOLTAGE_LIMIT and not self.hit_stop
+
+    @property
+    def cost(self) -> float:
+        """Max mRMS (rad), plus :data:`INFEASIBLE` when infeasible."""
+        m = self.max_mrms if math.isfinite(self.max_mrms) else INFEASIBLE
+        return m + (0.0 if self.feasible else INFEASIBLE)
+
+
+class Problem:
+    """The tuning problem of one gimbal's controller on one plant parameter file.
+
+    Parameters
+    ----------
+    axis : {"inner", "outer"}
+    params : ParameterSet
+        The plant's (non-linear model) parameter file.
+    strategy : {"linear", "gain_scheduling", "final"}
+    flare : FlareSetpoint, optional
+        The set point; by default the thesis's (2.9)/(2.10).
+    intervals : mapping, optional
+        A calibration's ``parameter_intervals``.
+    """
+
+    def __init__(self, axis: str, params: ParameterSet, strategy: str = "final",
+                 flare: FlareSetpoint | None = None,
+                 intervals: Mapping[str, Sequence[float]] | None = None):
+        if strategy not in STRATEGY_GAINS:
+            raise ValueError(f"unknown strategy {strategy!r}; expected one of "
+                             f"{', '.join(STRATEGY_GAINS)}")
+        self.axis, self.params, self.strategy = axis, params, strategy
+        self.flare = flare or FlareSetpoint()
+        index = ("inner", "outer").index(axis)
+        self.setpoint: Callable[[float], float] = lambda t: self.flare(t)[index]
+        self.duration = self.flare.duration
+        self.gain_names = STRATEGY_GAINS[strategy]
+        self.plant_cases = plant_cases(params, intervals)
+        self._plants = {c.name: c.plant(params) for c in self.plant_cases}
+        self.travel = (params.value("travel.lower"), params.value("travel.upper"))
+        self.evaluations = 0
+
+    def baseline_gains(self) -> dict[str, float]:
+        """The thesis's :data:`BASELINE_TUNING` gains of this controller."""
+        from controllers import tuned_values
+
+        values = tuned_values(self.axis, self.strategy, BASELINE_TUNING)
+        return {g: float(values[g]) for g in self.gain_names}
+
+    def run(self, gains: Mapping[str, float], timing: Timing = TIMINGS[0],
+            plant: str = "nominal") -> ClosedLoopRun:
+        """One closed-loop run with ``gains``."""
+        controller = make_controller(self.axis, self.strategy, BASELINE_TUNING,
+                                     values=dict(gains))
+        return simulate_closed_loop(self._plants[plant], controller, self.setpoint,
+                                    self.duration, delay_samples=timing.delay_samples,
+                                    sample_lead=timing.sample_lead)
+
+    def case(self, gains: Mapping[str, float], timing: Timing, plant: str) -> CaseResult:
+        """Simulate one (timing, plant) case."""
+        self.evaluations += 1
+        run = self.run(gains, timing, plant)
+        mrms = run.max_mrms
+        return CaseResult(timing.name, plant, mrms if math.isfinite(mrms) else math.inf,
+                          float(np.max(np.abs(run.voltage))),
+                          touches_stop(run.position, self.travel))
+
+    def all_cases(self) -> list[tuple[Timing, str]]:
+        """Every (timing, plant) pair of the worst case."""
+        return [(t, p.name) for p in self.plant_cases for t in TIMINGS]
+
+    def evaluate(self, gains: Mapping[str, float],
+                 cases: Sequence[tuple[Timing, str]] | None = None) -> list[CaseResult]:
+        """Every case (default: :meth:`all_cases`) at ``gains``."""
+        return [self.case(gains, t, p) for t, p in (cases or self.all_cases())]
+
+    # -- the search space: log10 of the gains ---------------------------------------------
+    def bounds(self) -> list[tuple[float, float]]:
+        return [tuple(math.log10(v) for v in GAIN_BOUNDS[g]) for g in self.gain_names]
+
+    def gains_of(self, x: Sequence[float]) -> dict[str, float]:
+        return {g: float(10.0 ** v) for g, v in zip(self.gain_names, x, strict=True)}
+
+    def x_of(self, gains: Mapping[str, float]) -> np.ndarray:
+        lows, highs = zip(*self.bounds(), strict=True)
+        return np.clip([math.log10(gains[g]) for g in self.gain_names], lows, highs)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much search a tuning may do.
+
+    Attributes
+    ----------
+    popsize : int
+        Differential evolution's population, per gain.
+    maxiter : int
+        Its generations.
+    rounds : int
+        Active-set rounds (corners added, Nelder-Mead after each).
+    local_evaluations : int
+        Nelder-Mead's objective evaluations per round.
+    """
+
+    popsize: int = 6
+    maxiter: int = 40
+    rounds: int = 3
+    local_evaluations: int = 150
+
+
+#: the default budget: about 1-3 minutes per axis on one core (docs in report.md)
+DEFAULT_BUDGET = Budget()
+
+
+@dataclass
+class TuningResult:
+    """What :func:`tune` found.
+
+    Attributes
+    ----------
+    axis, strategy : str
+    gains, baseline_gains : dict
+        Tuned and thesis gains.
+    cases, baseline_cases : list of CaseResult
+        Every case of the worst case at the tuned and the thesis gains.
+    active : list of (str, str)
+        The (timing, plant) cases the final search minimised over.
+    seconds : float
+        Wall-clock time of the tuning (s).
+    evaluations : int
+        Closed-loop simulations run.
+    seed : int
+    """
+
+    axis: str
+    strategy: str
+    gains: dict[str, float]
+    baseline_gains: dict[str, float]
+    cases: list[CaseResult]
+    baseline_cases: list[CaseResult]
+    active: list[tuple[str, str]]
+    seconds: float
+    evaluations: int
+    seed: int
+
+    @staticmethod
+    def _pick(cases: list[CaseResult], timing: str, plant: str = "nominal") -> float:
+        return next(c.max_mrms for c in cases if c.timing == timing and c.plant == plant)
+
+    @property
+    def max_mrms(self) -> float:
+        """Nominal plant, the project master's timing (rad)."""
+        return self._pick(self.cases, "nominal")
+
+    @property
+    def max_mrms_delayed(self) -> float:
+        """Nominal plant, one extra sample of delay (rad)."""
+        return self._pick(self.cases, "delayed")
+
+    @property
+    def max_mrms_worst(self) -> float:
+        """The worst case over every timing and plant (rad)."""
+        return max(c.max_mrms for c in self.cases)
+
+    @property
+    def feasible(self) -> bool:
+        """Every case clear of the drive's limit and the end stops."""
+        return all(c.feasible for c in self.cases)
+
+    @property
+    def baseline_max_mrms(self) -> float:
+        """The thesis tuning, nominal plant and timing (rad)."""
+        return self._pick(self.baseline_cases, "nominal")
+
+    @property
+    def baseline_max_mrms_delayed(self) -> float:
+        return self._pick(self.baseline_cases, "delayed")
+
+    @property
+    def baseline_max_mrms_worst(self) -> float:
+        return max(c.max_mrms for c in self.baseline_cases)
+
+
+def _worst(results: Sequence[CaseResult]) -> float:
+    return max(r.cost for r in results)
+
+
+def tune(problem: Problem, seed: int = 0, budget: Budget = DEFAULT_BUDGET,
+         progress: Callable[[str], None] | None = None) -> TuningResult:
+    """Tune ``problem``'s controller: the gains minimising the worst-case max mRMS.
+
+    Parameters
+    ----------
+    problem : Problem
+    seed : int
+        Seed of differential evolution: the same seed gives the same gains.
+    budget : Budget
+    progress : callable, optional
+        Called with one line of text per generation and round.
+
+    Returns
+    -------
+    TuningResult
+    """
+    say = progress or (lambda line: None)
+    start = time.perf_counter()
+    first = problem.evaluations
+    baseline = problem.baseline_gains()
+    active = [(t, "nominal") for t in TIMINGS]
+
+    def cost(x: np.ndarray) -> float:
+        return _worst(problem.evaluate(problem.gains_of(x), active))
+
+    generation = [0]
+
+    def report(intermediate_result) -> None:
+        generation[0] += 1
+        say(f"  generation {generation[0]:3d}/{budget.maxiter}: worst max mRMS "
+            f"{intermediate_result.fun * 1e3:9.3f} mrad ({time.perf_counter() - start:5.1f} s)")
+
+    say(f"{problem.axis} gimbal, {problem.strategy} controller: differential evolution over "
+        f"{', '.join(problem.gain_names)} on the nominal plant, timings "
+        f"{', '.join(t.name for t in TIMINGS)}")
+    de = optimize.differential_evolution(
+        cost, problem.bounds(), seed=seed, popsize=budget.popsize, maxiter=budget.maxiter,
+        x0=problem.x_of(baseline), polish=False, workers=1, updating="deferred",
+        init="latinhypercube", tol=1e-6, callback=report)
+    x = de.x
+    for round_ in range(1, budget.rounds + 1):
+        results = problem.evaluate(problem.gains_of(x))
+        keys = [(r.timing, r.plant) for r in results]
+        names = {(t.name, p) for t, p in active}
+        ranked = sorted(zip(results, keys, strict=True), key=lambda rk: -rk[0].cost)
+        worst_all = ranked[0][0].cost
+        worst_active = max(r.cost for r, k in ranked if k in names)
+        say(f"  round {round_}: worst over all {len(results)} cases {worst_all * 1e3:.3f} mrad "
+            f"({ranked[0][1][0]}, {ranked[0][1][1]}); over the {len(active)} searched "
+            f"{worst_active * 1e3:.3f} mrad")
+        if worst_all <= worst_active:
+            break
+        timing = {t.name: t for t in TIMINGS}
+        active += [(timing[k[0]], k[1]) for r, k in ranked[:2] if k not in names]
+        local = optimize.minimize(cost, x, method="Nelder-Mead", bounds=problem.bounds(),
+                                  options={"maxfev": budget.local_evaluations,
+                                           "xatol": 1e-3, "fatol": 1e-6})
+        if local.fun <= cost(x):
+            x = local.x
+    gains = problem.gains_of(x)
+    cases = problem.evaluate(gains)
+    baseline_cases = problem.evaluate(baseline)
+    seconds = time.perf_counter() - start
+    result = TuningResult(problem.axis, problem.strategy, gains, baseline, cases,
+                          baseline_cases, [(t.name, p) for t, p in active], seconds,
+                          problem.evaluations - first, seed)
+    say(f"  done in {seconds:.1f} s ({result.evaluations} simulations): max mRMS "
+        f"{result.max_mrms * 1e3:.3f} mrad nominal, {result.max_mrms_delayed * 1e3:.3f} "
+        f"delayed, {result.max_mrms_worst * 1e3:.3f} worst (thesis tuning "
+        f"{result.baseline_max_mrms * 1e3:.3f} / {result.baseline_max_mrms_delayed * 1e3:.3f}"
+        f" / {result.baseline_max_mrms_worst * 1e3:.3f})")
+    return result

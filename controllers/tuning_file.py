@@ -1,0 +1,111 @@
+"""Tuning files: a controller's gains from ``gimbal tune``, in the controller parameter-file
+format (``controllers/data/<axis>.toml``), with their provenance.
+
+A tuning file holds one tuned set, ``[<strategy>.tuned]``, with the gains of that strategy
+(the names of the thesis tables: ``kP``, ``kD``, ``kN``, ``kFF``, ``ff_corner_hz`` for the
+final controller; ``gain`` for the linear one), and top-level strings: ``axis``,
+``strategy``, and the provenance (``plant_parameters``, ``objective``, ``date``, ``seed``).
+The controller FMUs read it through their ``tuning_file`` parameter; the scenario loader
+checks it at load time (cosim/component_checks.py). Light: no optimiser is imported here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+from models.params import ParameterFileError, ParameterSet, _toml_value, load
+
+#: the section of a tuning file that holds the gains, per strategy
+TUNED_SECTION = "{strategy}.tuned"
+#: unit of each gain (V, rad, s)
+GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF": "V/rad",
+              "ff_corner_hz": "Hz"}
+#: the gains a tuning of each strategy gives
+STRATEGY_GAINS = {"linear": ("gain",), "gain_scheduling": ("kP", "kD", "kN"),
+                  "final": ("kP", "kD", "kN", "kFF", "ff_corner_hz")}
+PROVENANCE = ("plant_parameters", "setpoint", "objective", "date", "seed")
+
+
+class TuningFileError(ValueError):
+    """A tuning file that cannot be used: the message names the file and the reason."""
+
+
+def read_tuning_file(path: str | Path, axis: str, strategy: str) -> dict[str, float]:
+    """The gains of a tuning file for the ``strategy`` controller of gimbal ``axis``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``tuning.toml`` written by ``gimbal tune``.
+    axis : {"inner", "outer"}
+        The gimbal of the controller that reads it.
+    strategy : {"linear", "gain_scheduling", "final"}
+        Its strategy.
+
+    Returns
+    -------
+    dict
+        Gain name -> value (units :data:`GAIN_UNITS`).
+
+    Raises
+    ------
+    TuningFileError
+        The file is missing or unreadable, for another gimbal, of an unknown or another
+        strategy, or lacks a gain.
+    """
+    try:
+        params = load(path)
+    except ParameterFileError as exc:
+        raise TuningFileError(f"tuning file {exc}") from None
+    return gains_of(params, axis, strategy)
+
+
+def gains_of(params: ParameterSet, axis: str, strategy: str) -> dict[str, float]:
+    """The gains of a parsed tuning file (see :func:`read_tuning_file`)."""
+    where = f"tuning file {params.origin}"
+    found_axis = params.meta.get("axis")
+    if found_axis != axis:
+        raise TuningFileError(f"{where} is for the {found_axis!r} gimbal, expected {axis!r}")
+    found = params.meta.get("strategy")
+    if found not in STRATEGY_GAINS:
+        raise TuningFileError(f"{where}: strategy {found!r} is unknown; expected one of "
+                              f"{', '.join(STRATEGY_GAINS)}")
+    if found != strategy:
+        raise TuningFileError(f"{where} tunes the {found} controller, not the {strategy} one")
+    section = params.section(TUNED_SECTION.format(strategy=strategy))
+    missing = [g for g in STRATEGY_GAINS[strategy] if g not in section]
+    if missing:
+        raise TuningFileError(f"{where} lacks {', '.join(missing)} in "
+                              f"[{TUNED_SECTION.format(strategy=strategy)}]")
+    values = {g: section[g] for g in STRATEGY_GAINS[strategy]}
+    bad = [g for g, v in values.items() if not isinstance(v, (int, float)) or not v > 0]
+    if bad:
+        raise TuningFileError(f"{where}: {', '.join(bad)} must be positive numbers")
+    return {g: float(v) for g, v in values.items()}
+
+
+def tuning_toml(axis: str, strategy: str, gains: Mapping[str, float],
+                provenance: Mapping[str, str], source: str) -> str:
+    """The text of a tuning file.
+
+    Parameters
+    ----------
+    axis, strategy : str
+        The controller it tunes.
+    gains : mapping
+        Gain name -> value (:data:`STRATEGY_GAINS` of the strategy).
+    provenance : mapping
+        :data:`PROVENANCE` keys -> text (plant file, objective, date, seed).
+    source : str
+        The source recorded on each gain.
+    """
+    lines = ["# Controller gains tuned by `gimbal tune` (controllers/tuning.py), in the format "
+             "of controllers/data/<axis>.toml.",
+             f"axis = {_toml_value(axis)}", f"strategy = {_toml_value(strategy)}"]
+    lines += [f"{k} = {_toml_value(str(provenance[k]))}" for k in PROVENANCE]
+    lines += ["", f"[{TUNED_SECTION.format(strategy=strategy)}]"]
+    for g in STRATEGY_GAINS[strategy]:
+        lines.append(f"{g} = {{ value = {_toml_value(float(gains[g]))}, unit = "
+                     f"{_toml_value(GAIN_UNITS[g])}, source = {_toml_value(source)} }}")
+    return "\n".join(lines) + "\n"
