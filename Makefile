@@ -7,7 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test tbb fmus lint results docs bench loop confusion clean
+.PHONY: demo test tbb fmus lint results docs bench loop confusion tune clean
 
 # editable_mode=compat puts the repository root on sys.path, so that a new package needs
 # no reinstall; setuptools warns on every install that this mode is transitional (silenced)
@@ -43,6 +43,15 @@ test: fmus
 
 loop: fmus
 	$(BIN)/gimbal loop --out out/loop
+
+# the shipped tunings (controllers/data/tuned/): the final controllers tuned on the thesis's
+# non-linear models by gimbal tune (about 1-3 minutes per axis on one core)
+tune: $(STAMP)
+	$(BIN)/gimbal tune --axis inner --out out/tune/inner --seed 0
+	$(BIN)/gimbal tune --axis outer --out out/tune/outer --seed 0
+	mkdir -p controllers/data/tuned
+	cp out/tune/inner/tuning.toml controllers/data/tuned/inner.toml
+	cp out/tune/outer/tuning.toml controllers/data/tuned/outer.toml
 
 # the calibration judged on every case of the independent rig (about 20 minutes on 2 cores)
 confusion: $(STAMP)

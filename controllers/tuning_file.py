@@ -24,6 +24,10 @@ GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF
 #: the gains a tuning of each strategy gives
 STRATEGY_GAINS = {"linear": ("gain",), "gain_scheduling": ("kP", "kD", "kN"),
                   "final": ("kP", "kD", "kN", "kFF", "ff_corner_hz")}
+#: the tunings shipped with the project (``make tune``): the final controllers tuned on the
+#: thesis's non-linear models, a tuning of their own beside the thesis tables
+SHIPPED_TUNINGS = {axis: Path(__file__).parent / "data" / "tuned" / f"{axis}.toml"
+                   for axis in ("inner", "outer")}
 PROVENANCE = ("plant_parameters", "setpoint", "objective", "date", "seed")
 
 

@@ -1,6 +1,7 @@
 """Checks of values the set's own FMUs would reject only once running: a plant's
 ``parameter_file`` (readable, for its gimbal) and ``initial_position`` (within the travel),
-a controller's ``tuning`` (a table the thesis has). They run at load time so that a bad
+a controller's ``tuning`` (a table the thesis has) and ``tuning_file`` (a tuning file of
+its gimbal and strategy). They run at load time so that a bad
 value is one clear message before anything runs, not a failed first step.
 
 Plants and controllers are recognised by their model name (``fmus.catalog``); an FMU from
@@ -58,6 +59,9 @@ def check_values(problems: Problems, key: str, model_name: str,
     """
     if "tuning" in parameters and "tuning" in variables:
         _check_tuning(problems, where_set["tuning"], model_name, parameters["tuning"])
+    if parameters.get("tuning_file") and "tuning_file" in variables:
+        _check_tuning_file(problems, where_set["tuning_file"], model_name,
+                           parameters["tuning_file"])
     if PLANT_VARIABLES <= set(variables) and PLANT_VARIABLES & set(parameters):
         _check_plant(problems, key, model_name, variables, parameters, where_set)
 
@@ -72,6 +76,21 @@ def _check_tuning(problems: Problems, where: str, model_name: str, tuning: str) 
     if tuning not in allowed:
         problems.add(where, f"tuning {tuning!r} does not exist for {model_name}; expected one "
                      f"of {', '.join(allowed)}")
+
+
+def _check_tuning_file(problems: Problems, where: str, model_name: str, path: str) -> None:
+    """The tuning file as the controller FMU reads it: readable, for its gimbal and
+    strategy, with every gain (controllers/tuning_file.py)."""
+    role = catalog_role(model_name)
+    if role is None or role[0] != "controller":
+        return
+    from controllers.tuning_file import TuningFileError, read_tuning_file
+
+    try:
+        read_tuning_file(path, role[1], role[2])
+    except TuningFileError as exc:
+        problems.add(where, f"{exc} (expected a tuning.toml written by `gimbal tune --axis "
+                     f"{role[1]} --strategy {role[2]}`)")
 
 
 def _check_plant(problems: Problems, key: str, model_name: str,

@@ -163,6 +163,11 @@ def controller_entry(axis: str, strategy: str) -> Entry:
         "gain of (4.2)/(4.5))" if strategy == "linear" else "") + "; a gain parameter the "
         "host sets overrides it, even when set to its start value (see TUNING_FOR_TARGET for "
         "models the thesis did not tune this strategy on)"))
+    variables.append(parameter(
+        "tuning_file", "", "", "Path of a tuning file (tuning.toml from gimbal tune) for this "
+        "gimbal and strategy: its gains replace those of `tuning`; a gain parameter the host "
+        "sets still overrides it. Empty: none. A missing file, another gimbal's or another "
+        "strategy's fails initialisation with the reason"))
     for gain, value in gains.items():
         key = tuning if strategy == "linear" else f"{tuning}.{gain}"
         variables.append(parameter(gain, value, GAIN_UNITS[gain],

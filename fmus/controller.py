@@ -1,11 +1,13 @@
 """Controller FMUs: one per gimbal and strategy; set point and measured position in,
-voltage out; gains are tunable parameters with the thesis values as start values."""
+voltage out; gains are tunable parameters with the thesis values as start values, or come
+from a tuning file (``tuning_file``, written by ``gimbal tune``)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 from controllers import TARGETS, make_controller
+from controllers.tuning_file import read_tuning_file
 from fmus.base import DeclaredSlave
 
 
@@ -39,6 +41,11 @@ class ControllerSlave(DeclaredSlave):
         if tuning not in TARGETS and not (tuning == "design" and self.STRATEGY == "linear"):
             raise ValueError(f"tuning {tuning!r} is not one of {', '.join(TARGETS)}"
                              + (" or design" if self.STRATEGY == "linear" else ""))
+        path = self.values["tuning_file"]
+        if path:
+            # a tuning file (gimbal tune) replaces the table's gains; a gain the host set
+            # still wins; a wrong gimbal, strategy or a missing file raises TuningFileError
+            values = {**read_tuning_file(path, self.AXIS, self.STRATEGY), **values}
         if self._retune:
             values = {g: self.values[g] for g in self.GAINS}
         return make_controller(self.AXIS, self.STRATEGY, tuning, values=values)
