@@ -72,6 +72,7 @@ bench: fmus
 	$(BIN)/python bench/calibration.py
 	$(BIN)/python bench/realtime.py
 	$(BIN)/python bench/hil_under_load.py
+	$(BIN)/python bench/tune.py --parallel
 
 clean:
 	rm -rf $(VENV) build out

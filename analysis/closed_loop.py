@@ -65,10 +65,9 @@ class ClosedLoopRun:
 STOP_TOLERANCE = 1e-4
 
 
-def touches_stop(position: np.ndarray, travel: tuple[float, float],
-                 tolerance: float = STOP_TOLERANCE) -> bool:
-    """Whether the gimbal touched an end stop: went beyond an end of its travel, where the
-    stop (3.11) acts, by more than ``tolerance`` (rad).
+def beyond_travel(position: np.ndarray, travel: tuple[float, float]) -> float:
+    """How far the gimbal went beyond an end of its travel, where the end stop (3.11) acts
+    (rad; 0 when it stayed within).
 
     Parameters
     ----------
@@ -76,11 +75,16 @@ def touches_stop(position: np.ndarray, travel: tuple[float, float],
         Position (rad), one per sample.
     travel : (float, float)
         Lower and upper end of the travel (rad).
-    tolerance : float
-        Allowance beyond each end (rad).
     """
     lo, hi = travel
-    return bool(np.any(position < lo - tolerance) or np.any(position > hi + tolerance))
+    return float(max(0.0, lo - np.min(position), np.max(position) - hi))
+
+
+def touches_stop(position: np.ndarray, travel: tuple[float, float],
+                 tolerance: float = STOP_TOLERANCE) -> bool:
+    """Whether the gimbal touched an end stop: went beyond an end of its travel by more
+    than ``tolerance`` (rad) (:func:`beyond_travel`)."""
+    return beyond_travel(position, travel) > tolerance
 
 
 def simulate_closed_loop(plant: Plant, controller: Controller,

@@ -33,7 +33,8 @@ def result_json(result: TuningResult) -> dict:
         "simulations": result.evaluations,
         "seed": result.seed,
         "cases": [{"timing": c.timing, "plant": c.plant, "max_mrms": c.max_mrms,
-                   "max_voltage": c.max_voltage, "hit_stop": c.hit_stop}
+                   "max_voltage": c.max_voltage, "beyond_travel": c.beyond,
+                   "hit_stop": c.hit_stop}
                   for c in result.cases],
     }
 
@@ -95,13 +96,16 @@ def markdown(result: TuningResult, provenance: Mapping[str, str], budget: Budget
               f"| worst over every timing and plant corner | "
               f"{result.baseline_max_mrms_worst * mrad:.3f} | "
               f"{result.max_mrms_worst * mrad:.3f} |", "",
+              "Feasible in every case (below 24 V, clear of the end stops): "
+              + ("yes" if result.feasible else "**no**"), "",
               "Every case of the tuned gains (infeasible: the voltage at +-24 V or an end stop "
               "touched):",
-              "", "| timing | plant | max mRMS (mrad) | max voltage (V) | stop |",
+              "", "| timing | plant | max mRMS (mrad) | max voltage (V) | beyond travel (mrad) |",
               "|---|---|---|---|---|"]
     for c in result.cases:
         lines.append(f"| {c.timing} | {c.plant} | {c.max_mrms * mrad:.3f} | "
-                     f"{c.max_voltage:.2f} | {'yes' if c.hit_stop else 'no'} |")
+                     f"{c.max_voltage:.2f} | {c.beyond * mrad:.3f}"
+                     f"{' (stop touched)' if c.hit_stop else ''} |")
     lines += ["", "## Gains", "", "| gain | unit | thesis (rig tuning) | tuned |",
               "|---|---|---|---|"]
     for g, v in result.gains.items():

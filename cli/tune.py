@@ -50,6 +50,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--generations", type=int, default=DEFAULT_BUDGET.maxiter,
                         help="generations of the differential evolution (default "
                              f"{DEFAULT_BUDGET.maxiter}); fewer: faster, less tuned")
+    parser.add_argument("--rounds", type=int, default=DEFAULT_BUDGET.rounds,
+                        help="active-set rounds after it: the worst plant corners join the "
+                             f"objective and Nelder-Mead refines (default {DEFAULT_BUDGET.rounds};"
+                             " 0: the nominal plant only, the corners are only reported)")
     parser.set_defaults(run=run)
 
 
@@ -104,10 +108,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--seed {args.seed}: expected a seed >= 0")
     if args.generations < 1:
         raise UserError(f"--generations {args.generations}: expected at least 1")
+    if args.rounds < 0:
+        raise UserError(f"--rounds {args.rounds}: expected 0 or more")
     params, plant_text, intervals = _plant_parameters(args.plant_parameters, args.axis)
     flare, setpoint_text = _setpoint(args.setpoint)
     problem = Problem(args.axis, params, args.strategy, flare, intervals)
-    budget = dataclasses.replace(DEFAULT_BUDGET, maxiter=args.generations)
+    budget = dataclasses.replace(DEFAULT_BUDGET, maxiter=args.generations, rounds=args.rounds)
     variation = ("the calibration's 95 % parameter_intervals" if intervals else
                  "+-10 %")
     objective = OBJECTIVE.format(timings=", ".join(t.name for t in TIMINGS),
@@ -124,6 +130,11 @@ def run(args: argparse.Namespace) -> int:
         f"{result.max_mrms * 1e3:.3f} mrad (thesis tuning {result.baseline_max_mrms * 1e3:.3f})"
         f", delayed {result.max_mrms_delayed * 1e3:.3f}, worst {result.max_mrms_worst * 1e3:.3f}"
         f" mrad in {result.seconds:.0f} s")
+    if not result.feasible:
+        bad = [f"{c.timing}/{c.plant}" for c in result.cases if not c.feasible]
+        say(f"warning: the tuned gains reach 24 V or an end stop in {len(bad)} of "
+            f"{len(result.cases)} cases ({', '.join(bad[:4])}{', ...' if len(bad) > 4 else ''})"
+            "; see report.md")
     for path in written:
         say(f"wrote {path}")
     return 0

@@ -15,8 +15,12 @@ is checked against), never a co-simulation of FMUs. The objective is the worst c
   ``parameter_intervals`` (report.json) when given (:func:`plant_cases`).
 
 A run that touches +-24 V (``models.drive.VOLTAGE_LIMIT``) or an end stop
-(``analysis.closed_loop.touches_stop``) is infeasible: its cost is raised by
-:data:`INFEASIBLE` (rad).
+(``analysis.closed_loop.touches_stop``: beyond the travel by more than 0.1 mrad) is
+infeasible. Reaching the drive's limit raises the cost by :data:`INFEASIBLE` (rad); going
+beyond the travel raises it by :data:`STOP_WEIGHT` times the distance, from the first
+micro-radian (so that the search keeps clear of the tolerance rather than ending on it), a
+graded penalty that shows the search the way back to the feasible gains (a constant one
+leaves it nothing to follow once every case it minimises over is infeasible).
 
 Search: scipy's differential evolution (seeded, one worker: reproducible) over the log10
 of the gains on the nominal plant under every timing, then rounds of an active set: every
@@ -38,7 +42,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
-from analysis.closed_loop import ClosedLoopRun, simulate_closed_loop, touches_stop
+from analysis.closed_loop import (
+    STOP_TOLERANCE,
+    ClosedLoopRun,
+    beyond_travel,
+    simulate_closed_loop,
+)
 from controllers import make_controller
 from controllers.tuning_file import STRATEGY_GAINS
 from hardware.link_defaults import SAMPLE_LEAD
@@ -50,6 +59,8 @@ from models.params import ParameterSet
 #: cost added to a run that touches the drive's limit or an end stop (rad): 1 rad is far
 #: above any max mRMS of a feasible run (the travels are 0.33 and 1.0 rad wide)
 INFEASIBLE = 1.0
+#: cost per radian of excess beyond the travel (rad/rad): 0.1 mrad costs 10 mrad
+STOP_WEIGHT = 100.0
 #: relative variation of J, B and the friction torques without calibration intervals
 DEFAULT_VARIATION = 0.10
 #: search bounds of each gain (its units: controllers.tuning_file.GAIN_UNITS), wide around
@@ -194,15 +205,20 @@ class CaseResult:
         Maximum mRMS position error (4.3) (rad).
     max_voltage : float
         Largest commanded |voltage| (V).
-    hit_stop : bool
-        The gimbal touched an end stop (``analysis.closed_loop.touches_stop``).
+    beyond : float
+        How far the gimbal went beyond its travel (rad, ``analysis.closed_loop.beyond_travel``).
     """
 
     timing: str
     plant: str
     max_mrms: float
     max_voltage: float
-    hit_stop: bool
+    beyond: float
+
+    @property
+    def hit_stop(self) -> bool:
+        """The gimbal touched an end stop (``analysis.closed_loop.touches_stop``)."""
+        return self.beyond > STOP_TOLERANCE
 
     @property
     def feasible(self) -> bool:
@@ -211,9 +227,10 @@ class CaseResult:
 
     @property
     def cost(self) -> float:
-        """Max mRMS (rad), plus :data:`INFEASIBLE` when infeasible."""
+        """Max mRMS (rad) with the penalties of an infeasible run (module notes)."""
         m = self.max_mrms if math.isfinite(self.max_mrms) else INFEASIBLE
-        return m + (0.0 if self.feasible else INFEASIBLE)
+        saturated = INFEASIBLE if self.max_voltage >= VOLTAGE_LIMIT else 0.0
+        return m + saturated + STOP_WEIGHT * self.beyond
 
 
 class Problem:
@@ -271,7 +288,7 @@ class Problem:
         mrms = run.max_mrms
         return CaseResult(timing.name, plant, mrms if math.isfinite(mrms) else math.inf,
                           float(np.max(np.abs(run.voltage))),
-                          touches_stop(run.position, self.travel))
+                          beyond_travel(run.position, self.travel))
 
     def all_cases(self) -> list[tuple[Timing, str]]:
         """Every (timing, plant) pair of the worst case."""
