@@ -1,0 +1,412 @@
+"""Parameter sweeps and Monte Carlo runs of scenarios (``gimbal sweep``, docs/sweep.md).
+
+The plain-Python core, independent of Dask: parse ``--vary``, draw the samples (a Latin
+hypercube for ranges, the full grid for lists), read a calibration report's intervals, run
+one sample (the ``gimbal run`` code path: :func:`cosim.scenario.load_scenario` with the
+sample as settings, :func:`cosim.master.run`, :func:`cosim.report.evaluate`) and turn the
+rows into ``sweep.csv``, ``summary.json`` and ``sweep.png``. :mod:`cli.sweep` distributes
+:func:`run_one` on Dask.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: rad, the thesis's accuracy goal for max mRMS (Sect. 2.4.2 / Ch. 4): the line drawn in
+#: sweep.png when the scenario has no ``max_mrms.<gimbal>`` criterion of its own
+ACCURACY_GOAL = 2e-3
+#: the component whose parameters ``--from-calibration`` varies
+PLANT_COMPONENT = "plant"
+#: the status of a run that completed (others: the master's stop status, or what failed)
+COMPLETED = "completed"
+QUANTILES = (5, 50, 95)  # %, of max mRMS in summary.json
+
+
+@dataclass(frozen=True)
+class Variation:
+    """One varied variable.
+
+    Attributes
+    ----------
+    component, variable : str
+        What is set, as in ``--set component.variable=value``.
+    kind : str
+        ``"uniform"`` (``values`` = low, high), ``"normal"`` (mean, sd) or ``"list"``
+        (the values themselves, each run on the full grid).
+    values : tuple
+        The parameters of the distribution, or the listed values; in the variable's unit.
+    """
+
+    component: str
+    variable: str
+    kind: str
+    values: tuple
+
+    @property
+    def name(self) -> str:
+        """``component.variable``, the column of sweep.csv."""
+        return f"{self.component}.{self.variable}"
+
+
+def _number(text: str, what: str, spec: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"--vary {spec!r}: {what} {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ValueError(f"--vary {spec!r}: {what} {text!r} is not finite")
+    return value
+
+
+def _scalar(text: str):
+    """A listed value: a TOML scalar (1.5, true, "x"), or a bare word taken as a string."""
+    try:
+        return tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text.strip()
+
+
+def parse_vary(spec: str) -> Variation:
+    """Parse one ``--vary`` value.
+
+    Parameters
+    ----------
+    spec : str
+        ``COMP.VAR=LOW:HIGH`` (uniform, LOW < HIGH), ``COMP.VAR=normal:MEAN:SD`` (SD > 0)
+        or ``COMP.VAR=a,b,c`` (a list; one value alone is a list of one).
+
+    Returns
+    -------
+    Variation
+
+    Raises
+    ------
+    ValueError
+        ``spec`` is none of these; the message says what was expected.
+    """
+    target, sep, body = spec.partition("=")
+    comp, dot, var = target.strip().partition(".")
+    expected = "expected COMP.VAR=LOW:HIGH, COMP.VAR=normal:MEAN:SD or COMP.VAR=a,b,c"
+    if not sep or not dot or not comp or not var or not body.strip():
+        raise ValueError(f"--vary {spec!r}: {expected}")
+    body = body.strip()
+    parts = body.split(":")
+    if parts[0].strip().lower() == "normal":
+        if len(parts) != 3:
+            raise ValueError(f"--vary {spec!r}: expected normal:MEAN:SD")
+        mean = _number(parts[1], "MEAN", spec)
+        sd = _number(parts[2], "SD", spec)
+        if sd <= 0:
+            raise ValueError(f"--vary {spec!r}: SD must be > 0, got {sd:g}")
+        return Variation(comp, var, "normal", (mean, sd))
+    if len(parts) == 2:
+        low = _number(parts[0], "LOW", spec)
+        high = _number(parts[1], "HIGH", spec)
+        if not low < high:
+            raise ValueError(f"--vary {spec!r}: LOW must be < HIGH, got {low:g}:{high:g}")
+        return Variation(comp, var, "uniform", (low, high))
+    if len(parts) > 2:
+        raise ValueError(f"--vary {spec!r}: {expected}")
+    values = tuple(_scalar(v) for v in body.split(","))
+    if any(v == "" for v in values):
+        raise ValueError(f"--vary {spec!r}: an empty value in the list ({expected})")
+    return Variation(comp, var, "list", values)
+
+
+def from_calibration(path: str | Path, component: str = PLANT_COMPONENT) -> list[Variation]:
+    """Uniform variations over a calibration report's ``parameter_intervals``.
+
+    Parameters
+    ----------
+    path : path
+        A ``gimbal calibrate`` report.json; its ``parameter_intervals`` maps a plant
+        parameter (``motor.J``...) to ``[low, high]`` in the parameter's unit.
+    component : str
+        The scenario component whose parameters of the same names are varied.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be read or has no usable ``parameter_intervals``.
+    """
+    try:
+        report = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"--from-calibration {path}: cannot read a JSON report ({exc})") \
+            from None
+    intervals = report.get("parameter_intervals") if isinstance(report, dict) else None
+    if not isinstance(intervals, dict) or not intervals:
+        raise ValueError(f"--from-calibration {path}: no parameter_intervals (expected the "
+                         "report.json of gimbal calibrate)")
+    out = []
+    for name, bounds in intervals.items():
+        try:
+            low, high = (float(b) for b in bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"--from-calibration {path}: parameter_intervals.{name} is not "
+                             "[low, high]") from None
+        if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+            raise ValueError(f"--from-calibration {path}: parameter_intervals.{name} = "
+                             f"[{low:g}, {high:g}] is not an interval")
+        if low == high:
+            out.append(Variation(component, name, "list", (low,)))
+        else:
+            out.append(Variation(component, name, "uniform", (low, high)))
+    return out
+
+
+def design(variations: list[Variation], samples: int, seed: int) -> list[dict[str, Any]]:
+    """The samples: every point of the grid of the lists, each with the same ``samples``
+    Latin hypercube points of the ranges (so tunings are compared on the same plants).
+
+    Parameters
+    ----------
+    variations : list of Variation
+        The varied variables (names must be distinct).
+    samples : int
+        Latin hypercube points (>= 1); with no ranges, each grid point is run once.
+    seed : int
+        Seed of the Latin hypercube (scipy.stats.qmc.LatinHypercube).
+
+    Returns
+    -------
+    list of dict
+        ``{"comp.var": value}`` per run, in run order.
+    """
+    from scipy.stats import norm, qmc
+
+    names = [v.name for v in variations]
+    if len(set(names)) != len(names):
+        raise ValueError("a variable is varied twice: " +
+                         ", ".join(sorted({n for n in names if names.count(n) > 1})))
+    ranges = [v for v in variations if v.kind != "list"]
+    lists = [v for v in variations if v.kind == "list"]
+    points: list[dict[str, Any]] = [{}]
+    if ranges:
+        unit = qmc.LatinHypercube(d=len(ranges), seed=seed).random(samples)
+        points = []
+        for row in unit:
+            point = {}
+            for v, u in zip(ranges, row, strict=True):
+                if v.kind == "uniform":
+                    value = v.values[0] + u * (v.values[1] - v.values[0])
+                else:
+                    value = norm.ppf(u, loc=v.values[0], scale=v.values[1])
+                point[v.name] = float(value)
+            points.append(point)
+    elif not lists:
+        points = [{} for _ in range(samples)]
+    runs = []
+    for combo in itertools.product(*(v.values for v in lists)):
+        grid = {v.name: value for v, value in zip(lists, combo, strict=True)}
+        for point in points:
+            runs.append({**grid, **point})
+    return runs
+
+
+def settings_of(sample: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``{"comp.var": value}`` as load_scenario's ``settings``: ``{comp: {var: value}}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, value in sample.items():
+        comp, _, var = name.partition(".")
+        out.setdefault(comp, {})[var] = value
+    return out
+
+
+def check_names(scenario_path: str | Path, names: list[str]) -> list[str]:
+    """Problems with the varied names in one scenario (a missing component or variable),
+    checked before any run.
+
+    Raises
+    ------
+    cosim.errors.ScenarioError
+        The scenario itself does not load.
+    """
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    problems = []
+    for name in names:
+        comp, _, var = name.partition(".")
+        if comp not in scenario.components:
+            problems.append(f"{scenario_path}: --vary {name}: no component {comp!r} (has "
+                            f"{', '.join(scenario.components)})")
+        elif var not in scenario.components[comp].variables:
+            problems.append(f"{scenario_path}: --vary {name}: {comp} has no variable {var!r}")
+    return problems
+
+
+def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -> dict:
+    """Run one sample: the ``gimbal run`` code path with the sample as ``--set`` settings.
+
+    Never raises for a bad value or an FMU error: the row's ``status`` says what happened.
+
+    Parameters
+    ----------
+    index : int
+        The run's number (the row's ``run``).
+    scenario_path : str
+        The scenario file, as the worker can read it.
+    sample : dict
+        ``{"comp.var": value}``.
+    seed : int
+        The sweep's seed; NumPy's global generator is seeded with ``seed + index`` before
+        the run, so a component drawing from it gives the same numbers on any worker.
+
+    Returns
+    -------
+    dict
+        ``run``, ``scenario``, the sample, ``max_mrms`` ({gimbal: rad or None}),
+        ``limits`` ({gimbal: rad} of the scenario's ``max_mrms`` criteria), ``passed``,
+        ``status``.
+    """
+    from cosim.errors import ScenarioError
+    from cosim.master import run
+    from cosim.report import evaluate
+    from cosim.scenario import load_scenario
+
+    row: dict[str, Any] = {"run": index, "scenario": str(scenario_path), "sample": sample,
+                           "max_mrms": {}, "limits": {}, "passed": False}
+    np.random.seed((seed + index) % 2**32)
+    try:
+        scenario = load_scenario(scenario_path, settings=settings_of(sample))
+    except ScenarioError as exc:
+        row["status"] = "bad input: " + "; ".join(exc.problems)
+        return row
+    except Exception as exc:  # noqa: BLE001 - any failure is the row's status
+        row["status"] = f"error: {type(exc).__name__}: {exc}"
+        return row
+    row["limits"] = {c.metric.partition(".")[2]: c.limit for c in scenario.criteria
+                     if c.metric.startswith("max_mrms.")}
+    try:
+        metrics = evaluate(run(scenario))
+    except Exception as exc:  # noqa: BLE001
+        row["status"] = f"error: {type(exc).__name__}: {exc}"
+        return row
+    row["max_mrms"] = metrics["max_mrms"]
+    row["passed"] = bool(metrics["passed"])
+    row["status"] = metrics["status"] if metrics["error"] is None else \
+        f"{metrics['status']}: {metrics['error']}"
+    return row
+
+
+def _cell(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def columns(rows: list[dict], varied: list[str]) -> tuple[list[str], list[str]]:
+    """The varied names and the gimbals (sorted) that appear in ``rows``."""
+    gimbals = sorted({g for r in rows for g in r["max_mrms"]})
+    return varied, gimbals
+
+
+def write_csv(rows: list[dict], varied: list[str], path: Path) -> None:
+    """sweep.csv: one row per run sorted by ``run``; max mRMS in rad."""
+    _, gimbals = columns(rows, varied)
+    header = ["run", "scenario", *varied, *(f"max_mrms.{g}" for g in gimbals), "passed",
+              "status"]
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        for r in sorted(rows, key=lambda r: r["run"]):
+            writer.writerow([r["run"], r["scenario"],
+                             *(_cell(r["sample"].get(n)) for n in varied),
+                             *(_cell(r["max_mrms"].get(g)) for g in gimbals),
+                             str(r["passed"]).lower(), r["status"]])
+
+
+def summarize(rows: list[dict], planned: int, workers: int | None, wall_time_s: float,
+              retried: int | None, interrupted: bool = False) -> dict:
+    """summary.json: counts, pass rate, wall time (s) and per gimbal the 5/50/95 %
+    quantiles of max mRMS (rad, over the runs that have a value)."""
+    passed = sum(r["passed"] for r in rows)
+    _, gimbals = columns(rows, [])
+    quantiles = {}
+    for g in gimbals:
+        values = [r["max_mrms"][g] for r in rows if r["max_mrms"].get(g) is not None]
+        quantiles[g] = {f"p{q}": (float(np.percentile(values, q)) if values else None)
+                        for q in QUANTILES}
+    return {
+        "runs": len(rows),
+        "planned": planned,
+        "passed": passed,
+        "failed": len(rows) - passed,
+        "errors": sum(not r["status"].startswith(COMPLETED) for r in rows),
+        "pass_rate": passed / len(rows) if rows else None,
+        "workers": workers,
+        "wall_time_s": wall_time_s,
+        "retried": retried,
+        "interrupted": interrupted,
+        "max_mrms_quantiles_rad": quantiles,
+    }
+
+
+def write_plot(rows: list[dict], varied: list[str], path: Path) -> None:
+    """sweep.png: per gimbal, the histogram of max mRMS (mrad) with the limit line, and
+    max mRMS against each varied variable (numeric ones; others by their index)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    _, gimbals = columns(rows, varied)
+    if not gimbals:
+        gimbals = [None]
+    ncols = 1 + len(varied)
+    fig, axes = plt.subplots(len(gimbals), ncols, figsize=(4.2 * ncols, 3.4 * len(gimbals)),
+                             squeeze=False)
+    for i, g in enumerate(gimbals):
+        ok = [r for r in rows if g is not None and r["max_mrms"].get(g) is not None]
+        mrad = np.array([r["max_mrms"][g] * 1e3 for r in ok])
+        limit = next((r["limits"][g] for r in rows if g in r.get("limits", {})),
+                     ACCURACY_GOAL)
+        ax = axes[i][0]
+        if len(mrad):
+            ax.hist(mrad, bins=max(5, min(40, len(mrad) // 3 or 1)), color="tab:blue",
+                    label=f"{len(mrad)} runs")
+        ax.axvline(limit * 1e3, color="tab:red", ls="--", label=f"limit {limit * 1e3:g} mrad")
+        ax.set_xlabel(f"max mRMS {g or ''} (mrad)")
+        ax.set_ylabel("runs")
+        ax.set_title(f"{g or 'no gimbal'}: max mRMS")
+        ax.legend(fontsize=8)
+        for j, name in enumerate(varied, start=1):
+            ax = axes[i][j]
+            xs = [r["sample"].get(name) for r in ok]
+            numeric = all(isinstance(x, int | float) and not isinstance(x, bool) for x in xs)
+            labels = sorted({str(x) for x in xs})
+            x = np.array(xs, dtype=float) if numeric else \
+                np.array([labels.index(str(v)) for v in xs], dtype=float)
+            colors = ["tab:green" if r["passed"] else "tab:orange" for r in ok]
+            ax.scatter(x, mrad, s=12, c=colors)
+            ax.scatter([], [], c="tab:green", s=12, label="passed")
+            ax.scatter([], [], c="tab:orange", s=12, label="failed")
+            ax.axhline(limit * 1e3, color="tab:red", ls="--", label="limit")
+            if not numeric:
+                ax.set_xticks(range(len(labels)), labels)
+            ax.set_xlabel(f"{name} (unit of the FMU variable)")
+            ax.set_ylabel("max mRMS (mrad)")
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(rows: list[dict], varied: list[str], summary: dict, out: Path) -> list[Path]:
+    """Write sweep.csv, summary.json and sweep.png into ``out``; returns their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "sweep.csv", out / "summary.json", out / "sweep.png"]
+    write_csv(rows, varied, paths[0])
+    paths[1].write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    write_plot(rows, varied, paths[2])
+    return paths
