@@ -276,20 +276,20 @@ def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -
 
     row: dict[str, Any] = {"run": index, "scenario": str(scenario_path), "sample": sample,
                            "max_mrms": {}, "limits": {}, "passed": False}
-    np.random.seed((seed + index) % 2**32)
+    np.random.seed((seed + index) % 2**32)  # noqa: NPY002 - the global one, for FMUs
     try:
         scenario = load_scenario(scenario_path, settings=settings_of(sample))
     except ScenarioError as exc:
         row["status"] = "bad input: " + "; ".join(exc.problems)
         return row
-    except Exception as exc:  # noqa: BLE001 - any failure is the row's status
+    except Exception as exc:
         row["status"] = f"error: {type(exc).__name__}: {exc}"
         return row
     row["limits"] = {c.metric.partition(".")[2]: c.limit for c in scenario.criteria
                      if c.metric.startswith("max_mrms.")}
     try:
         metrics = evaluate(run(scenario))
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         row["status"] = f"error: {type(exc).__name__}: {exc}"
         return row
     row["max_mrms"] = metrics["max_mrms"]

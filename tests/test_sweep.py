@@ -3,13 +3,10 @@ identical rows whatever the number of Dask workers."""
 
 from __future__ import annotations
 
-import csv
 import json
 
-import numpy as np
 import pytest
 
-from cli.main import main
 from cosim.sweep import design, from_calibration, parse_vary, run_one
 
 DEMO = "scenarios/thesis/outer_final_nonlinear.toml"  # 2.5 s, one gimbal
