@@ -24,6 +24,7 @@ SUBCOMMANDS = (
     "cli.loop",
     "cli.results",
     "cli.run",
+    "cli.sweep",
 )
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2

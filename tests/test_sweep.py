@@ -3,10 +3,17 @@ identical rows whatever the number of Dask workers."""
 
 from __future__ import annotations
 
+import csv
 import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
+from cli.main import main
 from cosim.sweep import design, from_calibration, parse_vary, run_one
 
 DEMO = "scenarios/thesis/outer_final_nonlinear.toml"  # 2.5 s, one gimbal
@@ -63,3 +70,78 @@ def test_bad_value_is_a_row(fmu_dir):
     assert "motor.J" in row["status"] and not row["status"].startswith("completed")
     row = run_one(8, DEMO, {"plant.motor.J": "abc"}, seed=0)
     assert row["status"].startswith("bad input")
+
+
+def _sweep(tmp_path, name, *extra):
+    out = tmp_path / name
+    code = main(["sweep", DEMO, "--out", str(out), "--vary", "plant.motor.J=0.012:0.025",
+                 "--vary", "plant.motor.B=0.0098,-1", "--samples", "2", "--seed", "5",
+                 *extra])
+    return code, out
+
+
+def _rows(out):
+    with (out / "sweep.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("bad", [["--vary", "plant.motor.J=2:1"], ["--vary", "plant.nope=1:2"],
+                                 ["--vary", "nobody.x=1:2"]])
+def test_bad_vary_is_exit_2_before_any_run(tmp_path, capsys, bad):
+    code = main(["sweep", DEMO, "--out", str(tmp_path / "o"), *bad])
+    assert code == 2
+    assert "--vary" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_same_rows_with_1_and_2_workers_and_a_failing_sample_is_a_row(fmu_dir, tmp_path):
+    code1, one = _sweep(tmp_path, "one", "--workers", "1")
+    code2, two = _sweep(tmp_path, "two", "--workers", "2")
+    assert code1 == code2 == 1  # motor.B = -1 fails
+    assert (one / "sweep.csv").read_text() == (two / "sweep.csv").read_text()
+    rows = _rows(one)
+    assert [r["run"] for r in rows] == ["0", "1", "2", "3"]
+    good, bad = rows[:2], rows[2:]
+    assert all(r["status"] == "completed" and r["max_mrms.outer"] for r in good)
+    assert all(r["passed"] == "false" and "motor.B" in r["status"] for r in bad)
+    summary = json.loads((two / "summary.json").read_text())
+    assert (summary["runs"], summary["passed"], summary["failed"]) == (4, 2, 2)
+    assert summary["workers"] == 2 and summary["retried"] == 0
+    assert set(summary["max_mrms_quantiles_rad"]["outer"]) == {"p5", "p50", "p95"}
+    assert (two / "sweep.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (str(root), os.environ.get("PYTHONPATH")) if p)}
+    file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(file)], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", "--nthreads",
+                                       "1", "--no-dashboard", "--scheduler-file", str(file)],
+                                      env=env, cwd=root, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
+        address = None
+        for _ in range(600):  # wait for the scheduler file and a worker, no time bound
+            if file.exists() and file.read_text().strip():
+                address = json.loads(file.read_text())["address"]
+                from distributed import Client
+
+                with Client(address) as client:
+                    client.wait_for_workers(1)
+                break
+            procs[0].wait(timeout=0.1) if procs[0].poll() is not None else time.sleep(0.1)
+        assert address is not None
+        code, ext = _sweep(tmp_path, "ext", "--scheduler", address)
+        _, local = _sweep(tmp_path, "local", "--workers", "1")
+        assert code == 1
+        assert (ext / "sweep.csv").read_text() == (local / "sweep.csv").read_text()
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            proc.wait(timeout=60)

@@ -1,0 +1,214 @@
+"""``gimbal sweep SCENARIO... --out DIR``: parameter sweeps and Monte Carlo runs on Dask
+(docs/sweep.md; the core is :mod:`cosim.sweep`)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir, say
+from cli.run import _integer
+from cosim.errors import ScenarioError
+from cosim.sweep import (
+    PLANT_COMPONENT,
+    check_names,
+    design,
+    from_calibration,
+    parse_vary,
+    run_one,
+    summarize,
+    write_outputs,
+)
+
+RETRIES = 2  # default --retries: a run that raises inside Dask is tried this often again
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "sweep", help="run scenarios over varied parameters on Dask (sweep.csv, summary.json)",
+        description="Run each scenario once per sample, on a Dask LocalCluster of processes "
+                    "(default) or an existing cluster (--scheduler), and write DIR/sweep.csv, "
+                    "DIR/summary.json and DIR/sweep.png (docs/sweep.md). Each run is the "
+                    "gimbal run code path with the sample as --set settings. Exit code 0 "
+                    "when every run passes, 1 when one fails, 2 for bad input, 130 on "
+                    "Ctrl-C (the finished rows are written).")
+    parser.add_argument("scenarios", type=Path, nargs="+", metavar="SCENARIO",
+                        help="scenario file(s) (TOML); several run as one batch")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--vary", action="append", default=[], metavar="COMP.VAR=SPEC",
+                        help="a varied variable (repeatable): COMP.VAR=LOW:HIGH (uniform), "
+                             "COMP.VAR=normal:MEAN:SD, or COMP.VAR=a,b,c (the full grid)")
+    parser.add_argument("--from-calibration", type=Path, default=None, metavar="REPORT",
+                        help="vary the plant parameters uniformly over a gimbal calibrate "
+                             f"report.json's parameter_intervals (component {PLANT_COMPONENT!r})")
+    parser.add_argument("--samples", type=_integer(1, "a number of samples >= 1"), default=10,
+                        metavar="N", help="Latin hypercube points of the ranges, run for each "
+                                          "point of the grid of the lists (default 10)")
+    parser.add_argument("--seed", type=_integer(0, "a seed >= 0"), default=0,
+                        help="seed of the Latin hypercube; run i is seeded with SEED + i "
+                             "(default 0)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_integer(1, "a number of workers >= 1"),
+                       default=None, metavar="N",
+                       help="worker processes of the LocalCluster (default: the CPU count)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="use the Dask cluster of this scheduler, e.g. tcp://host:8786")
+    parser.add_argument("--retries", type=_integer(0, "a number of retries >= 0"),
+                        default=RETRIES, help=f"Dask retries of a run (default {RETRIES})")
+    parser.set_defaults(run=run)
+
+
+def plan(args: argparse.Namespace) -> tuple[list[str], list[tuple[str, str, dict]]]:
+    """Check the input and list the runs, before any cluster starts.
+
+    Returns
+    -------
+    (list of str, list of (str, str, dict))
+        The varied names, and per run: the scenario as given, its absolute path (what the
+        workers read) and the sample.
+
+    Raises
+    ------
+    UserError
+        Bad ``--vary``, ``--from-calibration``, scenario or ``--out``.
+    """
+    try:
+        variations = [parse_vary(text) for text in args.vary]
+        if args.from_calibration is not None:
+            variations += from_calibration(args.from_calibration)
+        samples = design(variations, args.samples, args.seed)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    check_output_dir(args.out)
+    varied = [v.name for v in variations]
+    problems = []
+    for path in args.scenarios:
+        try:
+            problems += check_names(path, varied)
+        except ScenarioError as exc:
+            problems += exc.problems
+    if problems:
+        raise UserError(f"{len(problems)} problem(s):\n  " + "\n  ".join(problems))
+    runs = [(str(path), str(path.resolve()), sample)
+            for path in args.scenarios for sample in samples]
+    return varied, runs
+
+
+class Progress:
+    """One line on standard error, when it is a terminal: runs done, failed, elapsed."""
+
+    def __init__(self, total: int, stream=None):
+        self.total = total
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = self.stream.isatty()
+        self.started = time.perf_counter()
+
+    def __call__(self, done: int, failed: int) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * done / self.total) if self.total else width
+        self.stream.write(f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{self.total}"
+                          f" runs, {failed} not passed, "
+                          f"{time.perf_counter() - self.started:6.1f} s ")
+        self.stream.flush()
+        if done == self.total:
+            self.stream.write("\n")
+
+
+def _retried(dask_scheduler, keys: list[str]) -> int:
+    """On the scheduler: how often the tasks ``keys`` were run again (a worker that died
+    while running one, ``suspicious``; a raised exception, retries used)."""
+    count = 0
+    for key in keys:
+        ts = dask_scheduler.tasks.get(key)
+        if ts is not None:
+            count += ts.suspicious
+            count += max(0, ts.annotations.get("retries", 0) - (ts.retries or 0))
+    return count
+
+
+def start_client(args: argparse.Namespace):
+    """A Dask client of ``--scheduler``, else of a new LocalCluster of processes with one
+    thread each; returns (client, cluster or None)."""
+    from distributed import Client, LocalCluster
+
+    if args.scheduler is not None:
+        try:
+            return Client(args.scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise UserError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+    workers = args.workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run(args: argparse.Namespace) -> int:
+    from distributed import as_completed
+
+    varied, runs = plan(args)
+    names = {absolute: given for given, absolute, _ in runs}
+    say(f"sweep: {len(runs)} run(s) of {len(args.scenarios)} scenario(s), varying "
+        f"{', '.join(varied) or 'nothing'}")
+    client, cluster = start_client(args)
+    rows: list[dict] = []
+    interrupted = False
+    retried = None
+    workers = None
+    started = time.perf_counter()
+    try:
+        workers = len(client.scheduler_info()["workers"])
+        say(f"  on {workers} worker(s)" + (f" of {args.scheduler}" if args.scheduler else
+                                           " (LocalCluster)"))
+        started = time.perf_counter()
+        futures = {client.submit(run_one, i, absolute, sample, args.seed, pure=False,
+                                 retries=args.retries): (i, absolute, sample)
+                   for i, (_, absolute, sample) in enumerate(runs)}
+        progress = Progress(len(runs))
+        failed = 0
+        try:
+            for future in as_completed(futures):
+                i, absolute, sample = futures[future]
+                try:
+                    row = future.result()
+                except Exception as exc:  # a worker lost too often (KilledWorker)...
+                    row = {"run": i, "scenario": absolute, "sample": sample, "max_mrms": {},
+                           "limits": {}, "passed": False,
+                           "status": f"error: {type(exc).__name__}: {exc}"}
+                row["scenario"] = names[row["scenario"]]
+                rows.append(row)
+                failed += not row["passed"]
+                progress(len(rows), failed)
+        except KeyboardInterrupt:
+            interrupted = True
+            if progress.enabled:
+                sys.stderr.write("\n")
+            say("  interrupted: writing the finished runs")
+            client.cancel(list(futures))
+        if not interrupted:
+            try:
+                retried = client.run_on_scheduler(_retried, keys=[f.key for f in futures])
+            except Exception:  # an old scheduler: not counted (None in summary.json)
+                retried = None
+    finally:
+        wall = time.perf_counter() - started
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    summary = summarize(rows, len(runs), workers, wall, retried, interrupted)
+    for path in write_outputs(rows, varied, summary, args.out):
+        say(f"wrote {path}")
+    say(f"  {summary['passed']}/{summary['runs']} passed, {summary['errors']} error(s), "
+        f"{'not counted' if retried is None else retried} retried, {wall:.1f} s")
+    for gimbal, q in summary["max_mrms_quantiles_rad"].items():
+        if q["p50"] is not None:
+            say(f"  max mRMS {gimbal}: 5 % {q['p5'] * 1e3:.3f}, median {q['p50'] * 1e3:.3f}, "
+                f"95 % {q['p95'] * 1e3:.3f} mrad")
+    if interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if summary["failed"] == 0 else EXIT_FAILED
