@@ -132,6 +132,14 @@ def _retried(dask_scheduler, keys: list[str]) -> int:
     return count
 
 
+def _warm_up() -> None:
+    """On a worker: import what a run needs, so that the first run is not also the
+    imports (done before the clock starts, like the cluster's start-up)."""
+    import cosim.master
+    import cosim.report
+    import cosim.scenario  # noqa: F401
+
+
 def start_client(args: argparse.Namespace):
     """A Dask client of ``--scheduler``, else of a new LocalCluster of processes with one
     thread each; returns (client, cluster or None)."""
@@ -165,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
         workers = len(client.scheduler_info()["workers"])
         say(f"  on {workers} worker(s)" + (f" of {args.scheduler}" if args.scheduler else
                                            " (LocalCluster)"))
+        client.run(_warm_up)
         started = time.perf_counter()
         futures = {client.submit(run_one, i, absolute, sample, args.seed, pure=False,
                                  retries=args.retries): (i, absolute, sample)
