@@ -151,8 +151,10 @@ def start_client(args: argparse.Namespace):
         except (OSError, TimeoutError) as exc:
             raise UserError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
     workers = args.workers or os.cpu_count() or 1
+    # ":0": the scheduler's HTTP server (and dashboard, with bokeh) on a free port; the
+    # default 8787 clashes with any other cluster on the machine
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
