@@ -62,14 +62,15 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(run=run)
 
 
-def plan(args: argparse.Namespace) -> tuple[list[str], list[tuple[str, str, dict]]]:
+def plan(args: argparse.Namespace
+         ) -> tuple[list[str], list[tuple[str, str, dict]], dict[str, str | None]]:
     """Check the input and list the runs, before any cluster starts.
 
     Returns
     -------
-    (list of str, list of (str, str, dict))
-        The varied names, and per run: the scenario as given, its absolute path (what the
-        workers read) and the sample.
+    (list of str, list of (str, str, dict), dict)
+        The varied names; per run: the scenario as given, its absolute path (what the
+        workers read) and the sample; the varied variables' units.
 
     Raises
     ------
@@ -86,16 +87,19 @@ def plan(args: argparse.Namespace) -> tuple[list[str], list[tuple[str, str, dict
     check_output_dir(args.out)
     varied = [v.name for v in variations]
     problems = []
+    units: dict[str, str | None] = {}
     for path in args.scenarios:
         try:
-            problems += check_names(path, varied)
+            found, declared = check_names(path, varied)
+            problems += found
+            units.update(declared)
         except ScenarioError as exc:
             problems += exc.problems
     if problems:
         raise UserError(f"{len(problems)} problem(s):\n  " + "\n  ".join(problems))
     runs = [(str(path), str(path.resolve()), sample)
             for path in args.scenarios for sample in samples]
-    return varied, runs
+    return varied, runs, units
 
 
 class Progress:
@@ -161,7 +165,7 @@ def start_client(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from distributed import as_completed
 
-    varied, runs = plan(args)
+    varied, runs, units = plan(args)
     names = {absolute: given for given, absolute, _ in runs}
     say(f"sweep: {len(runs)} run(s) of {len(args.scenarios)} scenario(s), varying "
         f"{', '.join(varied) or 'nothing'}")
@@ -212,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
         if cluster is not None:
             cluster.close()
     summary = summarize(rows, len(runs), workers, wall, retried, interrupted)
-    for path in write_outputs(rows, varied, summary, args.out):
+    for path in write_outputs(rows, varied, summary, args.out, units):
         say(f"wrote {path}")
     say(f"  {summary['passed']}/{summary['runs']} passed, {summary['errors']} error(s), "
         f"{'not counted' if retried is None else retried} retried, {wall:.1f} s")

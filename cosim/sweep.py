@@ -222,9 +222,15 @@ def settings_of(sample: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def check_names(scenario_path: str | Path, names: list[str]) -> list[str]:
+def check_names(scenario_path: str | Path, names: list[str]
+                ) -> tuple[list[str], dict[str, str | None]]:
     """Problems with the varied names in one scenario (a missing component or variable),
-    checked before any run.
+    checked before any run, and the units the FMUs declare for them.
+
+    Returns
+    -------
+    (list of str, dict)
+        The problems, and ``{"comp.var": unit or None}`` of the names found.
 
     Raises
     ------
@@ -235,6 +241,7 @@ def check_names(scenario_path: str | Path, names: list[str]) -> list[str]:
 
     scenario = load_scenario(scenario_path)
     problems = []
+    units: dict[str, str | None] = {}
     for name in names:
         comp, _, var = name.partition(".")
         if comp not in scenario.components:
@@ -242,7 +249,9 @@ def check_names(scenario_path: str | Path, names: list[str]) -> list[str]:
                             f"{', '.join(scenario.components)})")
         elif var not in scenario.components[comp].variables:
             problems.append(f"{scenario_path}: --vary {name}: {comp} has no variable {var!r}")
-    return problems
+        else:
+            units[name] = scenario.components[comp].variables[var].unit
+    return problems, units
 
 
 def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -> dict:
@@ -352,9 +361,12 @@ def summarize(rows: list[dict], planned: int, workers: int | None, wall_time_s: 
     }
 
 
-def write_plot(rows: list[dict], varied: list[str], path: Path) -> None:
+def write_plot(rows: list[dict], varied: list[str], path: Path,
+               units: dict[str, str | None] | None = None) -> None:
     """sweep.png: per gimbal, the histogram of max mRMS (mrad) with the limit line, and
-    max mRMS against each varied variable (numeric ones; others by their index)."""
+    max mRMS against each varied variable (numeric ones; others by their index), labelled
+    with ``units`` (``{"comp.var": unit}``, as the FMUs declare them)."""
+    units = units or {}
     import matplotlib
 
     matplotlib.use("Agg")
@@ -394,7 +406,7 @@ def write_plot(rows: list[dict], varied: list[str], path: Path) -> None:
             ax.axhline(limit * 1e3, color="tab:red", ls="--", label="limit")
             if not numeric:
                 ax.set_xticks(range(len(labels)), labels)
-            ax.set_xlabel(f"{name} (unit of the FMU variable)")
+            ax.set_xlabel(f"{name} ({units[name]})" if units.get(name) else name)
             ax.set_ylabel("max mRMS (mrad)")
             ax.legend(fontsize=8)
     fig.tight_layout()
@@ -402,11 +414,13 @@ def write_plot(rows: list[dict], varied: list[str], path: Path) -> None:
     plt.close(fig)
 
 
-def write_outputs(rows: list[dict], varied: list[str], summary: dict, out: Path) -> list[Path]:
-    """Write sweep.csv, summary.json and sweep.png into ``out``; returns their paths."""
+def write_outputs(rows: list[dict], varied: list[str], summary: dict, out: Path,
+                  units: dict[str, str | None] | None = None) -> list[Path]:
+    """Write sweep.csv, summary.json and sweep.png (``units``: see :func:`write_plot`)
+    into ``out``; returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "sweep.csv", out / "summary.json", out / "sweep.png"]
     write_csv(rows, varied, paths[0])
     paths[1].write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    write_plot(rows, varied, paths[2])
+    write_plot(rows, varied, paths[2], units)
     return paths
