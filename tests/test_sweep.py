@@ -1,0 +1,147 @@
+"""``gimbal sweep`` (cosim/sweep.py, cli/sweep.py): parsing, the design, failing samples,
+identical rows whatever the number of Dask workers."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cli.main import main
+from cosim.sweep import design, from_calibration, parse_vary, run_one
+
+DEMO = "scenarios/thesis/outer_final_nonlinear.toml"  # 2.5 s, one gimbal
+
+
+def test_parse_vary_forms():
+    v = parse_vary("plant.motor.J=0.01:0.03")
+    assert (v.name, v.kind, v.values) == ("plant.motor.J", "uniform", (0.01, 0.03))
+    assert parse_vary("plant.motor.B=normal:0.015:0.002").values == (0.015, 0.002)
+    assert parse_vary("controller.tuning=linear,nonlinear").values == ("linear", "nonlinear")
+    assert parse_vary("steps.amplitude=0.4,0.5").values == (0.4, 0.5)
+
+
+@pytest.mark.parametrize("bad", ["plant.motor.J", "motorJ=1:2", "plant.motor.J=2:1",
+                                 "plant.motor.J=a:2", "plant.motor.J=normal:1:0",
+                                 "plant.motor.J=normal:1", "plant.motor.J=1:2:3",
+                                 "plant.motor.J=1,,2", "plant.motor.J="])
+def test_parse_vary_rejects(bad):
+    with pytest.raises(ValueError, match="--vary"):
+        parse_vary(bad)
+
+
+def test_latin_hypercube_reproducible_and_covers_each_range():
+    vs = [parse_vary("a.x=0:1"), parse_vary("b.y=10:20")]
+    first, again = design(vs, 20, seed=3), design(vs, 20, seed=3)
+    assert first == again
+    assert first != design(vs, 20, seed=4)
+    for name, low, high in (("a.x", 0, 1), ("b.y", 10, 20)):
+        # one point in each of the 20 equal strata of the range
+        strata = sorted(int((p[name] - low) / (high - low) * 20) for p in first)
+        assert strata == list(range(20))
+
+
+def test_grid_times_hypercube():
+    runs = design([parse_vary("c.t=a,b,c"), parse_vary("a.x=0:1")], 4, seed=0)
+    assert len(runs) == 12
+    assert [r["c.t"] for r in runs[::4]] == ["a", "b", "c"]
+    assert [r["a.x"] for r in runs[:4]] == [r["a.x"] for r in runs[4:8]]  # same plants
+
+
+def test_from_calibration(tmp_path):
+    path = tmp_path / "report.json"
+    path.write_text(json.dumps({"parameter_intervals": {"motor.J": [0.01, 0.02]}}))
+    (v,) = from_calibration(path)
+    assert (v.name, v.values) == ("plant.motor.J", (0.01, 0.02))
+    path.write_text("{}")
+    with pytest.raises(ValueError, match="parameter_intervals"):
+        from_calibration(path)
+
+
+def test_bad_value_is_a_row(fmu_dir):
+    row = run_one(7, DEMO, {"plant.motor.J": -1.0}, seed=0)
+    assert row["run"] == 7 and not row["passed"]
+    assert "motor.J" in row["status"] and not row["status"].startswith("completed")
+    row = run_one(8, DEMO, {"plant.motor.J": "abc"}, seed=0)
+    assert row["status"].startswith("bad input")
+
+
+def _sweep(tmp_path, name, *extra):
+    out = tmp_path / name
+    code = main(["sweep", DEMO, "--out", str(out), "--vary", "plant.motor.J=0.012:0.025",
+                 "--vary", "plant.motor.B=0.0098,-1", "--samples", "2", "--seed", "5",
+                 *extra])
+    return code, out
+
+
+def _rows(out):
+    with (out / "sweep.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("bad", [["--vary", "plant.motor.J=2:1"], ["--vary", "plant.nope=1:2"],
+                                 ["--vary", "nobody.x=1:2"]])
+def test_bad_vary_is_exit_2_before_any_run(tmp_path, capsys, bad):
+    code = main(["sweep", DEMO, "--out", str(tmp_path / "o"), *bad])
+    assert code == 2
+    assert "--vary" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_same_rows_with_1_and_2_workers_and_a_failing_sample_is_a_row(fmu_dir, tmp_path):
+    code1, one = _sweep(tmp_path, "one", "--workers", "1")
+    code2, two = _sweep(tmp_path, "two", "--workers", "2")
+    assert code1 == code2 == 1  # motor.B = -1 fails
+    assert (one / "sweep.csv").read_text() == (two / "sweep.csv").read_text()
+    rows = _rows(one)
+    assert [r["run"] for r in rows] == ["0", "1", "2", "3"]
+    good, bad = rows[:2], rows[2:]
+    assert all(r["status"] == "completed" and r["max_mrms.outer"] for r in good)
+    assert all(r["passed"] == "false" and "motor.B" in r["status"] for r in bad)
+    summary = json.loads((two / "summary.json").read_text())
+    assert (summary["runs"], summary["passed"], summary["failed"]) == (4, 2, 2)
+    assert summary["workers"] == 2 and summary["retried"] == 0
+    assert set(summary["max_mrms_quantiles_rad"]["outer"]) == {"p5", "p50", "p95"}
+    assert (two / "sweep.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (str(root), os.environ.get("PYTHONPATH")) if p)}
+    file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(file)], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", "--nthreads",
+                                       "1", "--no-dashboard", "--scheduler-file", str(file)],
+                                      env=env, cwd=root, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
+        address = None
+        for _ in range(600):  # wait for the scheduler file and a worker, no time bound
+            if file.exists() and file.read_text().strip():
+                address = json.loads(file.read_text())["address"]
+                from distributed import Client
+
+                with Client(address) as client:
+                    client.wait_for_workers(1)
+                break
+            procs[0].wait(timeout=0.1) if procs[0].poll() is not None else time.sleep(0.1)
+        assert address is not None
+        code, ext = _sweep(tmp_path, "ext", "--scheduler", address)
+        _, local = _sweep(tmp_path, "local", "--workers", "1")
+        assert code == 1
+        assert (ext / "sweep.csv").read_text() == (local / "sweep.csv").read_text()
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            proc.wait(timeout=60)
