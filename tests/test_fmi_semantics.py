@@ -7,54 +7,21 @@ from __future__ import annotations
 import math
 
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 
 from models.params import load_builtin
+from tests.fmu_driver import FmuDriver
 
 DT = 0.01
 
 
-class Raw:
-    """An FMU instantiated and in initialisation mode, driven call by call."""
+class Raw(FmuDriver):
+    """An FMU instantiated and in initialisation mode, driven call by call; ``log`` holds
+    (status, message) of everything it logged."""
 
     def __init__(self, fmu_dir, name):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            fmi2StepFinishedTYPE,
-        )
-
-        path = str(fmu_dir / f"{name}.fmu")
-        md = read_model_description(path)
-        self.vars = {v.name: v for v in md.modelVariables}
         self.log: list[tuple[int, str]] = []
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(
-            lambda env, inst, status, cat, msg: self.log.append((status, msg.decode())))
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        cb.stepFinished = fmi2StepFinishedTYPE()
-        self._cb = cb
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=name,
-                             instanceName=name)
-        self.fmu.instantiate(callbacks=cb, loggingOn=True)
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-
-    def set(self, **values):
-        for name, value in values.items():
-            v = self.vars[name]
-            {"Real": self.fmu.setReal, "String": self.fmu.setString,
-             "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean}[v.type](
-                [v.valueReference], [value])
-
-    def get(self, name):
-        return self.fmu.getReal([self.vars[name].valueReference])[0]
+        super().__init__(fmu_dir, name, lambda status, text: self.log.append((status, text)))
 
     def close(self):
         self.fmu.freeInstance()

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
-from fmpy.fmi2 import FMU2Slave
+from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from controllers import make_controller
 from fmus.catalog import entries
 from models import make_plant
 from models.params import load_builtin
+from tests.fmu_driver import FmuDriver
 
 NAMES = list(entries())
 DT = 0.01
@@ -268,55 +268,19 @@ def test_many_instances_in_one_process(fmu_dir):
             fmu.close()
 
 
-class _Slave:
-    """A minimal FMU2Slave driver for the tests (the master has its own)."""
+class _Slave(FmuDriver):
+    """An FMU out of initialisation with ``parameters`` set; ``log`` collects what it
+    logged (the list given, to read after a failed initialisation)."""
 
     def __init__(self, fmu_dir, name, log=None, **parameters):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            fmi2StepFinishedTYPE,
-        )
-
-        path = str(fmu_dir / f"{name}.fmu")
-        self.md = read_model_description(path)
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.dir = extract(path)
         self.log: list[str] = [] if log is None else log
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(
-            lambda env, inst, status, cat, msg: self.log.append(msg.decode()))
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        cb.stepFinished = fmi2StepFinishedTYPE()
-        self._cb = cb
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=name, instanceName=name)
-        self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        super().__init__(fmu_dir, name, lambda status, text: self.log.append(text))
         try:
-            self.fmu.setupExperiment(startTime=0.0)
-            self.fmu.enterInitializationMode()
             self.set(**parameters)
             self.fmu.exitInitializationMode()
         except Exception:
             self.fmu.freeInstance()
             raise
-
-    def set(self, **values):
-        for name, value in values.items():
-            v = self.vars[name]
-            setter = {"Real": self.fmu.setReal, "Boolean": self.fmu.setBoolean,
-                      "Integer": self.fmu.setInteger, "String": self.fmu.setString}[v.type]
-            setter([v.valueReference], [value])
-
-    def get(self, name):
-        return self.fmu.getReal([self.vars[name].valueReference])[0]
-
-    def step(self, t, h):
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
     def close(self):
         try:
