@@ -90,7 +90,9 @@ def touches_stop(position: np.ndarray, travel: tuple[float, float],
 def simulate_closed_loop(plant: Plant, controller: Controller,
                          setpoint: Callable[[float], float], duration: float,
                          start_position: float | None = None, delay_samples: int = 0,
-                         sample_lead: float = 0.0) -> ClosedLoopRun:
+                         sample_lead: float = 0.0,
+                         setpoint_rate: Callable[[float], float] | None = None
+                         ) -> ClosedLoopRun:
     """Run ``controller`` on ``plant`` tracking ``setpoint(t)`` for ``duration`` seconds.
 
     Parameters
@@ -113,6 +115,9 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
         How long before t_k the position the controller sees at t_k was measured (s),
         ``0 <= sample_lead < T``: the hardware FMU's real-time SAMPLE (its ``sample_lead``
         parameter). The recorded position is that measurement.
+    setpoint_rate : callable, optional
+        ``t -> d theta_sp / dt`` (rad/s), the controller's third input (the final
+        controller's extension reads it); default 0.
     """
     T = controller.period
     if delay_samples < 0:
@@ -131,7 +136,8 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
     for k in range(n + 1):
         sp = setpoint(float(t[k]))
         if k < n:
-            u = controller.update(sp, measured)
+            rate = setpoint_rate(float(t[k])) if setpoint_rate is not None else 0.0
+            u = controller.update(sp, measured, rate)
             if delay_samples:
                 pending.append(u)
                 u = pending.popleft()

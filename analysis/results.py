@@ -14,12 +14,19 @@ import numpy as np
 from analysis.closed_loop import ClosedLoopRun, simulate_closed_loop
 from analysis.metrics import ACCURACY_GOAL
 from controllers import STRATEGIES, TUNING_FOR_TARGET, make_controller
+from controllers.tuning_file import SHIPPED_TUNINGS, read_tuning_file
 from models import AXES, make_plant
 from models.drive import VOLTAGE_LIMIT
 from models.flare import FlareSetpoint
 
+#: the row of the shipped tunings (controllers/data/tuned/, `make tune`): the final
+#: controller with its extension (docs/tuning.md), tuned on the non-linear model
+TUNED = "tuned"
 STRATEGY_TITLES = {"linear": "Linear", "gain_scheduling": "Gain scheduling + PD",
-                   "final": "Feed-forward + PD (final)"}
+                   "final": "Feed-forward + PD (final)",
+                   TUNED: "Final + extension, tuned by `gimbal tune`"}
+#: the table's rows: the thesis's three strategies, then the shipped tunings
+ROWS = (*STRATEGIES, TUNED)
 MODEL_TITLES = {"linear": "linear", "simplified": "simplified non-linear",
                 "nonlinear": "non-linear"}
 MODELS = ("linear", "simplified", "nonlinear")  # column order of Tables 4.11/4.12
@@ -52,7 +59,10 @@ class Case:
 
     @property
     def tuning(self) -> str:
-        """Which target's tuned values the controller uses (TUNING_FOR_TARGET)."""
+        """Which target's tuned values the controller uses (TUNING_FOR_TARGET), or
+        ``gimbal tune`` for the shipped tunings."""
+        if self.strategy == TUNED:
+            return "gimbal tune"
         return TUNING_FOR_TARGET[self.strategy][self.model]
 
     @property
@@ -87,16 +97,25 @@ def thesis_setpoint(axis: str) -> Callable[[float], float]:
 
 
 def compute_cases(progress: Callable[[Case], None] | None = None) -> list[Case]:
-    """Run every controller on every model of each gimbal for the flare's duration."""
-    duration = FlareSetpoint().duration
+    """Run every controller on every model of each gimbal for the flare's duration: the
+    thesis's strategies with its tunings, then the shipped tunings (row :data:`TUNED`),
+    which read the set point's rate."""
+    flare = FlareSetpoint()
+    duration = flare.duration
     cases = []
     for axis in AXES:
         setpoint = thesis_setpoint(axis)
-        for strategy in STRATEGIES:
+        index = AXES.index(axis)
+        for strategy in ROWS:
             for model in MODELS:
                 plant = make_plant(axis, model)
-                controller = make_controller(axis, strategy, model)
-                run = simulate_closed_loop(plant, controller, setpoint, duration)
+                if strategy == TUNED:
+                    gains = read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
+                    controller = make_controller(axis, "final", model, values=gains)
+                else:
+                    controller = make_controller(axis, strategy, model)
+                run = simulate_closed_loop(plant, controller, setpoint, duration,
+                                           setpoint_rate=lambda t, i=index: flare.rate(t)[i])
                 case = Case(axis, strategy, model, run, (plant.lower, plant.upper))
                 cases.append(case)
                 if progress is not None:
@@ -136,7 +155,8 @@ def _row(cases: list[Case], axis: str, strategy: str, tuning: bool = False) -> l
 
 def tuning_legend(cases: list[Case], axis: str) -> str:
     """The legend under a markdown table: what a cell holds, and the tuning of each."""
-    used = sorted({(c.strategy, c.model, c.tuning) for c in cases if c.axis == axis},
+    used = sorted({(c.strategy, c.model, c.tuning) for c in cases
+                   if c.axis == axis and c.strategy != TUNED},
                   key=lambda k: (STRATEGIES.index(k[0]), MODELS.index(k[1])))
     borrowed = [f"{STRATEGY_TITLES[s]} on the {MODEL_TITLES[m]} model uses the "
                 f"{MODEL_TITLES[t] + ' model' if t in MODEL_TITLES else 'actual gimbal'}'s "
@@ -146,7 +166,8 @@ def tuning_legend(cases: list[Case], axis: str) -> str:
             "and *tuned*: the thesis tuning the controller's values come from "
             "(`controllers.TUNING_FOR_TARGET`; the model's own where the thesis tuned the "
             "controller on it). *sat*: the controller reached the drive's 24 V; *stop*: the "
-            "gimbal ran into an end stop."
+            "gimbal ran into an end stop. The last row: the shipped tunings of `gimbal tune` "
+            "(controllers/data/tuned/, tuned on the non-linear model; docs/tuning.md)."
             + (f" Borrowed tunings: {'; '.join(borrowed)}." if borrowed else ""))
 
 
@@ -157,7 +178,7 @@ TABLE_HEADER = ["controller"] + [f"{MODEL_TITLES[m]} model" for m in MODELS] + [
 def markdown_table(cases: list[Case], axis: str) -> str:
     """Table 4.11 (inner) or 4.12 (outer): maximum mRMS (mrad) per controller and model."""
     lines = ["| " + " | ".join(TABLE_HEADER) + " |", "|" + "---|" * len(TABLE_HEADER)]
-    for strategy in STRATEGIES:
+    for strategy in ROWS:
         lines.append("| " + " | ".join(_row(cases, axis, strategy, tuning=True)) + " |")
     return "\n".join(lines)
 
@@ -170,7 +191,7 @@ def plain_table(cases: list[Case]) -> str:
         out.append(f"{axis.capitalize()} gimbal: maximum mRMS position error (mrad) on the "
                    f"thesis flare set point (cf. Table {number})")
         out.append("  ".join(h.ljust(w) for h, w in zip(TABLE_HEADER, widths, strict=True)))
-        for strategy in STRATEGIES:
+        for strategy in ROWS:
             cells = _row(cases, axis, strategy)
             out.append("  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)))
         out.append("")

@@ -4,7 +4,9 @@ the final feed-forward + PD controllers, per gimbal, with the thesis's tuned val
 from __future__ import annotations
 
 from controllers.laws import (
+    EXTENSION_GAINS,
     Controller,
+    Extension,
     FinalController,
     GainSchedulingController,
     LinearController,
@@ -68,7 +70,9 @@ def make_controller(axis: str, strategy: str, target: str = "nonlinear",
         Which tuned set to use; ``"design"`` for the linear controller's design gain
         (2.4 V/rad inner, 8 V/rad outer).
     values : dict, optional
-        Overrides of individual gains (``gain``, ``kP``, ``kD``, ``kN``, ``kFF``).
+        Overrides of individual gains (``gain``, ``kP``, ``kD``, ``kN``, ``kFF``; for the
+        final controller also its extension's ``kI``, ``kV``, ``kA``, ``uC``, zero unless
+        given: controllers.laws.Extension).
     params : ParameterSet, optional
         Controller parameter file; by default the thesis's.
     """
@@ -78,10 +82,11 @@ def make_controller(axis: str, strategy: str, target: str = "nonlinear",
         gains = {"gain": params.value("linear.design_gain")}
     else:
         gains = tuned_values(axis, strategy, target, params)
-    unknown = set(values or {}) - set(gains) - ({"ff_corner_hz"} if strategy == "final" else set())
+    allowed = set(gains) | ({"ff_corner_hz", *EXTENSION_GAINS} if strategy == "final" else set())
+    unknown = set(values or {}) - allowed
     if unknown:
         raise ValueError(f"{strategy} controller has no gain(s) {', '.join(sorted(unknown))}; "
-                         f"expected {', '.join(sorted(gains))}")
+                         f"expected {', '.join(sorted(allowed))}")
     gains.update(values or {})
     if strategy == "linear":
         zero = params.value("linear.zero_time_constant") if "linear.zero_time_constant" in \
@@ -95,9 +100,11 @@ def make_controller(axis: str, strategy: str, target: str = "nonlinear",
                                         inverse_gain)
     # final: gain scheduling is kept on the outer gimbal only (Sect. 4.4.1 / 4.4.2)
     return FinalController(period, gains["kP"], gains["kD"], gains["kN"], gains["kFF"],
-                           gains["ff_corner_hz"], inverse_gain if axis == "outer" else None)
+                           gains["ff_corner_hz"], inverse_gain if axis == "outer" else None,
+                           Extension.of(gains))
 
 
-__all__ = ["STRATEGIES", "TARGETS", "TUNING_FOR_TARGET", "Controller", "FinalController",
+__all__ = ["EXTENSION_GAINS", "STRATEGIES", "TARGETS", "TUNING_FOR_TARGET", "Controller",
+           "Extension", "FinalController",
            "GainSchedulingController", "LinearController", "load_controller_params",
            "make_controller", "tuned_values"]

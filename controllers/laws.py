@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 from controllers.discrete import DiscreteFilter, tustin
 from models.drive import clamp as clamp_voltage
@@ -63,12 +64,13 @@ class Controller(ABC):
         """Start in steady state at ``setpoint``/``measured`` (rad), output zero error."""
 
     @abstractmethod
-    def _law(self, setpoint: float, error: float) -> float:
+    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
         """Unclamped output (V) for this sample."""
 
-    def update(self, setpoint: float, measured: float) -> float:
-        """One sample: set point and measured position (rad) in, voltage (V) out."""
-        u = clamp_voltage(self._law(setpoint, setpoint - measured))
+    def update(self, setpoint: float, measured: float, setpoint_rate: float = 0.0) -> float:
+        """One sample: set point and measured position (rad) and the set point's rate
+        (rad/s; only the final controller's extension uses it) in, voltage (V) out."""
+        u = clamp_voltage(self._law(setpoint, setpoint - measured, setpoint_rate))
         self.last_output = u
         return u
 
@@ -76,14 +78,22 @@ class Controller(ABC):
     def filters(self) -> list[DiscreteFilter]:
         """The discrete filters (for state save/restore)."""
 
+    def extra_state(self) -> list[float]:
+        """State beyond the filters' (the final controller's extension), as floats."""
+        return []
+
+    def set_extra_state(self, values: list[float]) -> None:  # noqa: B027 (none by default)
+        """Restore :meth:`extra_state`."""
+
     def get_state(self) -> tuple[float, ...]:
         """All internal state as floats."""
-        return (self.last_output, *(v for f in self.filters() for v in f.state))
+        return (self.last_output, *(v for f in self.filters() for v in f.state),
+                *self.extra_state())
 
     def set_state(self, state: tuple[float, ...]) -> None:
         """Restore a state from :meth:`get_state`."""
         values = list(state)
-        expected = 1 + sum(len(f.state) for f in self.filters())
+        expected = 1 + sum(len(f.state) for f in self.filters()) + len(self.extra_state())
         if len(values) != expected:
             raise ValueError(f"{type(self).__name__} state has {expected} entries, "
                              f"got {len(values)}")
@@ -92,6 +102,7 @@ class Controller(ABC):
             n = len(f.state)
             f.state = [float(v) for v in values[:n]]
             del values[:n]
+        self.set_extra_state([float(v) for v in values])
 
 
 class LinearController(Controller):
@@ -114,7 +125,7 @@ class LinearController(Controller):
         self.filter.reset(setpoint - measured)
         self.last_output = 0.0
 
-    def _law(self, setpoint: float, error: float) -> float:
+    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
         return self.filter(error)
 
 
@@ -138,19 +149,87 @@ class GainSchedulingController(Controller):
         self.pd.reset(setpoint - measured)
         self.last_output = 0.0
 
-    def _law(self, setpoint: float, error: float) -> float:
+    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
         c = self.pd(error)
         return c * self.inverse_gain(c)
 
 
+#: the final controller's extension gains (an addition to the thesis, docs/tuning.md):
+#: with all of them zero (the thesis tables) it is the thesis's (4.16)-(4.25)
+EXTENSION_GAINS = ("kI", "kV", "kA", "uC")
+#: what each extension gain does (the FMUs' parameter descriptions)
+EXTENSION_DESCRIPTIONS = {
+    "kI": "Integral gain on the position error, bounded to +-INTEGRAL_LIMIT V",
+    "kV": "Feed-forward of the set point's rate",
+    "kA": "Feed-forward of the set point's acceleration (the difference of its rate)",
+    "uC": "Friction and dead-zone feed-forward: this voltage in the direction the set "
+          "point moves",
+}
+#: the integral term's bound (V), its anti-windup: well above the few tenths of a volt
+#: of friction and load torque it has to hold, well below the drive's limit
+INTEGRAL_LIMIT = 1.0
+#: the set-point rate (rad/s) at which the friction feed-forward reaches uC: a hundredth
+#: of the flare's rates (0.1-0.2 rad/s), so the term is a sign that does not chatter
+#: when the set point stops
+FRICTION_RATE_SCALE = 0.002
+
+
+@dataclass(frozen=True)
+class Extension:
+    """The final controller's extension (an addition to the thesis, docs/tuning.md):
+    integral action and a feed-forward of the set point's rate, acceleration and friction,
+
+        u += I + kV w_sp + kA a_sp + uC sat(w_sp / FRICTION_RATE_SCALE),
+        I[k] = clip(I[k-1] + kI T e[k], +-INTEGRAL_LIMIT),  a_sp[k] = (w_sp[k] - w_sp[k-1]) / T,
+
+    with ``w_sp`` the set point's rate (the flare FMU's ``inner_rate``/``outer_rate``,
+    the exact derivative of (2.9)/(2.10)) and ``w_sp[-1] = 0``: the gimbal starts at rest,
+    so the flare's initial rate arrives as an acceleration pulse on the first sample.
+    ``uC`` is the voltage that holds the motor above the dead zone (3.14) while the set
+    point moves.
+
+    Attributes
+    ----------
+    kI : float
+        Integral gain (V/(rad.s)).
+    kV : float
+        Rate feed-forward (V.s/rad).
+    kA : float
+        Acceleration feed-forward (V.s^2/rad).
+    uC : float
+        Friction and dead-zone feed-forward (V).
+    """
+
+    kI: float = 0.0  # noqa: N815 (the names of the gain tables)
+    kV: float = 0.0  # noqa: N815
+    kA: float = 0.0  # noqa: N815
+    uC: float = 0.0  # noqa: N815
+
+    @classmethod
+    def of(cls, gains: Mapping[str, float]) -> Extension:
+        """The extension of a gain table (missing gains: 0, the thesis structure)."""
+        return cls(**{g: float(gains.get(g, 0.0)) for g in EXTENSION_GAINS})
+
+    @property
+    def uses_rate(self) -> bool:
+        """Whether the law reads the set point's rate."""
+        return bool(self.kV or self.kA or self.uC)
+
+    @property
+    def active(self) -> bool:
+        return self.uses_rate or bool(self.kI)
+
+
 class FinalController(Controller):
     """(4.16)-(4.20) inner, (4.21)-(4.25) outer: ``c = C_FF theta_sp + C_PD theta_e``,
-    ``u = c`` (inner) or ``u = c r_inv(c)`` (outer, gain scheduling kept)."""
+    ``u = c`` (inner) or ``u = c r_inv(c)`` (outer, gain scheduling kept), plus the
+    :class:`Extension` (zero in the thesis tables)."""
 
     strategy = "final"
 
     def __init__(self, period: float, kP: float, kD: float, kN: float, kFF: float,
-                 ff_corner_hz: float, inverse_gain: Callable[[float], float] | None):
+                 ff_corner_hz: float, inverse_gain: Callable[[float], float] | None,
+                 extension: Extension = Extension()):
         super().__init__(period)
         self.kP, self.kD, self.kN, self.kFF = kP, kD, kN, kFF
         self.ff_corner_hz = ff_corner_hz
@@ -159,15 +238,36 @@ class FinalController(Controller):
         self.pd = DiscreteFilter(*tustin(*self.continuous_pd, period))
         self.ff = DiscreteFilter(*tustin(*self.continuous_ff, period))
         self.inverse_gain = inverse_gain
+        self.extension = extension
+        self.integral = 0.0
+        self.previous_rate = 0.0
 
     def filters(self) -> list[DiscreteFilter]:
         return [self.pd, self.ff]
+
+    def extra_state(self) -> list[float]:
+        return [self.integral, self.previous_rate]
+
+    def set_extra_state(self, values: list[float]) -> None:
+        self.integral, self.previous_rate = values
 
     def reset(self, setpoint: float, measured: float) -> None:
         self.pd.reset(setpoint - measured)
         self.ff.reset(setpoint)  # high-pass in steady state: no kick from the initial angle
         self.last_output = 0.0
+        self.integral = 0.0
+        self.previous_rate = 0.0  # the gimbal at rest
 
-    def _law(self, setpoint: float, error: float) -> float:
+    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
         c = self.ff(setpoint) + self.pd(error)
-        return c * self.inverse_gain(c) if self.inverse_gain is not None else c
+        u = c * self.inverse_gain(c) if self.inverse_gain is not None else c
+        x = self.extension
+        if not x.active:
+            return u
+        T = self.period
+        self.integral = min(INTEGRAL_LIMIT, max(-INTEGRAL_LIMIT,
+                                                self.integral + x.kI * T * error))
+        acceleration = (setpoint_rate - self.previous_rate) / T
+        self.previous_rate = setpoint_rate
+        friction = min(1.0, max(-1.0, setpoint_rate / FRICTION_RATE_SCALE))
+        return u + self.integral + x.kV * setpoint_rate + x.kA * acceleration + x.uC * friction

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import multiprocessing
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -66,7 +67,11 @@ DEFAULT_VARIATION = 0.10
 #: search bounds of each gain (its units: controllers.tuning_file.GAIN_UNITS), wide around
 #: the thesis values (Tables 4.1-4.10); kN below the Nyquist rate of T = 10 ms (314 rad/s)
 GAIN_BOUNDS = {"gain": (0.5, 500.0), "kP": (1.0, 2000.0), "kD": (0.01, 50.0),
-               "kN": (1.0, 300.0), "kFF": (1.0, 5000.0), "ff_corner_hz": (0.5, 100.0)}
+               "kN": (1.0, 300.0), "kFF": (1.0, 5000.0), "ff_corner_hz": (0.5, 100.0),
+               # the extension (controllers.laws.Extension), around the inner gimbal's
+               # physics: R J / K = 0.2 V.s2/rad, K = 0.026 V.s/rad, dead zone 0.22 V
+               "kI": (0.1, 1000.0), "kV": (1e-3, 10.0), "kA": (1e-3, 3.0),
+               "uC": (0.03, 1.0)}
 #: the thesis tuning the result is compared with and the search starts from: the rig's
 #: (Tables 4.3-4.10), which the demo scenario uses
 BASELINE_TUNING = "gimbal"
@@ -258,6 +263,7 @@ class Problem:
         self.flare = flare or FlareSetpoint()
         index = ("inner", "outer").index(axis)
         self.setpoint: Callable[[float], float] = lambda t: self.flare(t)[index]
+        self.setpoint_rate: Callable[[float], float] = lambda t: self.flare.rate(t)[index]
         self.duration = self.flare.duration
         self.gain_names = STRATEGY_GAINS[strategy]
         self.plant_cases = plant_cases(params, intervals)
@@ -270,7 +276,23 @@ class Problem:
         from controllers import tuned_values
 
         values = tuned_values(self.axis, self.strategy, BASELINE_TUNING)
-        return {g: float(values[g]) for g in self.gain_names}
+        # the extension's gains are zero in the thesis tables: the thesis structure
+        return {g: float(values.get(g, 0.0)) for g in self.gain_names}
+
+    def start_gains(self) -> dict[str, float]:
+        """Where the search starts: the thesis gains (:meth:`baseline_gains`) with the
+        extension's from the plant's own inverse (controllers.laws.Extension): the
+        acceleration feed-forward ``R J / K``, the rate feed-forward ``K + R B / K`` (back
+        EMF and viscous friction), the dead zone as the friction feed-forward and a slow
+        integral action (V/(rad.s), a tenth of kP per second)."""
+        gains = self.baseline_gains()
+        if "uC" not in gains:
+            return gains
+        value = self.params.value
+        R, J, K, B = (value(f"motor.{k}") for k in ("R", "J", "K", "B"))
+        extension = {"kA": R * J / K, "kV": K + R * B / K, "uC": value("input.dead_zone"),
+                     "kI": 0.1 * gains["kP"]}
+        return {**gains, **extension}
 
     def run(self, gains: Mapping[str, float], timing: Timing = TIMINGS[0],
             plant: str = "nominal") -> ClosedLoopRun:
@@ -279,7 +301,8 @@ class Problem:
                                      values=dict(gains))
         return simulate_closed_loop(self._plants[plant], controller, self.setpoint,
                                     self.duration, delay_samples=timing.delay_samples,
-                                    sample_lead=timing.sample_lead)
+                                    sample_lead=timing.sample_lead,
+                                    setpoint_rate=self.setpoint_rate)
 
     def case(self, gains: Mapping[str, float], timing: Timing, plant: str) -> CaseResult:
         """Simulate one (timing, plant) case."""
@@ -308,7 +331,9 @@ class Problem:
 
     def x_of(self, gains: Mapping[str, float]) -> np.ndarray:
         lows, highs = zip(*self.bounds(), strict=True)
-        return np.clip([math.log10(gains[g]) for g in self.gain_names], lows, highs)
+        # a zero gain (the extension off) starts at its lower bound
+        return np.clip([math.log10(gains[g]) if gains[g] > 0 else lows[i]
+                        for i, g in enumerate(self.gain_names)], lows, highs)
 
 
 @dataclass(frozen=True)
@@ -325,15 +350,20 @@ class Budget:
         Active-set rounds (corners added, Nelder-Mead after each).
     local_evaluations : int
         Nelder-Mead's objective evaluations per round.
+    workers : int
+        Processes that evaluate a generation of the differential evolution (forked, so
+        only where ``fork`` exists; 1: in this process). The result does not depend on it:
+        a generation is evaluated as a whole (``updating="deferred"``), in order.
     """
 
     popsize: int = 6
     maxiter: int = 40
-    rounds: int = 3
+    rounds: int = 5
     local_evaluations: int = 150
+    workers: int = 2
 
 
-#: the default budget: about 1-3 minutes per axis on one core (docs in report.md)
+#: the default budget (docs/tuning.md; its time per axis: bench/tune.py, docs/performance.md)
 DEFAULT_BUDGET = Budget()
 
 
@@ -410,6 +440,41 @@ def _worst(results: Sequence[CaseResult]) -> float:
     return max(r.cost for r in results)
 
 
+#: the objective a forked worker of the differential evolution evaluates (set before the
+#: pool forks: the problem's plants and closures are inherited, never pickled)
+_FORKED_COST: Callable[[np.ndarray], float] | None = None
+
+
+def _forked_cost(x: np.ndarray) -> float:
+    assert _FORKED_COST is not None
+    return _FORKED_COST(x)
+
+
+class _Generations:
+    """``map`` for differential evolution's ``workers``: a pool of forked processes, or
+    the built-in map; counts the evaluations (the workers' own counters are lost)."""
+
+    def __init__(self, cost: Callable[[np.ndarray], float], workers: int):
+        global _FORKED_COST
+        self.evaluations = 0
+        self.pool = None
+        if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+            _FORKED_COST = cost
+            self.pool = multiprocessing.get_context("fork").Pool(workers)
+
+    def __call__(self, function, iterable):
+        items = list(iterable)
+        self.evaluations += len(items)
+        if self.pool is None:
+            return list(map(function, items))
+        return self.pool.map(_forked_cost, items)
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+
+
 def tune(problem: Problem, seed: int = 0, budget: Budget = DEFAULT_BUDGET,
          progress: Callable[[str], None] | None = None) -> TuningResult:
     """Tune ``problem``'s controller: the gains minimising the worst-case max mRMS.
@@ -446,10 +511,16 @@ def tune(problem: Problem, seed: int = 0, budget: Budget = DEFAULT_BUDGET,
     say(f"{problem.axis} gimbal, {problem.strategy} controller: differential evolution over "
         f"{', '.join(problem.gain_names)} on the nominal plant, timings "
         f"{', '.join(t.name for t in TIMINGS)}")
-    de = optimize.differential_evolution(
-        cost, problem.bounds(), seed=seed, popsize=budget.popsize, maxiter=budget.maxiter,
-        x0=problem.x_of(baseline), polish=False, workers=1, updating="deferred",
-        init="latinhypercube", tol=1e-6, callback=report)
+    generations = _Generations(cost, budget.workers)
+    try:
+        de = optimize.differential_evolution(
+            cost, problem.bounds(), seed=seed, popsize=budget.popsize, maxiter=budget.maxiter,
+            x0=problem.x_of(problem.start_gains()), polish=False, workers=generations,
+            updating="deferred", init="latinhypercube", tol=1e-6, callback=report)
+    finally:
+        generations.close()
+    if generations.pool is not None:  # simulations run in the workers
+        problem.evaluations += generations.evaluations * len(active)
     x = de.x
     for round_ in range(1, budget.rounds + 1):
         results = problem.evaluate(problem.gains_of(x))

@@ -14,16 +14,23 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
+from controllers.laws import EXTENSION_GAINS
 from models.params import ParameterFileError, ParameterSet, _toml_value, load
 
 #: the section of a tuning file that holds the gains, per strategy
 TUNED_SECTION = "{strategy}.tuned"
 #: unit of each gain (V, rad, s)
 GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF": "V/rad",
-              "ff_corner_hz": "Hz"}
+              "ff_corner_hz": "Hz", "kI": "V/(rad.s)", "kV": "V.s/rad", "kA": "V.s2/rad",
+              "uC": "V"}
+#: the gains of the thesis's structure of each strategy (Tables 4.1-4.10): positive
+THESIS_GAINS = {"linear": ("gain",), "gain_scheduling": ("kP", "kD", "kN"),
+                "final": ("kP", "kD", "kN", "kFF", "ff_corner_hz")}
+#: gains of a strategy's extension (controllers.laws.Extension): zero or positive, zero
+#: (the thesis structure) when a tuning file lacks them
+OPTIONAL_GAINS = {"linear": (), "gain_scheduling": (), "final": EXTENSION_GAINS}
 #: the gains a tuning of each strategy gives
-STRATEGY_GAINS = {"linear": ("gain",), "gain_scheduling": ("kP", "kD", "kN"),
-                  "final": ("kP", "kD", "kN", "kFF", "ff_corner_hz")}
+STRATEGY_GAINS = {s: THESIS_GAINS[s] + OPTIONAL_GAINS[s] for s in THESIS_GAINS}
 #: the tunings shipped with the project (``make tune``): the final controllers tuned on the
 #: thesis's non-linear models, a tuning of their own beside the thesis tables
 SHIPPED_TUNINGS = {axis: Path(__file__).parent / "data" / "tuned" / f"{axis}.toml"
@@ -78,14 +85,26 @@ def gains_of(params: ParameterSet, axis: str, strategy: str) -> dict[str, float]
     if found != strategy:
         raise TuningFileError(f"{where} tunes the {found} controller, not the {strategy} one")
     section = params.section(TUNED_SECTION.format(strategy=strategy))
-    missing = [g for g in STRATEGY_GAINS[strategy] if g not in section]
+    missing = [g for g in THESIS_GAINS[strategy] if g not in section]
     if missing:
         raise TuningFileError(f"{where} lacks {', '.join(missing)} in "
                               f"[{TUNED_SECTION.format(strategy=strategy)}]")
-    values = {g: section[g] for g in STRATEGY_GAINS[strategy]}
-    bad = [g for g, v in values.items() if not isinstance(v, (int, float)) or not v > 0]
+    unknown = sorted(set(section) - set(STRATEGY_GAINS[strategy]))
+    if unknown:
+        raise TuningFileError(f"{where}: [{TUNED_SECTION.format(strategy=strategy)}] has "
+                              f"{', '.join(unknown)}, not gains of the {strategy} controller "
+                              f"(expected {', '.join(STRATEGY_GAINS[strategy])})")
+    values = {g: section.get(g, 0.0) for g in STRATEGY_GAINS[strategy]}
+
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    bad = [g for g in THESIS_GAINS[strategy] if not number(values[g]) or not values[g] > 0]
+    bad += [g for g in OPTIONAL_GAINS[strategy] if not number(values[g]) or not values[g] >= 0]
     if bad:
-        raise TuningFileError(f"{where}: {', '.join(bad)} must be positive numbers")
+        raise TuningFileError(f"{where}: {', '.join(bad)} must be numbers, "
+                              "positive (zero allowed for the extension gains "
+                              f"{', '.join(OPTIONAL_GAINS[strategy]) or 'none'})")
     return {g: float(v) for g, v in values.items()}
 
 
@@ -109,7 +128,7 @@ def tuning_toml(axis: str, strategy: str, gains: Mapping[str, float],
              f"axis = {_toml_value(axis)}", f"strategy = {_toml_value(strategy)}"]
     lines += [f"{k} = {_toml_value(str(provenance[k]))}" for k in PROVENANCE]
     lines += ["", f"[{TUNED_SECTION.format(strategy=strategy)}]"]
-    for g in STRATEGY_GAINS[strategy]:
+    for g in (*THESIS_GAINS[strategy], *(g for g in OPTIONAL_GAINS[strategy] if g in gains)):
         lines.append(f"{g} = {{ value = {_toml_value(float(gains[g]))}, unit = "
                      f"{_toml_value(GAIN_UNITS[g])}, source = {_toml_value(source)} }}")
     return "\n".join(lines) + "\n"

@@ -133,3 +133,48 @@ def _check_plant(problems: Problems, key: str, model_name: str,
         gimbal = f"the {axis} gimbal's" if axis else "the"
         problems.add(where, f"{position:g} rad is outside {gimbal} travel [{lower:g}, "
                      f"{upper:g}] rad (expected a position within it)")
+
+
+#: the final controllers' input that only their extension reads (controllers.laws.Extension)
+RATE_INPUT = "setpoint_rate"
+
+
+def unfed_input_problem(model_name: str, input_name: str,
+                        parameters: dict[str, Any]) -> str | None:
+    """Why an input left unconnected (at its start value) is a problem, or None when it
+    may stay so: a final controller's ``setpoint_rate`` may, unless its gains feed the set
+    point's rate forward (a tuning file's or parameters' kV, kA or uC above zero), which
+    would silently lose that feed-forward at 0 rad/s.
+
+    Parameters
+    ----------
+    model_name : str
+        The FMU's model name.
+    input_name : str
+        The unconnected input.
+    parameters : dict
+        The component's parameter values (scenario and ``--set``).
+    """
+    generic = (f"input {input_name!r} is not connected (connect it, or give it a value under "
+               "'start')")
+    role = catalog_role(model_name)
+    if input_name != RATE_INPUT or role is None or role[0] != "controller":
+        return generic
+    from controllers.laws import Extension
+    from controllers.tuning_file import TuningFileError, read_tuning_file
+
+    gains: dict[str, float] = {}
+    if parameters.get("tuning_file"):
+        try:
+            gains.update(read_tuning_file(parameters["tuning_file"], role[1], role[2]))
+        except TuningFileError:
+            return None  # reported by check_values
+    gains.update({k: v for k, v in parameters.items() if isinstance(v, (int, float))})
+    users = [g for g in ("kV", "kA", "uC") if gains.get(g)]
+    if not Extension.of(gains).uses_rate:
+        return None
+    source = (f"tuning_file {parameters['tuning_file']}" if parameters.get("tuning_file")
+              else "its parameters")
+    return (f"input {RATE_INPUT!r} is not connected, but its gains ({source}: "
+            f"{', '.join(users)}) feed the set point's rate forward: connect the set point's "
+            f"rate to it (e.g. 'setpoint.{role[1]}_rate -> <controller>.{RATE_INPUT}')")

@@ -21,7 +21,8 @@
 What SSP (as these hosts read it) cannot express is refused, each problem naming its key
 (:class:`ExportError`): a multi-rate component (a component step other than the scenario
 step), a ``[log]`` table (measured-data columns of a rig run), and a ``*_file`` parameter
-(a path on this machine that the FMU opens at run time). ``record``, ``[gimbals]`` and
+(a path on this machine that the FMU opens at run time; a controller's ``tuning_file`` is
+exported as the gains it holds). ``record``, ``[gimbals]`` and
 ``criteria`` have no SSP counterpart and are not exported: a host records what its own
 observer is told to.
 
@@ -37,6 +38,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from controllers.tuning_file import read_tuning_file
+from cosim.component_checks import catalog_role
 from cosim.errors import CosimError
 from cosim.model import Component, Scenario
 
@@ -158,8 +161,18 @@ def check_exportable(scenario: Scenario) -> None:
 
 
 def _values(comp: Component) -> dict[str, Any]:
-    """The component's explicitly set values: parameters, then input start values."""
-    return {**comp.parameters, **comp.start}
+    """The component's explicitly set values: parameters, then input start values. A
+    controller's ``tuning_file`` (a path on this machine) is replaced by the gains it holds,
+    as the gain parameters (which the FMU takes over its tuning, as it would the file's);
+    a gain the scenario sets itself still wins."""
+    values = {**comp.parameters, **comp.start}
+    path = values.get("tuning_file")
+    role = catalog_role(comp.model_name)
+    if path and role is not None and role[0] == "controller":
+        gains = read_tuning_file(path, role[1], role[2])  # checked when the scenario loaded
+        del values["tuning_file"]
+        values = {**{g: v for g, v in gains.items() if g in comp.variables}, **values}
+    return values
 
 
 def _fmu_sources(scenario: Scenario) -> dict[str, tuple[Path, str]]:

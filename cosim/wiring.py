@@ -11,6 +11,7 @@ import re
 from collections.abc import Iterable
 from typing import Any
 
+from cosim.component_checks import unfed_input_problem
 from cosim.errors import CosimError
 from cosim.model import Component, Connection, Reference
 from cosim.problems import Problems, a, suggest
@@ -124,10 +125,12 @@ def check_connections(problems: Problems, parsed: list[tuple[str, Connection]],
 
 def check_inputs_fed(problems: Problems, components: dict[str, Component],
                      connections: list[Connection], also_fed: set[Reference]) -> None:
-    """Every input is connected or has a start value."""
+    """Every input is connected or has a start value, except an input the FMU does not
+    need (cosim.component_checks.unfed_input_problem)."""
     fed = {(c.target, c.input) for c in connections} | also_fed
     for comp in components.values():
         for var in comp.variables_of("input"):
             if (comp.name, var.name) not in fed and var.name not in comp.start:
-                problems.add(f"components.{comp.name}", f"input {var.name!r} is not connected "
-                             "(connect it, or give it a value under 'start')")
+                problem = unfed_input_problem(comp.model_name, var.name, comp.parameters)
+                if problem:
+                    problems.add(f"components.{comp.name}", problem)

@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 from functools import cache
 
 from controllers import STRATEGIES, load_controller_params, tuned_values
-from controllers.tuning_file import GAIN_UNITS
+from controllers.laws import EXTENSION_DESCRIPTIONS
+from controllers.tuning_file import GAIN_UNITS, OPTIONAL_GAINS
 from fmus.base import DeclaredSlave
 from fmus.controller import ControllerSlave
 from fmus.excitation import StepTestSlave
@@ -173,13 +174,24 @@ def controller_entry(axis: str, strategy: str) -> Entry:
         variables.append(parameter(gain, value, GAIN_UNITS[gain],
                                    f"{params[key].source} (start value: tuned on the "
                                    "non-linear model)", tunable=True))
+    extension = OPTIONAL_GAINS[strategy]
+    if extension:
+        # after the thesis's variables, so that their value references stay as they were
+        variables.append(real_input(
+            "setpoint_rate", "rad/s", "Rate of the set point d theta_sp/dt (the flare set "
+            "point's inner_rate/outer_rate), read by the extension's feed-forward only; "
+            "0 and unused with the thesis gains"))
+        for gain in extension:
+            variables.append(parameter(gain, 0.0, GAIN_UNITS[gain], EXTENSION_DESCRIPTIONS[gain]
+                                       + " (an addition to the thesis, controllers.laws."
+                                       "Extension; 0: the thesis structure)", tunable=True))
     period = params.value("sample.period")
     spec = FmuSpec(controller_name(axis, strategy),
                    f"Flare motion simulator: {axis} gimbal {STRATEGY_EQUATIONS[(axis, strategy)]}"
                    f", sampled at {period * 1e3:g} ms (Tustin). {RUNTIME}",
                    tuple(variables), feedthrough=False, fixed_step=period, **thesis_experiment())
     return Entry(spec, ControllerSlave, {"AXIS": axis, "STRATEGY": strategy,
-                                         "GAINS": tuple(gains)})
+                                         "GAINS": (*gains, *extension)})
 
 
 def setpoint_entry() -> Entry:
@@ -192,6 +204,10 @@ def setpoint_entry() -> Entry:
                     limits=travel["inner"]),
         real_output("outer", "rad", "Outer gimbal set point (2.10), clipped to the travel",
                     limits=travel["outer"]),
+        real_output("inner_rate", "rad/s", "Rate of the inner set point: the exact derivative "
+                    "of (2.9), 0 where it holds (for the final controller's feed-forward)"),
+        real_output("outer_rate", "rad/s", "Rate of the outer set point: the exact derivative "
+                    "of (2.10), 0 where it holds (for the final controller's feed-forward)"),
         parameter("physical", False, "", "false: the thesis polynomials (2.9)/(2.10); true: "
                   "simulate the flare (2.1)-(2.6) for the ejection below and fit them"),
         parameter("height", ej["height"], "m", flare["ejection.height"].source),

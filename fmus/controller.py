@@ -66,7 +66,8 @@ class ControllerSlave(DeclaredSlave):
             self.model = self._build()
             self.model.set_state(state)
             self._retune = False
-        self.model.update(self.values["setpoint"], self.values["position"])
+        self.model.update(self.values["setpoint"], self.values["position"],
+                          self.values.get("setpoint_rate", 0.0))
 
     def extra_state(self) -> dict[str, Any]:
         return {"started": self._started}

@@ -34,7 +34,9 @@ class SetpointSlave(DeclaredSlave):
 
     def outputs(self) -> dict[str, Any]:
         inner, outer = self.model.generator(self._time)
-        return {"inner": inner, "outer": outer}
+        inner_rate, outer_rate = self.model.generator.rate(self._time)
+        return {"inner": inner, "outer": outer, "inner_rate": inner_rate,
+                "outer_rate": outer_rate}
 
     def extra_state(self) -> dict[str, Any]:
         return {"time": getattr(self, "_time", self._start_time)}

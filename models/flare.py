@@ -675,6 +675,24 @@ def _clip(value: float, lower: float, upper: float) -> float:
     return lower if value < lower else upper if value > upper else value
 
 
+def _derivative(coefficients: tuple[float, ...]) -> tuple[float, ...]:
+    """The derivative of a polynomial (highest power first)."""
+    n = len(coefficients) - 1
+    return tuple(c * (n - i) for i, c in enumerate(coefficients[:-1])) or (0.0,)
+
+
+def _rate_within(coefficients: tuple[float, ...], derivative: tuple[float, ...],
+                 travel: tuple[float, float], t: float) -> float:
+    """The rate of a clipped polynomial set point at ``t`` (rad/s): 0 where it is held at
+    an end of the travel (beyond it, or on it and moving out)."""
+    value, rate = horner(coefficients, t), horner(derivative, t)
+    lower, upper = travel
+    if value > upper or value < lower or (value == upper and rate > 0.0) or \
+            (value == lower and rate < 0.0):
+        return 0.0
+    return rate
+
+
 class FlareSetpoint:
     """Position set points for both gimbals along a flare flight.
 
@@ -704,7 +722,8 @@ class FlareSetpoint:
     evaluated by Horner's rule on Python floats.
     """
 
-    __slots__ = ("_duration", "_final", "_inner", "_inner_travel", "_outer", "_outer_travel")
+    __slots__ = ("_duration", "_final", "_inner", "_inner_rate", "_inner_travel", "_outer",
+                 "_outer_rate", "_outer_travel")
 
     def __init__(self, inner_coefficients: Sequence[float] | None = None,
                  outer_coefficients: Sequence[float] | None = None,
@@ -727,6 +746,8 @@ class FlareSetpoint:
         self._inner_travel = _travel_pair(inner_travel, "inner")
         self._outer_travel = _travel_pair(outer_travel, "outer")
         self._final = self._clipped(self._duration)
+        self._inner_rate = _derivative(self._inner)
+        self._outer_rate = _derivative(self._outer)
 
     @classmethod
     def from_ejection(cls, height: float | None = None, angle_deg: float | None = None,
@@ -828,6 +849,33 @@ class FlareSetpoint:
         inner = np.clip(np.polyval(self._inner, held), *self._inner_travel)
         outer = np.clip(np.polyval(self._outer, held), *self._outer_travel)
         return inner, outer
+
+    def rate(self, t: float) -> tuple[float, float]:
+        """Rates of the set points at time ``t`` (rad/s): the exact derivative of
+        :meth:`__call__`, from the derivative of each polynomial.
+
+        The set point moves on ``[0, duration)``: the rate there is the polynomial's
+        derivative (at ``t = 0`` the right-hand one, the flare leaving the aircraft), and 0
+        where the set point is held at an end of the travel; before ejection and from
+        ``duration`` on the set point holds, and the rate is 0.
+
+        Parameters
+        ----------
+        t : float
+            Time since ejection (s).
+
+        Returns
+        -------
+        inner, outer : float
+            Set-point rates (rad/s).
+        """
+        t = float(t)
+        if not 0.0 <= t < self._duration:
+            if math.isnan(t):
+                raise ValueError(f"t must be a number of seconds, got {t!r}")
+            return 0.0, 0.0
+        return (_rate_within(self._inner, self._inner_rate, self._inner_travel, t),
+                _rate_within(self._outer, self._outer_rate, self._outer_travel, t))
 
     def __repr__(self) -> str:
         return (f"FlareSetpoint(inner_coefficients={list(self._inner)}, "

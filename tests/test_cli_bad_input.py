@@ -18,6 +18,8 @@ from cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+#: the demo's loop with the thesis tuning: no file paths relative to it, so it can be copied
+THESIS_TUNING = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"
 PYTHON = sys.executable
 
 
@@ -34,7 +36,7 @@ def gimbal(capsys, *argv: str) -> tuple[int, str, str]:
 
 
 def flare_copy(tmp_path: Path, **replace: str) -> Path:
-    text = FLARE.read_text()
+    text = THESIS_TUNING.read_text()
     for old, new in replace.items():
         assert old in text
         text = text.replace(old, new)

@@ -838,7 +838,7 @@ def test_make_controller_overrides_replace_individual_gains():
         (lambda: make_controller("outer", "final", "testbench"), "testbench"),
         (lambda: tuned_values("outer", "linear", "testbench"), "testbench"),
         (lambda: make_controller("middle", "linear", "gimbal"), "middle"),
-        (lambda: make_controller("inner", "final", "gimbal", values={"kI": 1.0}), "kI"),
+        (lambda: make_controller("inner", "gain_scheduling", "gimbal", values={"kI": 1.0}), "kI"),
         (lambda: make_controller("outer", "linear", "gimbal", values={"kP": 1.0}), "kP"),
         (lambda: make_controller("inner", "gain_scheduling", "gimbal", values={"kFF": 1.0}),
          "kFF"),

@@ -14,24 +14,43 @@ from analysis.closed_loop import simulate_closed_loop
 from analysis.results import compute_cases, thesis_setpoint
 from cli.main import main
 from controllers import make_controller
+from controllers.tuning_file import SHIPPED_TUNINGS, read_tuning_file
 from cosim import thesis
 from cosim.master import run, stepping_order
 from cosim.report import evaluate, gimbal_metrics
 from cosim.scenario import load_scenario
 from models import make_plant
+from models.flare import FlareSetpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+THESIS_TUNING = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"
 
 
-def test_fmu_run_equals_the_direct_python_simulation(fmu_dir):
-    """flare_final_mil through the FMUs and the same models directly in Python."""
-    result = run(load_scenario(FLARE))
+def _thesis_gains(axis: str) -> dict:
+    return {}
+
+
+def _shipped_gains(axis: str) -> dict:
+    return read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
+
+
+@pytest.mark.parametrize(("scenario", "gains"), [(FLARE, _shipped_gains),
+                                                 (THESIS_TUNING, _thesis_gains)],
+                         ids=["demo-tuned", "thesis-tuning"])
+def test_fmu_run_equals_the_direct_python_simulation(fmu_dir, scenario, gains):
+    """flare_final_mil (the shipped tunings, with the extension's feed-forward of the set
+    point's rate) and flare_final_thesis_tuning through the FMUs, and the same models
+    directly in Python."""
+    result = run(load_scenario(scenario))
     assert result.completed
-    for axis in ("inner", "outer"):
+    flare = FlareSetpoint()
+    for index, axis in enumerate(("inner", "outer")):
         direct = simulate_closed_loop(make_plant(axis, "nonlinear"),
-                                      make_controller(axis, "final", "gimbal"),
-                                      thesis_setpoint(axis), 2.5)
+                                      make_controller(axis, "final", "gimbal",
+                                                      values=gains(axis)),
+                                      thesis_setpoint(axis), 2.5,
+                                      setpoint_rate=lambda t, i=index: flare.rate(t)[i])
         for column, want in ((f"{axis}_plant.position", direct.position),
                              (f"{axis}_plant.rate", direct.rate),
                              (f"{axis}_controller.voltage", direct.voltage),
@@ -57,7 +76,7 @@ def test_thesis_scenarios_reproduce_the_results_table(fmu_dir, tmp_path):
 
 
 def test_communication_points_are_t0_plus_n_h(fmu_dir, tmp_path):
-    text = FLARE.read_text().replace("start_time = 0.0", "start_time = 0.3").replace(
+    text = THESIS_TUNING.read_text().replace("start_time = 0.0", "start_time = 0.3").replace(
         "stop_time = 2.5", "stop_time = 1.3")
     path = tmp_path / "s.toml"
     path.write_text(text)
@@ -76,7 +95,7 @@ def test_multi_rate_controller_at_10_ms_plant_at_1_ms(fmu_dir, tmp_path):
     """Base step 1 ms: the controller (DefaultExperiment step 10 ms) samples every tenth
     point and holds its voltage; the plant steps every millisecond. Equals the direct
     simulation with the plant stepped ten times per sample."""
-    text = FLARE.read_text().replace("step = 0.01", "step = 0.001")
+    text = THESIS_TUNING.read_text().replace("step = 0.01", "step = 0.001")
     path = tmp_path / "s.toml"
     path.write_text(text)
     scenario = load_scenario(path)
@@ -106,7 +125,7 @@ def test_a_failing_step_stops_the_run_names_the_component_and_keeps_the_rows(fmu
                                                                              tmp_path):
     """The inner controller is forced to a 20 ms step it rejects (its period is 10 ms): the
     first step fails, the run stops, every FMU is terminated, the rows so far are kept."""
-    text = FLARE.read_text().replace('fmu = "InnerFinalController"',
+    text = THESIS_TUNING.read_text().replace('fmu = "InnerFinalController"',
                                      'fmu = "InnerFinalController"\nstep = 0.02')
     path = tmp_path / "s.toml"
     path.write_text(text)
@@ -165,7 +184,7 @@ def test_a_failure_mid_run_keeps_what_was_recorded(fmu_dir, tmp_path):
     script = tmp_path / "Failer.py"
     script.write_text(FAILER)
     FmuBuilder.build_FMU(script, dest=tmp_path, needsExecutionTool=False)
-    text = FLARE.read_text().replace(
+    text = THESIS_TUNING.read_text().replace(
         "[components.setpoint]", '[components.failer]\nfmu = "Failer.fmu"\n'
         'parameters = { fail_at = 0.5 }\n\n[components.setpoint]').replace(
         '    "outer_controller.voltage -> outer_plant.voltage",',
@@ -188,7 +207,7 @@ def test_a_failure_mid_run_keeps_what_was_recorded(fmu_dir, tmp_path):
 
 
 def test_an_fmu_failing_at_initialisation_is_named_with_its_reason(fmu_dir, tmp_path):
-    text = FLARE.read_text().replace('fmu = "FlareSetpoint"',
+    text = THESIS_TUNING.read_text().replace('fmu = "FlareSetpoint"',
                                      'fmu = "FlareSetpoint"\nparameters = { physical = true, '
                                      'height = 50000.0 }')
     path = tmp_path / "s.toml"
@@ -199,7 +218,7 @@ def test_an_fmu_failing_at_initialisation_is_named_with_its_reason(fmu_dir, tmp_
 
 
 def test_criteria_failing_gives_exit_code_1(fmu_dir, tmp_path):
-    text = FLARE.read_text().replace('criteria = ["max_mrms.outer < 2.0e-3"]',
+    text = THESIS_TUNING.read_text().replace('criteria = ["max_mrms.outer < 2.0e-3"]',
                                      'criteria = ["max_mrms.outer < 1.0e-4"]')
     path = tmp_path / "s.toml"
     path.write_text(text)
@@ -258,7 +277,7 @@ def test_step_test_log_holds_each_voltage_from_its_own_row_on(fmu_dir, tmp_path,
 
 
 def test_metrics_are_the_thesis_definitions(fmu_dir):
-    result = run(load_scenario(FLARE))
+    result = run(load_scenario(THESIS_TUNING))
     metrics = evaluate(result)
     direct = simulate_closed_loop(make_plant("outer", "nonlinear"),
                                   make_controller("outer", "final", "gimbal"),

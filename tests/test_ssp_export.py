@@ -11,11 +11,14 @@ import pytest
 from lxml import etree
 
 from cli.main import main
+from controllers.tuning_file import SHIPPED_TUNINGS, read_tuning_file
 from cosim.scenario import load_scenario
 from cosim.ssp_export import NS, ExportError, export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+#: the demo's loop with the thesis tuning: no file paths relative to it, so it can be copied
+THESIS_TUNING = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"
 
 
 def ssp_schema(name: str) -> etree.XMLSchema:
@@ -105,7 +108,9 @@ def test_fmpy_reads_the_archive(demo_ssp):
     (binding,) = by_name["inner_controller"].parameterBindings
     (values,) = binding.parameterValues
     assert values.name == "flare_final_mil"
-    assert {(p.name, p.value) for p in values.parameters} == {("tuning", "gimbal")}
+    # the tuning file, a path on this machine, travels as the gains it holds
+    shipped = read_tuning_file(SHIPPED_TUNINGS["inner"], "inner", "final")
+    assert {p.name: float(p.value) for p in values.parameters} == shipped
     (binding,) = by_name["outer_plant"].parameterBindings
     assert [(p.name, float(p.value)) for p in binding.parameterValues[0].parameters] == \
         [("initial_position", 2.08)]
@@ -143,7 +148,7 @@ def test_hardware_scenario_exports_the_hardware_fmu_and_its_port(fmu_dir, tmp_pa
     assert ssp_schema("SystemStructureDescription.xsd").validate(doc)
 
 
-def _variant(tmp_path: Path, old: str, new: str, source: Path = FLARE) -> Path:
+def _variant(tmp_path: Path, old: str, new: str, source: Path = THESIS_TUNING) -> Path:
     text = source.read_text()
     assert old in text
     path = tmp_path / source.name
