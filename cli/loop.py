@@ -2,8 +2,9 @@
 
 Step tests against the virtual gimbal, calibration on their logs, model-in-the-loop reruns
 of the step tests and of the flare scenario with the thesis and the calibrated plant, and
-the model-versus-device error before and after (orchestration/loop.py,
-docs/calibration.md).
+the model-versus-device error before and after; then the final controllers tuned on the
+calibrated models, and the flare's max mRMS of the thesis tuning and the tuned controllers
+on the rig and on the models (orchestration/loop.py, docs/calibration.md).
 """
 
 from __future__ import annotations
@@ -16,32 +17,57 @@ from cli.main import UserError, check_output_dir
 
 
 def add_parser(subparsers) -> None:
+    from controllers.tuning import DEFAULT_BUDGET
+
     parser = subparsers.add_parser(
-        "loop", help="close the loop on the virtual rig: step tests, calibration, reruns",
+        "loop", help="close the loop on the virtual rig: step tests, calibration, reruns, "
+                     "tuning",
         description="Run each gimbal's step-test scenario against the virtual gimbal "
                     "(gimbals with stick-slip friction and effects the models lack), "
                     "calibrate both on the logs, rerun the step tests and the flare scenario "
                     "model-in-the-loop with the calibrated plants, and report the "
-                    "model-versus-device error before and after.")
+                    "model-versus-device error before and after; then tune both final "
+                    "controllers on the calibrated models (as gimbal tune), run the flare "
+                    "scenario with the tuned controllers on the rig and on the models, and "
+                    "report its max mRMS, thesis tuning versus tuned.")
     parser.add_argument("--out", type=Path, default=Path("out") / "loop", metavar="DIR",
                         help="output directory (default: out/loop)")
     parser.add_argument("--rig", type=Path, default=None, metavar="FILE",
                         help="device settings of the virtual rig (default: "
                              "orchestration/rig/device.toml)")
+    parser.add_argument("--tune-generations", type=int, default=DEFAULT_BUDGET.maxiter,
+                        metavar="N",
+                        help="generations of each tuning's differential evolution (default "
+                             f"{DEFAULT_BUDGET.maxiter}, as gimbal tune); fewer: faster, less "
+                             "tuned")
+    parser.add_argument("--tune-rounds", type=int, default=DEFAULT_BUDGET.rounds, metavar="N",
+                        help="active-set rounds of each tuning (default "
+                             f"{DEFAULT_BUDGET.rounds}, as gimbal tune; 0: the nominal plant "
+                             "only)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from calibration.data import DataError
+    from controllers.tuning import DEFAULT_BUDGET
     from cosim.scenario import ScenarioError
     from hardware.device_config import DeviceConfigError, load_device_config
     from orchestration.emulator_process import EmulatorError
     from orchestration.loop import LoopError, LoopSettings, run_loop, summary
 
+    if args.tune_generations < 1:
+        raise UserError(f"--tune-generations {args.tune_generations}: expected at least 1")
+    if args.tune_rounds < 0:
+        raise UserError(f"--tune-rounds {args.tune_rounds}: expected 0 or more")
+    budget = dataclasses.replace(DEFAULT_BUDGET, maxiter=args.tune_generations,
+                                 rounds=args.tune_rounds)
     # a relative --rig is the user's, relative to where they are (the emulator process
     # that reads it runs elsewhere)
-    settings = LoopSettings() if args.rig is None else LoopSettings(rig=args.rig.resolve())
+    settings = LoopSettings(tuning_budget=budget) if args.rig is None else \
+        LoopSettings(rig=args.rig.resolve(), tuning_budget=budget)
     if not settings.rig.is_file():
         raise UserError(f"--rig {args.rig}: no such device settings file")
     try:  # checked before anything runs: the emulator would only fail at its start
@@ -64,5 +90,12 @@ def run(args: argparse.Namespace) -> int:
                              for m in ("thesis", "calibrated"))
             print(f"  {label}: model-vs-device position RMS {before:.1f} µrad (thesis model) "
                   f"-> {after:.1f} µrad (calibrated)")
+    for axis, entry in s["tuning"].items():
+        table = {k: {w: 1e3 * v for w, v in runs.items()}
+                 for k, runs in entry["flare_max_mrms"].items()}
+        thesis, tuned = table["thesis_tuning"], table["tuned"]
+        print(f"{axis} flare max mRMS: thesis tuning {thesis['rig']:.3f} mrad (rig) / "
+              f"{thesis['model']:.3f} (model) -> tuned {tuned['rig']:.3f} (rig) / "
+              f"{tuned['model']:.3f} (model)")
     print(f"report: {args.out / 'loop.md'}")
     return 0

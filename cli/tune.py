@@ -4,17 +4,10 @@ worst-case max mRMS (4.3) on the flare set point (controllers/tuning.py)."""
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import sys
 from pathlib import Path
 
 from cli.main import UserError, check_output_dir, say
-
-#: the figure of the objective, for the tuning file's provenance
-OBJECTIVE = ("worst-case max mRMS (4.3) on the flare set point over the timings {timings} "
-             "and the plant corners of J, B and the friction torques ({variation}); "
-             "infeasible: |u| reaching {limit:g} V or an end stop touched")
 
 
 def add_parser(subparsers) -> None:
@@ -59,37 +52,21 @@ def add_parser(subparsers) -> None:
 
 def _plant_parameters(path: Path | None, axis: str):
     """(the parameter set, its description, the calibration intervals or None)."""
-    from calibration.report import REPORT_JSON
-    from models.nonlinear import NonlinearPlant
-    from models.params import ParameterFileError, load_builtin, load_for_axis
+    from controllers.tuning_setup import PlantFileError, plant_parameters
 
-    if path is None:
-        return load_builtin(axis), f"thesis (models/data/{axis}.toml)", None
     try:
-        params = load_for_axis(path, axis)
-        NonlinearPlant(params)
-    except (ParameterFileError, ValueError, KeyError) as exc:
-        raise UserError(f"--plant-parameters {path}: {exc} (expected a parameter file of the "
-                        f"{axis} gimbal, e.g. calibrated.toml from gimbal calibrate)") from None
-    report = path.parent / REPORT_JSON
-    intervals = None
-    if report.is_file():
-        try:
-            data = json.loads(report.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise UserError(f"--plant-parameters {path}: {report} beside it is not readable "
-                            f"JSON ({exc})") from None
-        if data.get("axis") == axis and isinstance(data.get("parameter_intervals"), dict):
-            intervals = data["parameter_intervals"] or None
-    return params, str(path), intervals
+        return plant_parameters(path, axis)
+    except PlantFileError as exc:
+        raise UserError(f"--plant-parameters {exc}") from None
 
 
 def _setpoint(text: str):
+    from controllers.tuning_setup import THESIS_SETPOINT
     from models.flare import FlareSetpoint
     from models.params import ParameterFileError, load
 
     if text == "thesis":
-        return FlareSetpoint(), "thesis (2.9)/(2.10)"
+        return FlareSetpoint(), THESIS_SETPOINT
     try:
         return FlareSetpoint(params=load(text)), text
     except (ParameterFileError, ValueError, KeyError) as exc:
@@ -100,8 +77,8 @@ def _setpoint(text: str):
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from controllers.tuning import DEFAULT_BUDGET, TIMINGS, Problem, tune
-    from models.drive import VOLTAGE_LIMIT
+    from controllers.tuning import DEFAULT_BUDGET, Problem, tune
+    from controllers.tuning_setup import provenance
 
     check_output_dir(args.out)
     if args.seed < 0:
@@ -114,18 +91,12 @@ def run(args: argparse.Namespace) -> int:
     flare, setpoint_text = _setpoint(args.setpoint)
     problem = Problem(args.axis, params, args.strategy, flare, intervals)
     budget = dataclasses.replace(DEFAULT_BUDGET, maxiter=args.generations, rounds=args.rounds)
-    variation = ("the calibration's 95 % parameter_intervals" if intervals else
-                 "+-10 %")
-    objective = OBJECTIVE.format(timings=", ".join(t.name for t in TIMINGS),
-                                 variation=variation, limit=VOLTAGE_LIMIT)
     result = tune(problem, seed=args.seed, budget=budget,
                   progress=lambda line: print(line, file=sys.stderr, flush=True))
-    provenance = {"plant_parameters": plant_text, "objective": objective,
-                  "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-                  "seed": str(args.seed), "setpoint": setpoint_text}
+    written_provenance = provenance(plant_text, intervals, args.seed, setpoint_text)
     from analysis.tuning_report import write_outputs
 
-    written = write_outputs(result, problem, args.out, provenance, budget)
+    written = write_outputs(result, problem, args.out, written_provenance, budget)
     say(f"{args.axis} gimbal, {args.strategy} controller: max mRMS "
         f"{result.max_mrms * 1e3:.3f} mrad (thesis tuning {result.baseline_max_mrms * 1e3:.3f})"
         f", delayed {result.max_mrms_delayed * 1e3:.3f}, worst {result.max_mrms_worst * 1e3:.3f}"

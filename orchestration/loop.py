@@ -8,11 +8,15 @@
    would.
 3. Rerun every step test model-in-the-loop, with the thesis plant and with the calibrated
    one (the plant FMU loading ``calibrated.toml``), and compare each with the device.
-4. Power the rig up again at the flare scenario's start, run the flare scenario against it,
+4. Tune each gimbal's final controller on its calibrated model, as ``gimbal tune
+   --plant-parameters calibrated.toml`` would (controllers/tuning.py, docs/tuning.md).
+5. Power the rig up again at the flare scenario's start, run the flare scenario against it,
    then model-in-the-loop with the thesis plants and with both calibrated plants, and
-   compare.
-5. Write ``loop.json``, ``loop.md`` and ``loop.png`` with the model-versus-device errors
-   before (thesis model) and after (calibrated model), per gimbal.
+   compare; then once more on the rig and with the calibrated plants, the controllers
+   reading the tunings of stage 4.
+6. Write ``loop.json``, ``loop.md`` and ``loop.png`` with the model-versus-device errors
+   before (thesis model) and after (calibrated model), per gimbal, and the flare's max
+   mRMS of the thesis tuning and the tuned controllers, on the rig and on the model.
 """
 
 from __future__ import annotations
@@ -25,8 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from analysis.metrics import fit_percent, rms
+from analysis.tuning_report import REPORT_MD, TUNING_TOML, result_json
+from analysis.tuning_report import write_outputs as write_tuning_outputs
 from calibration.report import PARAMETER_FILE
 from calibration.session import calibrate_files
+from controllers.tuning import DEFAULT_BUDGET, Budget, Problem, tune
+from controllers.tuning_setup import PlantFileError, plant_parameters, provenance
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
@@ -48,6 +56,16 @@ AMPLITUDES = {"inner": (0.26, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, -0.3, -0.4, -0.5)
 SOFT_LIMITS = {"inner.soft_lower": 4.7, "inner.soft_upper": 5.2, "outer.soft_lower": 1.8,
                "outer.soft_upper": 2.2}
 MODELS = ("thesis", "calibrated")
+#: the controllers of the flare scenario, the ones the loop tunes
+TUNED_STRATEGY = "final"
+#: seed of the tunings' differential evolution
+TUNING_SEED = 0
+#: where the tunings go in the loop's output directory
+TUNING_DIR = "tuning"
+#: the flare runs of the tuning table: tuning -> where it ran -> the run's name in
+#: ``flare_max_mrms`` (the model: both plants calibrated)
+TUNING_TABLE = {"thesis_tuning": {"rig": "rig", "model": "calibrated"},
+                "tuned": {"rig": "rig_tuned", "model": "calibrated_tuned"}}
 
 
 class LoopError(RuntimeError):
@@ -57,13 +75,14 @@ class LoopError(RuntimeError):
 @dataclass
 class LoopSettings:
     """What the loop runs: the rig's device settings, the calibrated gimbals, their step
-    amplitudes and scenarios, and the flare scenario."""
+    amplitudes and scenarios, the flare scenario, and the budget of each tuning."""
 
     rig: Path = RIG
     axes: Sequence[str] = AXES
     amplitudes: Mapping[str, Sequence[float]] = field(default_factory=lambda: AMPLITUDES)
     step_scenarios: Mapping[str, Path] = field(default_factory=lambda: STEP_SCENARIOS)
     flare_scenario: Path = FLARE_SCENARIO
+    tuning_budget: Budget = DEFAULT_BUDGET
 
 
 @dataclass
@@ -79,10 +98,20 @@ class Comparison:
 
 
 @dataclass
+class Tuned:
+    """A gimbal's controller tuned on its calibrated model (stage 4)."""
+
+    file: Path     # tuning.toml, the controller FMU's tuning_file
+    figures: dict  # tuning.json: max mRMS in rad, gains in controllers.tuning_file.GAIN_UNITS
+
+
+@dataclass
 class LoopResult:
     calibrations: dict[str, dict] = field(default_factory=dict)  # axis -> report.json
     steps: list[Comparison] = field(default_factory=list)
+    tunings: dict[str, Tuned] = field(default_factory=dict)
     flare: list[Comparison] = field(default_factory=list)
+    # run (MODELS, the names of TUNING_TABLE) -> gimbal -> max mRMS (rad)
     flare_mrms: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
@@ -179,18 +208,86 @@ def _flare_start(settings: LoopSettings) -> list[str]:
     return args
 
 
-def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path, say
-              ) -> tuple[list[Comparison], dict[str, dict[str, float]]]:
-    """Stage 4: the flare scenario on the rig and model-in-the-loop, with the thesis plants
-    and with the calibrated plant of every gimbal in ``calibrated``."""
+def tune_on_calibrated(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path,
+                       say) -> dict[str, Tuned]:
+    """Stage 4: each gimbal's :data:`TUNED_STRATEGY` controller tuned on its calibrated model.
+
+    Parameters
+    ----------
+    settings : LoopSettings
+        Its ``tuning_budget`` is the budget of each tuning.
+    calibrated : mapping
+        Gimbal -> calibrated parameter file; the calibration's ``report.json`` beside it
+        gives the plant corners (its ``parameter_intervals``), as for ``gimbal tune``.
+    out : Path
+        The tunings go into ``out/<axis>/`` (the files of ``gimbal tune``).
+    say : callable
+        Progress lines.
+
+    Returns
+    -------
+    dict
+        Gimbal -> :class:`Tuned`.
+    """
+    tunings = {}
+    for axis, path in calibrated.items():
+        try:
+            params, plant_text, intervals = plant_parameters(path, axis)
+        except PlantFileError as exc:
+            raise LoopError(f"tuning the {axis} gimbal: {exc}") from None
+        problem = Problem(axis, params, TUNED_STRATEGY, intervals=intervals)
+        result = tune(problem, seed=TUNING_SEED, budget=settings.tuning_budget, progress=say)
+        write_tuning_outputs(result, problem, out / axis,
+                             provenance(plant_text, intervals, TUNING_SEED),
+                             settings.tuning_budget)
+        tunings[axis] = Tuned((out / axis / TUNING_TOML).resolve(), result_json(result))
+        say(f"{axis} tuning on the calibrated model: max mRMS {1e3 * result.max_mrms:.3f} mrad "
+            f"(thesis tuning {1e3 * result.baseline_max_mrms:.3f}), worst case "
+            f"{1e3 * result.max_mrms_worst:.3f} mrad ({out / axis / REPORT_MD})")
+    return tunings
+
+
+def _on_rig(settings: LoopSettings, out: Path,
+            run_settings: Mapping[str, Mapping[str, object]] | None = None) -> Outcome:
+    """The flare scenario on the rig, powered up at the scenario's start (its device log
+    into ``out``)."""
     with EmulatorProcess(settings.rig, out / "device.log", _flare_start(settings)) as device:
-        rig = _run(settings.flare_scenario, out / "rig", hardware=device.url)
+        return _run(settings.flare_scenario, out, run_settings, hardware=device.url)
+
+
+def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path, say,
+              tunings: Mapping[str, Path] | None = None
+              ) -> tuple[list[Comparison], dict[str, dict[str, float]]]:
+    """Stage 5: the flare scenario on the rig and model-in-the-loop, with the thesis plants
+    and with the calibrated plant of every gimbal in ``calibrated``.
+
+    Parameters
+    ----------
+    settings : LoopSettings
+    calibrated : mapping
+        Gimbal -> calibrated parameter file.
+    out : Path
+        One directory per run (the names of :data:`MODELS` and :data:`TUNING_TABLE`).
+    say : callable
+        Progress lines.
+    tunings : mapping, optional
+        Gimbal -> tuning file: the flare runs once more, on the rig and with the calibrated
+        plants, the controllers of these gimbals reading them (``tuning_file``).
+
+    Returns
+    -------
+    tuple
+        (the model-versus-rig position comparisons of the thesis tuning, run -> gimbal ->
+        max mRMS (rad)).
+    """
+    rig = _on_rig(settings, out / "rig")
     say(f"flare scenario on the rig: done ({out / 'rig'})")
     mrms = {"rig": rig.max_mrms}
     comparisons = []
+    calibrated_plants = {f"{axis}_plant": {"parameter_file": str(path)}
+                         for axis, path in calibrated.items()}
     for model in MODELS:
-        plants = {f"{axis}_plant": {"parameter_file": str(path)}
-                  for axis, path in calibrated.items()} if model == "calibrated" else {}
+        plants = calibrated_plants if model == "calibrated" else {}
         columns = _run(settings.flare_scenario, out / model, plants)
         mrms[model] = columns.max_mrms
         for axis in calibrated:
@@ -200,6 +297,16 @@ def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path,
         say(f"flare scenario model-in-the-loop, {model} plants: " + ", ".join(
             f"{c.axis} {1e6 * c.rms:.0f} µrad" for c in comparisons[-len(calibrated):])
             + " RMS from the rig")
+    if tunings:
+        controllers = {f"{axis}_controller": {"tuning_file": str(path)}
+                       for axis, path in tunings.items()}
+        rig_run, model_run = TUNING_TABLE["tuned"]["rig"], TUNING_TABLE["tuned"]["model"]
+        mrms[rig_run] = _on_rig(settings, out / rig_run, controllers).max_mrms
+        mrms[model_run] = _run(settings.flare_scenario, out / model_run,
+                               {**calibrated_plants, **controllers}).max_mrms
+        say("flare scenario with the tuned controllers: max mRMS " + ", ".join(
+            f"{axis} {1e3 * mrms[rig_run][axis]:.3f} mrad (rig) / "
+            f"{1e3 * mrms[model_run][axis]:.3f} (model)" for axis in tunings))
     return comparisons, mrms
 
 
@@ -219,7 +326,10 @@ def run_loop(out: Path, settings: LoopSettings | None = None,
         result.calibrations[axis] = report
         result.steps += rerun_step_tests(settings, axis, logs, calibrated[axis], report,
                                          out / "mil_steps" / axis, say)
-    result.flare, result.flare_mrms = run_flare(settings, calibrated, out / "flare", say)
+    result.tunings = tune_on_calibrated(settings, calibrated, out / TUNING_DIR, say)
+    result.flare, result.flare_mrms = run_flare(
+        settings, calibrated, out / "flare", say,
+        {axis: tuned.file for axis, tuned in result.tunings.items()})
     write_loop_report(result, settings, out)
     return result
 
@@ -249,8 +359,27 @@ def summary(result: LoopResult) -> dict:
     return {
         "axes": axes,
         "flare_max_mrms": result.flare_mrms,
+        "tuning": tuning_summary(result),
         "runs": [c.__dict__ for c in [*result.steps, *result.flare]],
     }
+
+
+#: the figures of tuning.json the loop's summary takes over (max mRMS in rad)
+TUNING_FIGURES = ("gains", "baseline_gains", "feasible", "max_mrms", "max_mrms_delayed",
+                  "max_mrms_worst", "baseline_max_mrms", "baseline_max_mrms_delayed",
+                  "baseline_max_mrms_worst")
+
+
+def tuning_summary(result: LoopResult) -> dict:
+    """Per tuned gimbal: the figures of its tuning on the calibrated model and the flare's
+    max mRMS (rad) of the thesis tuning and the tuned controller, on the rig and on the
+    calibrated model (the ``tuning`` section of loop.json)."""
+    return {axis: {"report": f"{TUNING_DIR}/{axis}/{REPORT_MD}",
+                   **{k: tuned.figures[k] for k in TUNING_FIGURES},
+                   "flare_max_mrms": {tuning: {where: result.flare_mrms[run][axis]
+                                               for where, run in runs.items()}
+                                      for tuning, runs in TUNING_TABLE.items()}}
+            for axis, tuned in result.tunings.items()}
 
 
 def write_loop_report(result: LoopResult, settings: LoopSettings, out: Path) -> None:

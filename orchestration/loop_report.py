@@ -1,5 +1,6 @@
 """``loop.json``, ``loop.md`` and ``loop.png`` of ``gimbal loop``: the model-versus-device
-error before (thesis model) and after (calibrated model), per gimbal."""
+error before (thesis model) and after (calibrated model), per gimbal, and the flare's max
+mRMS of the thesis tuning and the controllers tuned on the calibrated models."""
 
 from __future__ import annotations
 
@@ -12,6 +13,9 @@ STAGES = (("step_tests_validation", "step tests held out of the calibration"),
           ("step_tests_all", "all step tests"),
           ("flare", "flare scenario (closed loop, final controllers)"))
 COLOURS = {"thesis": "tab:gray", "calibrated": "tab:blue"}
+#: the tunings and where they ran, as loop.md and loop.png name them
+TUNINGS = {"thesis_tuning": "thesis tuning", "tuned": "tuned"}
+WHERE = {"rig": "rig", "model": "calibrated model"}
 
 
 def _table(entry: dict) -> list[str]:
@@ -61,10 +65,43 @@ def loop_markdown(summary: dict, rig: Path) -> str:
         *(f"| {run} | " + " | ".join(f"{1e3 * v:.3f} mrad" for v in mrms[run].values()) + " |"
           for run in ("rig", "thesis", "calibrated")),
         "",
+        *_tuning_lines(summary.get("tuning", {})),
         "![loop](loop.png)",
         "",
     ]
     return "\n".join(lines)
+
+
+def _tuning_lines(tuning: dict) -> list[str]:
+    """The section on the controllers tuned on the calibrated models (none: no lines)."""
+    if not tuning:
+        return []
+    mrad = 1e3
+    lines = ["## Tuning on the calibrated models", "",
+             "Each gimbal's final controller tuned on its calibrated model, as `gimbal tune "
+             "--plant-parameters calibrated.toml` would (docs/tuning.md): "
+             + ", ".join(f"[{axis}]({entry['report']})" for axis, entry in tuning.items())
+             + ". Flare scenario, max mRMS (4.3) tracking error (mrad) of the thesis tuning "
+             "and of the tuned controllers, on the rig and model-in-the-loop with both "
+             "calibrated plants:", "",
+             "| gimbal | tuning | " + " | ".join(WHERE.values())
+             + " | tuning's own figures on the model: nominal / one extra sample / worst case |",
+             "|---|---|" + "---|" * len(WHERE) + "---|"]
+    for axis, entry in tuning.items():
+        for key, label in TUNINGS.items():
+            prefix = "baseline_" if key == "thesis_tuning" else ""
+            own = " / ".join(f"{mrad * entry[f'{prefix}{figure}']:.3f}"
+                             for figure in ("max_mrms", "max_mrms_delayed", "max_mrms_worst"))
+            lines.append(f"| {axis} | {label} | " + " | ".join(
+                f"{mrad * entry['flare_max_mrms'][key][where]:.3f}" for where in WHERE)
+                + f" | {own} |")
+    lines += ["", "Tuned gains: " + "; ".join(
+        f"{axis} " + ", ".join(f"{g} = {v:.4g}" for g, v in entry["gains"].items())
+        for axis, entry in tuning.items())
+        + (". Feasible in every case of its tuning (below 24 V, clear of the end stops): "
+           + ", ".join(f"{axis} {'yes' if entry['feasible'] else 'no'}"
+                       for axis, entry in tuning.items())) + ".", ""]
+    return lines
 
 
 def _log_axis_with_every_bar(ax, values) -> None:
@@ -85,8 +122,11 @@ def loop_figure(summary: dict, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     axes_names = list(summary["axes"])
-    fig, panels = plt.subplots(1, len(axes_names) + 1, figsize=(6 * len(axes_names) + 4, 4.8),
-                               gridspec_kw={"width_ratios": [3] * len(axes_names) + [1.4]})
+    tuning = summary.get("tuning", {})
+    extra = [1.4] + ([1.6] if tuning else [])
+    fig, panels = plt.subplots(1, len(axes_names) + len(extra),
+                               figsize=(6 * len(axes_names) + 4 * len(extra), 4.8),
+                               gridspec_kw={"width_ratios": [3] * len(axes_names) + extra})
     for ax, axis in zip(panels, axes_names, strict=False):
         runs = [r for r in summary["runs"] if r["role"] != "flare" and r["axis"] == axis]
         names = sorted({r["name"] for r in runs})
@@ -105,7 +145,9 @@ def loop_figure(summary: dict, out: Path) -> None:
         ax.set_ylabel("position RMS, model - device (µrad)")
         ax.set_title(f"{axis} gimbal step tests (* held out of the calibration)")
         ax.legend(loc="upper right", fontsize=8)
-    flare = panels[-1]
+    if tuning:
+        _tuning_panel(panels[-1], tuning)
+    flare = panels[len(axes_names)]
     flare_runs = [r for r in summary["runs"] if r["role"] == "flare"]
     labels = [f"{r['axis']}\n{r['model']}" for r in flare_runs]
     flare_values = [1e6 * r["rms"] for r in flare_runs]
@@ -113,10 +155,35 @@ def loop_figure(summary: dict, out: Path) -> None:
     _log_axis_with_every_bar(flare, flare_values)
     flare.set_ylabel("position RMS, model - device (µrad)")
     flare.set_title("flare scenario")
-    fig.suptitle("model-versus-device error before (thesis model) and after (calibrated)")
+    fig.suptitle("model-versus-device error before (thesis model) and after (calibrated)"
+                 + ("; flare max mRMS, thesis tuning vs tuned" if tuning else ""))
     fig.tight_layout()
     fig.savefig(out / "loop.png", dpi=110)
     plt.close(fig)
+
+
+def _tuning_panel(ax, tuning: dict) -> None:
+    """The flare's max mRMS per gimbal: thesis tuning and tuned, rig and model."""
+    from matplotlib.ticker import FormatStrFormatter
+
+    x = np.arange(len(tuning))
+    bars = [(key, where) for key in TUNINGS for where in WHERE]
+    width = 0.8 / len(bars)
+    for k, (key, where) in enumerate(bars):
+        ax.bar(x + (k - (len(bars) - 1) / 2) * width,
+               [1e3 * entry["flare_max_mrms"][key][where] for entry in tuning.values()],
+               width, label=f"{TUNINGS[key]}, {WHERE[where]}",
+               color="tab:gray" if key == "thesis_tuning" else "tab:green",
+               hatch="" if where == "rig" else "//", edgecolor="white")
+    ax.set_xticks(x, list(tuning))
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
+    for container in ax.containers:
+        ax.bar_label(container, fmt="%.2f", fontsize=6, padding=1)
+    ax.set_ylabel("flare max mRMS (4.3) (mrad)")
+    ax.set_title("tuned on the calibrated models")
+    ax.legend(fontsize=7)
 
 
 def write_loop_files(summary: dict, settings, out: Path) -> None:

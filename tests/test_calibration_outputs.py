@@ -145,9 +145,11 @@ def test_gimbal_calibrate_command_line(tmp_path, capsys):
 def test_gimbal_loop_end_to_end(fmu_dir, tmp_path):
     """Step tests of both gimbals against the emulated rig (its own process, stick-slip
     friction), calibration, model-in-the-loop reruns: each gimbal's effect is found and the
-    calibrated plants are far closer to the device than the thesis models."""
+    calibrated plants are far closer to the device than the thesis models. The tunings run
+    on a small budget (tests/test_loop_tuning.py checks that stage's figures)."""
     out = tmp_path / "loop"
-    assert main(["loop", "--out", str(out), "--quiet"]) == 0
+    assert main(["loop", "--out", str(out), "--quiet", "--tune-generations", "2",
+                 "--tune-rounds", "0"]) == 0
     summary = json.loads((out / "loop.json").read_text())
     truth = {"inner": ("torque_bias", "torque", 0.0015),
              "outer": ("stribeck_friction", "torque", 0.003)}
@@ -170,8 +172,10 @@ def test_gimbal_loop_end_to_end(fmu_dir, tmp_path):
     mrms = summary["flare_max_mrms"]
     assert abs(mrms["calibrated"]["outer"] - mrms["rig"]["outer"]) < \
         0.25 * abs(mrms["thesis"]["outer"] - mrms["rig"]["outer"])
+    assert set(summary["tuning"]) == set(truth)
     for name in ("loop.md", "loop.png", "calibration/inner/report.json",
-                 "calibration/outer/calibrated.toml"):
+                 "calibration/outer/calibrated.toml", "tuning/inner/tuning.toml",
+                 "tuning/outer/report.md"):
         assert (out / name).is_file(), name
 
 

@@ -345,3 +345,13 @@ def test_loop_rig_relative_to_the_users_directory(tmp_path, capsys, monkeypatch)
     assert not (tmp_path / "out").exists()
     code, _, err = gimbal(capsys, "loop", "--rig", "missing.toml", "--out", tmp_path / "out")
     assert code == 2 and "--rig missing.toml: no such device settings file" in err
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--tune-generations", "0"], "--tune-generations 0: expected at least 1"),
+    (["--tune-rounds", "-1"], "--tune-rounds -1: expected 0 or more"),
+])
+def test_loop_refuses_a_bad_tuning_budget_before_the_work(tmp_path, capsys, argv, message):
+    code, _, err = gimbal(capsys, "loop", "--out", tmp_path / "out", *argv)
+    assert code == 2 and message in err
+    assert not (tmp_path / "out").exists()
