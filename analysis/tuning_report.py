@@ -10,6 +10,7 @@ from pathlib import Path
 from analysis.metrics import ACCURACY_GOAL
 from controllers.tuning import TIMINGS, Budget, Problem, TuningResult
 from controllers.tuning_file import GAIN_UNITS, tuning_toml
+from models.drive import VOLTAGE_LIMIT
 
 TUNING_TOML, TUNING_JSON, TUNING_PNG, REPORT_MD = ("tuning.toml", "tuning.json", "tuning.png",
                                                    "report.md")
@@ -37,6 +38,13 @@ def result_json(result: TuningResult) -> dict:
                    "hit_stop": c.hit_stop}
                   for c in result.cases],
     }
+
+
+def infeasible_cases(result: TuningResult) -> str:
+    """The cases in which the tuned gains are infeasible, as a warning names them."""
+    bad = [f"{c.timing}/{c.plant}" for c in result.cases if not c.feasible]
+    return (f"the tuned gains reach {VOLTAGE_LIMIT:g} V or an end stop in {len(bad)} of "
+            f"{len(result.cases)} cases ({', '.join(bad[:4])}{', ...' if len(bad) > 4 else ''})")
 
 
 def plot(result: TuningResult, problem: Problem, path: Path) -> None:

@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     result = tune(problem, seed=args.seed, budget=budget,
                   progress=lambda line: print(line, file=sys.stderr, flush=True))
     written_provenance = provenance(plant_text, intervals, args.seed, setpoint_text)
-    from analysis.tuning_report import write_outputs
+    from analysis.tuning_report import infeasible_cases, write_outputs
 
     written = write_outputs(result, problem, args.out, written_provenance, budget)
     say(f"{args.axis} gimbal, {args.strategy} controller: max mRMS "
@@ -102,10 +102,7 @@ def run(args: argparse.Namespace) -> int:
         f", delayed {result.max_mrms_delayed * 1e3:.3f}, worst {result.max_mrms_worst * 1e3:.3f}"
         f" mrad in {result.seconds:.0f} s")
     if not result.feasible:
-        bad = [f"{c.timing}/{c.plant}" for c in result.cases if not c.feasible]
-        say(f"warning: the tuned gains reach 24 V or an end stop in {len(bad)} of "
-            f"{len(result.cases)} cases ({', '.join(bad[:4])}{', ...' if len(bad) > 4 else ''})"
-            "; see report.md")
+        say(f"warning: {infeasible_cases(result)}; see report.md")
     for path in written:
         say(f"wrote {path}")
     return 0

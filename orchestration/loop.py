@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.metrics import fit_percent, rms
-from analysis.tuning_report import REPORT_MD, TUNING_TOML, result_json
+from analysis.tuning_report import REPORT_MD, TUNING_TOML, infeasible_cases, result_json
 from analysis.tuning_report import write_outputs as write_tuning_outputs
 from calibration.report import PARAMETER_FILE
 from calibration.session import calibrate_files
@@ -244,6 +244,8 @@ def tune_on_calibrated(settings: LoopSettings, calibrated: Mapping[str, Path], o
         say(f"{axis} tuning on the calibrated model: max mRMS {1e3 * result.max_mrms:.3f} mrad "
             f"(thesis tuning {1e3 * result.baseline_max_mrms:.3f}), worst case "
             f"{1e3 * result.max_mrms_worst:.3f} mrad ({out / axis / REPORT_MD})")
+        if not result.feasible:
+            say(f"warning: {axis} gimbal: {infeasible_cases(result)}")
     return tunings
 
 

@@ -164,26 +164,30 @@ def loop_figure(summary: dict, out: Path) -> None:
 
 def _tuning_panel(ax, tuning: dict) -> None:
     """The flare's max mRMS per gimbal: thesis tuning and tuned, rig and model."""
-    from matplotlib.ticker import FormatStrFormatter
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
     x = np.arange(len(tuning))
     bars = [(key, where) for key in TUNINGS for where in WHERE]
     width = 0.8 / len(bars)
+    shown = []
     for k, (key, where) in enumerate(bars):
-        ax.bar(x + (k - (len(bars) - 1) / 2) * width,
-               [1e3 * entry["flare_max_mrms"][key][where] for entry in tuning.values()],
-               width, label=f"{TUNINGS[key]}, {WHERE[where]}",
+        values = [1e3 * entry["flare_max_mrms"][key][where] for entry in tuning.values()]
+        ax.bar(x + (k - (len(bars) - 1) / 2) * width, values, width,
+               label=f"{TUNINGS[key]}, {WHERE[where]}",
                color="tab:gray" if key == "thesis_tuning" else "tab:green",
                hatch="" if where == "rig" else "//", edgecolor="white")
+        shown += values
     ax.set_xticks(x, list(tuning))
     ax.set_yscale("log")
+    # room above the bars for the legend
+    ax.set_ylim(min(shown) / 2, max(shown) * 10)
     ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
-    ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
     for container in ax.containers:
         ax.bar_label(container, fmt="%.2f", fontsize=6, padding=1)
     ax.set_ylabel("flare max mRMS (4.3) (mrad)")
     ax.set_title("tuned on the calibrated models")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper right")
 
 
 def write_loop_files(summary: dict, settings, out: Path) -> None:
