@@ -46,7 +46,11 @@ ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "orchestration" / "rig" / "device.toml"
 AXES = ("inner", "outer")
 STEP_SCENARIOS = {axis: ROOT / "scenarios" / f"step_test_{axis}_rig.toml" for axis in AXES}
-FLARE_SCENARIO = ROOT / "scenarios" / "flare_final_mil.toml"
+#: the flare scenario with the thesis's rig tuning (the thesis-tuning runs and the
+#: model-versus-rig comparisons), and the demo, which reads the set point's rate: the
+#: tuned runs, its controllers given the loop's tuning files
+FLARE_SCENARIO = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"
+TUNED_FLARE_SCENARIO = ROOT / "scenarios" / "flare_final_mil.toml"
 #: step amplitudes (V) per gimbal: both directions, from just above break-away to a fast
 #: move that stays inside the travel (the light inner gimbal is driven for a shorter time)
 AMPLITUDES = {"inner": (0.26, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, -0.3, -0.4, -0.5),
@@ -82,6 +86,7 @@ class LoopSettings:
     amplitudes: Mapping[str, Sequence[float]] = field(default_factory=lambda: AMPLITUDES)
     step_scenarios: Mapping[str, Path] = field(default_factory=lambda: STEP_SCENARIOS)
     flare_scenario: Path = FLARE_SCENARIO
+    tuned_flare_scenario: Path = TUNED_FLARE_SCENARIO
     tuning_budget: Budget = DEFAULT_BUDGET
 
 
@@ -250,11 +255,13 @@ def tune_on_calibrated(settings: LoopSettings, calibrated: Mapping[str, Path], o
 
 
 def _on_rig(settings: LoopSettings, out: Path,
-            run_settings: Mapping[str, Mapping[str, object]] | None = None) -> Outcome:
-    """The flare scenario on the rig, powered up at the scenario's start (its device log
-    into ``out``)."""
+            run_settings: Mapping[str, Mapping[str, object]] | None = None,
+            scenario: Path | None = None) -> Outcome:
+    """A flare scenario (default ``settings.flare_scenario``) on the rig, powered up at the
+    scenario's start (its device log into ``out``)."""
     with EmulatorProcess(settings.rig, out / "device.log", _flare_start(settings)) as device:
-        return _run(settings.flare_scenario, out, run_settings, hardware=device.url)
+        return _run(scenario or settings.flare_scenario, out, run_settings,
+                    hardware=device.url)
 
 
 def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path, say,
@@ -303,8 +310,9 @@ def run_flare(settings: LoopSettings, calibrated: Mapping[str, Path], out: Path,
         controllers = {f"{axis}_controller": {"tuning_file": str(path)}
                        for axis, path in tunings.items()}
         rig_run, model_run = TUNING_TABLE["tuned"]["rig"], TUNING_TABLE["tuned"]["model"]
-        mrms[rig_run] = _on_rig(settings, out / rig_run, controllers).max_mrms
-        mrms[model_run] = _run(settings.flare_scenario, out / model_run,
+        mrms[rig_run] = _on_rig(settings, out / rig_run, controllers,
+                                settings.tuned_flare_scenario).max_mrms
+        mrms[model_run] = _run(settings.tuned_flare_scenario, out / model_run,
                                {**calibrated_plants, **controllers}).max_mrms
         say("flare scenario with the tuned controllers: max mRMS " + ", ".join(
             f"{axis} {1e3 * mrms[rig_run][axis]:.3f} mrad (rig) / "
