@@ -157,17 +157,17 @@ class GainSchedulingController(Controller):
 #: the final controller's extension gains (an addition to the thesis, docs/tuning.md):
 #: with all of them zero (the thesis tables) it is the thesis's (4.16)-(4.25)
 EXTENSION_GAINS = ("kI", "kV", "kA", "uC")
+#: the integral term's bound (V), its anti-windup: well above the few tenths of a volt
+#: of friction and load torque it has to hold, well below the drive's limit
+INTEGRAL_LIMIT = 1.0
 #: what each extension gain does (the FMUs' parameter descriptions)
 EXTENSION_DESCRIPTIONS = {
-    "kI": "Integral gain on the position error, bounded to +-INTEGRAL_LIMIT V",
+    "kI": f"Integral gain on the position error, the integral bounded to +-{INTEGRAL_LIMIT:g} V",
     "kV": "Feed-forward of the set point's rate",
     "kA": "Feed-forward of the set point's acceleration (the difference of its rate)",
     "uC": "Friction and dead-zone feed-forward: this voltage in the direction the set "
           "point moves",
 }
-#: the integral term's bound (V), its anti-windup: well above the few tenths of a volt
-#: of friction and load torque it has to hold, well below the drive's limit
-INTEGRAL_LIMIT = 1.0
 #: the set-point rate (rad/s) at which the friction feed-forward reaches uC: a hundredth
 #: of the flare's rates (0.1-0.2 rad/s), so the term is a sign that does not chatter
 #: when the set point stops

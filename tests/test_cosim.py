@@ -235,13 +235,15 @@ def test_gimbal_run_writes_results_metrics_and_plots(fmu_dir, tmp_path, capsys):
     for key in ("scenario", "max_mrms", "criteria", "wall_time_s", "real_time_factor"):
         assert key in metrics
     assert metrics["scenario"] == "flare_final_mil"
-    assert metrics["criteria"][0]["pass"] is True
+    assert [c["pass"] for c in metrics["criteria"]] == [True, True]
     assert 0 < metrics["max_mrms"]["outer"] < 2e-3
+    assert 0 < metrics["max_mrms"]["inner"] < 3.5e-3  # the shipped tuning (thesis's: 12.1)
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert header[0] == "time" and "outer_plant.position" in header
     assert (out / "inner.png").stat().st_size > 10_000
     assert (out / "outer.png").stat().st_size > 10_000
-    assert "PASS  max_mrms.outer < 2.0e-3" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "PASS  max_mrms.outer < 2.0e-3" in printed and "PASS  max_mrms.inner < 3.5e-3" in printed
 
 
 def test_step_test_log_is_in_the_measured_data_format(fmu_dir, tmp_path):

@@ -163,8 +163,8 @@ def test_the_shipped_tuning_beats_the_thesis_tuning(axis):
 
 
 OFFSETS = [(1.05, 0.95, 1.05), (0.95, 1.05, 0.95), (1.08, 1.08, 0.92)]
-INNER_SHORT = ("the thesis's final structure (4.16) on the reconstructed inner model: the "
-               "shipped tuning gives 5.0-6.0 mrad (docs/tuning.md)")
+INNER_SHORT = ("the inner gimbal does not reach the thesis's goal with the shipped tuning, "
+               "final structure and extension: about 3 mrad (docs/tuning.md)")
 
 
 def _offset_max_mrms(axis: str, offset: tuple[float, float, float]) -> list[float]:
@@ -191,8 +191,8 @@ def test_a_plant_offset_within_the_variations_still_meets_2_5_mrad(axis, offset)
 @pytest.mark.parametrize("offset", OFFSETS)
 def test_an_inner_plant_offset_stays_within_the_tuned_worst_case(offset):
     """What the inner tuning does give: an offset plant within the corners stays near the
-    tuning's worst case over them (5.99 mrad, docs/tuning.md)."""
-    assert max(_offset_max_mrms("inner", offset)) < 6.5e-3
+    tuning's worst case over them (3.14 mrad, docs/tuning.md)."""
+    assert max(_offset_max_mrms("inner", offset)) < 3.5e-3
 
 
 # -- the controller FMUs' tuning_file -------------------------------------------------------
