@@ -1,7 +1,9 @@
-"""Build every FMU of the set into build/fmus/ (or one with --only NAME).
+"""Build every FMU of the set into build/fmus/ (pythonfmu) and build/fmus-c/ (standalone C),
+or one with --only NAME.
 
-    .venv/bin/python build.py                 # all FMUs
+    .venv/bin/python build.py                 # all FMUs, both kinds
     .venv/bin/python build.py --only FlareSetpoint
+    .venv/bin/python build.py --kind c        # only the C FMUs (build/fmus-c/)
     .venv/bin/python build.py --if-stale      # only when the sources changed (make demo)
     .venv/bin/python build.py --calibrated out/cal/calibrated.toml --name OuterCalibratedPlant
 
@@ -10,6 +12,10 @@ FMU's one declaration); the project packages it imports are bundled into its res
 Its linux64 binary is then the status layer fmus/shim/status_shim.c (compiled here with gcc),
 with pythonfmu's binary beside it as <model>_pythonfmu.so (:func:`install_status_layer`).
 Every FMU is built with needsExecutionTool="false" and checked with fmpy.validate_fmu.
+
+The C FMUs (--kind c) have the same names and interfaces, without Python: the FMI 2.0 layer
+fmus/c/fmi2_layer.c and each model's C file, compiled with gcc (fmus/c_build.py). An FMU
+whose C sources are not written is listed and skipped.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 DEFAULT_OUT = ROOT / "build" / "fmus"
+DEFAULT_C_OUT = ROOT / "build" / "fmus-c"
+KINDS = ("python", "c", "all")
 PACKAGES = ("analysis", "models", "controllers", "fmus", "hardware")  # bundled into every FMU
 STAMP = ".sources.sha256"
 SHIM_SOURCE = ROOT / "fmus" / "shim" / "status_shim.c"
@@ -203,6 +211,28 @@ def build(names: list[str], out: Path) -> list[Path]:
     return built
 
 
+def build_c(names: list[str], out: Path) -> tuple[list[Path], list[str]]:
+    """Build and validate the C FMUs of ``names`` that have C sources; returns the built
+    FMUs and the names without C sources. Raises :class:`BuildError` on a failure."""
+    from fmus import c_build
+
+    ready, without = c_build.with_c_sources(names)
+    out.mkdir(parents=True, exist_ok=True)
+    built = []
+    with tempfile.TemporaryDirectory(prefix="gimbal_fmus_c_") as tmp:
+        for i, name in enumerate(ready, 1):
+            print(f"[C {i}/{len(ready)}] {name}", flush=True)
+            try:
+                path = c_build.build_c_fmu(name, out, Path(tmp))
+            except c_build.CBuildError as exc:
+                raise BuildError(str(exc)) from None
+            problems = validate(path)
+            if problems:
+                raise BuildError(f"{path} is not a valid FMU:\n  " + "\n  ".join(problems))
+            built.append(path)
+    return built, without
+
+
 def _calibrated_name(parameter_file: Path) -> str:
     from models.params import ParameterFileError, load
 
@@ -226,8 +256,14 @@ def _main(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", metavar="NAME", action="append",
                         help="build only this FMU (repeatable)")
+    parser.add_argument("--kind", choices=KINDS, default="all",
+                        help="pythonfmu FMUs, standalone C FMUs or both (default: all)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help=f"output directory (default: {DEFAULT_OUT.relative_to(ROOT)})")
+                        help="output directory of the pythonfmu FMUs (default: "
+                             f"{DEFAULT_OUT.relative_to(ROOT)})")
+    parser.add_argument("--c-out", type=Path, default=DEFAULT_C_OUT,
+                        help="output directory of the C FMUs (default: "
+                             f"{DEFAULT_C_OUT.relative_to(ROOT)})")
     parser.add_argument("--if-stale", action="store_true",
                         help="do nothing when the FMUs are newer than their sources")
     parser.add_argument("--clean", action="store_true", help="remove the output directory first")
@@ -251,20 +287,51 @@ def _main(argv: list[str] | None) -> int:
     unknown = [n for n in names if n not in known]
     if unknown:
         parser.error(f"unknown FMU {', '.join(unknown)}; known: {', '.join(known)}")
+    digest = sources_digest()
+    if args.kind in ("python", "all"):
+        _build_python(names, args, digest)
+    if args.kind in ("c", "all"):
+        _build_c(names, args, digest)
+    return 0
+
+
+def _up_to_date(out: Path, digest: str, names: list[str]) -> bool:
+    stamp = out / STAMP
+    return stamp.exists() and stamp.read_text().strip() == digest and \
+        all((out / f"{n}.fmu").exists() for n in names)
+
+
+def _build_python(names: list[str], args: argparse.Namespace, digest: str) -> None:
     if args.clean and args.out.exists():
         shutil.rmtree(args.out)
-    digest = sources_digest()
-    stamp = args.out / STAMP
-    if args.if_stale and not args.only and stamp.exists() and \
-            stamp.read_text().strip() == digest and all((args.out / f"{n}.fmu").exists()
-                                                       for n in names):
+    if args.if_stale and not args.only and _up_to_date(args.out, digest, names):
         print(f"FMUs in {args.out} are up to date")
-        return 0
+        return
     built = build(names, args.out)
     if not args.only:
-        stamp.write_text(digest + "\n")
+        (args.out / STAMP).write_text(digest + "\n")
     print(f"built {len(built)} FMU(s) into {args.out}")
-    return 0
+
+
+def _build_c(names: list[str], args: argparse.Namespace, digest: str) -> None:
+    from fmus import c_build
+
+    if args.clean and args.c_out.exists():
+        shutil.rmtree(args.c_out)
+    try:
+        digest = c_build.c_digest(digest)
+    except c_build.CBuildError as exc:
+        raise BuildError(str(exc)) from None
+    ready, without = c_build.with_c_sources(names)
+    if args.if_stale and not args.only and _up_to_date(args.c_out, digest, ready):
+        print(f"C FMUs in {args.c_out} are up to date")
+    else:
+        built, without = build_c(names, args.c_out)
+        if not args.only:
+            (args.c_out / STAMP).write_text(digest + "\n")
+        print(f"built {len(built)} C FMU(s) into {args.c_out}")
+    if without:
+        print(f"without C sources (no C FMU): {', '.join(without)}")
 
 
 if __name__ == "__main__":

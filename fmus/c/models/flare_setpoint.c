@@ -1,0 +1,124 @@
+/*
+ * flare_setpoint.c - FlareSetpoint: the set points of both gimbals from the thesis
+ * polynomials (2.9) (inner) and (2.10) (outer), as models/flare.py FlareSetpoint and
+ * fmus/setpoint.py SetpointSlave: each polynomial evaluated at min(max(t, 0), duration) and
+ * clipped to its gimbal's travel; the rates are the exact derivatives, 0 where the set
+ * point holds. Outputs after a step ending at t are the set points at t.
+ *
+ * The coefficients (flare.toml [polynomials]) and the travels (inner.toml, outer.toml
+ * [travel]) are generated into model_config.h. The physical flare (physical = true: the
+ * flare (2.1)-(2.6) simulated and fitted, scipy in the pythonfmu FMU) is not in the C FMU:
+ * it refuses it at initialisation.
+ */
+#include <math.h>
+
+#include "model.h"
+#include "model_config.h"
+
+#define INNER_N FLARE_POLYNOMIALS_INNER_N
+#define OUTER_N FLARE_POLYNOMIALS_OUTER_N
+
+typedef struct {
+    double duration;
+    double final_inner, final_outer; /* the set points held from duration on */
+    double inner_rate[INNER_N], outer_rate[OUTER_N]; /* derivatives, highest power first */
+    double time; /* of the last communication point */
+} Setpoint;
+
+static double horner(const double *c, int n, double x)
+{
+    double result = 0.0;
+    for (int k = 0; k < n; k++) result = result * x + c[k];
+    return result;
+}
+
+static double clip(double value, double lower, double upper)
+{
+    return value < lower ? lower : value > upper ? upper : value;
+}
+
+/* the derivative of a polynomial (highest power first); n - 1 coefficients, or one 0 */
+static int derivative(const double *c, int n, double *out)
+{
+    if (n == 1) {
+        out[0] = 0.0;
+        return 1;
+    }
+    for (int k = 0; k < n - 1; k++) out[k] = c[k] * (double)(n - 1 - k);
+    return n - 1;
+}
+
+static int n_rate(int n) { return n > 1 ? n - 1 : 1; }
+
+/* (2.9), (2.10) clipped to the travels */
+static void clipped(double t, double *inner, double *outer)
+{
+    *inner = clip(horner(FLARE_POLYNOMIALS_INNER, INNER_N, t), INNER_TRAVEL_LOWER,
+                  INNER_TRAVEL_UPPER);
+    *outer = clip(horner(FLARE_POLYNOMIALS_OUTER, OUTER_N, t), OUTER_TRAVEL_LOWER,
+                  OUTER_TRAVEL_UPPER);
+}
+
+static int create(void *model, const Values *v, char *err, size_t n)
+{
+    Setpoint *m = model;
+    if (v->b[VR_PHYSICAL])
+        return model_error(err, n, "physical = true (the flare (2.1)-(2.6) simulated for the "
+                           "ejection parameters) is not supported by the C FMU, which has the "
+                           "thesis polynomials (2.9)/(2.10) only: use the pythonfmu "
+                           "FlareSetpoint (docs/fmu_hosts.md)");
+    m->duration = v->r[VR_DURATION];
+    if (!(0.0 < m->duration && m->duration < INFINITY))
+        return model_error(err, n, "duration must be finite and > 0 s, got %.17g",
+                           m->duration);
+    clipped(m->duration, &m->final_inner, &m->final_outer);
+    derivative(FLARE_POLYNOMIALS_INNER, INNER_N, m->inner_rate);
+    derivative(FLARE_POLYNOMIALS_OUTER, OUTER_N, m->outer_rate);
+    m->time = v->start_time;
+    return 0;
+}
+
+/* the rate of a clipped polynomial set point at t: 0 where it is held at an end of the
+ * travel (beyond it, or on it and moving out) */
+static double rate_within(const double *c, int n, const double *d, double lower,
+                          double upper, double t)
+{
+    double value = horner(c, n, t), rate = horner(d, n_rate(n), t);
+    if (value > upper || value < lower || (value == upper && rate > 0.0) ||
+        (value == lower && rate < 0.0))
+        return 0.0;
+    return rate;
+}
+
+static int step(void *model, const Values *v, double t, double h, char *err, size_t n)
+{
+    Setpoint *m = model;
+    (void)v, (void)err, (void)n;
+    m->time = t + h;
+    return 0;
+}
+
+static void outputs(const void *model, Values *v)
+{
+    const Setpoint *m = model;
+    double t = m->time, inner, outer;
+    if (t >= m->duration) {
+        inner = m->final_inner;
+        outer = m->final_outer;
+    } else {
+        clipped(t > 0.0 ? t : 0.0, &inner, &outer);
+    }
+    v->r[VR_INNER] = inner;
+    v->r[VR_OUTER] = outer;
+    if (0.0 <= t && t < m->duration) {
+        v->r[VR_INNER_RATE] = rate_within(FLARE_POLYNOMIALS_INNER, INNER_N, m->inner_rate,
+                                          INNER_TRAVEL_LOWER, INNER_TRAVEL_UPPER, t);
+        v->r[VR_OUTER_RATE] = rate_within(FLARE_POLYNOMIALS_OUTER, OUTER_N, m->outer_rate,
+                                          OUTER_TRAVEL_LOWER, OUTER_TRAVEL_UPPER, t);
+    } else {
+        v->r[VR_INNER_RATE] = 0.0;
+        v->r[VR_OUTER_RATE] = 0.0;
+    }
+}
+
+const Model MODEL = {sizeof(Setpoint), create, step, outputs, NULL};
