@@ -29,3 +29,20 @@ def fmu_dir() -> Path:
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
     return build.DEFAULT_OUT
+
+
+@pytest.fixture(scope="session")
+def c_fmu_dir() -> Path:
+    """build/fmus-c with every C FMU whose C sources exist, built if stale (under the lock of
+    :func:`fmu_dir`, for the same reason)."""
+    sys.path.insert(0, str(ROOT))
+    import build
+
+    build.DEFAULT_C_OUT.mkdir(parents=True, exist_ok=True)
+    with (build.DEFAULT_OUT.parent / ".fmus.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            assert build.main(["--kind", "c", "--if-stale"]) == 0
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return build.DEFAULT_C_OUT

@@ -10,14 +10,15 @@
  *   N_STEPS      number of fmi2DoStep calls
  *   STEP_SIZE    communication step size in seconds
  *   INPUT_VR     value reference of a Real input, set to INPUT_VALUE before every step
+ *                ("-": none, for an FMU without inputs; INPUT_VALUE is then ignored)
  *   OUTPUT_VR    value reference of a Real output, read after initialization and every step
  *
  * The input is set after fmi2SetupExperiment (its start value) and before every step.
  * Prints "t value" (%.17g) to stdout: one line at the start time (0), then one per step.
  * FMU log messages go to stderr. Exits non-zero with a message on any failed call.
  *
- * The FMU binary does not link libpython: run with LD_PRELOAD, PYTHONHOME and PYTHONPATH
- * set as docs/fmu_hosts.md describes.
+ * A pythonfmu FMU's binary does not link libpython: run it with LD_PRELOAD, PYTHONHOME and
+ * PYTHONPATH set as docs/fmu_hosts.md describes (the C FMUs of build/fmus-c/ need nothing).
  *
  * Build: gcc -std=c99 -Wall -Wextra -Werror -I<fmi2 headers> fmi_host.c -o fmi_host -ldl
  * (fmpy ships the headers in <site-packages>/fmpy/c-code/).
@@ -242,8 +243,9 @@ static void finalize_python(void *library)
 }
 
 static int simulate(const Fmi2Api *api, const char *instance_name, const char *guid,
-                    const char *uri, long n_steps, double step_size, fmi2ValueReference input_vr,
-                    double input_value, fmi2ValueReference output_vr)
+                    const char *uri, long n_steps, double step_size, int has_input,
+                    fmi2ValueReference input_vr, double input_value,
+                    fmi2ValueReference output_vr)
 {
     const double start_time = 0.0;
     const double stop_time = start_time + (double)n_steps * step_size;
@@ -260,7 +262,8 @@ static int simulate(const Fmi2Api *api, const char *instance_name, const char *g
     }
     if (check(api->setupExperiment(component, fmi2False, 0.0, start_time, fmi2True, stop_time),
               "fmi2SetupExperiment") ||
-        check(api->setReal(component, &input_vr, 1, &input_value), "fmi2SetReal") ||
+        (has_input &&
+         check(api->setReal(component, &input_vr, 1, &input_value), "fmi2SetReal")) ||
         check(api->enterInitializationMode(component), "fmi2EnterInitializationMode") ||
         check(api->exitInitializationMode(component), "fmi2ExitInitializationMode") ||
         check(api->getReal(component, &output_vr, 1, &output), "fmi2GetReal")) {
@@ -271,7 +274,8 @@ static int simulate(const Fmi2Api *api, const char *instance_name, const char *g
     for (i = 0; i < n_steps; i++) {
         const double t = start_time + (double)i * step_size;
         const double t_next = start_time + (double)(i + 1) * step_size;
-        if (check(api->setReal(component, &input_vr, 1, &input_value), "fmi2SetReal") ||
+        if ((has_input &&
+             check(api->setReal(component, &input_vr, 1, &input_value), "fmi2SetReal")) ||
             check(api->doStep(component, t, t_next - t, fmi2True), "fmi2DoStep") ||
             check(api->getReal(component, &output_vr, 1, &output), "fmi2GetReal")) {
             return release(api, component);
@@ -291,7 +295,8 @@ int main(int argc, char **argv)
     char path[PATH_MAX];
     char guid[128];
     char uri[3 * PATH_MAX + 32];
-    long n_steps, input_vr, output_vr;
+    long n_steps, input_vr = 0, output_vr;
+    int has_input = strcmp(argv[argc > 5 ? 5 : 0], "-") != 0;
     double step_size, input_value;
     Fmi2Api api;
     void *library;
@@ -303,7 +308,7 @@ int main(int argc, char **argv)
         return 2;
     }
     if (parse_long(argv[3], "N_STEPS", &n_steps) || parse_double(argv[4], "STEP_SIZE", &step_size) ||
-        parse_long(argv[5], "INPUT_VR", &input_vr) ||
+        (has_input && parse_long(argv[5], "INPUT_VR", &input_vr)) ||
         parse_double(argv[6], "INPUT_VALUE", &input_value) ||
         parse_long(argv[7], "OUTPUT_VR", &output_vr)) {
         return 2;
@@ -323,8 +328,8 @@ int main(int argc, char **argv)
         return 1;
     }
 
-    result = simulate(&api, argv[2], guid, uri, n_steps, step_size, (fmi2ValueReference)input_vr,
-                      input_value, (fmi2ValueReference)output_vr);
+    result = simulate(&api, argv[2], guid, uri, n_steps, step_size, has_input,
+                      (fmi2ValueReference)input_vr, input_value, (fmi2ValueReference)output_vr);
     if (fflush(stdout) != 0) {
         result = fail("cannot write to stdout");
     }
