@@ -63,6 +63,27 @@ static Poly poly_mul(const Poly *p, const Poly *q)
     return out;
 }
 
+/* Tustin of a first-order num(s)/den(s) (the PD (4.10a) and the feed-forward (4.16a)) by
+ * scipy's route, operation for operation, so that the coefficients are scipy's to the bit:
+ * the normalised transfer function, its state space (tf2ss), the generalised bilinear
+ * transform with alpha = 1/2 (cont2discrete) and back (ss2tf). */
+static void tustin_first_order(const Poly *num, const Poly *den, double T, Filter *f)
+{
+    const double d0 = den->c[0];
+    double n0 = num->n == 2 ? num->c[0] / d0 : 0.0, n1 = num->c[num->n - 1] / d0;
+    const double d1 = den->c[1] / d0;
+    if (fabs(n0) <= 1e-14) n0 = 0.0; /* scipy's normalize drops a leading zero */
+    const double A = -d1, B = 1.0, C = n1 - n0 * d1, D = n0;
+    const double ima = 1.0 - (0.5 * T) * A;
+    const double ad = (1.0 + (0.5 * T) * A) / ima, bd = (T * B) / ima, cd = C / ima;
+    const double dd = D + 0.5 * (C * bd);
+    f->n = 2;
+    f->b[0] = 1.0 + (dd - 1.0);
+    f->b[1] = -(ad - bd * cd) + (dd - 1.0) * (-ad);
+    f->a[0] = 1.0;
+    f->a[1] = -ad;
+}
+
 /* Tustin (bilinear) discretisation of num(s)/den(s) at period T (controllers/discrete.py
  * tustin): s = (2/T) (1 - z^-1)/(1 + z^-1), b and a normalised to a[0] = 1, one length.
  * A static gain stays a static gain. */
@@ -78,6 +99,10 @@ static void tustin(const Poly *num, const Poly *den, double T, Filter *f)
         return;
     }
     n = num->n > den->n ? num->n : den->n;
+    if (n == 2 && den->n == 2) {
+        tustin_first_order(num, den, T, f);
+        return;
+    }
     order = n - 1;
     for (int i = 0; i < num->n; i++) num_s[num->n - 1 - i] = num->c[i];
     for (int i = 0; i < den->n; i++) den_s[den->n - 1 - i] = den->c[i];
