@@ -88,8 +88,9 @@ class BuildError(Exception):
 def sources_digest() -> str:
     """Hash of everything an FMU is built from (stale check of --if-stale)."""
     h = hashlib.sha256()
+    c_models = ROOT / "fmus" / "c"  # the C FMUs' sources (fmus/c_build.py c_digest)
     sources = sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*")
-                     if p.suffix in (".py", ".toml", ".c"))
+                     if p.suffix in (".py", ".toml", ".c") and c_models not in p.parents)
     files = [Path(__file__), *sources]
     for path in files:
         h.update(str(path.relative_to(ROOT)).encode())

@@ -348,7 +348,7 @@ def test_state_round_trips(fmu_dir, c_fmu_dir, name):
             state = d.fmu.getFMUstate()
             serialised = d.fmu.serializeFMUstate(state)
 
-            def rerun():
+            def rerun(d=d):
                 out = []
                 for k in range(10, 30):
                     d.set(**inputs[k])
@@ -507,3 +507,12 @@ def test_c_sources_are_c99_without_warnings(tmp_path, unzipped):
                                 capture_output=True, text=True)
         assert result.returncode == 0, f"{name}:\n{result.stderr}"
     assert (C_DIR / "fmi2_layer.c").is_file()
+
+
+def test_build_without_gcc_is_a_clear_error(monkeypatch, tmp_path, capsys):
+    import build
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no gcc on it
+    assert build.main(["--kind", "c", "--c-out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "gcc not found on PATH" in err and "Traceback" not in err
