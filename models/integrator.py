@@ -355,6 +355,10 @@ class ExponentialIntegrator:
             if (hi - lo) * length <= EVENT_TOLERANCE:
                 break
             f = system.switch_fraction(x_lo, x_hi)
+            if f == 0.0 and lo == 0.0:
+                # the step starts exactly on an edge and leaves at once: the crossing is
+                # at the start, no split (a search there would only chase rounding)
+                break
             if 0.0 < f < 1.0 and (weight_lo != 1.0 or weight_hi != 1.0):
                 ratio = 1.0 - 1.0 / f  # the switching variable's value at hi over lo
                 f = weight_lo / (weight_lo - weight_hi * ratio)
@@ -382,7 +386,7 @@ class ExponentialIntegrator:
 
 
 #: a switching instant is located to within this (s): far below the integrator's error
-EVENT_TOLERANCE = 1e-10
+EVENT_TOLERANCE = 1e-13
 #: most partial steps spent locating one switching instant
 MAX_REFINEMENTS = 40
 #: region changes handled within one internal step (a friction stop and a break-away in

@@ -347,7 +347,9 @@ class NonlinearPlant(Plant):
         first = super().switch_fraction(x0, x1)
         w0, w1 = x0[2], x1[2]
         stop = w0 / (w0 - w1) if slip * w1 < 0.0 else 1.0
-        self._event_is_friction = stop <= first
+        # a stop only where the rate passes zero (not when the bracket's end sits exactly
+        # on a band or stop edge, first = stop = 1)
+        self._event_is_friction = slip * w1 < 0.0 and stop <= first
         return min(first, stop)
 
     def cross(self, x: list[float], x1: list[float]) -> tuple[list[float], tuple[int, ...]]:

@@ -16,7 +16,7 @@
 #include "plant_internal.h"
 
 /* models/integrator.py EVENT_TOLERANCE, MAX_REFINEMENTS, MAX_EVENTS */
-#define EVENT_TOLERANCE 1e-10
+#define EVENT_TOLERANCE 1e-13
 #define MAX_REFINEMENTS 40
 #define MAX_EVENTS 4
 /* models/plant.py Plant.START_MARGIN */
@@ -368,6 +368,8 @@ static double locate(Plant *plant, int mode, const double *x, const double *x1, 
     for (int it = 0; it < MAX_REFINEMENTS; it++) {
         if ((hi - lo) * length <= EVENT_TOLERANCE) break;
         double f = nonlinear_switch_fraction(plant, x_lo, x_hi);
+        /* the step starts exactly on an edge and leaves at once: no split */
+        if (f == 0.0 && lo == 0.0) break;
         if (0.0 < f && f < 1.0 && (weight_lo != 1.0 || weight_hi != 1.0)) {
             double ratio = 1.0 - 1.0 / f;
             f = weight_lo / (weight_lo - weight_hi * ratio);
@@ -427,6 +429,9 @@ static void advance(Plant *plant, double *x, double u, double duration, double t
             double s = locate(plant, mode, x, x1, u, length, r0, xm);
             if (s < 0.0) break;
             r0 = nonlinear_cross(plant, xm, x1);
+#ifdef PLANT_DEBUG
+            fprintf(stderr, "C locate %.17g cross %.17g %.17g region %d friction %d\n", s, xm[2], xm[3], r0, plant->event_is_friction);
+#endif
             mode = mode_of(plant);
             memcpy(x, xm, sizeof(double) * n);
             length = (1.0 - s) * length;

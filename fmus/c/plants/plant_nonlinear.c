@@ -186,7 +186,9 @@ double nonlinear_switch_fraction(Plant *plant, const double *x0, const double *x
     double first = generic_switch_fraction(plant, x0, x1);
     double w0 = x0[2], w1 = x1[2];
     double stop = slip * w1 < 0.0 ? w0 / (w0 - w1) : 1.0;
-    plant->event_is_friction = stop <= first;
+    /* a stop only where the rate passes zero (not when the bracket's end sits exactly on
+     * a band or stop edge, first = stop = 1) */
+    plant->event_is_friction = slip * w1 < 0.0 && stop <= first;
     return stop < first ? stop : first;
 }
 

@@ -1,0 +1,264 @@
+"""The C plants (fmus/c/plants/) equal the Python plants (models/, the reference) to
+1e-9 (rad, rad/s, A, V) on the thesis step tests at 10 ms and 1 ms steps, in the flare
+closed loop with the Python final controller, on random voltage sequences (sticking,
+breaking away, hitting the end stops), through state save/restore, and with calibrated
+parameter files (the base model's stick-slip Coulomb friction, every effect), which reach
+the C side through plant_params_set at run time."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from analysis.closed_loop import simulate_closed_loop
+from analysis.results import thesis_setpoint
+from controllers import make_controller
+from controllers.excitation import StepTest
+from fmus import c_plant_params
+from fmus.catalog import STEP_TEST
+from models import AXES, PLANT_KINDS, load_builtin, make_plant
+from models.effects import with_effects
+from models.flare import FlareSetpoint
+from tests.c_plant_adapter import CPlant, build_library, load_library
+from tests.test_friction import COULOMB, base_model
+
+TOL = 1e-9
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+PLANTS = [(axis, kind) for axis in AXES for kind in PLANT_KINDS]
+MIDDLE = {"inner": 4.97, "outer": 1.9675}  # rad
+
+
+@pytest.fixture(scope="session")
+def lib():
+    return load_library(build_library())
+
+
+def outputs(plant) -> np.ndarray:
+    return np.array([plant.position, plant.rate, plant.current, plant.applied_voltage])
+
+
+def run_both(py, c, voltages, dt, start) -> float:
+    """Step both plants through ``voltages`` (one per ``dt``, or (voltage, dt) pairs); the
+    largest absolute difference of the outputs and of the flat states."""
+    py.reset(start)
+    c.reset(start)
+    worst = float(np.max(np.abs(np.subtract(py.get_state(), c.get_state()))))
+    for item in voltages:
+        v, h = item if isinstance(item, tuple) else (item, dt)
+        py.step(v, h)
+        c.step(v, h)
+        worst = max(worst, float(np.max(np.abs(outputs(py) - outputs(c)))))
+        s_py, s_c = py.get_state(), c.get_state()
+        assert len(s_py) == len(s_c)
+        worst = max(worst, float(np.max(np.abs(np.subtract(s_py, s_c)))))
+    return worst
+
+
+def pair(lib, axis, kind, params=None, max_step=None):
+    kw = {} if max_step is None else {"max_step": max_step}
+    py = make_plant(axis, kind, params, **kw)
+    return py, CPlant(lib, axis, kind, params, **kw)
+
+
+def scenario_step_test(axis: str) -> tuple[StepTest, float]:
+    scenario = tomllib.loads((SCENARIOS / f"step_test_{axis}.toml").read_text())
+    steps = scenario["components"]["steps"]["parameters"]
+    start = scenario["components"]["plant"]["parameters"]["initial_position"]
+    return StepTest(**{**STEP_TEST, **steps}), start
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.001], ids=["10ms", "1ms"])
+@pytest.mark.parametrize(("axis", "kind"), PLANTS)
+def test_step_tests_equal_python(lib, axis, kind, dt):
+    """The thesis step tests (scenarios/step_test_<axis>.toml, and the catalog's
+    VoltageSteps defaults from the lower end of the travel)."""
+    test, start = scenario_step_test(axis)
+    n = round(test.duration / dt) + round(0.5 / dt)
+    assert run_both(*pair(lib, axis, kind), [test(k * dt) for k in range(n)], dt, start) < TOL
+    default = StepTest(**STEP_TEST)
+    n = round(default.duration / dt)
+    lower = load_builtin(axis).value("travel.lower")
+    assert run_both(*pair(lib, axis, kind), [default(k * dt) for k in range(n)], dt,
+                    lower) < TOL
+
+
+def test_thesis_parameters_come_from_the_toml_files(lib):
+    """The generated header's values are the parameter files' (one fact in one place)."""
+    text = c_plant_params.header_text()
+    for axis in AXES:
+        params = load_builtin(axis)
+        for f in c_plant_params.FIELDS:
+            if f.key in params and f.shape == "scalar":
+                assert f"= {c_plant_params._c(params.value(f.key))},  /* {f.key} */" in text
+    assert "PLANT_PARAMS_INNER" in text and "PLANT_PARAMS_OUTER" in text
+
+
+def closed_loop(plant, axis, duration):
+    flare = FlareSetpoint()
+    index = AXES.index(axis)
+    return simulate_closed_loop(plant, make_controller(axis, "final", "gimbal"),
+                                thesis_setpoint(axis), duration,
+                                setpoint_rate=lambda t: flare.rate(t)[index])
+
+
+def closed_loop_difference(lib, axis, kind, duration) -> float:
+    py, c = pair(lib, axis, kind)
+    a, b = closed_loop(py, axis, duration), closed_loop(c, axis, duration)
+    return max(float(np.max(np.abs(getattr(a, name) - getattr(b, name))))
+               for name in ("position", "rate", "current", "voltage"))
+
+
+@pytest.mark.parametrize(("axis", "kind"), PLANTS)
+def test_flare_closed_loop_start_equals_python(lib, axis, kind):
+    """The first 2.5 s of the thesis flare under the Python final controller."""
+    assert closed_loop_difference(lib, axis, kind, 2.5) < TOL
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("axis", "kind"), PLANTS)
+def test_whole_flare_closed_loop_equals_python(lib, axis, kind):
+    duration = load_builtin("flare").value("ejection.duration")
+    assert closed_loop_difference(lib, axis, kind, duration) < TOL
+
+
+def voltage_sequences(axis: str):
+    dz = load_builtin(axis).value("input.dead_zone")
+    near_dead_zone = st.floats(0.8 * dz, 1.3 * dz).flatmap(
+        lambda v: st.sampled_from([v, -v]))
+    level = st.one_of(near_dead_zone, st.floats(-3.0, 3.0), st.sampled_from([0.0, 24.0, -30.0]))
+    hold = st.integers(1, 40)
+    steps = st.lists(st.tuples(level, hold), min_size=1, max_size=12)
+    dt = st.sampled_from([0.01, 0.001, 0.0037])
+    return st.tuples(steps, dt)
+
+
+def start_positions(axis: str):
+    p = load_builtin(axis)
+    lower, upper = p.value("travel.lower"), p.value("travel.upper")
+    return st.one_of(st.floats(lower, upper), st.sampled_from([lower, upper, lower + 0.002]))
+
+
+def random_sequences_equal(lib, axis, kind, params=None):
+    py, c = pair(lib, axis, kind, params)
+
+    @settings(derandomize=True, max_examples=12, deadline=None,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(voltage_sequences(axis), start_positions(axis))
+    def check(sequence, start):
+        steps, dt = sequence
+        volts = [v for v, n in steps for _ in range(n)]
+        assert run_both(py, c, volts, dt, start) < TOL
+
+    check()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("axis", "kind"), PLANTS)
+def test_random_voltage_sequences_equal_python(lib, axis, kind):
+    """Hypothesis sequences of held voltages: near the dead zone (stick and break away),
+    large and clamped ones that drive the gimbal into an end stop, odd step lengths."""
+    random_sequences_equal(lib, axis, kind)
+
+
+def calibrated(axis: str, effects=None):
+    return base_model(axis, COULOMB[axis], effects)
+
+
+EFFECT_SETS = {
+    "coulomb": None,
+    "stribeck": {"stribeck_friction": {"torque": 0.003, "velocity": 0.05}},
+    "spring_bias_cogging_offset": {
+        "harness_spring": {"stiffness": 0.05, "rest_position": 0.0},
+        "torque_bias": {"torque": 0.002},
+        "cogging": {"amplitude": 0.001, "cycles": 24.0, "phase": 0.3},
+        "current_offset": {"offset": 0.01}},
+    "vibration_delay": {"vibration": {"amplitude": 0.004, "frequency": 7.0, "phase": 0.1},
+                        "input_delay": {"delay": 0.015}},
+}
+
+
+def fix_rest(axis, effects):
+    """A harness spring's rest position in the middle of the axis's travel."""
+    if effects and "harness_spring" in effects:
+        effects = {**effects, "harness_spring": {**effects["harness_spring"],
+                                                 "rest_position": MIDDLE[axis]}}
+    return effects
+
+
+@pytest.mark.parametrize("effects", list(EFFECT_SETS), ids=list(EFFECT_SETS))
+@pytest.mark.parametrize("axis", AXES)
+def test_calibrated_base_model_equals_python(lib, axis, effects):
+    """The calibration base model (no T_LG, stick-slip Coulomb friction) with effects on:
+    pulses below and above break-away, and a run into the lower stop."""
+    params = calibrated(axis, fix_rest(axis, EFFECT_SETS[effects]))
+    dz = params.value("input.dead_zone")
+    volts = [0.0] * 5
+    for level in (1.1 * dz, 2.0 * dz, 4.0 * dz, -3.0 * dz, -12.0):
+        volts += [level] * 30 + [0.0] * 40
+    py, c = pair(lib, axis, "nonlinear", params)
+    assert run_both(py, c, volts, 0.01, MIDDLE[axis]) < TOL
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effects", ["coulomb", "stribeck"])
+@pytest.mark.parametrize("axis", AXES)
+def test_calibrated_random_sequences_equal_python(lib, axis, effects):
+    random_sequences_equal(lib, axis, "nonlinear", calibrated(axis, EFFECT_SETS[effects]))
+
+
+@pytest.mark.parametrize(("axis", "kind"), [*PLANTS, ("inner", "coulomb"), ("outer", "coulomb")])
+def test_state_round_trip(lib, axis, kind):
+    """Save the state mid-run, run on, restore, run again: the same trajectory exactly; and
+    the Python plant's state set into the C plant runs on like the Python plant."""
+    params = calibrated(axis, EFFECT_SETS["vibration_delay"]) if kind == "coulomb" else None
+    kind = "nonlinear" if kind == "coulomb" else kind
+    py, c = pair(lib, axis, kind, params)
+    test, start = scenario_step_test(axis)
+    volts = [test(k * 0.01) for k in range(round(test.duration / 0.01))]
+    half = len(volts) // 3
+    c.reset(start)
+    py.reset(start)
+    for v in volts[:half]:
+        c.step(v, 0.01)
+        py.step(v, 0.01)
+    saved = c.get_state()
+    assert np.max(np.abs(np.subtract(saved, py.get_state()))) < TOL
+
+    def rest(plant):
+        rows = []
+        for v in volts[half:]:
+            plant.step(v, 0.01)
+            rows.append(outputs(plant))
+        return np.array(rows)
+
+    first = rest(c)
+    c.set_state(saved)
+    assert c.get_state() == saved
+    np.testing.assert_array_equal(rest(c), first)
+    c.set_state(py.get_state())
+    assert np.max(np.abs(rest(c) - rest(py))) < TOL
+
+
+def test_c_plant_refuses_what_python_refuses(lib):
+    c = CPlant(lib, "inner", "nonlinear")
+    with pytest.raises(ValueError, match="outside the travel"):
+        c.reset(1.0)
+    with pytest.raises(ValueError, match="NaN"):
+        c.step(float("nan"), 0.01)
+    with pytest.raises(ValueError, match="positive"):
+        c.step(1.0, 0.0)
+    with pytest.raises(ValueError, match="torque balance"):
+        CPlant(lib, "inner", "linear",
+               with_effects(load_builtin("inner"), EFFECT_SETS["stribeck"], "test"))
+
+
+def test_encoder_quantisation_equals_python(lib):
+    from models.sensors import Encoder
+    encoder = Encoder(int(load_builtin("inner").value("sensors.encoder_counts")))
+    for x in np.linspace(4.8, 5.2, 101):
+        assert lib.plant_encoder_quantize(x, encoder.counts_per_rev) == encoder.quantize(x)
