@@ -385,7 +385,10 @@ class ExponentialIntegrator:
         return hi, x_hi
 
 
-#: a switching instant is located to within this (s): far below the integrator's error
+#: a switching instant is located to within this (s): far below the integrator's error,
+#: and tight enough that where the search ends does not show at 1e-9 (a forcing jump of
+#: the end stop's damper or a (3.18) band times the bracket), so that the C plants
+#: (fmus/c/plants/) equal these to 1e-9
 EVENT_TOLERANCE = 1e-13
 #: most partial steps spent locating one switching instant
 MAX_REFINEMENTS = 40

@@ -15,12 +15,9 @@
 
 #include "plant_internal.h"
 
-/* models/integrator.py EVENT_TOLERANCE, MAX_REFINEMENTS, MAX_EVENTS */
-#define EVENT_TOLERANCE 1e-13
-#define MAX_REFINEMENTS 40
-#define MAX_EVENTS 4
-/* models/plant.py Plant.START_MARGIN */
-#define START_MARGIN 0.01
+/* generated: PLANT_EVENT_TOLERANCE, PLANT_MAX_REFINEMENTS, PLANT_MAX_EVENTS and
+ * PLANT_START_MARGIN, the values of models/integrator.py and models/plant.py */
+#include "plant_params_data.h"
 
 int plant_fail(Plant *plant, const char *fmt, ...)
 {
@@ -365,8 +362,8 @@ static double locate(Plant *plant, int mode, const double *x, const double *x1, 
     int kept = 0;
     memcpy(x_lo, x, sizeof(double) * n);
     memcpy(x_hi, x1, sizeof(double) * n);
-    for (int it = 0; it < MAX_REFINEMENTS; it++) {
-        if ((hi - lo) * length <= EVENT_TOLERANCE) break;
+    for (int it = 0; it < PLANT_MAX_REFINEMENTS; it++) {
+        if ((hi - lo) * length <= PLANT_EVENT_TOLERANCE) break;
         double f = nonlinear_switch_fraction(plant, x_lo, x_hi);
         /* the step starts exactly on an edge and leaves at once: no split */
         if (f == 0.0 && lo == 0.0) break;
@@ -423,15 +420,12 @@ static void advance(Plant *plant, double *x, double u, double duration, double t
         plant->region = r0;
         if (step < steps) step_cached(plant, coefficients(plant, mode, tau), x, u, x1);
         else step_once(plant, mode, x, u, length, x1);
-        for (int ev = 0; ev < MAX_EVENTS; ev++) {
+        for (int ev = 0; ev < PLANT_MAX_EVENTS; ev++) {
             if (region_of(plant, x1) == r0) break;
             double xm[PLANT_MAX_STATES];
             double s = locate(plant, mode, x, x1, u, length, r0, xm);
             if (s < 0.0) break;
             r0 = nonlinear_cross(plant, xm, x1);
-#ifdef PLANT_DEBUG
-            fprintf(stderr, "C locate %.17g cross %.17g %.17g region %d friction %d\n", s, xm[2], xm[3], r0, plant->event_is_friction);
-#endif
             mode = mode_of(plant);
             memcpy(x, xm, sizeof(double) * n);
             length = (1.0 - s) * length;
@@ -568,7 +562,7 @@ int plant_init(Plant *plant, int kind, const PlantParams *params)
 int plant_reset(Plant *plant, double position)
 {
     const PlantParams *p = &plant->p;
-    if (!(p->lower - START_MARGIN <= position && position <= p->upper + START_MARGIN))
+    if (!(p->lower - PLANT_START_MARGIN <= position && position <= p->upper + PLANT_START_MARGIN))
         return plant_fail(plant, "initial position %.17g rad is outside the travel [%g, %g] rad",
                           position, p->lower, p->upper);
     plant->clock = 0.0;
