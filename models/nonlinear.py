@@ -304,7 +304,21 @@ class NonlinearPlant(Plant):
         return 2
 
     def _switch_edges(self, gate_open: bool) -> tuple[tuple[int, tuple[float, ...]], ...]:
-        return ((2, self.load.rate_edges(gate_open)), (3, (self.lower, self.upper)))
+        return ((2, self.load.rate_edges(gate_open)),)
+
+    def _edge_fraction(self, x0: list[float], x1: list[float]) -> float:
+        """First fraction where a rate band edge or an end of the travel is met. The stop
+        bands are theta < lower and theta > upper: the lower end is left downwards from
+        theta = lower, the upper end upwards from theta = upper."""
+        first = super().switch_fraction(x0, x1)
+        v0, v1 = x0[3], x1[3]
+        if v0 != v1:
+            low, high = (v0, v1) if v0 < v1 else (v1, v0)
+            if low < self.lower <= high:
+                first = min(first, (self.lower - v0) / (v1 - v0))
+            if low <= self.upper < high:
+                first = min(first, (self.upper - v0) / (v1 - v0))
+        return first
 
     def region(self, x: list[float]) -> tuple[int, ...]:
         # Plant.region specialised (it runs twice per internal step): rate band, stop band
@@ -335,7 +349,7 @@ class NonlinearPlant(Plant):
 
     def switch_fraction(self, x0: list[float], x1: list[float]) -> float:
         if not self.sticks:
-            return super().switch_fraction(x0, x1)
+            return self._edge_fraction(x0, x1)
         slip = self._slip
         if slip == STUCK:
             # only a break-away can end a stuck step: where the static torque reaches
@@ -344,7 +358,7 @@ class NonlinearPlant(Plant):
             t0, t1 = self.static_torque(x0), self.static_torque(x1)
             limit = self.friction.breakaway if t1 > 0 else -self.friction.breakaway
             return (limit - t0) / (t1 - t0) if t1 != t0 else 1.0
-        first = super().switch_fraction(x0, x1)
+        first = self._edge_fraction(x0, x1)
         w0, w1 = x0[2], x1[2]
         stop = w0 / (w0 - w1) if slip * w1 < 0.0 else 1.0
         # a stop only where the rate passes zero (not when the bracket's end sits exactly

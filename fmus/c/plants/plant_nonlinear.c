@@ -163,8 +163,10 @@ static double generic_switch_fraction(const Plant *plant, const double *x0, cons
         double v0 = x0[i], v1 = x1[i];
         if (v0 == v1) continue;
         double low = v0 < v1 ? v0 : v1, high = v0 < v1 ? v1 : v0;
+        /* the stop bands are theta < lower and theta > upper: the upper end is left
+         * upwards from theta = upper */
         for (int j = 0; j < m; j++)
-            if (low < e[j] && e[j] <= high) {
+            if (k == 1 && j == 1 ? (low <= e[j] && e[j] < high) : (low < e[j] && e[j] <= high)) {
                 double f = (e[j] - v0) / (v1 - v0);
                 if (f < first) first = f;
             }
