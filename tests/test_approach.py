@@ -30,6 +30,7 @@ from tests.cpu_hog import (
     free_core_share,
     one_core_busy,
 )
+from tests.test_cli_bad_input import THESIS_TUNING
 from tests.test_hardware import FLARE, Emulator, emulator, run_cli
 
 TRAVEL = {axis: (load_builtin(axis).value("travel.lower"), load_builtin(axis).value("travel.upper"))
@@ -198,7 +199,7 @@ def test_settings_are_checked():
 
 def flare_with(tmp_path, table: str):
     path = tmp_path / "flare.toml"
-    path.write_text(FLARE.read_text() + table)
+    path.write_text(THESIS_TUNING.read_text() + table)  # no paths relative to the file
     return path
 
 

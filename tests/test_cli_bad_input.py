@@ -238,7 +238,8 @@ def test_docs_without_built_fmus_writes_nothing(tmp_path, capsys, kind):
 # -- the demo's summary --------------------------------------------------------------------
 
 def test_the_summary_says_which_gimbals_the_criteria_cover(fmu_dir, tmp_path, capsys):
-    code, out, _ = gimbal(capsys, "run", FLARE, "--out", tmp_path / "out")
+    """The thesis-tuning scenario judges the outer gimbal only (the demo judges both)."""
+    code, out, _ = gimbal(capsys, "run", THESIS_TUNING, "--out", tmp_path / "out")
     assert code == 0
     assert "max mRMS inner:" in out and "mrad (no criterion)" in out
     assert "the criteria judge the outer gimbal; not the inner gimbal: PASS/FAIL says " \
