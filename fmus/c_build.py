@@ -74,10 +74,17 @@ class CModel:
     config : callable
         ``config(entry) -> str``: the model's part of model_config.h (constants and tables,
         generated from the catalog and the parameter files).
+    generated, generate : tuple of str, callable
+        Further generated sources (their names) and the function that writes them into a
+        directory.
     """
 
     sources: tuple[str, ...]
     config: Callable[[Entry], str]
+    #: files a generator writes into sources/ (``generate(directory)``), e.g. the plants'
+    #: parameter tables (fmus/c_plant_params.py)
+    generated: tuple[str, ...] = ()
+    generate: Callable[[Path], object] | None = None
 
     def missing(self) -> list[str]:
         """Sources that are not there (the model is not written in C yet)."""
@@ -303,16 +310,60 @@ def _den_of(poles: list[float]) -> list[float]:
 
 
 def _plant_config(entry: Entry) -> str:
+    """The plant's axis and kind, and the table of its model parameters: value reference,
+    parameter-file key, whether the thesis parameters have it, and the effect it belongs to
+    (the order of models/effects.py EFFECTS; -1: none), for fmus/c/models/plant_fmu.c."""
+    from fmus.c_plant_params import AXIS_CODES, FIELDS, KIND_CODES
+    from models.effects import EFFECTS
+
     axis, kind = entry.attributes["AXIS"], entry.attributes["KIND"]
+    if entry.attributes.get("BAKED_PARAMETERS") is not None:
+        raise CBuildError(f"{entry.name}: a plant with baked parameters has no C FMU")
+    base = load_builtin(axis)
+    names = entry.attributes["MODEL_PARAMETERS"]
+    fields = {f.key for f in FIELDS}
+    missing = [n for n in names if n not in fields]
+    if missing:
+        raise CBuildError(f"{entry.name}: the C plants have no parameter {', '.join(missing)} "
+                          "(fmus/c_plant_params.py FIELDS)")
+    effects = list(EFFECTS)
+
+    def effect_of(name: str) -> int:
+        return effects.index(name.split(".")[1]) if name.startswith("effects.") else -1
+
+    table = ", ".join(f"{{VR_{c_name(n)}, {c_string(n)}, {int(n in base)}, {effect_of(n)}}}"
+                      for n in names) or '{0, "", 1, -1}'
     return "\n".join([
-        f"#define PLANT_AXIS_OUTER {int(axis == 'outer')} /* {axis} */",
-        f"#define PLANT_KIND_{c_name(kind)} 1",
-        parameter_header(load_builtin(axis), "PLANT")])
+        f"#define PLANT_FMU_AXIS {AXIS_CODES[axis]} /* {axis}: PLANT_AXIS_* of plant.h */",
+        f"#define PLANT_FMU_KIND {KIND_CODES[kind]} /* {kind}: PLANT_LINEAR, ... of plant.h */",
+        f"#define PLANT_N_EFFECTS {len(effects)} /* models/effects.py EFFECTS */",
+        "", "/* the model parameters (fmus/catalog.py plant_entry MODEL_PARAMETERS) */",
+        "typedef struct {",
+        "    fmi2ValueReference vr;",
+        "    const char *key;  /* parameter-file key */",
+        "    int in_base;      /* the built-in (thesis) parameters have it */",
+        "    int effect;       /* index of its effect (models/effects.py), -1: none */",
+        "} PlantParameter;",
+        f"#define PLANT_N_PARAMETERS {len(names)}",
+        f"static const PlantParameter PLANT_PARAMETERS[{max(len(names), 1)}] = {{{table}}};",
+        "",
+        parameter_header(base, "PLANT")])
 
 
 def _plant_sources(kind: str) -> tuple[str, ...]:
+    from fmus.c_plant_params import SOURCES
+
     headers = tuple(sorted(str(p.relative_to(C_DIR)) for p in (C_DIR / "plants").glob("*.h")))
-    return (f"plants/{kind}.c", *headers)
+    return ("models/plant_fmu.c", *(f"plants/{s}" for s in SOURCES), *headers)
+
+
+def _plant_generate(directory: Path) -> None:
+    from fmus.c_plant_params import generate
+
+    generate(directory)
+
+
+PLANT_GENERATED = ("plant_params.c", "plant_params_data.h")
 
 
 def c_models() -> dict[str, CModel]:
@@ -324,7 +375,8 @@ def c_models() -> dict[str, CModel]:
         if "STRATEGY" in e.attributes:
             out[e.name] = CModel(("models/controller.c",), _controller_config)
         elif "KIND" in e.attributes:
-            out[e.name] = CModel(_plant_sources(e.attributes["KIND"]), _plant_config)
+            out[e.name] = CModel(_plant_sources(e.attributes["KIND"]), _plant_config,
+                                 PLANT_GENERATED, _plant_generate)
     return out
 
 
@@ -361,7 +413,8 @@ def model_description(name: str) -> Element:
 def source_names(name: str) -> list[str]:
     """The file names in the C FMU's sources/ (flat)."""
     model = c_models()[name]
-    return [*LAYER, *(Path(s).name for s in model.sources), "model_config.h", f"{name}_vr.h",
+    return [*LAYER, *(Path(s).name for s in model.sources), *model.generated,
+            "model_config.h", f"{name}_vr.h",
             f"{name}_variables.c", *FMI_HEADERS]
 
 
@@ -425,6 +478,8 @@ def write_sources(name: str, directory: Path) -> str:
         shutil.copyfile(C_DIR / source, directory / Path(source).name)
     for header in FMI_HEADERS:
         shutil.copyfile(fmi_header_dir() / header, directory / header)
+    if model.generate is not None:
+        model.generate(directory)
     (directory / f"{name}_vr.h").write_text(vr_header(e.spec), encoding="utf-8")
     (directory / "model_config.h").write_text(model_config(e, model), encoding="utf-8")
     (directory / f"{name}_variables.c").write_text(variables_source(e.spec, guid),
