@@ -30,7 +30,9 @@ TOLERANCE = 1e-9  # what "the pythonfmu FMU's outputs" means for a C FMU
 STEP = 0.01  # s, the controllers' sample period and the thesis scenarios' step
 CONTROLLERS = [f"{a}{s}Controller" for a in ("Inner", "Outer")
                for s in ("Linear", "GainScheduling", "Final")]
-#: the C FMUs whose C sources are in the tree (the plants come with fmus/c/plants/)
+PLANTS = [f"{a}{k}Plant" for a in ("Inner", "Outer") for k in ("Nonlinear", "Simplified",
+                                                               "Linear")]
+#: the C FMUs whose C sources are in the tree
 C_FMUS = sorted(n for n, m in c_models().items() if not m.missing())
 #: the largest difference found per test (printed with -s, for the record)
 DIFFERENCES: dict[str, float] = {}
@@ -107,8 +109,8 @@ def report_differences():
 
 # -- the build ---------------------------------------------------------------------------
 
-def test_every_c_model_but_the_plants_is_written():
-    assert {"FlareSetpoint", "VoltageSteps", *CONTROLLERS} <= set(C_FMUS)
+def test_every_c_model_is_written():
+    assert {"FlareSetpoint", "VoltageSteps", *CONTROLLERS, *PLANTS} <= set(C_FMUS)
     assert "GimbalHardware" not in c_models()
 
 
@@ -286,18 +288,115 @@ def test_controller_matches_on_random_inputs(fmu_dir, c_fmu_dir, name):
     check()
 
 
-def _closed_loop(fmu_dir: Path, c_fmu_dir: Path | None, axis: str, gains=None, tuning_file=""):
+#: the thesis step tests (scenarios/step_test_<axis>.toml): VoltageSteps parameters and
+#: the plant's initial position
+STEP_TESTS = {"Inner": ({"amplitude": 0.432, "on_time": 0.2, "off_time": 0.5, "delay": 0.1},
+                        4.97),
+              "Outer": ({"amplitude": 0.528, "on_time": 0.2, "off_time": 0.5, "delay": 0.1},
+                        1.9675)}
+
+
+def plant_inputs(name: str, steps: int = 160, scale: float = 1.0) -> list[dict[str, float]]:
+    """The thesis step test's voltages (VoltageSteps, alternate) at 10 ms, ``scale`` times
+    the amplitude."""
+    from controllers.excitation import StepTest
+
+    test = StepTest(**{k: v * (scale if k == "amplitude" else 1.0)
+                       for k, v in STEP_TESTS[name[:5]][0].items()})
+    return [{"voltage": float(test(k * STEP))} for k in range(steps)]
+
+
+@pytest.mark.parametrize("name", PLANTS)
+def test_plant_matches_on_the_step_test(fmu_dir, c_fmu_dir, name):
+    """The thesis step test (Sect. 3.3, scenarios/step_test_*.toml) call by call; ten times
+    the amplitude too (the travel's stops)."""
+    start = {"initial_position": STEP_TESTS[name[:5]][1]}
+    for scale in (1.0, 10.0):
+        inputs = plant_inputs(name, scale=scale)
+        py, c = run_pair(fmu_dir, c_fmu_dir, name, inputs, start)
+        assert_equivalent(f"{name} step test", py, c)
+        assert np.ptp(py[:, 0]) > 1e-3  # rad: the gimbal moved
+
+
+def test_plant_parameters_act_as_in_the_pythonfmu_fmu(fmu_dir, c_fmu_dir):
+    """Model parameters, an effect the thesis model lacks, the encoder and max_step."""
+    for name, parameters in (
+            ("InnerNonlinearPlant", {"motor.R": 3.0, "effects.torque_bias.torque": 0.002,
+                                     "effects.cogging.amplitude": 0.001,
+                                     "effects.cogging.cycles": 12.0, "encoder_counts": 4096}),
+            ("OuterNonlinearPlant", {"effects.harness_spring.stiffness": 0.05,
+                                     "effects.input_delay.delay": 0.015, "max_step": 0.002}),
+            ("InnerSimplifiedPlant", {"simplified.lowpass_hz": 25.0, "encoder_counts": 1000}),
+            ("OuterLinearPlant", {"linear.gain": 1.5, "initial_position": 2.0})):
+        start = {"initial_position": STEP_TESTS[name[:5]][1]} | parameters
+        py, c = run_pair(fmu_dir, c_fmu_dir, name, plant_inputs(name, scale=3.0), start)
+        assert_equivalent(f"{name} parameters", py, c)
+
+
+def test_plant_parameter_file_and_foreign_parameters_are_refused(fmu_dir, c_fmu_dir):
+    for values, expected in (({"parameter_file": "calibrated.toml"},
+                              "does not read parameter files"),
+                             ({"friction.coulomb": 0.01},
+                              "friction.coulomb: not a parameter of the model"),
+                             ({"encoder_counts": -1}, "encoder counts per revolution")):
+        d, messages = _c_driver(c_fmu_dir, "InnerNonlinearPlant")
+        d.set(**values)
+        with pytest.raises(FMICallException):
+            d.fmu.exitInitializationMode()
+        assert any(expected in text and status == 3 for status, text in messages), messages
+        d.fmu.freeInstance()
+        if "parameter_file" not in values:  # the pythonfmu FMU refuses them too
+            py = FmuDriver(fmu_dir, "InnerNonlinearPlant", Messages())
+            py.set(**values)
+            with pytest.raises(FMICallException):
+                py.fmu.exitInitializationMode()
+            py.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("name", PLANTS)
+def test_plant_matches_on_random_voltages(fmu_dir, c_fmu_dir, name):
+    """Random voltages (beyond the drive's clamp), step sizes, initial positions in the
+    travel, with and without the encoder."""
+    from models.params import load_builtin
+
+    travel = load_builtin(name[:5].lower())
+    lower, upper = travel.value("travel.lower"), travel.value("travel.upper")
+
+    @settings(derandomize=True, max_examples=20, deadline=None,
+              suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                     HealthCheck.too_slow])
+    @given(data=st.data())
+    def check(data):
+        steps = data.draw(st.integers(1, 60), label="steps")
+        h = data.draw(st.sampled_from([0.001, 0.01, 0.0137, 0.05]), label="h")
+        voltages = data.draw(st.lists(st.floats(-30.0, 30.0), min_size=steps,
+                                      max_size=steps), label="voltages")
+        parameters = {"initial_position": data.draw(st.floats(lower, upper),
+                                                    label="initial_position"),
+                      "encoder_counts": data.draw(st.sampled_from([0, 0, 4096]),
+                                                  label="encoder_counts")}
+        py, c = run_pair(fmu_dir, c_fmu_dir, name, [{"voltage": u} for u in voltages],
+                         parameters, h=h)
+        assert_equivalent(f"{name} random", py, c)
+
+    check()
+
+
+def _closed_loop(fmu_dir: Path, c_fmu_dir: Path | None, axis: str, gains=None, tuning_file="",
+                 plant_dir: Path | None = None, tuning: str = ""):
     """The thesis flare run of one gimbal: set point and final controller (pythonfmu, or C
-    when ``c_fmu_dir``) around the pythonfmu non-linear plant; (voltage, position) per
-    step."""
+    when ``c_fmu_dir``) around the non-linear plant (pythonfmu, or that of ``plant_dir``);
+    (voltage, position) per step."""
     control_dir = c_fmu_dir or fmu_dir
     Axis = axis.capitalize()
     setpoint = FmuDriver(control_dir, "FlareSetpoint", Messages())
     controller = FmuDriver(control_dir, f"{Axis}FinalController", Messages())
-    plant = FmuDriver(fmu_dir, f"{Axis}NonlinearPlant", Messages())
+    plant = FmuDriver(plant_dir or fmu_dir, f"{Axis}NonlinearPlant", Messages())
     try:
         plant.set(initial_position=4.805 if axis == "inner" else 2.08)
         controller.set(**(gains or {}))
+        if tuning:
+            controller.set(tuning=tuning)
         if tuning_file:
             controller.set(tuning_file=tuning_file)
         for d in (setpoint, controller, plant):
@@ -330,13 +429,54 @@ def test_flare_closed_loop_matches(fmu_dir, c_fmu_dir, axis, tuned):
                       reference, c)
 
 
+@pytest.mark.parametrize("axis", ["inner", "outer"])
+@pytest.mark.parametrize("tuning", ["gimbal", "nonlinear"])
+def test_all_c_flare_closed_loop_matches(fmu_dir, c_fmu_dir, axis, tuning):
+    """The flare run all in C (set point, final controller, non-linear plant) equals the
+    all-pythonfmu run."""
+    reference = _closed_loop(fmu_dir, None, axis, tuning=tuning)
+    c = _closed_loop(fmu_dir, c_fmu_dir, axis, tuning=tuning, plant_dir=c_fmu_dir)
+    assert_equivalent(f"all-C flare closed loop {axis} {tuning}", reference, c)
+    assert np.ptp(reference[:, 1]) > 0.05  # rad: the gimbal followed the flare
+
+
+@pytest.mark.slow
+def test_scenario_run_on_the_c_fmus_gives_the_same_results(fmu_dir, c_fmu_dir, tmp_path,
+                                                            monkeypatch):
+    """`GIMBAL_FMU_DIR=build/fmus-c gimbal run scenarios/flare_final_thesis_tuning.toml`:
+    every FMU of the scenario is the C one, and results.csv is the pythonfmu run's to 1e-9."""
+    import csv
+
+    from cli.main import main
+    from cosim.fmu_files import FMU_DIR_ENV, resolve_fmu
+
+    scenario = REPO / "scenarios" / "flare_final_thesis_tuning.toml"
+    tables = {}
+    for label, directory in (("pythonfmu", None), ("C", c_fmu_dir)):
+        if directory is None:
+            monkeypatch.delenv(FMU_DIR_ENV, raising=False)
+        else:
+            monkeypatch.setenv(FMU_DIR_ENV, str(directory))
+            for name in ("FlareSetpoint", "InnerFinalController", "OuterNonlinearPlant"):
+                assert resolve_fmu(name, scenario.parent) == directory / f"{name}.fmu"
+        out = tmp_path / label
+        assert main(["run", str(scenario), "--out", str(out)]) in (0, 1)
+        with (out / "results.csv").open() as f:
+            rows = list(csv.reader(f))
+        tables[label] = (rows[0], np.array(rows[1:], dtype=float))
+    (py_header, py), (c_header, c) = tables["pythonfmu"], tables["C"]
+    assert c_header == py_header and len(py) == 251
+    assert_equivalent("gimbal run flare_final_thesis_tuning results.csv", py, c)
+
+
 # -- FMU state ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", C_FMUS)
 def test_state_round_trips(fmu_dir, c_fmu_dir, name):
     """Get/set and serialise/deserialise FMU state: rerunning from a saved state gives the
     same outputs, bit for bit in the C FMU, and those of the pythonfmu FMU doing the same."""
-    inputs = controller_inputs(name, 30) if name in CONTROLLERS else [{}] * 30
+    inputs = controller_inputs(name, 30) if name in CONTROLLERS else \
+        plant_inputs(name, 30, scale=5.0) if name in PLANTS else [{}] * 30
     results = []
     for directory in (fmu_dir, c_fmu_dir):
         d = FmuDriver(directory, name, Messages())
@@ -457,6 +597,8 @@ def host_arguments(unzipped: Path, name: str, steps: int) -> list[str]:
     by_name = {v.name: v.valueReference for v in md.modelVariables}
     if name in CONTROLLERS:
         return [str(by_name["setpoint"]), "0.1", str(by_name["voltage"])]
+    if name in PLANTS:
+        return [str(by_name["voltage"]), "2.0", str(by_name["position"])]
     output = "inner" if name == "FlareSetpoint" else "voltage"
     return ["-", "0", str(by_name[output])]
 
@@ -480,7 +622,7 @@ def test_c_host_runs_every_c_fmu_100_times_without_python(host, unzipped):
 
 def test_rebuilt_from_sources_gives_the_same_outputs(host, unzipped, tmp_path):
     """The documented gcc line (docs/fmu_hosts.md) on the FMU's sources/ alone."""
-    for name in ("OuterFinalController", "FlareSetpoint"):
+    for name in ("OuterFinalController", "FlareSetpoint", "InnerNonlinearPlant"):
         copy = tmp_path / name
         shutil.copytree(unzipped / name, copy)
         library = copy / "binaries" / "linux64" / f"{name}.so"
