@@ -17,8 +17,10 @@ All of them ship in the FMU's ``sources/`` (listed under ``<SourceFiles>``, with
 headers fmpy ships) so that a user can rebuild the binary (docs/fmu_hosts.md).
 
 What the C FMUs do not do: FlareSetpoint's ``physical = true`` (the flare simulated and
-fitted with scipy) and the controllers' ``tuning_file`` (a TOML file read at
-initialisation) fail initialisation with the reason.
+fitted with scipy), the controllers' ``tuning_file`` and the plants' ``parameter_file``
+(TOML files read at initialisation) fail initialisation with the reason. The plants' sources
+also hold the parameter tables fmus/c_plant_params.py generates (``plant_params.c``,
+``plant_params_data.h``).
 """
 
 from __future__ import annotations

@@ -441,29 +441,37 @@ def test_all_c_flare_closed_loop_matches(fmu_dir, c_fmu_dir, axis, tuning):
 
 
 @pytest.mark.slow
-def test_scenario_run_on_the_c_fmus_gives_the_same_results(fmu_dir, c_fmu_dir, tmp_path,
-                                                            monkeypatch):
-    """`GIMBAL_FMU_DIR=build/fmus-c gimbal run scenarios/flare_final_thesis_tuning.toml`:
-    every FMU of the scenario is the C one, and results.csv is the pythonfmu run's to 1e-9."""
+def test_scenario_run_on_the_c_fmus_gives_the_same_results(fmu_dir, c_fmu_dir, tmp_path):
+    """`GIMBAL_FMU_DIR=build/fmus-c gimbal run scenarios/flare_final_thesis_tuning.toml` (a
+    process of its own, as from the shell): every FMU of the scenario is the C one, and
+    results.csv is the pythonfmu run's to 1e-9."""
     import csv
+    import sys
 
-    from cli.main import main
     from cosim.fmu_files import FMU_DIR_ENV, resolve_fmu
 
     scenario = REPO / "scenarios" / "flare_final_thesis_tuning.toml"
+    gimbal = "import sys; from cli.main import main; sys.exit(main(sys.argv[1:]))"
     tables = {}
     for label, directory in (("pythonfmu", None), ("C", c_fmu_dir)):
-        if directory is None:
-            monkeypatch.delenv(FMU_DIR_ENV, raising=False)
-        else:
-            monkeypatch.setenv(FMU_DIR_ENV, str(directory))
-            for name in ("FlareSetpoint", "InnerFinalController", "OuterNonlinearPlant"):
-                assert resolve_fmu(name, scenario.parent) == directory / f"{name}.fmu"
+        environment = {k: v for k, v in os.environ.items() if k != FMU_DIR_ENV}
+        environment["PYTHONPATH"] = str(REPO)
+        if directory is not None:
+            environment[FMU_DIR_ENV] = str(directory)
         out = tmp_path / label
-        assert main(["run", str(scenario), "--out", str(out)]) in (0, 1)
+        result = subprocess.run([sys.executable, "-c", gimbal, "run", str(scenario), "--out",
+                                 str(out)], cwd=REPO, env=environment, capture_output=True,
+                                text=True, timeout=300)
+        assert result.returncode in (0, 1), result.stderr  # 1: a criterion failed
         with (out / "results.csv").open() as f:
             rows = list(csv.reader(f))
         tables[label] = (rows[0], np.array(rows[1:], dtype=float))
+    for name in ("FlareSetpoint", "InnerFinalController", "OuterNonlinearPlant"):
+        os.environ[FMU_DIR_ENV] = str(c_fmu_dir)
+        try:
+            assert resolve_fmu(name, scenario.parent) == c_fmu_dir / f"{name}.fmu"
+        finally:
+            del os.environ[FMU_DIR_ENV]
     (py_header, py), (c_header, c) = tables["pythonfmu"], tables["C"]
     assert c_header == py_header and len(py) == 251
     assert_equivalent("gimbal run flare_final_thesis_tuning results.csv", py, c)
