@@ -7,6 +7,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Every hypothesis test runs the same examples every time: derandomized, and without the
+# example database (which would replay a past run's failures first, so that a run's
+# examples would depend on the runs before it on this machine)
+settings.register_profile("repeatable", derandomize=True, database=None)
+settings.load_profile("repeatable")
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -208,7 +208,7 @@ def test_calibrated_base_model_equals_python(lib, axis, effects):
     pytest.param("inner", "stribeck", marks=pytest.mark.xfail(
         reason="open: a sequence of hypothesis's (24 V, then a reversal out of the lower "
                "stop) leaves the friction states sliding opposite ways, the rates 1e-2 "
-               "apart", strict=False))])
+               "apart (the examples are fixed: tests/conftest.py)", strict=True))])
 def test_calibrated_random_sequences_equal_python(lib, axis, effects):
     random_sequences_equal(lib, axis, "nonlinear", calibrated(axis, EFFECT_SETS[effects]))
 
