@@ -7,13 +7,13 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test tbb fmus lint results docs bench loop confusion tune clean
+.PHONY: demo test tbb cc fmus lint results docs bench loop confusion tune clean
 
 # editable_mode=compat puts the repository root on sys.path, so that a new package needs
 # no reinstall; setuptools warns on every install that this mode is transitional (silenced)
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required (found %s)" % sys.version.split()[0])'
-	@$(MAKE) --no-print-directory tbb
+	@$(MAKE) --no-print-directory tbb cc
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	PYTHONWARNINGS='ignore:Compat editable installs' \
@@ -27,6 +27,14 @@ tbb:
 		{ apt-get install -y -q libtbb12 >/dev/null 2>&1 || \
 		  { apt-get update -q >/dev/null && apt-get install -y -q libtbb12 >/dev/null; }; }; } || \
 		{ echo "libtbb12 (Intel TBB, loaded by the Ecos engine of the tests) is missing and cannot be installed here: run 'sudo apt-get install libtbb12' and make again" >&2; exit 1; }
+
+# the system C compiler, which builds the standalone C FMUs (build.py --kind c): Debian's gcc
+# installed when missing and we are root, else a clear message
+cc:
+	@command -v gcc >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
+		{ apt-get install -y -q gcc libc6-dev >/dev/null 2>&1 || \
+		  { apt-get update -q >/dev/null && apt-get install -y -q gcc libc6-dev >/dev/null; }; }; } || \
+		{ echo "gcc (builds the C FMUs) is missing and cannot be installed here: run 'sudo apt-get install gcc' and make again" >&2; exit 1; }
 
 fmus: $(STAMP)
 	$(BIN)/python build.py --if-stale
