@@ -59,7 +59,7 @@ tune: $(STAMP)
 	$(BIN)/gimbal tune --axis outer --out out/tune/outer --seed 0
 	mkdir -p controllers/data/tuned
 	cp out/tune/inner/tuning.toml controllers/data/tuned/inner.toml
-	cp out/tune/outer/tuning.toml controllers/data/tuned/outer.toml
+	@echo "out/tune/outer/tuning.toml not shipped: see docs/tuning.md (the outer tuning with the extension trips OVERCURRENT under timing jitter)"
 
 # the calibration judged on every case of the independent rig (about 20 minutes on 2 cores)
 confusion: $(STAMP)

@@ -408,7 +408,9 @@ def test_a_signal_during_a_hardware_run_disables_the_drives_and_keeps_the_rows(
     exit code 130."""
     out = tmp_path / "out"
     long_flare = tmp_path / "long.toml"
-    long_flare.write_text(FLARE.read_text().replace("stop_time = 2.5", "stop_time = 60.0"))
+    # the demo's tuning files are paths relative to scenarios/: absolute in the copy
+    long_flare.write_text(FLARE.read_text().replace("stop_time = 2.5", "stop_time = 60.0")
+                          .replace('"../controllers/', f'"{FLARE.parent.parent}/controllers/'))
     with realtime_emulator(tmp_path) as device:
         run = gimbal("run", str(long_flare), "--hardware", device.url, "--out", str(out),
                      "--max-overruns", "100000", "--set", "hardware.watchdog=1.0",
