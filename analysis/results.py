@@ -24,7 +24,7 @@ from models.flare import FlareSetpoint
 TUNED = "tuned"
 STRATEGY_TITLES = {"linear": "Linear", "gain_scheduling": "Gain scheduling + PD",
                    "final": "Feed-forward + PD (final)",
-                   TUNED: "Final + extension, tuned by `gimbal tune`"}
+                   TUNED: "Final, shipped tuning of `gimbal tune`"}
 #: the table's rows: the thesis's three strategies, then the shipped tunings
 ROWS = (*STRATEGIES, TUNED)
 MODEL_TITLES = {"linear": "linear", "simplified": "simplified non-linear",
