@@ -333,18 +333,24 @@ def test_plant_parameters_act_as_in_the_pythonfmu_fmu(fmu_dir, c_fmu_dir):
         assert_equivalent(f"{name} parameters", py, c)
 
 
+def _assert_refused_at_initialisation(c_fmu_dir, name: str, values: dict, expected: str):
+    """The C FMU ``name`` with ``values`` set fails exitInitializationMode with fmi2Error
+    (status 3) and logs ``expected``."""
+    d, messages = _c_driver(c_fmu_dir, name)
+    d.set(**values)
+    with pytest.raises(FMICallException):
+        d.fmu.exitInitializationMode()
+    assert any(expected in text and status == 3 for status, text in messages), messages
+    d.fmu.freeInstance()
+
+
 def test_plant_parameter_file_and_foreign_parameters_are_refused(fmu_dir, c_fmu_dir):
     for values, expected in (({"parameter_file": "calibrated.toml"},
                               "does not read parameter files"),
                              ({"friction.coulomb": 0.01},
                               "friction.coulomb: not a parameter of the model"),
                              ({"encoder_counts": -1}, "encoder counts per revolution")):
-        d, messages = _c_driver(c_fmu_dir, "InnerNonlinearPlant")
-        d.set(**values)
-        with pytest.raises(FMICallException):
-            d.fmu.exitInitializationMode()
-        assert any(expected in text and status == 3 for status, text in messages), messages
-        d.fmu.freeInstance()
+        _assert_refused_at_initialisation(c_fmu_dir, "InnerNonlinearPlant", values, expected)
         if "parameter_file" not in values:  # the pythonfmu FMU refuses them too
             py = FmuDriver(fmu_dir, "InnerNonlinearPlant", Messages())
             py.set(**values)
@@ -543,12 +549,7 @@ def test_physical_flare_is_refused_with_the_reason(c_fmu_dir):
 def test_tuning_file_and_bad_tuning_are_refused(c_fmu_dir):
     for values, expected in (({"tuning_file": "tuned.toml"}, "does not read tuning files"),
                              ({"tuning": "rig"}, "tuning 'rig' is not one of linear")):
-        d, messages = _c_driver(c_fmu_dir, "OuterFinalController")
-        d.set(**values)
-        with pytest.raises(FMICallException):
-            d.fmu.exitInitializationMode()
-        assert any(expected in text and status == 3 for status, text in messages), messages
-        d.fmu.freeInstance()
+        _assert_refused_at_initialisation(c_fmu_dir, "OuterFinalController", values, expected)
 
 
 def test_call_order_and_arguments_are_checked(c_fmu_dir):
