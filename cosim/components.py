@@ -16,6 +16,7 @@ from cosim.fmu_files import (
 )
 from cosim.model import Component
 from cosim.problems import Problems, a, check_keys, number, suggest, type_problem
+from cosim.tuning_inline import inline_tuning_file
 
 COMPONENT_KEYS = {"fmu", "parameters", "start", "step"}
 
@@ -99,10 +100,40 @@ def load_component(problems: Problems, name: str, table: Any, base: Path,
             values[section][var_name] = resolve_path(var, value, Path.cwd())
             where_set[var_name] = where
     check_values(problems, key, md.modelName, variables, values["parameters"], where_set)
+    if is_standalone_c(md):
+        values["parameters"] = for_c_fmu(problems, md.modelName, variables,
+                                         values["parameters"], where_set)
     ratio = step_ratio(problems, key, table, md, step)
     return Component(name, path, md.coSimulation.modelIdentifier, md.guid, variables,
                      values["parameters"], values["start"], ratio or 1, feedthrough,
                      md.modelName)
+
+
+def is_standalone_c(md) -> bool:
+    """True for a standalone C FMU of the set (build/fmus-c, fmus/c_build.py)."""
+    from fmus.c_build import GENERATION_TOOL
+
+    return md.generationTool == GENERATION_TOOL
+
+
+def for_c_fmu(problems: Problems, model_name: str, variables: dict[str, VariableInfo],
+              parameters: dict[str, Any], where_set: dict[str, str]) -> dict[str, Any]:
+    """The parameters a standalone C FMU of the set is given: it reads no TOML, so a
+    controller's ``tuning_file`` becomes the gains it holds (as ``gimbal export`` does),
+    and a plant's ``parameter_file`` is refused with what to do instead."""
+    from controllers.tuning_file import TuningFileError
+
+    if parameters.get("parameter_file"):
+        problems.add(where_set["parameter_file"],
+                     f"{model_name} is a standalone C FMU, which reads no parameter file: "
+                     "bake the file into a C FMU of its own (`python build.py --calibrated "
+                     "FILE --kind c`) and name that FMU, or use the pythonfmu FMU "
+                     "(build/fmus)")
+        return parameters
+    try:
+        return inline_tuning_file(model_name, variables, parameters)
+    except TuningFileError:  # reported by check_values
+        return parameters
 
 
 def resolve_path(var: VariableInfo, value: Any, base: Path) -> Any:

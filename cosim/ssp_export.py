@@ -38,10 +38,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from controllers.tuning_file import read_tuning_file
-from cosim.component_checks import catalog_role
 from cosim.errors import CosimError
 from cosim.model import Component, Scenario
+from cosim.tuning_inline import inline_tuning_file
 
 __all__ = ["NS", "ExportError", "Exported", "export_ssp", "parameter_set_name"]
 
@@ -161,18 +160,11 @@ def check_exportable(scenario: Scenario) -> None:
 
 
 def _values(comp: Component) -> dict[str, Any]:
-    """The component's explicitly set values: parameters, then input start values. A
-    controller's ``tuning_file`` (a path on this machine) is replaced by the gains it holds,
-    as the gain parameters (which the FMU takes over its tuning, as it would the file's);
-    a gain the scenario sets itself still wins."""
-    values = {**comp.parameters, **comp.start}
-    path = values.get("tuning_file")
-    role = catalog_role(comp.model_name)
-    if path and role is not None and role[0] == "controller":
-        gains = read_tuning_file(path, role[1], role[2])  # checked when the scenario loaded
-        del values["tuning_file"]
-        values = {**{g: v for g, v in gains.items() if g in comp.variables}, **values}
-    return values
+    """The component's explicitly set values: parameters, then input start values, a
+    controller's ``tuning_file`` (a path on this machine) replaced by the gains it holds
+    (cosim/tuning_inline.py)."""
+    return inline_tuning_file(comp.model_name, comp.variables,
+                              {**comp.parameters, **comp.start})
 
 
 def _fmu_sources(scenario: Scenario) -> dict[str, tuple[Path, str]]:

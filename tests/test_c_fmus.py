@@ -448,15 +448,16 @@ def test_all_c_flare_closed_loop_matches(fmu_dir, c_fmu_dir, axis, tuning):
 
 @pytest.mark.slow
 def test_scenario_run_on_the_c_fmus_gives_the_same_results(fmu_dir, c_fmu_dir, tmp_path):
-    """`GIMBAL_FMU_DIR=build/fmus-c gimbal run scenarios/flare_final_thesis_tuning.toml` (a
-    process of its own, as from the shell): every FMU of the scenario is the C one, and
+    """`GIMBAL_FMU_DIR=build/fmus-c gimbal run scenarios/flare_final_mil.toml` (the demo, a
+    process of its own, as from the shell): every FMU of the scenario is the C one, the C
+    controllers get the shipped tuning files' gains as parameters (they read no TOML), and
     results.csv is the pythonfmu run's to 1e-9."""
     import csv
     import sys
 
     from cosim.fmu_files import FMU_DIR_ENV, resolve_fmu
 
-    scenario = REPO / "scenarios" / "flare_final_thesis_tuning.toml"
+    scenario = REPO / "scenarios" / "flare_final_mil.toml"
     gimbal = "import sys; from cli.main import main; sys.exit(main(sys.argv[1:]))"
     tables = {}
     for label, directory in (("pythonfmu", None), ("C", c_fmu_dir)):
@@ -480,7 +481,55 @@ def test_scenario_run_on_the_c_fmus_gives_the_same_results(fmu_dir, c_fmu_dir, t
             del os.environ[FMU_DIR_ENV]
     (py_header, py), (c_header, c) = tables["pythonfmu"], tables["C"]
     assert c_header == py_header and len(py) == 251
-    assert_equivalent("gimbal run flare_final_thesis_tuning results.csv", py, c)
+    assert_equivalent("gimbal run flare_final_mil results.csv", py, c)
+    # the tuned loop, not the thesis table's: the inner gimbal well below the rig tuning
+    error = py[:, c_header.index("setpoint.inner")] - py[:, c_header.index("inner_plant.position")]
+    assert np.max(np.abs(error)) < 5e-3  # rad; the thesis rig tuning's exceeds 12e-3
+
+
+def test_c_controller_takes_the_tuning_file_as_gains_and_a_set_gain_wins(c_fmu_dir):
+    """Loading the demo with the C FMUs: each controller's tuning_file becomes its gains
+    (read independently here from the TOML file), and a gain given with --set overrides
+    the file's."""
+    import tomllib
+
+    from cosim.scenario import load_scenario
+
+    os.environ["GIMBAL_FMU_DIR"] = str(c_fmu_dir)
+    try:
+        scenario = load_scenario(REPO / "scenarios" / "flare_final_mil.toml",
+                                 overrides=["inner_controller.kP=12.5"])
+    finally:
+        del os.environ["GIMBAL_FMU_DIR"]
+    for axis in ("inner", "outer"):
+        comp = scenario.components[f"{axis}_controller"]
+        assert comp.fmu == c_fmu_dir / comp.fmu.name
+        assert "tuning_file" not in comp.parameters
+        with SHIPPED_TUNINGS[axis].open("rb") as f:
+            gains = tomllib.load(f)["final"]["tuned"]
+        assert len(gains) >= 5
+        for gain, entry in gains.items():
+            want = 12.5 if (axis, gain) == ("inner", "kP") else entry["value"]
+            assert comp.parameters[gain] == pytest.approx(want, rel=0, abs=0), gain
+
+
+def test_c_plant_refuses_a_parameter_file_at_load_time(c_fmu_dir, tmp_path):
+    """A C plant reads no parameter file: `gimbal run --set plant.parameter_file=...` on the
+    C FMUs is exit 2 before anything runs, naming the key and what to do instead."""
+    import sys
+
+    environment = {**os.environ, "PYTHONPATH": str(REPO), "GIMBAL_FMU_DIR": str(c_fmu_dir)}
+    gimbal = "import sys; from cli.main import main; sys.exit(main(sys.argv[1:]))"
+    result = subprocess.run(
+        [sys.executable, "-c", gimbal, "run", str(REPO / "scenarios" / "flare_final_mil.toml"),
+         "--out", str(tmp_path / "out"), "--set",
+         f"inner_plant.parameter_file={REPO / 'models' / 'data' / 'inner.toml'}"],
+        cwd=REPO, env=environment, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert "--set inner_plant.parameter_file" in result.stderr
+    assert "build.py --calibrated" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "out" / "results.csv").exists()
 
 
 # -- FMU state ---------------------------------------------------------------------------

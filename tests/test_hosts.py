@@ -8,6 +8,7 @@ is `gimbal run --algorithm jacobi`.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -190,20 +191,38 @@ def test_each_fmu_alone_gives_fmpys_outputs(fmu_dir, name, host):
 # the exported demo
 
 
-@pytest.fixture(scope="module")
-def demo(fmu_dir, tmp_path_factory):
-    """(the exported SSP, the jacobi run of the project's master, the refs compared)."""
+def _export_demo(tmp_path_factory, label: str):
+    """(the exported SSP, the jacobi run of the project's master, the refs compared, the
+    scenario) of the demo with the FMUs ``$GIMBAL_FMU_DIR`` names."""
     from cosim.master import run
     from cosim.scenario import load_scenario
     from cosim.ssp_export import export_ssp
 
     scenario = load_scenario(FLARE)
-    exported = export_ssp(scenario, tmp_path_factory.mktemp("ssp"))
+    exported = export_ssp(scenario, tmp_path_factory.mktemp(f"ssp_{label}"))
     result = run(scenario, algorithm="jacobi")
     assert result.completed
     refs = [("inner_plant", "position"), ("outer_plant", "position"),
             ("setpoint", "inner"), ("setpoint", "outer")]
     return exported.path, result, refs, scenario
+
+
+@pytest.fixture(scope="module", params=["pythonfmu", "C"])
+def demo(request, fmu_dir, c_fmu_dir, tmp_path_factory):
+    """The demo exported twice: with the pythonfmu FMUs (build/fmus) and with the standalone
+    C FMUs (build/fmus-c, whose controllers get the tuning files' gains as parameters)."""
+    from cosim.fmu_files import FMU_DIR_ENV
+
+    if request.param == "pythonfmu":
+        return _export_demo(tmp_path_factory, "pythonfmu")
+    os.environ[FMU_DIR_ENV] = str(c_fmu_dir)
+    try:
+        exported = _export_demo(tmp_path_factory, "c")
+    finally:
+        del os.environ[FMU_DIR_ENV]
+    scenario = exported[3]
+    assert all(comp.fmu.parent == c_fmu_dir for comp in scenario.components.values())
+    return exported
 
 
 def _jacobi(result, refs) -> np.ndarray:
