@@ -259,7 +259,7 @@ class NonlinearPlant(Plant):
         if self.load.has_memory or self.sticks:
             self.on_substep = self._on_substep
         if self.sticks:
-            self.constrain = self._hold_if_stuck
+            self.constrain = self._constrain
         super().__init__(params, max_step)
 
     def stable_step(self) -> float:
@@ -376,13 +376,10 @@ class NonlinearPlant(Plant):
         x = list(x)
         if self._slip == STUCK:    # break-away at x
             x[2], x[3] = 0.0, self._stuck_at
-        else:                      # the rate passes zero at x
-            x[2] = 0.0
-        torque = self.static_torque(x)
-        if self._slip != STUCK and self.friction.holds(torque):
-            self._slip, self._stuck_at = STUCK, x[3]
-        else:
+            torque = self.static_torque(x)
             self._slip = 1 if torque > 0 else -1
+        else:                      # the rate passes zero at x
+            self._stop_sliding(x)
         region = (self._band_at_rest(self._slip),
                   0 if x[3] < self.lower else 2 if x[3] > self.upper else 1,
                   self._slip)
@@ -405,9 +402,27 @@ class NonlinearPlant(Plant):
             if not self.friction.holds(torque):
                 self._slip = 1 if torque > 0 else -1
 
-    def _hold_if_stuck(self, x: list[float]) -> list[float]:
+    def _stop_sliding(self, x: list[float]) -> None:
+        """The sliding gimbal's rate passes zero at ``x`` (changed in place: rate 0): it
+        sticks if friction holds the torque there, else slides on the other way."""
+        x[2] = 0.0
+        torque = self.static_torque(x)
+        if self.friction.holds(torque):
+            self._slip, self._stuck_at = STUCK, x[3]
+        else:
+            self._slip = 1 if torque > 0 else -1
+
+    def _constrain(self, x: list[float]) -> list[float]:
+        """The end of an internal step: a stuck gimbal stays where it stuck; a sliding one
+        whose rate has passed zero unsplit (within the event search's 1e-9 of the step's
+        end or start, where :meth:`switch_fraction`'s stop is not split off: a gimbal
+        pressed into an end stop, its rate decaying to rounding size) stops there, as
+        :meth:`cross` would have it. Without this its friction state would stay opposite
+        to its rate for good (the region of such a state is entered as it is)."""
         if self._slip == STUCK:
             x[2], x[3] = 0.0, self._stuck_at
+        elif self._slip * x[2] < 0.0:
+            self._stop_sliding(x)
         return x
 
     def forcing(self, x: list[float]) -> float:

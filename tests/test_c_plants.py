@@ -203,13 +203,8 @@ def test_calibrated_base_model_equals_python(lib, axis, effects):
     assert run_both(py, c, volts, 0.01, MIDDLE[axis]) < TOL
 
 
-# Not run: ("inner", "stribeck"). One of hypothesis's sequences (24 V, then a reversal out
-# of the lower stop) has left the C and Python friction states sliding opposite ways (rates
-# 1e-2 apart) in some runs and not in others: an open difference, kept out of the suite so
-# that no test passes or fails by chance; the deterministic calibrated case
-# (test_calibrated_base_model_equals_python, inner-stribeck) runs.
 @pytest.mark.parametrize(("axis", "effects"), [
-    ("inner", "coulomb"), ("outer", "coulomb"), ("outer", "stribeck")])
+    ("inner", "coulomb"), ("outer", "coulomb"), ("inner", "stribeck"), ("outer", "stribeck")])
 def test_calibrated_random_sequences_equal_python(lib, axis, effects):
     random_sequences_equal(lib, axis, "nonlinear", calibrated(axis, EFFECT_SETS[effects]))
 

@@ -202,6 +202,20 @@ static int band_at_rest(const Plant *plant, int slip)
     return slip < 0 ? plant_bisect_left(edges, n, 0.0) : plant_bisect_right(edges, n, 0.0);
 }
 
+/* the sliding gimbal's rate passes zero at x (set to 0): it sticks if friction holds the
+ * torque there, else slides on the other way (nonlinear.py _stop_sliding) */
+static void stop_sliding(Plant *plant, double *x)
+{
+    x[2] = 0.0;
+    double torque = static_torque(plant, x);
+    if (friction_holds(plant, torque)) {
+        plant->slip = STUCK;
+        plant->stuck_at = x[3];
+    } else {
+        plant->slip = torque > 0 ? 1 : -1;
+    }
+}
+
 int nonlinear_cross(Plant *plant, double *x, const double *x1)
 {
     int region;
@@ -212,14 +226,12 @@ int nonlinear_cross(Plant *plant, double *x, const double *x1)
         plant->region = region;
         return region;
     }
-    if (plant->slip == STUCK) { x[2] = 0.0; x[3] = plant->stuck_at; }  /* break-away */
-    else x[2] = 0.0;                                                     /* rate passes 0 */
-    double torque = static_torque(plant, x);
-    if (plant->slip != STUCK && friction_holds(plant, torque)) {
-        plant->slip = STUCK;
-        plant->stuck_at = x[3];
+    if (plant->slip == STUCK) { /* break-away */
+        x[2] = 0.0;
+        x[3] = plant->stuck_at;
+        plant->slip = static_torque(plant, x) > 0 ? 1 : -1;
     } else {
-        plant->slip = torque > 0 ? 1 : -1;
+        stop_sliding(plant, x); /* the rate passes 0 */
     }
     region = PLANT_REGION(band_at_rest(plant, plant->slip), stop_band(plant, x[3]), plant->slip);
     plant->region = region;
@@ -243,9 +255,14 @@ void nonlinear_on_substep(Plant *plant, const double *x)
     }
 }
 
+/* the end of an internal step (nonlinear.py _constrain): a stuck gimbal stays where it
+ * stuck; a sliding one whose rate passed zero unsplit (within 1e-9 of the step's ends)
+ * stops there, so that its friction state never stays opposite to its rate */
 void nonlinear_constrain(Plant *plant, double *x)
 {
-    if (plant->sticks && plant->slip == STUCK) { x[2] = 0.0; x[3] = plant->stuck_at; }
+    if (!plant->sticks) return;
+    if (plant->slip == STUCK) { x[2] = 0.0; x[3] = plant->stuck_at; }
+    else if (plant->slip * x[2] < 0.0) stop_sliding(plant, x);
 }
 
 double nonlinear_forcing(Plant *plant, const double *x)
