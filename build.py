@@ -6,6 +6,7 @@ or one with --only NAME.
     .venv/bin/python build.py --kind c        # only the C FMUs (build/fmus-c/)
     .venv/bin/python build.py --if-stale      # only when the sources changed (make demo)
     .venv/bin/python build.py --calibrated out/cal/calibrated.toml --name OuterCalibratedPlant
+    .venv/bin/python build.py --calibrated out/cal/calibrated.toml --kind c  # its C FMU only
 
 Each FMU is built by pythonfmu from a small script generated here from fmus/catalog.py (the
 FMU's one declaration); the project packages it imports are bundled into its resources.
@@ -16,6 +17,10 @@ Every FMU is built with needsExecutionTool="false" and checked with fmpy.validat
 The C FMUs (--kind c) have the same names and interfaces, without Python: the FMI 2.0 layer
 fmus/c/fmi2_layer.c and each model's C file, compiled with gcc (fmus/c_build.py). An FMU
 whose C sources are not written is listed and skipped.
+
+--calibrated FILE builds one non-linear plant with FILE's parameters baked in, as a pythonfmu
+FMU into --out and (--kind c or all) as a C FMU into --c-out, whose built-in parameters are
+FILE's instead of the thesis ones (fmus/c_plant_params.py).
 """
 
 from __future__ import annotations
@@ -165,8 +170,26 @@ def install_status_layer(fmu: Path, model_identifier: str, layer: Path) -> None:
     rewritten.replace(fmu)
 
 
-def build_calibrated(parameter_file: Path, name: str, out: Path) -> Path:
-    """Build a non-linear plant FMU ``name`` with ``parameter_file`` baked in."""
+def calibrated(parameter_file: Path, name: str):
+    """The text of the calibrated parameter file and the declaration of its plant FMU.
+
+    Parameters
+    ----------
+    parameter_file : Path
+        A calibrated parameter file (gimbal calibrate's calibrated.toml).
+    name : str
+        The FMU's name.
+
+    Returns
+    -------
+    tuple of (str, fmus.catalog.Entry)
+        The file's text and the non-linear plant with it baked in.
+
+    Raises
+    ------
+    BuildError
+        On a bad name, or a file that cannot be read or is not a plant's parameter file.
+    """
     from fmus.catalog import calibrated_entry, entries
 
     if not name.isidentifier() or name in entries():
@@ -174,17 +197,51 @@ def build_calibrated(parameter_file: Path, name: str, out: Path) -> Path:
                          f"not already an FMU of the set")
     try:
         baked = parameter_file.read_text(encoding="utf-8")
-        spec = calibrated_entry(name, baked).spec
+        return baked, calibrated_entry(name, baked)
     except (OSError, ValueError) as exc:  # ParameterFileError is a ValueError
         raise BuildError(f"--calibrated {parameter_file}: {exc}") from None
+
+
+def build_calibrated(parameter_file: Path, name: str, out: Path) -> Path:
+    """Build a non-linear plant FMU ``name`` with ``parameter_file`` baked in."""
+    baked, e = calibrated(parameter_file, name)
+    spec = e.spec
     out.mkdir(parents=True, exist_ok=True)
     text = CALIBRATED_SCRIPT.format(name=name, source=parameter_file.name, baked=baked,
                                     description=spec.description)
     with tempfile.TemporaryDirectory(prefix="gimbal_fmus_") as tmp:
         path = build_script(name, text, out, Path(tmp), {**OPTIONS, **spec.options})
-    problems = validate(path)
-    if problems:
-        raise BuildError(f"{path} is not a valid FMU:\n  " + "\n  ".join(problems))
+    check_valid(path)
+    return path
+
+
+def build_calibrated_c(parameter_file: Path, name: str, out: Path) -> Path:
+    """Build the C FMU of the non-linear plant ``name`` with ``parameter_file`` baked in
+    (its values the C plant's built-in parameters) into ``out/<name>.fmu``.
+
+    Parameters
+    ----------
+    parameter_file : Path
+        A calibrated parameter file.
+    name : str
+        The FMU's name.
+    out : Path
+        Output directory (made if missing).
+
+    Returns
+    -------
+    Path
+        The validated FMU.
+    """
+    from fmus import c_build
+
+    _, e = calibrated(parameter_file, name)
+    with tempfile.TemporaryDirectory(prefix="gimbal_fmus_c_") as tmp:
+        try:
+            path = c_build.build_entry(e, out, Path(tmp))
+        except (c_build.CBuildError, ValueError) as exc:  # ValueError: a list too long
+            raise BuildError(f"--calibrated {parameter_file}: {exc}") from None
+    check_valid(path)
     return path
 
 
@@ -193,6 +250,13 @@ def validate(path: Path) -> list[str]:
     from fmpy.validation import validate_fmu
 
     return validate_fmu(str(path))
+
+
+def check_valid(path: Path) -> None:
+    """Raise :class:`BuildError` with the problems fmpy's validator finds in ``path``."""
+    problems = validate(path)
+    if problems:
+        raise BuildError(f"{path} is not a valid FMU:\n  " + "\n  ".join(problems))
 
 
 def build(names: list[str], out: Path) -> list[Path]:
@@ -204,10 +268,7 @@ def build(names: list[str], out: Path) -> list[Path]:
         for i, name in enumerate(names, 1):
             print(f"[{i}/{len(names)}] {name}", flush=True)
             path = build_one(name, out, Path(tmp))
-            problems = validate(path)
-            if problems:
-                raise BuildError(f"{path} is not a valid FMU:\n  " +
-                                 "\n  ".join(problems))
+            check_valid(path)
             built.append(path)
     return built
 
@@ -227,9 +288,7 @@ def build_c(names: list[str], out: Path) -> tuple[list[Path], list[str]]:
                 path = c_build.build_c_fmu(name, out, Path(tmp))
             except c_build.CBuildError as exc:
                 raise BuildError(str(exc)) from None
-            problems = validate(path)
-            if problems:
-                raise BuildError(f"{path} is not a valid FMU:\n  " + "\n  ".join(problems))
+            check_valid(path)
             built.append(path)
     return built, without
 
@@ -270,17 +329,15 @@ def _main(argv: list[str] | None) -> int:
     parser.add_argument("--clean", action="store_true", help="remove the output directory first")
     parser.add_argument("--calibrated", type=Path, metavar="FILE",
                         help="build one non-linear plant FMU with this calibrated parameter "
-                             "file (gimbal calibrate's calibrated.toml) baked in")
+                             "file (gimbal calibrate's calibrated.toml) baked in: the pythonfmu "
+                             "FMU into --out, the C FMU into --c-out (as --kind says)")
     parser.add_argument("--name", help="name of the --calibrated FMU (default: "
                                        "InnerCalibratedPlant or OuterCalibratedPlant)")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
     if args.calibrated is not None:
-        name = args.name or _calibrated_name(args.calibrated)
-        path = build_calibrated(args.calibrated, name, args.out)
-        print(f"built {path}")
-        return 0
+        return _build_calibrated(args)
     from fmus.catalog import entries
 
     known = list(entries())
@@ -293,6 +350,15 @@ def _main(argv: list[str] | None) -> int:
         _build_python(names, args, digest)
     if args.kind in ("c", "all"):
         _build_c(names, args, digest)
+    return 0
+
+
+def _build_calibrated(args: argparse.Namespace) -> int:
+    name = args.name or _calibrated_name(args.calibrated)
+    if args.kind in ("python", "all"):
+        print(f"built {build_calibrated(args.calibrated, name, args.out)}")
+    if args.kind in ("c", "all"):
+        print(f"built {build_calibrated_c(args.calibrated, name, args.c_out)}")
     return 0
 
 

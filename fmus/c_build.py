@@ -20,7 +20,9 @@ What the C FMUs do not do: FlareSetpoint's ``physical = true`` (the flare simula
 fitted with scipy), the controllers' ``tuning_file`` and the plants' ``parameter_file``
 (TOML files read at initialisation) fail initialisation with the reason. The plants' sources
 also hold the parameter tables fmus/c_plant_params.py generates (``plant_params.c``,
-``plant_params_data.h``).
+``plant_params_data.h``); a calibrated plant (build.py --calibrated, :func:`build_entry` of
+fmus.catalog.calibrated_entry) has its parameter file's values there instead of the thesis
+ones.
 """
 
 from __future__ import annotations
@@ -77,16 +79,16 @@ class CModel:
         ``config(entry) -> str``: the model's part of model_config.h (constants and tables,
         generated from the catalog and the parameter files).
     generated, generate : tuple of str, callable
-        Further generated sources (their names) and the function that writes them into a
-        directory.
+        Further generated sources (their names) and the function that writes them:
+        ``generate(entry, directory)``.
     """
 
     sources: tuple[str, ...]
     config: Callable[[Entry], str]
-    #: files a generator writes into sources/ (``generate(directory)``), e.g. the plants'
-    #: parameter tables (fmus/c_plant_params.py)
+    #: files a generator writes into sources/ (``generate(entry, directory)``), e.g. the
+    #: plants' parameter tables (fmus/c_plant_params.py)
     generated: tuple[str, ...] = ()
-    generate: Callable[[Path], object] | None = None
+    generate: Callable[[Entry, Path], object] | None = None
 
     def missing(self) -> list[str]:
         """Sources that are not there (the model is not written in C yet)."""
@@ -313,15 +315,14 @@ def _den_of(poles: list[float]) -> list[float]:
 
 def _plant_config(entry: Entry) -> str:
     """The plant's axis and kind, and the table of its model parameters: value reference,
-    parameter-file key, whether the thesis parameters have it, and the effect it belongs to
+    parameter-file key, whether its built-in parameters (the thesis ones, or the baked
+    calibrated file's: :func:`_plant_base`) have it, and the effect it belongs to
     (the order of models/effects.py EFFECTS; -1: none), for fmus/c/models/plant_fmu.c."""
     from fmus.c_plant_params import AXIS_CODES, FIELDS, KIND_CODES
     from models.effects import EFFECTS
 
     axis, kind = entry.attributes["AXIS"], entry.attributes["KIND"]
-    if entry.attributes.get("BAKED_PARAMETERS") is not None:
-        raise CBuildError(f"{entry.name}: a plant with baked parameters has no C FMU")
-    base = load_builtin(axis)
+    base = _plant_base(entry)
     names = entry.attributes["MODEL_PARAMETERS"]
     fields = {f.key for f in FIELDS}
     missing = [n for n in names if n not in fields]
@@ -359,43 +360,62 @@ def _plant_sources(kind: str) -> tuple[str, ...]:
     return ("models/plant_fmu.c", *(f"plants/{s}" for s in SOURCES), *headers)
 
 
-def _plant_generate(directory: Path) -> None:
+def _plant_base(entry: Entry) -> ParameterSet:
+    """The plant's built-in parameters: the thesis parameters of its axis, or the
+    calibrated file baked into it (fmus.catalog.calibrated_entry)."""
+    from fmus.plant import base_parameter_set
+
+    return base_parameter_set(entry.attributes["AXIS"], entry.attributes.get("BAKED_PARAMETERS"))
+
+
+def _plant_generate(entry: Entry, directory: Path) -> None:
+    """plant_params.c and plant_params_data.h, with the baked calibrated parameters if
+    any."""
     from fmus.c_plant_params import generate
 
-    generate(directory)
+    baked = entry.attributes.get("BAKED_PARAMETERS")
+    generate(directory, None if baked is None else _plant_base(entry))
 
 
 PLANT_GENERATED = ("plant_params.c", "plant_params_data.h")
 
 
+def c_model(entry: Entry) -> CModel | None:
+    """The C implementation of the FMU ``entry`` declares (one of the catalog's or a
+    calibrated plant); None for one without (GimbalHardware: the serial link to the rig,
+    a Python FMU)."""
+    if entry.name == "FlareSetpoint":
+        return CModel(("models/flare_setpoint.c",), _setpoint_config)
+    if entry.name == "VoltageSteps":
+        return CModel(("models/voltage_steps.c",), _no_config)
+    if "STRATEGY" in entry.attributes:
+        return CModel(("models/controller.c",), _controller_config)
+    if "KIND" in entry.attributes:
+        return CModel(_plant_sources(entry.attributes["KIND"]), _plant_config,
+                      PLANT_GENERATED, _plant_generate)
+    return None
+
+
 def c_models() -> dict[str, CModel]:
-    """The C implementation of each FMU that has one (GimbalHardware has none: it is the
-    serial link to the rig, a Python FMU)."""
-    out = {"FlareSetpoint": CModel(("models/flare_setpoint.c",), _setpoint_config),
-           "VoltageSteps": CModel(("models/voltage_steps.c",), _no_config)}
-    for e in entries().values():
-        if "STRATEGY" in e.attributes:
-            out[e.name] = CModel(("models/controller.c",), _controller_config)
-        elif "KIND" in e.attributes:
-            out[e.name] = CModel(_plant_sources(e.attributes["KIND"]), _plant_config,
-                                 PLANT_GENERATED, _plant_generate)
-    return out
+    """The C implementation of each FMU of the catalog that has one (:func:`c_model`)."""
+    models = {name: c_model(e) for name, e in entries().items()}
+    return {name: model for name, model in models.items() if model is not None}
 
 
 # -- the model description -------------------------------------------------------------------
 
-def model_description(name: str) -> Element:
+def model_description(e: Entry) -> Element:
     """The C FMU's model description: the pythonfmu FMU's (written by its slave class, as
     pythonfmu's builder does) with the C binary's generation tool, description, GUID,
     capabilities and source files."""
     import tempfile
 
     from build import OPTIONS
-    from fmus.catalog import slave_base
+    from fmus.catalog import entry_slave_base
 
-    e = entries()[name]
+    name = e.name
     with tempfile.TemporaryDirectory(prefix="gimbal_c_md_") as tmp:
-        instance = slave_base(name)(instance_name="dummyInstance", resources=tmp)
+        instance = entry_slave_base(e)(instance_name="dummyInstance", resources=tmp)
         root = instance.to_xml({**OPTIONS, **e.spec.options, **e.options})
     description = root.get("description", "")
     if not description.endswith(RUNTIME):
@@ -406,18 +426,18 @@ def model_description(name: str) -> Element:
     cosim.set("canGetAndSetFMUstate", "true")
     cosim.set("canSerializeFMUstate", "true")
     files = SubElement(cosim, "SourceFiles")
-    for source in source_names(name):
+    for source in source_names(e):
         if source.endswith(".c"):
             SubElement(files, "File", {"name": source})
     return root
 
 
-def source_names(name: str) -> list[str]:
+def source_names(e: Entry) -> list[str]:
     """The file names in the C FMU's sources/ (flat)."""
-    model = c_models()[name]
+    model = c_model(e)
     return [*LAYER, *(Path(s).name for s in model.sources), *model.generated,
-            "model_config.h", f"{name}_vr.h",
-            f"{name}_variables.c", *FMI_HEADERS]
+            "model_config.h", f"{e.name}_vr.h",
+            f"{e.name}_variables.c", *FMI_HEADERS]
 
 
 def check_value_references(root: Element, spec: FmuSpec) -> None:
@@ -465,11 +485,12 @@ def gcc() -> str:
     return path
 
 
-def write_sources(name: str, directory: Path) -> str:
-    """Write the C FMU's sources/ into ``directory``; returns the model description text."""
-    e = entries()[name]
-    model = c_models()[name]
-    root = model_description(name)
+def write_sources(e: Entry, directory: Path) -> str:
+    """Write the sources/ of the C FMU ``e`` declares into ``directory``; returns the model
+    description text."""
+    name = e.name
+    model = c_model(e)
+    root = model_description(e)
     check_value_references(root, e.spec)
     guid = _guid(root)
     root.set("guid", guid)
@@ -481,7 +502,7 @@ def write_sources(name: str, directory: Path) -> str:
     for header in FMI_HEADERS:
         shutil.copyfile(fmi_header_dir() / header, directory / header)
     if model.generate is not None:
-        model.generate(directory)
+        model.generate(e, directory)
     (directory / f"{name}_vr.h").write_text(vr_header(e.spec), encoding="utf-8")
     (directory / "model_config.h").write_text(model_config(e, model), encoding="utf-8")
     (directory / f"{name}_variables.c").write_text(variables_source(e.spec, guid),
@@ -500,8 +521,30 @@ def compile_binary(sources: Path, library: Path, warnings: bool = True) -> None:
 
 
 def build_c_fmu(name: str, out: Path, workdir: Path) -> Path:
-    """Generate, compile and zip the C FMU ``name`` into ``out/<name>.fmu``."""
-    model = c_models().get(name)
+    """Generate, compile and zip the C FMU ``name`` of the catalog into ``out/<name>.fmu``."""
+    return build_entry(entries()[name], out, workdir)
+
+
+def build_entry(e: Entry, out: Path, workdir: Path) -> Path:
+    """Generate, compile and zip the C FMU ``e`` declares (one of the catalog's or a
+    calibrated plant, fmus.catalog.calibrated_entry) into ``out/<name>.fmu``.
+
+    Parameters
+    ----------
+    e : Entry
+        The FMU's declaration.
+    out : Path
+        Where the FMU goes (made if missing).
+    workdir : Path
+        Scratch directory for its sources and binary.
+
+    Returns
+    -------
+    Path
+        The FMU.
+    """
+    name = e.name
+    model = c_model(e)
     if model is None:
         raise CBuildError(f"{name} has no C implementation")
     missing = model.missing()
@@ -509,7 +552,7 @@ def build_c_fmu(name: str, out: Path, workdir: Path) -> Path:
         raise CBuildError(f"{name}: no C sources {', '.join(missing)} under "
                           f"{C_DIR.relative_to(ROOT)}")
     sources = workdir / name / "sources"
-    xml = write_sources(name, sources)
+    xml = write_sources(e, sources)
     library = workdir / name / f"{name}.so"
     compile_binary(sources, library)
     out.mkdir(parents=True, exist_ok=True)

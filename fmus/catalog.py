@@ -361,11 +361,14 @@ def calibrated_entry(name: str, baked: str) -> Entry:
 
 def calibrated_slave_base(name: str, baked: str) -> type[DeclaredSlave]:
     """:func:`slave_base` of a calibrated plant FMU (build.py --calibrated)."""
-    e = calibrated_entry(name, baked)
-    return type(f"{name}Base", (e.base,), {"SPEC": e.spec, **e.attributes})
+    return entry_slave_base(calibrated_entry(name, baked))
 
 
 def slave_base(name: str) -> type[DeclaredSlave]:
     """The base class the generated script of FMU ``name`` derives from (see build.py)."""
-    e = entry(name)
-    return type(f"{name}Base", (e.base,), {"SPEC": e.spec, **e.attributes})
+    return entry_slave_base(entry(name))
+
+
+def entry_slave_base(e: Entry) -> type[DeclaredSlave]:
+    """The slave class of the FMU ``e`` declares: its base with the spec and attributes."""
+    return type(f"{e.name}Base", (e.base,), {"SPEC": e.spec, **e.attributes})

@@ -3,7 +3,8 @@
  * plant.h behind the FMI layer, as fmus/plant.py PlantSlave does it with models.Plant.
  *
  * Parameters: the thesis parameters of the FMU's axis (plant_params_thesis, generated from
- * models/data/<axis>.toml by fmus/c_plant_params.py), overridden by every model parameter
+ * models/data/<axis>.toml by fmus/c_plant_params.py; in a calibrated plant, build.py
+ * --calibrated, the calibrated file's in their place), overridden by every model parameter
  * the host set (even at its start value); setting a parameter of an effect the thesis model
  * does not have adds the effect with all its parameters (the others at their values, 0 by
  * default); setting a parameter the thesis model does not have (friction.coulomb) fails
