@@ -104,19 +104,26 @@ def test_build_bakes_the_calibrated_file_into_a_plant_fmu(fmu_dir, cogging_repor
     sys.path.insert(0, str(ROOT))
     import build
 
-    fmus = tmp_path / "fmus"
-    assert build.main(["--calibrated", str(out / "calibrated.toml"), "--out", str(fmus)]) == 0
-    fmu = fmus / "OuterCalibratedPlant.fmu"
-    assert not build.validate(fmu)
-    scenario = tmp_path / "baked.toml"
-    scenario.write_text(STEP.read_text().replace('fmu = "OuterNonlinearPlant"',
-                                                 f'fmu = "{fmu}"'))
-    assert main(["run", str(scenario), "--out", str(tmp_path / "baked")]) == 0
+    fmus, c_fmus = tmp_path / "fmus", tmp_path / "fmus-c"
+    assert build.main(["--calibrated", str(out / "calibrated.toml"), "--out", str(fmus),
+                       "--c-out", str(c_fmus)]) == 0
+    for kind, folder in (("pythonfmu", fmus), ("C", c_fmus)):
+        fmu = folder / "OuterCalibratedPlant.fmu"
+        assert not build.validate(fmu)
+        scenario = tmp_path / f"baked_{kind}.toml"
+        scenario.write_text(STEP.read_text().replace('fmu = "OuterNonlinearPlant"',
+                                                     f'fmu = "{fmu}"'))
+        assert main(["run", str(scenario), "--out", str(tmp_path / f"baked_{kind}")]) == 0
     assert main(["run", str(STEP), "--out", str(tmp_path / "loaded"),
                  "--set", f"plant.parameter_file={out / 'calibrated.toml'}"]) == 0
-    baked = read_run(tmp_path / "baked" / "log.csv")
+    baked = read_run(tmp_path / "baked_pythonfmu" / "log.csv")
     loaded = read_run(tmp_path / "loaded" / "log.csv")
     assert np.array_equal(baked.position, loaded.position)
+    # the C FMU baked from the same file: the pythonfmu run to 1e-9 rad, on a real
+    # calibration's file (cogging found and added)
+    baked_c = read_run(tmp_path / "baked_C" / "log.csv")
+    assert np.max(np.abs(baked_c.position - baked.position)) < 1e-9
+    assert np.ptp(baked.position) > 0.01  # rad: the step test moves the gimbal
     capsys.readouterr()
     assert build.main(["--calibrated", str(out / "calibrated.toml"), "--name",
                        "OuterNonlinearPlant", "--out", str(fmus)]) == 2
