@@ -15,6 +15,8 @@ from cli.run import _integer
 from cosim.errors import ScenarioError
 from cosim.sweep import (
     PLANT_COMPONENT,
+    Bundle,
+    bundle,
     check_names,
     design,
     from_calibration,
@@ -25,6 +27,8 @@ from cosim.sweep import (
 )
 
 RETRIES = 2  # default --retries: a run that raises inside Dask is tried this often again
+#: a worker's directory of uploaded bundles, under its local directory (--upload)
+UPLOADED = "gimbal-sweep"
 
 
 def add_parser(subparsers) -> None:
@@ -59,6 +63,10 @@ def add_parser(subparsers) -> None:
                        help="use the Dask cluster of this scheduler, e.g. tcp://host:8786")
     parser.add_argument("--retries", type=_integer(0, "a number of retries >= 0"),
                         default=RETRIES, help=f"Dask retries of a run (default {RETRIES})")
+    parser.add_argument("--upload", action="store_true",
+                        help="send the scenarios, their FMUs and *_file files to the workers "
+                             "(for workers without the shared filesystem; default: the "
+                             "workers read them by path)")
     parser.set_defaults(run=run)
 
 
@@ -124,6 +132,70 @@ class Progress:
             self.stream.write("\n")
 
 
+def bundles(runs: list[tuple[str, str, dict]]) -> dict[str, Bundle]:
+    """The scenarios of ``runs`` packed for upload (:func:`cosim.sweep.bundle`), by
+    absolute path.
+
+    Raises
+    ------
+    UserError
+        A file of a scenario cannot be read.
+    """
+    out = {}
+    for _, absolute, _ in runs:
+        if absolute not in out:
+            try:
+                out[absolute] = bundle(absolute)
+            except OSError as exc:
+                raise UserError(f"--upload {absolute}: cannot read {exc.filename} "
+                                f"({exc.strerror})") from None
+    return out
+
+
+def _upload_plugin_class():
+    """The Dask worker plugin of ``--upload`` (built on first use: distributed takes most
+    of a second to import, which no other gimbal command should pay)."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class UploadPlugin(WorkerPlugin):
+        """Writes bundles into the worker's local directory at set-up: on every worker
+        of the cluster, and on every worker that joins later (one restarted after its
+        process died), as Dask sets up registered plugins on new workers.
+
+        Parameters
+        ----------
+        packed : list of Bundle
+        """
+
+        def __init__(self, packed: list[Bundle]):
+            self.packed = packed
+            self.name = f"{UPLOADED}-" + "-".join(sorted(b.key for b in packed))[:64]
+
+        def setup(self, worker) -> None:
+            for b in self.packed:
+                b.write(Path(worker.local_directory) / UPLOADED / b.key)
+
+    # pickled by reference, as cli.sweep.UploadPlugin (the module __getattr__ builds it)
+    UploadPlugin.__module__, UploadPlugin.__qualname__ = __name__, "UploadPlugin"
+    return UploadPlugin
+
+
+def __getattr__(name: str):
+    if name == "UploadPlugin":
+        globals()[name] = _upload_plugin_class()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def run_uploaded(index: int, where: str, sample: dict, seed: int) -> dict:
+    """On a worker: :func:`cosim.sweep.run_one` of the uploaded scenario ``where``
+    (``KEY/NAME`` under the worker's directory of bundles)."""
+    from distributed import get_worker
+
+    path = Path(get_worker().local_directory) / UPLOADED / where
+    return run_one(index, str(path), sample, seed)
+
+
 def _retried(dask_scheduler, keys: list[str]) -> int:
     """On the scheduler: how often the tasks ``keys`` were run again (a worker that died
     while running one, ``suspicious``; a raised exception, retries used)."""
@@ -162,13 +234,33 @@ def start_client(args: argparse.Namespace):
     return Client(cluster), cluster
 
 
+def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
+           packed: dict[str, Bundle] | None) -> dict:
+    """Submit the runs as one graph (by path, or of the ``packed`` bundles after uploading
+    them); returns {future: run index}."""
+    task, where = run_one, [absolute for _, absolute, _ in runs]
+    if packed is not None:
+        client.register_plugin(__getattr__("UploadPlugin")(list(packed.values())))
+        task = run_uploaded
+        where = [f"{packed[w].key}/{packed[w].name}" for w in where]
+    futures = client.map(task, range(len(runs)), where, [sample for _, _, sample in runs],
+                         [args.seed] * len(runs), pure=False, retries=args.retries)
+    return {future: i for i, future in enumerate(futures)}
+
+
+def _lost_row(index: int, run: tuple[str, str, dict], exc: Exception) -> dict:
+    """The row of a run whose task failed in Dask (a worker lost too often...)."""
+    return {"run": index, "scenario": run[0], "sample": run[2], "max_mrms": {}, "limits": {},
+            "passed": False, "status": f"error: {type(exc).__name__}: {exc}"}
+
+
 def run(args: argparse.Namespace) -> int:
     from distributed import as_completed
 
     varied, runs, units = plan(args)
-    names = {absolute: given for given, absolute, _ in runs}
+    packed = bundles(runs) if args.upload else None
     say(f"sweep: {len(runs)} run(s) of {len(args.scenarios)} scenario(s), varying "
-        f"{', '.join(varied) or 'nothing'}")
+        f"{', '.join(varied) or 'nothing'}" + (", uploading them" if packed else ""))
     client, cluster = start_client(args)
     rows: list[dict] = []
     interrupted = False
@@ -181,21 +273,17 @@ def run(args: argparse.Namespace) -> int:
                                            " (LocalCluster)"))
         client.run(_warm_up)
         started = time.perf_counter()
-        futures = {client.submit(run_one, i, absolute, sample, args.seed, pure=False,
-                                 retries=args.retries): (i, absolute, sample)
-                   for i, (_, absolute, sample) in enumerate(runs)}
+        futures = submit(client, args, runs, packed)
         progress = Progress(len(runs))
         failed = 0
         try:
             for future in as_completed(futures):
-                i, absolute, sample = futures[future]
+                i = futures[future]
                 try:
                     row = future.result()
                 except Exception as exc:  # a worker lost too often (KilledWorker)...
-                    row = {"run": i, "scenario": absolute, "sample": sample, "max_mrms": {},
-                           "limits": {}, "passed": False,
-                           "status": f"error: {type(exc).__name__}: {exc}"}
-                row["scenario"] = names[row["scenario"]]
+                    row = _lost_row(i, runs[i], exc)
+                row["scenario"] = runs[i][0]  # as given, not the path the worker read
                 rows.append(row)
                 failed += not row["passed"]
                 progress(len(rows), failed)

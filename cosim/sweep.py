@@ -4,16 +4,19 @@ The plain-Python core, independent of Dask: parse ``--vary``, draw the samples (
 hypercube for ranges, the full grid for lists), read a calibration report's intervals, run
 one sample (the ``gimbal run`` code path: :func:`cosim.scenario.load_scenario` with the
 sample as settings, :func:`cosim.master.run`, :func:`cosim.report.evaluate`) and turn the
-rows into ``sweep.csv``, ``summary.json`` and ``sweep.png``. :mod:`cli.sweep` distributes
-:func:`run_one` on Dask.
+rows into ``sweep.csv``, ``summary.json`` and ``sweep.png``, and pack a scenario with the
+files it reads into a :class:`Bundle`, for workers that cannot read them by path.
+:mod:`cli.sweep` distributes :func:`run_one` on Dask (and uploads the bundles).
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import itertools
 import json
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +32,8 @@ PLANT_COMPONENT = "plant"
 #: the status of a run that completed (others: the master's stop status, or what failed)
 COMPLETED = "completed"
 QUANTILES = (5, 50, 95)  # %, of max mRMS in summary.json
+#: where a bundle's files go, under the directory a bundle is written to (Bundle.write)
+BUNDLE_FILES = "files"
 
 
 @dataclass(frozen=True)
@@ -306,6 +311,111 @@ def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -
     row["status"] = metrics["status"] if metrics["error"] is None else \
         f"{metrics['status']}: {metrics['error']}"
     return row
+
+
+def _toml_value(value) -> str:
+    """``value`` (what tomllib reads: str, int, float, bool, list, dict) as TOML: JSON's
+    strings, numbers, booleans and arrays are TOML's; a dict is an inline table."""
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(v)}"
+                               for k, v in value.items()) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return json.dumps(value)
+
+
+def toml_text(document: dict) -> str:
+    """A TOML document of ``document`` (as :func:`tomllib.loads` returns it): one line per
+    top-level key, tables inline (comments and layout are not kept)."""
+    return "".join(f"{json.dumps(k)} = {_toml_value(v)}\n" for k, v in document.items())
+
+
+@dataclass(frozen=True)
+class Bundle:
+    """A scenario with the files it reads, for a worker that cannot read them by path.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's file name.
+    files : dict of str to bytes
+        ``name`` (the scenario, its FMU and ``*_file`` references rewritten to the copies)
+        and the copies, under ``files/<sha256>/<file name>``; paths relative to the
+        bundle's directory.
+    """
+
+    name: str
+    files: dict[str, bytes]
+
+    @property
+    def key(self) -> str:
+        """A digest of the contents (the bundle's directory name on a worker)."""
+        digest = hashlib.sha256()
+        for rel in sorted(self.files):
+            digest.update(rel.encode() + b"\0" + hashlib.sha256(self.files[rel]).digest())
+        return digest.hexdigest()[:24]
+
+    def write(self, directory: Path) -> Path:
+        """Write the files into ``directory`` (those present are kept: same key, same
+        bytes; each written to a temporary name and renamed, so a reader never sees half
+        a file); returns the scenario's path."""
+        for rel, data in self.files.items():
+            target = directory / rel
+            if not target.is_file():
+                target.parent.mkdir(parents=True, exist_ok=True)
+                partial = target.with_name(f".{target.name}.{os.getpid()}")
+                partial.write_bytes(data)
+                os.replace(partial, target)
+        return directory / self.name
+
+
+def _copy_into(files: dict[str, bytes], source: Path) -> str:
+    """Add ``source`` to a bundle's ``files``; returns its path in the bundle."""
+    data = source.read_bytes()
+    rel = f"{BUNDLE_FILES}/{hashlib.sha256(data).hexdigest()[:16]}/{source.name}"
+    files[rel] = data
+    return rel
+
+
+def bundle(scenario_path: str | Path) -> Bundle:
+    """Pack a scenario with the files it reads: the FMUs of its components (found as the
+    scenario loader finds them) and the files named by ``*_file`` parameters and start
+    values (relative to the scenario file).
+
+    Raises
+    ------
+    OSError
+        A file cannot be read.
+    tomllib.TOMLDecodeError
+        The scenario is not TOML.
+
+    Notes
+    -----
+    A reference that names no file is kept as it is, for the loader on the worker to
+    report. Values given by ``--vary`` are not files of the bundle.
+    """
+    from cosim.fmu_files import resolve_fmu
+
+    path = Path(scenario_path).resolve()
+    document = tomllib.loads(path.read_text(encoding="utf-8"))
+    files: dict[str, bytes] = {}
+    components = document.get("components")
+    for table in (components.values() if isinstance(components, dict) else ()):
+        if not isinstance(table, dict):
+            continue
+        if isinstance(table.get("fmu"), str) and \
+                (fmu := resolve_fmu(table["fmu"], path.parent)) is not None:
+            table["fmu"] = _copy_into(files, fmu)
+        for section in ("parameters", "start"):
+            values = table.get(section)
+            for var, value in (values.items() if isinstance(values, dict) else ()):
+                if var.endswith("_file") and isinstance(value, str) and value and \
+                        (path.parent / value).is_file():
+                    values[var] = _copy_into(files, path.parent / value)
+    files[path.name] = toml_text(document).encode("utf-8")
+    return Bundle(path.name, files)
 
 
 def _cell(value) -> str:
