@@ -152,15 +152,17 @@ def bundles(runs: list[tuple[str, str, dict]]) -> dict[str, Bundle]:
     return out
 
 
-def _upload_plugin_class():
-    """The Dask worker plugin of ``--upload`` (built on first use: distributed takes most
-    of a second to import, which no other gimbal command should pay)."""
+def _plugin_classes() -> dict[str, type]:
+    """The Dask worker plugins of a sweep (built on first use: distributed takes most of a
+    second to import, which no other gimbal command should pay). Dask sets a registered
+    plugin up on every worker of the cluster and on every worker that joins later (one
+    restarted after its process died)."""
+    import signal
+
     from distributed.diagnostics.plugin import WorkerPlugin
 
     class UploadPlugin(WorkerPlugin):
-        """Writes bundles into the worker's local directory at set-up: on every worker
-        of the cluster, and on every worker that joins later (one restarted after its
-        process died), as Dask sets up registered plugins on new workers.
+        """``--upload``: writes bundles into the worker's local directory.
 
         Parameters
         ----------
@@ -175,16 +177,34 @@ def _upload_plugin_class():
             for b in self.packed:
                 b.write(Path(worker.local_directory) / UPLOADED / b.key)
 
-    # pickled by reference, as cli.sweep.UploadPlugin (the module __getattr__ builds it)
-    UploadPlugin.__module__, UploadPlugin.__qualname__ = __name__, "UploadPlugin"
-    return UploadPlugin
+    class IgnoreCtrlC(WorkerPlugin):
+        """A LocalCluster's worker ignores SIGINT: Ctrl-C reaches the terminal's whole
+        process group, and the sweep, not each worker, stops them (without a worker's
+        KeyboardInterrupt traceback)."""
+
+        name = "gimbal-sweep-ignore-ctrl-c"
+
+        def setup(self, worker) -> None:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    classes = {"UploadPlugin": UploadPlugin, "IgnoreCtrlC": IgnoreCtrlC}
+    for name, cls in classes.items():  # pickled by reference, as cli.sweep.NAME
+        cls.__module__, cls.__qualname__ = __name__, name
+    return classes
 
 
 def __getattr__(name: str):
-    if name == "UploadPlugin":
-        globals()[name] = _upload_plugin_class()
+    """``UploadPlugin`` and ``IgnoreCtrlC`` (see :func:`_plugin_classes`)."""
+    if name in ("UploadPlugin", "IgnoreCtrlC"):
+        globals().update(_plugin_classes())
         return globals()[name]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _plugin(name: str, *args):
+    """A new plugin of the class ``name`` of :func:`_plugin_classes`."""
+    cls = globals().get(name) or __getattr__(name)
+    return cls(*args)
 
 
 def run_uploaded(index: int, where: str, sample: dict, seed: int) -> dict:
@@ -231,7 +251,9 @@ def start_client(args: argparse.Namespace):
     # default 8787 clashes with any other cluster on the machine
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=":0", silence_logs=logging.ERROR)
-    return Client(cluster), cluster
+    client = Client(cluster)
+    client.register_plugin(_plugin("IgnoreCtrlC"))
+    return client, cluster
 
 
 def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
@@ -240,7 +262,7 @@ def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
     them); returns {future: run index}."""
     task, where = run_one, [absolute for _, absolute, _ in runs]
     if packed is not None:
-        client.register_plugin(__getattr__("UploadPlugin")(list(packed.values())))
+        client.register_plugin(_plugin("UploadPlugin", list(packed.values())))
         task = run_uploaded
         where = [f"{packed[w].key}/{packed[w].name}" for w in where]
     futures = client.map(task, range(len(runs)), where, [sample for _, _, sample in runs],
@@ -307,11 +329,13 @@ def run(args: argparse.Namespace) -> int:
     for path in write_outputs(rows, varied, summary, args.out, units):
         say(f"wrote {path}")
     say(f"  {summary['passed']}/{summary['runs']} passed, {summary['errors']} error(s), "
-        f"{'not counted' if retried is None else retried} retried, {wall:.1f} s")
+        f"{'retries not counted' if retried is None else f'{retried} retried'}, {wall:.1f} s")
     for gimbal, q in summary["max_mrms_quantiles_rad"].items():
         if q["p50"] is not None:
             say(f"  max mRMS {gimbal}: 5 % {q['p5'] * 1e3:.3f}, median {q['p50'] * 1e3:.3f}, "
                 f"95 % {q['p95'] * 1e3:.3f} mrad")
     if interrupted:
+        say(f"  interrupted: {summary['runs']} of {summary['planned']} run(s) finished"
+            + ("; the cluster is stopped" if cluster is not None else ""))
         return EXIT_INTERRUPTED
     return EXIT_OK if summary["failed"] == 0 else EXIT_FAILED

@@ -1,0 +1,144 @@
+"""``gimbal sweep`` under faults (docs/sweep.md, "Faults"): a worker that dies has its run
+retried and counted, on its own files or uploaded ones; Ctrl-C keeps the finished rows and
+stops the cluster."""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import pty
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import cli.sweep
+from cosim.sweep import design, parse_vary
+from tests.test_sweep import DEMO, _rows, _sweep
+
+
+def _die_once(marker: str, task, *args):
+    """``task(*args)``, except that the first call of the sweep, whichever worker runs it,
+    creates ``marker`` and kills its worker process: deterministic, whatever the timing
+    (the file is created atomically, so exactly one attempt dies)."""
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return task(*args)
+    os._exit(1)
+
+
+@pytest.fixture
+def die_once(tmp_path, monkeypatch):
+    """Make the first run of the next sweep kill its worker: returns a function of the task
+    name (``run_one`` by path, ``run_uploaded`` with --upload) that installs the killer."""
+    import cloudpickle
+    import dask
+    import distributed  # noqa: F401 - its defaults in dask.config before the set below
+
+    marker = tmp_path / "died"
+
+    def install(name: str):
+        monkeypatch.setattr(cli.sweep, name,
+                            functools.partial(_die_once, str(marker), getattr(cli.sweep, name)))
+        return marker
+
+    # the workers cannot import this module by name: send _die_once itself
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        # one run at a time on the one worker (Dask's default, 1.1, hands it the next one
+        # as well, which the death would also count as retried)
+        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+            yield install
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task, extra", [("run_one", []), ("run_uploaded", ["--upload"])])
+def test_a_worker_that_dies_has_its_run_retried_and_counted(fmu_dir, tmp_path, monkeypatch,
+                                                            die_once, task, extra):
+    marker = die_once(task)
+    code, dying = _sweep(tmp_path, "dying", "--workers", "1", *extra)
+    assert marker.exists()  # a worker did die
+    monkeypatch.undo()
+    _, clean = _sweep(tmp_path, "clean", "--workers", "1")
+    assert code == 1  # motor.B = -1 fails, as in the clean sweep
+    # the restarted worker ran the lost run (and, uploaded, had the files again)
+    assert _rows(dying) == _rows(clean)
+    summary = json.loads((dying / "summary.json").read_text())
+    assert (summary["runs"], summary["retried"]) == (4, 1)
+    assert json.loads((clean / "summary.json").read_text())["retried"] == 0
+
+
+def _read(fd: int, proc: subprocess.Popen, pattern: bytes | None = None) -> bytes:
+    """Read the terminal ``fd`` until ``pattern`` (a regular expression) shows, or with no
+    pattern until ``proc`` ends (the terminal drained, so that ``proc`` never blocks on a
+    full one); fails when ``proc`` ends before the pattern, and after a generous 10 minutes
+    (a bound against hanging, not a measure of anything)."""
+    seen = b""
+    deadline = time.monotonic() + 600
+    while pattern is None or not re.search(pattern, seen):
+        if proc.poll() is not None:
+            assert pattern is None, f"ended before {pattern!r}: {seen.decode()!r}"
+            break
+        assert time.monotonic() < deadline, f"still waiting: {seen.decode()!r}"
+        if select.select([fd], [], [], 1.0)[0]:
+            try:
+                seen += os.read(fd, 4096)
+            except OSError:  # the other side closed: proc has ended
+                proc.wait(timeout=600)
+    return seen
+
+
+def _group_gone(pgid: int) -> bool:
+    """True once no process of the group ``pgid`` is left (polled for up to a minute)."""
+    for _ in range(600):
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_the_finished_rows_and_stops_the_cluster(fmu_dir, tmp_path):
+    """Ctrl-C as a terminal sends it: SIGINT to the whole process group (the sweep and its
+    workers), once the progress line shows a finished run (stderr is a pseudo-terminal,
+    so that the line is shown); 200 runs, so that many are still to run."""
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "out"
+    terminal, stderr = pty.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli.main", "sweep", DEMO, "--out", str(out), "--vary",
+         "plant.motor.J=0.012:0.025", "--samples", "200", "--seed", "5", "--workers", "1"],
+        cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE, stderr=stderr, start_new_session=True)
+    os.close(stderr)
+    try:
+        _read(terminal, proc, rb" [1-9][0-9]*/200 runs")
+        os.killpg(proc.pid, signal.SIGINT)
+        _read(terminal, proc)
+        stdout = proc.communicate(timeout=600)[0].decode()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        os.close(terminal)
+    assert proc.returncode == 130, stdout
+    assert "interrupted: " in stdout and "the cluster is stopped" in stdout
+    assert _group_gone(proc.pid)  # no worker left behind
+    rows = _rows(out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert 1 <= len(rows) == summary["runs"] < summary["planned"] == 200
+    assert summary["interrupted"] is True
+    samples = design([parse_vary("plant.motor.J=0.012:0.025")], 200, seed=5)
+    for r in rows:  # finished runs, each with its own sample
+        assert r["status"] == "completed" and r["max_mrms.outer"]
+        assert float(r["plant.motor.J"]) == samples[int(r["run"])]["plant.motor.J"]
