@@ -1,11 +1,14 @@
 """``gimbal sweep`` (cosim/sweep.py, cli/sweep.py): parsing, the design, failing samples,
-identical rows whatever the number of Dask workers."""
+identical rows whatever the number of Dask workers, and whether the workers read the files
+by path or have them uploaded (faults: tests/test_sweep_faults.py)."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -13,10 +16,13 @@ from pathlib import Path
 
 import pytest
 
+import cli.sweep
 from cli.main import main
-from cosim.sweep import design, from_calibration, parse_vary, run_one
+from cosim.scenario import load_scenario
+from cosim.sweep import bundle, design, from_calibration, parse_vary, run_one, toml_text
 
 DEMO = "scenarios/thesis/outer_final_nonlinear.toml"  # 2.5 s, one gimbal
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_parse_vary_forms():
@@ -72,9 +78,9 @@ def test_bad_value_is_a_row(fmu_dir):
     assert row["status"].startswith("bad input")
 
 
-def _sweep(tmp_path, name, *extra):
+def _sweep(tmp_path, name, *extra, scenario=DEMO):
     out = tmp_path / name
-    code = main(["sweep", DEMO, "--out", str(out), "--vary", "plant.motor.J=0.012:0.025",
+    code = main(["sweep", str(scenario), "--out", str(out), "--vary", "plant.motor.J=0.012:0.025",
                  "--vary", "plant.motor.B=0.0098,-1", "--samples", "2", "--seed", "5",
                  *extra])
     return code, out
@@ -112,11 +118,12 @@ def test_same_rows_with_1_and_2_workers_and_a_failing_sample_is_a_row(fmu_dir, t
     assert (two / "sweep.png").stat().st_size > 0
 
 
-@pytest.mark.slow
-def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
-    root = Path(__file__).resolve().parents[1]
+@contextlib.contextmanager
+def _external_cluster(tmp_path, cwd):
+    """A ``dask scheduler`` and one ``dask worker`` (one thread, working directory ``cwd``)
+    on localhost, as subprocesses; yields the scheduler's address."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        p for p in (str(root), os.environ.get("PYTHONPATH")) if p)}
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
     file = tmp_path / "scheduler.json"
     procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--port", "0",
                                "--no-dashboard", "--scheduler-file", str(file)], env=env,
@@ -124,7 +131,7 @@ def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
     try:
         procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", "--nthreads",
                                        "1", "--no-dashboard", "--scheduler-file", str(file)],
-                                      env=env, cwd=root, stdout=subprocess.DEVNULL,
+                                      env=env, cwd=cwd, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL))
         address = None
         for _ in range(600):  # wait for the scheduler file and a worker, no time bound
@@ -137,11 +144,74 @@ def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
                 break
             procs[0].wait(timeout=0.1) if procs[0].poll() is not None else time.sleep(0.1)
         assert address is not None
-        code, ext = _sweep(tmp_path, "ext", "--scheduler", address)
-        _, local = _sweep(tmp_path, "local", "--workers", "1")
-        assert code == 1
-        assert (ext / "sweep.csv").read_text() == (local / "sweep.csv").read_text()
+        yield address
     finally:
         for proc in reversed(procs):
             proc.terminate()
             proc.wait(timeout=60)
+
+
+@pytest.mark.slow
+def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
+    with _external_cluster(tmp_path, ROOT) as address:
+        code, ext = _sweep(tmp_path, "ext", "--scheduler", address)
+    _, local = _sweep(tmp_path, "local", "--workers", "1")
+    assert code == 1
+    assert (ext / "sweep.csv").read_text() == (local / "sweep.csv").read_text()
+
+
+def test_toml_text_round_trips():
+    document = {"a": {"b": [1, 2.5, "x \"y\"\n"], "c.d": {"e": True}}, "f": float("inf"),
+                "g": -0.0, "h": 1e-300}
+    import tomllib
+
+    assert tomllib.loads(toml_text(document)) == document
+
+
+def test_bundle_holds_the_fmus_and_files_a_scenario_reads(fmu_dir, tmp_path):
+    scenario = ROOT / "scenarios" / "flare_final_mil.toml"  # tuning_file parameters
+    packed = bundle(scenario)
+    assert bundle(scenario).key == packed.key  # the same files, the same key
+    loaded = load_scenario(packed.write(tmp_path / "w"))
+    original = load_scenario(scenario)
+    for name, comp in loaded.components.items():
+        assert comp.fmu.is_relative_to(tmp_path / "w")
+        assert comp.fmu.read_bytes() == original.components[name].fmu.read_bytes()
+        for var, value in comp.parameters.items():
+            if var.endswith("_file"):
+                assert Path(value).is_relative_to(tmp_path / "w")
+                assert Path(value).read_bytes() == \
+                    Path(original.components[name].parameters[var]).read_bytes()
+    assert any(v.endswith("_file") for c in loaded.components.values() for v in c.parameters)
+    assert loaded.name == original.name and loaded.connections == original.connections
+
+
+@pytest.mark.slow
+def test_upload_to_a_worker_elsewhere_gives_the_rows_by_path(fmu_dir, tmp_path, monkeypatch):
+    """The scenario and its FMUs in a directory of their own, renamed away once the sweep
+    has packed them (before its client connects): the worker, in another working
+    directory, can only run them from the upload."""
+    own = tmp_path / "own"
+    (own / "fmus").mkdir(parents=True)
+    text = (ROOT / DEMO).read_text()
+    for name in ("FlareSetpoint", "OuterFinalController", "OuterNonlinearPlant"):
+        shutil.copy(fmu_dir / f"{name}.fmu", own / "fmus")
+        text = text.replace(f'fmu = "{name}"', f'fmu = "fmus/{name}.fmu"')
+    scenario = own / "demo.toml"
+    scenario.write_text(text)
+    _, by_path = _sweep(tmp_path, "by_path", "--workers", "1", scenario=scenario)
+    start_client = cli.sweep.start_client
+
+    def hide_then_start(args):
+        own.rename(tmp_path / "hidden")
+        return start_client(args)
+
+    monkeypatch.setattr(cli.sweep, "start_client", hide_then_start)
+    (tmp_path / "elsewhere").mkdir()
+    with _external_cluster(tmp_path, tmp_path / "elsewhere") as address:
+        code, uploaded = _sweep(tmp_path, "uploaded", "--scheduler", address, "--upload",
+                                scenario=scenario)
+    assert not own.exists()
+    assert code == 1
+    assert _rows(by_path)[0]["status"] == "completed"
+    assert (uploaded / "sweep.csv").read_text() == (by_path / "sweep.csv").read_text()
