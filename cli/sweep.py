@@ -8,6 +8,8 @@ import logging
 import os
 import sys
 import time
+import uuid
+from contextlib import suppress
 from pathlib import Path
 
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir, say
@@ -171,7 +173,8 @@ def _plugin_classes() -> dict[str, type]:
 
         def __init__(self, packed: list[Bundle]):
             self.packed = packed
-            self.name = f"{UPLOADED}-" + "-".join(sorted(b.key for b in packed))[:64]
+            # one sweep's own (it unregisters it at the end; the bundles' files are shared)
+            self.name = f"{UPLOADED}-{uuid.uuid4().hex}"
 
         def setup(self, worker) -> None:
             for b in self.packed:
@@ -256,13 +259,20 @@ def start_client(args: argparse.Namespace):
     return client, cluster
 
 
+def upload(client, packed: dict[str, Bundle]) -> str:
+    """Register the worker plugin that writes the ``packed`` bundles on every worker,
+    present and future (:func:`_plugin_classes`); returns its name."""
+    plugin = _plugin("UploadPlugin", list(packed.values()))
+    client.register_plugin(plugin)
+    return plugin.name
+
+
 def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
            packed: dict[str, Bundle] | None) -> dict:
-    """Submit the runs as one graph (by path, or of the ``packed`` bundles after uploading
-    them); returns {future: run index}."""
+    """Submit the runs as one graph (by path, or of the uploaded ``packed`` bundles);
+    returns {future: run index}."""
     task, where = run_one, [absolute for _, absolute, _ in runs]
     if packed is not None:
-        client.register_plugin(_plugin("UploadPlugin", list(packed.values())))
         task = run_uploaded
         where = [f"{packed[w].key}/{packed[w].name}" for w in where]
     futures = client.map(task, range(len(runs)), where, [sample for _, _, sample in runs],
@@ -276,18 +286,59 @@ def _lost_row(index: int, run: tuple[str, str, dict], exc: Exception) -> dict:
             "passed": False, "status": f"error: {type(exc).__name__}: {exc}"}
 
 
-def run(args: argparse.Namespace) -> int:
+def collect(client, futures: dict, runs: list[tuple[str, str, dict]]
+            ) -> tuple[list[dict], bool]:
+    """The rows, as the runs finish (with the progress line); on Ctrl-C, the outstanding
+    runs are cancelled. Returns the rows and whether the sweep was interrupted."""
     from distributed import as_completed
 
+    rows: list[dict] = []
+    progress = Progress(len(runs))
+    failed = 0
+    try:
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                row = future.result()
+            except Exception as exc:  # a worker lost too often (KilledWorker)...
+                row = _lost_row(i, runs[i], exc)
+            row["scenario"] = runs[i][0]  # as given, not the path the worker read
+            rows.append(row)
+            failed += not row["passed"]
+            progress(len(rows), failed)
+    except KeyboardInterrupt:
+        if progress.enabled:
+            sys.stderr.write("\n")
+        say("  interrupted: writing the finished runs")
+        client.cancel(list(futures))
+        return rows, True
+    return rows, False
+
+
+def report(summary: dict, local: bool) -> None:
+    """The closing lines: counts, retries, time, max mRMS quantiles, interruption."""
+    retried = summary["retried"]
+    say(f"  {summary['passed']}/{summary['runs']} passed, {summary['errors']} error(s), "
+        f"{'retries not counted' if retried is None else f'{retried} retried'}, "
+        f"{summary['wall_time_s']:.1f} s")
+    for gimbal, q in summary["max_mrms_quantiles_rad"].items():
+        if q["p50"] is not None:
+            say(f"  max mRMS {gimbal}: 5 % {q['p5'] * 1e3:.3f}, median {q['p50'] * 1e3:.3f}, "
+                f"95 % {q['p95'] * 1e3:.3f} mrad")
+    if summary["interrupted"]:
+        say(f"  interrupted: {summary['runs']} of {summary['planned']} run(s) finished; "
+            + ("the cluster is stopped" if local else "the others are cancelled"))
+
+
+def run(args: argparse.Namespace) -> int:
     varied, runs, units = plan(args)
     packed = bundles(runs) if args.upload else None
     say(f"sweep: {len(runs)} run(s) of {len(args.scenarios)} scenario(s), varying "
         f"{', '.join(varied) or 'nothing'}" + (", uploading them" if packed else ""))
     client, cluster = start_client(args)
-    rows: list[dict] = []
-    interrupted = False
     retried = None
     workers = None
+    uploaded = None
     started = time.perf_counter()
     try:
         workers = len(client.scheduler_info()["workers"])
@@ -295,26 +346,10 @@ def run(args: argparse.Namespace) -> int:
                                            " (LocalCluster)"))
         client.run(_warm_up)
         started = time.perf_counter()
+        if packed is not None:
+            uploaded = upload(client, packed)
         futures = submit(client, args, runs, packed)
-        progress = Progress(len(runs))
-        failed = 0
-        try:
-            for future in as_completed(futures):
-                i = futures[future]
-                try:
-                    row = future.result()
-                except Exception as exc:  # a worker lost too often (KilledWorker)...
-                    row = _lost_row(i, runs[i], exc)
-                row["scenario"] = runs[i][0]  # as given, not the path the worker read
-                rows.append(row)
-                failed += not row["passed"]
-                progress(len(rows), failed)
-        except KeyboardInterrupt:
-            interrupted = True
-            if progress.enabled:
-                sys.stderr.write("\n")
-            say("  interrupted: writing the finished runs")
-            client.cancel(list(futures))
+        rows, interrupted = collect(client, futures, runs)
         if not interrupted:
             try:
                 retried = client.run_on_scheduler(_retried, keys=[f.key for f in futures])
@@ -322,20 +357,16 @@ def run(args: argparse.Namespace) -> int:
                 retried = None
     finally:
         wall = time.perf_counter() - started
+        if uploaded is not None:  # a cluster that outlives the sweep forgets the files
+            with suppress(Exception):
+                client.unregister_worker_plugin(uploaded)
         client.close()
         if cluster is not None:
             cluster.close()
     summary = summarize(rows, len(runs), workers, wall, retried, interrupted)
     for path in write_outputs(rows, varied, summary, args.out, units):
         say(f"wrote {path}")
-    say(f"  {summary['passed']}/{summary['runs']} passed, {summary['errors']} error(s), "
-        f"{'retries not counted' if retried is None else f'{retried} retried'}, {wall:.1f} s")
-    for gimbal, q in summary["max_mrms_quantiles_rad"].items():
-        if q["p50"] is not None:
-            say(f"  max mRMS {gimbal}: 5 % {q['p5'] * 1e3:.3f}, median {q['p50'] * 1e3:.3f}, "
-                f"95 % {q['p95'] * 1e3:.3f} mrad")
+    report(summary, cluster is not None)
     if interrupted:
-        say(f"  interrupted: {summary['runs']} of {summary['planned']} run(s) finished"
-            + ("; the cluster is stopped" if cluster is not None else ""))
         return EXIT_INTERRUPTED
     return EXIT_OK if summary["failed"] == 0 else EXIT_FAILED
