@@ -9,6 +9,15 @@
 2. The same run in this process, without Dask: load_scenario + run + evaluate, as a worker
    does (the median of --runs); the overhead per run is the 1-worker sweep's time per run
    minus it.
+
+Reading the figures: the sweeps' samples are seeded (``--seed`` 0), so both sweeps run the
+same plants. Each worker is a fresh process whose first run also pays the FMUs' first
+instantiation (about 0.9 s on the development machine; the imports are done before the
+clock starts), so on a short sweep (``--runs 4``, a smoke test) 2 workers can be slower
+than 1 and the overhead per run is mostly that cost spread over few runs; only a long sweep
+(the default 24, or more) says what the issue's goal is about. The figures also need both
+cores free: with another process busy, the 2-worker sweep shares one core (docs/sweep.md,
+"Speed").
 """
 
 from __future__ import annotations
