@@ -19,6 +19,7 @@ import math
 import os
 import tomllib
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -349,7 +350,7 @@ class Bundle:
     name: str
     files: dict[str, bytes]
 
-    @property
+    @cached_property  # asked once per run (cached_property writes past the frozen class)
     def key(self) -> str:
         """A digest of the contents (the bundle's directory name on a worker)."""
         digest = hashlib.sha256()
