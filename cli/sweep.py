@@ -21,6 +21,7 @@ from cosim.sweep import (
     bundle,
     check_names,
     design,
+    empty_row,
     from_calibration,
     parse_vary,
     run_one,
@@ -220,8 +221,9 @@ def run_uploaded(index: int, where: str, sample: dict, seed: int) -> dict:
 
 
 def _retried(dask_scheduler, keys: list[str]) -> int:
-    """On the scheduler: how often the tasks ``keys`` were run again (a worker that died
-    while running one, ``suspicious``; a raised exception, retries used)."""
+    """On the scheduler: how often the tasks ``keys`` were run again: each worker that died
+    while it held one (running, or queued on it: ``suspicious``), and the retries used
+    after a raised exception."""
     count = 0
     for key in keys:
         ts = dask_scheduler.tasks.get(key)
@@ -280,12 +282,6 @@ def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
     return {future: i for i, future in enumerate(futures)}
 
 
-def _lost_row(index: int, run: tuple[str, str, dict], exc: Exception) -> dict:
-    """The row of a run whose task failed in Dask (a worker lost too often...)."""
-    return {"run": index, "scenario": run[0], "sample": run[2], "max_mrms": {}, "limits": {},
-            "passed": False, "status": f"error: {type(exc).__name__}: {exc}"}
-
-
 def collect(client, futures: dict, runs: list[tuple[str, str, dict]]
             ) -> tuple[list[dict], bool]:
     """The rows, as the runs finish (with the progress line); on Ctrl-C, the outstanding
@@ -301,7 +297,8 @@ def collect(client, futures: dict, runs: list[tuple[str, str, dict]]
             try:
                 row = future.result()
             except Exception as exc:  # a worker lost too often (KilledWorker)...
-                row = _lost_row(i, runs[i], exc)
+                row = empty_row(i, runs[i][0], runs[i][2],
+                                f"error: {type(exc).__name__}: {exc}")
             row["scenario"] = runs[i][0]  # as given, not the path the worker read
             rows.append(row)
             failed += not row["passed"]

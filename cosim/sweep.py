@@ -260,6 +260,16 @@ def check_names(scenario_path: str | Path, names: list[str]
     return problems, units
 
 
+def empty_row(index: int, scenario: str, sample: dict[str, Any],
+              status: str | None = None) -> dict[str, Any]:
+    """A row of :func:`run_one` before the run (no result, not passed)."""
+    row: dict[str, Any] = {"run": index, "scenario": scenario, "sample": sample,
+                           "max_mrms": {}, "limits": {}, "passed": False}
+    if status is not None:
+        row["status"] = status
+    return row
+
+
 def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -> dict:
     """Run one sample: the ``gimbal run`` code path with the sample as ``--set`` settings.
 
@@ -289,8 +299,7 @@ def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -
     from cosim.report import evaluate
     from cosim.scenario import load_scenario
 
-    row: dict[str, Any] = {"run": index, "scenario": str(scenario_path), "sample": sample,
-                           "max_mrms": {}, "limits": {}, "passed": False}
+    row = empty_row(index, str(scenario_path), sample)
     np.random.seed((seed + index) % 2**32)  # noqa: NPY002 - the global one, for FMUs
     try:
         scenario = load_scenario(scenario_path, settings=settings_of(sample))

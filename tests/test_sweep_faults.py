@@ -1,6 +1,6 @@
 """``gimbal sweep`` under faults (docs/sweep.md, "Faults"): a worker that dies has its run
-retried and counted, on its own files or uploaded ones; Ctrl-C keeps the finished rows and
-stops the cluster."""
+retried and counted, on its own files or uploaded ones, and so has a run that raises;
+Ctrl-C keeps the finished rows and stops the cluster."""
 
 from __future__ import annotations
 
@@ -23,37 +23,41 @@ from cosim.sweep import design, parse_vary
 from tests.test_sweep import DEMO, _rows, _sweep
 
 
-def _die_once(marker: str, task, *args):
+def _fail_once(marker: str, how: str, task, *args):
     """``task(*args)``, except that the first call of the sweep, whichever worker runs it,
-    creates ``marker`` and kills its worker process: deterministic, whatever the timing
-    (the file is created atomically, so exactly one attempt dies)."""
+    creates ``marker`` and fails: ``how`` = ``"die"`` kills its worker process,
+    ``"raise"`` raises. Deterministic, whatever the timing: the file is created
+    atomically, so exactly one attempt fails."""
     try:
         os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
     except FileExistsError:
         return task(*args)
-    os._exit(1)
+    if how == "die":
+        os._exit(1)
+    raise RuntimeError("the first attempt fails")
 
 
 @pytest.fixture
-def die_once(tmp_path, monkeypatch):
-    """Make the first run of the next sweep kill its worker: returns a function of the task
-    name (``run_one`` by path, ``run_uploaded`` with --upload) that installs the killer."""
+def fail_once(tmp_path, monkeypatch):
+    """Make the first run of the next sweep fail: returns a function of the task name
+    (``run_one`` by path, ``run_uploaded`` with --upload) and ``how`` (see
+    :func:`_fail_once`) that installs the failure and returns its marker file."""
     import cloudpickle
     import dask
     import distributed  # noqa: F401 - its defaults in dask.config before the set below
 
-    marker = tmp_path / "died"
+    marker = tmp_path / "failed"
 
-    def install(name: str):
-        monkeypatch.setattr(cli.sweep, name,
-                            functools.partial(_die_once, str(marker), getattr(cli.sweep, name)))
+    def install(name: str, how: str):
+        monkeypatch.setattr(cli.sweep, name, functools.partial(
+            _fail_once, str(marker), how, getattr(cli.sweep, name)))
         return marker
 
-    # the workers cannot import this module by name: send _die_once itself
+    # the workers cannot import this module by name: send _fail_once itself
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     try:
         # one run at a time on the one worker (Dask's default, 1.1, hands it the next one
-        # as well, which the death would also count as retried)
+        # as well, which a death would also count as retried)
         with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
             yield install
     finally:
@@ -61,20 +65,42 @@ def die_once(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task, extra", [("run_one", []), ("run_uploaded", ["--upload"])])
-def test_a_worker_that_dies_has_its_run_retried_and_counted(fmu_dir, tmp_path, monkeypatch,
-                                                            die_once, task, extra):
-    marker = die_once(task)
-    code, dying = _sweep(tmp_path, "dying", "--workers", "1", *extra)
-    assert marker.exists()  # a worker did die
+@pytest.mark.parametrize("task, how, extra", [("run_one", "die", []),
+                                              ("run_uploaded", "die", ["--upload"]),
+                                              ("run_one", "raise", [])])
+def test_a_failed_attempt_is_retried_and_counted(fmu_dir, tmp_path, monkeypatch, fail_once,
+                                                 task, how, extra):
+    """A worker that dies (its nanny restarts it, the scheduler reschedules the run), or a
+    run that raises (Dask's retries)."""
+    marker = fail_once(task, how)
+    code, failing = _sweep(tmp_path, "failing", "--workers", "1", *extra)
+    assert marker.exists()  # an attempt did fail
     monkeypatch.undo()
     _, clean = _sweep(tmp_path, "clean", "--workers", "1")
     assert code == 1  # motor.B = -1 fails, as in the clean sweep
-    # the restarted worker ran the lost run (and, uploaded, had the files again)
-    assert _rows(dying) == _rows(clean)
-    summary = json.loads((dying / "summary.json").read_text())
+    # the run was run again (on the restarted worker: uploaded, with the files again)
+    assert _rows(failing) == _rows(clean)
+    summary = json.loads((failing / "summary.json").read_text())
     assert (summary["runs"], summary["retried"]) == (4, 1)
     assert json.loads((clean / "summary.json").read_text())["retried"] == 0
+
+
+@pytest.mark.slow
+def test_a_run_whose_worker_dies_too_often_is_a_row(fmu_dir, tmp_path, fail_once):
+    """Past ``allowed-failures`` (0 here: the first death) the run is Dask's KilledWorker:
+    a row with that status, the other runs done."""
+    import dask
+
+    fail_once("run_one", "die")
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        code, out = _sweep(tmp_path, "killed", "--workers", "1")
+    assert code == 1
+    rows = _rows(out)
+    assert [r["run"] for r in rows] == ["0", "1", "2", "3"]
+    killed = [r for r in rows if "KilledWorker" in r["status"]]
+    assert len(killed) == 1 and killed[0]["passed"] == "false"
+    assert killed[0]["status"].startswith("error: KilledWorker")
+    assert sum(r["status"] == "completed" for r in rows) == 1  # the other good sample
 
 
 def _read(fd: int, proc: subprocess.Popen, pattern: bytes | None = None) -> bytes:
