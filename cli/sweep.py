@@ -142,7 +142,7 @@ def bundles(runs: list[tuple[str, str, dict]]) -> dict[str, Bundle]:
     Raises
     ------
     UserError
-        A file of a scenario cannot be read.
+        A file of a scenario cannot be read, or the scenario cannot be written back.
     """
     out = {}
     for _, absolute, _ in runs:
@@ -152,6 +152,8 @@ def bundles(runs: list[tuple[str, str, dict]]) -> dict[str, Bundle]:
             except OSError as exc:
                 raise UserError(f"--upload {absolute}: cannot read {exc.filename} "
                                 f"({exc.strerror})") from None
+            except ValueError as exc:
+                raise UserError(f"--upload {absolute}: {exc}") from None
     return out
 
 

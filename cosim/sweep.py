@@ -333,6 +333,8 @@ def _toml_value(value) -> str:
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, float) and not math.isfinite(value):
         return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if not isinstance(value, str | int | float):  # bool is an int
+        raise ValueError(f"cannot write {value!r} ({type(value).__name__}) back as TOML")
     return json.dumps(value)
 
 
@@ -398,8 +400,9 @@ def bundle(scenario_path: str | Path) -> Bundle:
     ------
     OSError
         A file cannot be read.
-    tomllib.TOMLDecodeError
-        The scenario is not TOML.
+    ValueError
+        The scenario is not TOML (tomllib.TOMLDecodeError), or holds a value
+        :func:`toml_text` cannot write (a date).
 
     Notes
     -----

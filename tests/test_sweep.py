@@ -166,6 +166,8 @@ def test_toml_text_round_trips():
     import tomllib
 
     assert tomllib.loads(toml_text(document)) == document
+    with pytest.raises(ValueError, match="cannot write"):
+        toml_text(tomllib.loads("made = 2026-12-18"))
 
 
 def test_bundle_holds_the_fmus_and_files_a_scenario_reads(fmu_dir, tmp_path):
@@ -215,3 +217,4 @@ def test_upload_to_a_worker_elsewhere_gives_the_rows_by_path(fmu_dir, tmp_path, 
     assert code == 1
     assert _rows(by_path)[0]["status"] == "completed"
     assert (uploaded / "sweep.csv").read_text() == (by_path / "sweep.csv").read_text()
+
