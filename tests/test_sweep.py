@@ -12,6 +12,7 @@ import shutil
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -163,8 +164,6 @@ def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
 def test_toml_text_round_trips():
     document = {"a": {"b": [1, 2.5, "x \"y\"\n"], "c.d": {"e": True}}, "f": float("inf"),
                 "g": -0.0, "h": 1e-300}
-    import tomllib
-
     assert tomllib.loads(toml_text(document)) == document
     with pytest.raises(ValueError, match="cannot write"):
         toml_text(tomllib.loads("made = 2026-12-18"))
