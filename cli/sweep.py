@@ -8,6 +8,8 @@ import logging
 import os
 import sys
 import time
+import uuid
+from contextlib import suppress
 from pathlib import Path
 
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir, say
@@ -15,8 +17,11 @@ from cli.run import _integer
 from cosim.errors import ScenarioError
 from cosim.sweep import (
     PLANT_COMPONENT,
+    Bundle,
+    bundle,
     check_names,
     design,
+    empty_row,
     from_calibration,
     parse_vary,
     run_one,
@@ -25,6 +30,8 @@ from cosim.sweep import (
 )
 
 RETRIES = 2  # default --retries: a run that raises inside Dask is tried this often again
+#: a worker's directory of uploaded bundles, under its local directory (--upload)
+UPLOADED = "gimbal-sweep"
 
 
 def add_parser(subparsers) -> None:
@@ -59,6 +66,10 @@ def add_parser(subparsers) -> None:
                        help="use the Dask cluster of this scheduler, e.g. tcp://host:8786")
     parser.add_argument("--retries", type=_integer(0, "a number of retries >= 0"),
                         default=RETRIES, help=f"Dask retries of a run (default {RETRIES})")
+    parser.add_argument("--upload", action="store_true",
+                        help="send the scenarios, their FMUs and *_file files to the workers "
+                             "(for workers without the shared filesystem; default: the "
+                             "workers read them by path)")
     parser.set_defaults(run=run)
 
 
@@ -124,9 +135,97 @@ class Progress:
             self.stream.write("\n")
 
 
+def bundles(runs: list[tuple[str, str, dict]]) -> dict[str, Bundle]:
+    """The scenarios of ``runs`` packed for upload (:func:`cosim.sweep.bundle`), by
+    absolute path.
+
+    Raises
+    ------
+    UserError
+        A file of a scenario cannot be read, or the scenario cannot be written back.
+    """
+    out = {}
+    for _, absolute, _ in runs:
+        if absolute not in out:
+            try:
+                out[absolute] = bundle(absolute)
+            except OSError as exc:
+                raise UserError(f"--upload {absolute}: cannot read {exc.filename} "
+                                f"({exc.strerror})") from None
+            except ValueError as exc:
+                raise UserError(f"--upload {absolute}: {exc}") from None
+    return out
+
+
+def _plugin_classes() -> dict[str, type]:
+    """The Dask worker plugins of a sweep (built on first use: distributed takes most of a
+    second to import, which no other gimbal command should pay). Dask sets a registered
+    plugin up on every worker of the cluster and on every worker that joins later (one
+    restarted after its process died)."""
+    import signal
+
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class UploadPlugin(WorkerPlugin):
+        """``--upload``: writes bundles into the worker's local directory.
+
+        Parameters
+        ----------
+        packed : list of Bundle
+        """
+
+        def __init__(self, packed: list[Bundle]):
+            self.packed = packed
+            # one sweep's own (it unregisters it at the end; the bundles' files are shared)
+            self.name = f"{UPLOADED}-{uuid.uuid4().hex}"
+
+        def setup(self, worker) -> None:
+            for b in self.packed:
+                b.write(Path(worker.local_directory) / UPLOADED / b.key)
+
+    class IgnoreCtrlC(WorkerPlugin):
+        """A LocalCluster's worker ignores SIGINT: Ctrl-C reaches the terminal's whole
+        process group, and the sweep, not each worker, stops them (without a worker's
+        KeyboardInterrupt traceback)."""
+
+        name = "gimbal-sweep-ignore-ctrl-c"
+
+        def setup(self, worker) -> None:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    classes = {"UploadPlugin": UploadPlugin, "IgnoreCtrlC": IgnoreCtrlC}
+    for name, cls in classes.items():  # pickled by reference, as cli.sweep.NAME
+        cls.__module__, cls.__qualname__ = __name__, name
+    return classes
+
+
+def __getattr__(name: str):
+    """``UploadPlugin`` and ``IgnoreCtrlC`` (see :func:`_plugin_classes`)."""
+    if name in ("UploadPlugin", "IgnoreCtrlC"):
+        globals().update(_plugin_classes())
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _plugin(name: str, *args):
+    """A new plugin of the class ``name`` of :func:`_plugin_classes`."""
+    cls = globals().get(name) or __getattr__(name)
+    return cls(*args)
+
+
+def run_uploaded(index: int, where: str, sample: dict, seed: int) -> dict:
+    """On a worker: :func:`cosim.sweep.run_one` of the uploaded scenario ``where``
+    (``KEY/NAME`` under the worker's directory of bundles)."""
+    from distributed import get_worker
+
+    path = Path(get_worker().local_directory) / UPLOADED / where
+    return run_one(index, str(path), sample, seed)
+
+
 def _retried(dask_scheduler, keys: list[str]) -> int:
-    """On the scheduler: how often the tasks ``keys`` were run again (a worker that died
-    while running one, ``suspicious``; a raised exception, retries used)."""
+    """On the scheduler: how often the tasks ``keys`` were run again: each worker that died
+    while it held one (running, or queued on it: ``suspicious``), and the retries used
+    after a raised exception."""
     count = 0
     for key in keys:
         ts = dask_scheduler.tasks.get(key)
@@ -159,21 +258,86 @@ def start_client(args: argparse.Namespace):
     # default 8787 clashes with any other cluster on the machine
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=":0", silence_logs=logging.ERROR)
-    return Client(cluster), cluster
+    client = Client(cluster)
+    client.register_plugin(_plugin("IgnoreCtrlC"))
+    return client, cluster
+
+
+def upload(client, packed: dict[str, Bundle]) -> str:
+    """Register the worker plugin that writes the ``packed`` bundles on every worker,
+    present and future (:func:`_plugin_classes`); returns its name."""
+    plugin = _plugin("UploadPlugin", list(packed.values()))
+    client.register_plugin(plugin)
+    return plugin.name
+
+
+def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
+           packed: dict[str, Bundle] | None) -> dict:
+    """Submit the runs as one graph (by path, or of the uploaded ``packed`` bundles);
+    returns {future: run index}."""
+    task, where = run_one, [absolute for _, absolute, _ in runs]
+    if packed is not None:
+        task = run_uploaded
+        where = [f"{packed[w].key}/{packed[w].name}" for w in where]
+    futures = client.map(task, range(len(runs)), where, [sample for _, _, sample in runs],
+                         [args.seed] * len(runs), pure=False, retries=args.retries)
+    return {future: i for i, future in enumerate(futures)}
+
+
+def collect(client, futures: dict, runs: list[tuple[str, str, dict]]
+            ) -> tuple[list[dict], bool]:
+    """The rows, as the runs finish (with the progress line); on Ctrl-C, the outstanding
+    runs are cancelled. Returns the rows and whether the sweep was interrupted."""
+    from distributed import as_completed
+
+    rows: list[dict] = []
+    progress = Progress(len(runs))
+    failed = 0
+    try:
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                row = future.result()
+            except Exception as exc:  # a worker lost too often (KilledWorker)...
+                row = empty_row(i, runs[i][0], runs[i][2],
+                                f"error: {type(exc).__name__}: {exc}")
+            row["scenario"] = runs[i][0]  # as given, not the path the worker read
+            rows.append(row)
+            failed += not row["passed"]
+            progress(len(rows), failed)
+    except KeyboardInterrupt:
+        if progress.enabled:
+            sys.stderr.write("\n")
+        say("  interrupted: writing the finished runs")
+        client.cancel(list(futures))
+        return rows, True
+    return rows, False
+
+
+def report(summary: dict, local: bool) -> None:
+    """The closing lines: counts, retries, time, max mRMS quantiles, interruption."""
+    retried = summary["retried"]
+    say(f"  {summary['passed']}/{summary['runs']} passed, {summary['errors']} error(s), "
+        f"{'retries not counted' if retried is None else f'{retried} retried'}, "
+        f"{summary['wall_time_s']:.1f} s")
+    for gimbal, q in summary["max_mrms_quantiles_rad"].items():
+        if q["p50"] is not None:
+            say(f"  max mRMS {gimbal}: 5 % {q['p5'] * 1e3:.3f}, median {q['p50'] * 1e3:.3f}, "
+                f"95 % {q['p95'] * 1e3:.3f} mrad")
+    if summary["interrupted"]:
+        say(f"  interrupted: {summary['runs']} of {summary['planned']} run(s) finished; "
+            + ("the cluster is stopped" if local else "the others are cancelled"))
 
 
 def run(args: argparse.Namespace) -> int:
-    from distributed import as_completed
-
     varied, runs, units = plan(args)
-    names = {absolute: given for given, absolute, _ in runs}
+    packed = bundles(runs) if args.upload else None
     say(f"sweep: {len(runs)} run(s) of {len(args.scenarios)} scenario(s), varying "
-        f"{', '.join(varied) or 'nothing'}")
+        f"{', '.join(varied) or 'nothing'}" + (", uploading them" if packed else ""))
     client, cluster = start_client(args)
-    rows: list[dict] = []
-    interrupted = False
     retried = None
     workers = None
+    uploaded = None
     started = time.perf_counter()
     try:
         workers = len(client.scheduler_info()["workers"])
@@ -181,30 +345,10 @@ def run(args: argparse.Namespace) -> int:
                                            " (LocalCluster)"))
         client.run(_warm_up)
         started = time.perf_counter()
-        futures = {client.submit(run_one, i, absolute, sample, args.seed, pure=False,
-                                 retries=args.retries): (i, absolute, sample)
-                   for i, (_, absolute, sample) in enumerate(runs)}
-        progress = Progress(len(runs))
-        failed = 0
-        try:
-            for future in as_completed(futures):
-                i, absolute, sample = futures[future]
-                try:
-                    row = future.result()
-                except Exception as exc:  # a worker lost too often (KilledWorker)...
-                    row = {"run": i, "scenario": absolute, "sample": sample, "max_mrms": {},
-                           "limits": {}, "passed": False,
-                           "status": f"error: {type(exc).__name__}: {exc}"}
-                row["scenario"] = names[row["scenario"]]
-                rows.append(row)
-                failed += not row["passed"]
-                progress(len(rows), failed)
-        except KeyboardInterrupt:
-            interrupted = True
-            if progress.enabled:
-                sys.stderr.write("\n")
-            say("  interrupted: writing the finished runs")
-            client.cancel(list(futures))
+        if packed is not None:
+            uploaded = upload(client, packed)
+        futures = submit(client, args, runs, packed)
+        rows, interrupted = collect(client, futures, runs)
         if not interrupted:
             try:
                 retried = client.run_on_scheduler(_retried, keys=[f.key for f in futures])
@@ -212,18 +356,16 @@ def run(args: argparse.Namespace) -> int:
                 retried = None
     finally:
         wall = time.perf_counter() - started
+        if uploaded is not None:  # a cluster that outlives the sweep forgets the files
+            with suppress(Exception):
+                client.unregister_worker_plugin(uploaded)
         client.close()
         if cluster is not None:
             cluster.close()
     summary = summarize(rows, len(runs), workers, wall, retried, interrupted)
     for path in write_outputs(rows, varied, summary, args.out, units):
         say(f"wrote {path}")
-    say(f"  {summary['passed']}/{summary['runs']} passed, {summary['errors']} error(s), "
-        f"{'not counted' if retried is None else retried} retried, {wall:.1f} s")
-    for gimbal, q in summary["max_mrms_quantiles_rad"].items():
-        if q["p50"] is not None:
-            say(f"  max mRMS {gimbal}: 5 % {q['p5'] * 1e3:.3f}, median {q['p50'] * 1e3:.3f}, "
-                f"95 % {q['p95'] * 1e3:.3f} mrad")
+    report(summary, cluster is not None)
     if interrupted:
         return EXIT_INTERRUPTED
     return EXIT_OK if summary["failed"] == 0 else EXIT_FAILED
