@@ -125,6 +125,8 @@ def parse_vary(spec: str) -> Variation:
     values = tuple(_scalar(v) for v in body.split(","))
     if any(v == "" for v in values):
         raise ValueError(f"--vary {spec!r}: an empty value in the list ({expected})")
+    if var.endswith("_file"):  # paths, relative to where gimbal sweep runs (as --set)
+        values = tuple(str(Path(v).resolve()) if isinstance(v, str) else v for v in values)
     return Variation(comp, var, "list", values)
 
 

@@ -34,6 +34,15 @@ def test_parse_vary_forms():
     assert parse_vary("steps.amplitude=0.4,0.5").values == (0.4, 0.5)
 
 
+def test_vary_file_paths_are_made_absolute_where_the_sweep_runs(tmp_path, monkeypatch):
+    """A listed ``*_file`` value is a path relative to where ``gimbal sweep`` runs (as with
+    --set), made absolute before it reaches a worker, whose directory may be another."""
+    monkeypatch.chdir(tmp_path)
+    v = parse_vary("inner_controller.tuning_file=a.toml,sub/b.toml")
+    assert v.values == (str(tmp_path / "a.toml"), str(tmp_path / "sub" / "b.toml"))
+    assert parse_vary("controller.tuning=a.toml").values == ("a.toml",)  # not a file
+
+
 @pytest.mark.parametrize("bad", ["plant.motor.J", "motorJ=1:2", "plant.motor.J=2:1",
                                  "plant.motor.J=a:2", "plant.motor.J=normal:1:0",
                                  "plant.motor.J=normal:1", "plant.motor.J=1:2:3",
