@@ -1,22 +1,41 @@
 """Co-simulation speed, measured in one run (ratios; the machine is shared and noisy):
 
-1. flare_final_mil.toml through the FMUs (the demo),
-2. the same wiring of trivial pass-through FMUs built with plain pythonfmu (the floor set
-   by fmpy and pythonfmu: same number of FMUs, same connections and recorded variables),
-3. the same closed loops simulated directly in Python (no FMI).
+1. flare_final_mil.toml through the standalone C FMUs (build/fmus-c, the demo on C FMUs),
+2. flare_final_mil.toml through the pythonfmu FMUs (build/fmus, the demo),
+3. the same wiring of trivial pass-through C FMUs (the project's FMI layer
+   fmus/c/fmi2_layer.c with the model bench/c/pass_through.c): the ceiling of the project's
+   master, five FMUs with the demo's interfaces, connections and recorded values;
+4. the same wiring of trivial pass-through pythonfmu FMUs (the floor set by fmpy and
+   pythonfmu),
+5. the same closed loops simulated directly in Python (no FMI),
+6. the demo exported as SSP (cosim/ssp_export.py) on the C FMUs in Ecos (ecospy) and in
+   libcosim (libcosimpy): only their stepping is timed (loading and initialisation are not),
+   with no recording;
+7. the C plant's own step: fmi2SetReal, fmi2DoStep and fmi2GetReal of the inner and the
+   outer non-linear C plant in a loop of raw ctypes calls, for what the FMUs themselves cost.
 
     .venv/bin/python bench/cosim.py [--repeats 7]
 
-Each figure is the best of --repeats runs of the simulation loop (instantiation excluded).
+Each figure is the best of 3 x --repeats runs of the simulation loop (instantiation
+excluded), the variants interleaved so that a change of machine load hits all alike.
+
+The demo's controllers read their gains from tuning files (controllers/data/tuned/); the C
+controllers read no files, so for the C runs the gains are given as parameters (as
+cosim/ssp_export.py does for the SSP) when the scenario loader does not already.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import sys
 import tempfile
 import time
+import uuid
+import zipfile
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -29,6 +48,8 @@ from cosim.scenario import load_scenario  # noqa: E402
 from models import make_plant  # noqa: E402
 
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+C_FMU_DIR = ROOT / "build" / "fmus-c"
+PASS_THROUGH_C = Path(__file__).resolve().parent / "c" / "pass_through.c"
 
 # Plain pythonfmu FMUs: two inputs copied to four outputs. "Stateful" declares that its
 # outputs do not depend on its inputs at the same instant (as the plants and the set point
@@ -108,6 +129,218 @@ def build_floor(folder: Path) -> Path:
     return path
 
 
+# -- the ceiling: pass-through C FMUs with the demo's interfaces --------------------------
+
+#: (FMU name, its Real variables as (name, causality, start), sampled): the shapes of the
+#: demo's components (FlareSetpoint: 4 outputs; the controllers: 3 inputs, 1 output held over
+#: the 10 ms step, a fixed communication step; the non-linear plants: 1 input, 4 outputs),
+#: with their variable names, so that the demo's connections and record apply unchanged
+PASS_THROUGH_SHAPES = (
+    ("PassSetpoint", [("inner", "output", 4.805), ("inner_rate", "output", 0.0),
+                      ("outer", "output", 2.08), ("outer_rate", "output", 0.0)], False),
+    ("PassController", [("setpoint", "input", 0.0), ("setpoint_rate", "input", 0.0),
+                        ("position", "input", 0.0), ("voltage", "output", 0.0)], True),
+    ("PassPlant", [("voltage", "input", 0.0), ("position", "output", 0.0),
+                   ("rate", "output", 0.0), ("current", "output", 0.0),
+                   ("applied_voltage", "output", 0.0)], False),
+)
+#: the component of the demo -> the pass-through FMU standing in for it
+PASS_THROUGH_FOR = {"setpoint": "PassSetpoint", "inner_controller": "PassController",
+                    "outer_controller": "PassController", "inner_plant": "PassPlant",
+                    "outer_plant": "PassPlant"}
+
+
+def _pass_through_xml(name: str, variables, sampled: bool, guid: str, step: float) -> str:
+    rows, outputs = [], []
+    for vr, (var, causality, start) in enumerate(variables):
+        variability = "discrete" if sampled and causality == "output" else "continuous"
+        initial = ' initial="exact"' if causality == "output" else ""
+        rows.append(f'    <ScalarVariable name={quoteattr(var)} valueReference="{vr}" '
+                    f'causality="{causality}" variability="{variability}"{initial}>'
+                    f'<Real start="{start!r}"/></ScalarVariable>')
+        if causality == "output":
+            outputs.append(vr + 1)
+    # a sampled component (discrete outputs, a fixed step) steps first, as the demo's
+    # controllers do (cosim/fmu_files.read_variables); the others' outputs depend on no input
+    deps = "" if sampled else ' dependencies=""'
+    unknowns = "\n".join(f'      <Unknown index="{i}"{deps}/>' for i in outputs)
+    return "\n".join([
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{guid}" '
+        'generationTool="bench/cosim.py" variableNamingConvention="structured">',
+        f'  <CoSimulation modelIdentifier="{name}" needsExecutionTool="false" '
+        f'canHandleVariableCommunicationStepSize="{"false" if sampled else "true"}" '
+        'canNotUseMemoryManagementFunctions="true"/>',
+        f'  <DefaultExperiment startTime="0.0" stopTime="2.5" stepSize="{step!r}"/>',
+        "  <ModelVariables>", *rows, "  </ModelVariables>",
+        "  <ModelStructure>", "    <Outputs>", unknowns, "    </Outputs>",
+        "  </ModelStructure>", "</fmiModelDescription>", ""])
+
+
+def _pass_through_table(name: str, variables, guid: str, fixed_step: float) -> str:
+    rows = "\n".join(f'    {{"{var}", TYPE_REAL, CAUSALITY_{causality.upper()}, '
+                     f'VARIABILITY_CONTINUOUS, {float(start)!r}, NULL}},'
+                     for var, causality, start in variables)
+    return "\n".join([
+        "#include <stddef.h>", '#include "model.h"',
+        f'const char MODEL_IDENTIFIER[] = "{name}";',
+        f'const char MODEL_GUID[] = "{guid}";',
+        f"const double MODEL_FIXED_STEP = {fixed_step!r};",
+        f"const size_t MODEL_N_VARIABLES = {len(variables)};",
+        "const Variable MODEL_VARIABLES[] = {", rows, "};", ""])
+
+
+def build_pass_through_c(folder: Path, step: float) -> Path:
+    """The pass-through C FMUs in ``folder``: the project's FMI layer (fmus/c/fmi2_layer.c,
+    model.h) with bench/c/pass_through.c, compiled with the C FMUs' gcc line
+    (fmus/c_build.py compile_binary); returns ``folder``."""
+    from fmus.c_build import C_DIR, FMI_HEADERS, LAYER, compile_binary, fmi_header_dir
+
+    for name, variables, sampled in PASS_THROUGH_SHAPES:
+        sources = folder / name / "sources"
+        sources.mkdir(parents=True)
+        for source in LAYER:
+            shutil.copyfile(C_DIR / source, sources / source)
+        for header in FMI_HEADERS:
+            shutil.copyfile(fmi_header_dir() / header, sources / header)
+        shutil.copyfile(PASS_THROUGH_C, sources / PASS_THROUGH_C.name)
+        guid = "{" + str(uuid.uuid4()) + "}"
+        (sources / f"{name}_variables.c").write_text(
+            _pass_through_table(name, variables, guid, step if sampled else 0.0))
+        library = folder / name / f"{name}.so"
+        compile_binary(sources, library)
+        with zipfile.ZipFile(folder / f"{name}.fmu", "w") as fmu:
+            fmu.writestr("modelDescription.xml",
+                         _pass_through_xml(name, variables, sampled, guid, step))
+            fmu.write(library, f"binaries/linux64/{name}.so")
+    return folder
+
+
+def ceiling_scenario(folder: Path, demo) -> Path:
+    """The demo's wiring (connections, record, step, stop time) on the pass-through C FMUs
+    of ``folder``; returns the scenario file."""
+    def strings(items):
+        return "[" + ", ".join(f'"{item}"' for item in items) + "]"
+
+    lines = ["[scenario]", 'name = "ceiling"', f"start_time = {demo.start_time!r}",
+             f"stop_time = {demo.stop_time!r}", f"step = {demo.step!r}",
+             f"connections = {strings(str(c) for c in demo.connections)}",
+             f"record = {strings(f'{c}.{v}' for c, v in demo.record)}"]
+    for name in demo.components:
+        lines += ["", f"[components.{name}]", f'fmu = "{PASS_THROUGH_FOR[name]}.fmu"']
+    path = folder / "ceiling.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# -- the demo on the C FMUs, its SSP in Ecos and libcosim -------------------------------
+
+def load_c_demo():
+    """flare_final_mil.toml with the FMUs of build/fmus-c. A controller's ``tuning_file``
+    (the C FMUs read no files) becomes the gains it holds, as parameters, as the SSP export
+    does (cosim/ssp_export.py ``_values``); a no-op once the loader does it itself."""
+    from cosim.fmu_files import FMU_DIR_ENV
+    from cosim.ssp_export import _values
+
+    saved = os.environ.get(FMU_DIR_ENV)
+    os.environ[FMU_DIR_ENV] = str(C_FMU_DIR)
+    try:
+        scenario = load_scenario(FLARE)
+    finally:
+        if saved is None:
+            del os.environ[FMU_DIR_ENV]
+        else:
+            os.environ[FMU_DIR_ENV] = saved
+    for comp in scenario.components.values():
+        if C_FMU_DIR.resolve() not in Path(comp.fmu).resolve().parents:
+            raise SystemExit(f"{comp.name}: {comp.fmu} is not a C FMU (build them: "
+                             "python build.py --kind c)")
+        if comp.parameters.get("tuning_file"):
+            comp.parameters = {k: v for k, v in _values(comp).items() if k not in comp.start}
+    return scenario
+
+
+def ecos_rtf(ssp: Path, scenario) -> float:
+    """Ecos on ``ssp``: only ``step`` over the whole run is timed."""
+    from ecospy.EcosSimulation import EcosSimulation
+    from ecospy.lib import EcosLib
+
+    from cosim.ssp_export import parameter_set_name
+
+    EcosLib.set_log_level("err")
+    with EcosSimulation(ssp_path=str(ssp), step_size=scenario.step) as sim:
+        if not sim.init(parameter_set=parameter_set_name(scenario)):
+            raise SystemExit("Ecos: init failed")
+        t0 = time.perf_counter()
+        sim.step(scenario.steps)
+        wall = time.perf_counter() - t0
+        sim.terminate()
+    return scenario.steps * scenario.step / wall
+
+
+def libcosim_rtf(ssp: Path, scenario) -> float:
+    """libcosim on ``ssp`` (its default parameter set, the one SSP export writes): the
+    first step initialises the FMUs and is not timed; the other steps are."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_ssp_file(str(ssp), round(scenario.step * 1e9))
+    if not ex.step(1):
+        raise SystemExit("libcosim: the first step failed")
+    t0 = time.perf_counter()
+    ok = ex.step(scenario.steps - 1)
+    wall = time.perf_counter() - t0
+    if not ok:
+        raise SystemExit("libcosim: a step failed")
+    return (scenario.steps - 1) * scenario.step / wall
+
+
+def raw_step_us(scenario, name: str, voltages) -> tuple[float, float]:
+    """Microseconds per step of component ``name`` (a plant) in a loop of raw ctypes calls:
+    fmi2SetReal of its voltage, fmi2DoStep, fmi2GetReal of position, rate and current (what
+    the FMU costs without any master); then fmi2DoStep alone, as many steps again with the
+    last voltage."""
+    from ctypes import c_double, c_uint
+
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+
+    comp = scenario.components[name]
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu = FMU2Slave(guid=comp.guid, unzipDirectory=extract(str(comp.fmu), tmp),
+                        modelIdentifier=comp.model_identifier, instanceName=name)
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=scenario.start_time)
+        fmu.enterInitializationMode()
+        for var, value in comp.parameters.items():
+            fmu.setReal([comp.variables[var].value_reference], [value])
+        fmu.exitInitializationMode()
+        in_vr = (c_uint * 1)(comp.variables["voltage"].value_reference)
+        out_vr = (c_uint * 3)(*(comp.variables[v].value_reference
+                                for v in ("position", "rate", "current")))
+        in_val, out_val = (c_double * 1)(), (c_double * 3)()
+        set_real, do_step, get_real = (fmu.dll.fmi2SetReal, fmu.dll.fmi2DoStep,
+                                       fmu.dll.fmi2GetReal)
+        c, h = fmu.component, scenario.step
+        t0 = time.perf_counter()
+        for n, u in enumerate(voltages):
+            in_val[0] = u
+            set_real(c, in_vr, 1, in_val)
+            if do_step(c, scenario.time(n), h, 1) > 1:
+                raise SystemExit(f"{name}: step {n} failed")
+            get_real(c, out_vr, 3, out_val)
+        wall = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for n in range(len(voltages), 2 * len(voltages)):
+            if do_step(c, scenario.time(n), h, 1) > 1:
+                raise SystemExit(f"{name}: step {n} failed")
+        wall_step = time.perf_counter() - t0
+        fmu.terminate()
+        fmu.freeInstance()
+    return wall / len(voltages) * 1e6, wall_step / len(voltages) * 1e6
+
+
 def best_rtf(scenario, repeats: int) -> float:
     best = 0.0
     for _ in range(repeats):
@@ -130,26 +363,78 @@ def direct_rtf(repeats: int) -> float:
     return 2.5 / best
 
 
+def best_of(function, repeats: int) -> float:
+    return max(function() for _ in range(repeats))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
+    from cosim.ssp_export import export_ssp
+
     demo = load_scenario(FLARE)
+    demo_c = load_c_demo()
     with tempfile.TemporaryDirectory() as tmp:
-        floor = load_scenario(build_floor(Path(tmp)))
-        # interleaved so that a change of machine load hits all three alike
-        rtf_demo = rtf_floor = rtf_direct = 0.0
+        tmp = Path(tmp)
+        (tmp / "py").mkdir()
+        floor = load_scenario(build_floor(tmp / "py"))
+        ceiling = load_scenario(ceiling_scenario(
+            build_pass_through_c(tmp / "c", demo.step), demo))
+        ssp = export_ssp(demo_c, tmp / "ssp").path
+        check = run(demo_c)
+        if not check.completed:
+            raise SystemExit(f"the demo on C FMUs: {check.error}")
+        timed = run(demo_c, timed=tuple(demo_c.components)).timing["component_step_time"]
+        variants = {
+            "demo_c": lambda: best_rtf(demo_c, args.repeats),
+            "demo_py": lambda: best_rtf(demo, args.repeats),
+            "ceiling": lambda: best_rtf(ceiling, args.repeats),
+            "floor": lambda: best_rtf(floor, args.repeats),
+            "direct": lambda: direct_rtf(args.repeats),
+            "ecos": lambda: best_of(lambda: ecos_rtf(ssp, demo_c), args.repeats),
+            "libcosim": lambda: best_of(lambda: libcosim_rtf(ssp, demo_c), args.repeats),
+        }
+        plants = {p: check.column(f"{p.replace('plant', 'controller')}.voltage")[:-1]
+                  for p in ("inner_plant", "outer_plant")}
+        # interleaved so that a change of machine load hits all alike
+        rtf = dict.fromkeys(variants, 0.0)
+        plant_us = {p: (float("inf"), float("inf")) for p in plants}
         for _ in range(3):
-            rtf_demo = max(rtf_demo, best_rtf(demo, args.repeats))
-            rtf_floor = max(rtf_floor, best_rtf(floor, args.repeats))
-            rtf_direct = max(rtf_direct, direct_rtf(args.repeats))
+            for key, function in variants.items():
+                rtf[key] = max(rtf[key], function())
+            for plant, voltages in plants.items():
+                for _ in range(args.repeats):
+                    us = raw_step_us(demo_c, plant, voltages)
+                    plant_us[plant] = tuple(map(min, plant_us[plant], us))
+    ratio = rtf["demo_c"] / rtf["ceiling"]
     print(f"real-time factor (simulated s per wall s), best of {3 * args.repeats} runs:")
-    print(f"  flare_final_mil through 5 FMUs      {rtf_demo:8.1f}x")
-    print(f"  5 pass-through FMUs, same wiring    {rtf_floor:8.1f}x  (the fmpy/pythonfmu floor)")
-    print(f"  direct Python simulation            {rtf_direct:8.1f}x")
-    print(f"demo cost / floor cost: {rtf_floor / rtf_demo:.2f}  (goal <= 2)")
-    print(f"demo cost / direct Python cost: {rtf_direct / rtf_demo:.2f}")
-    print(f"demo real-time factor >= 50: {'yes' if rtf_demo >= 50 else 'NO'}")
+    print(f"  demo (flare_final_mil) on 5 C FMUs, project master      {rtf['demo_c']:9.1f}x")
+    print(f"  demo on 5 pythonfmu FMUs, project master                {rtf['demo_py']:9.1f}x")
+    print(f"  5 pass-through C FMUs, same wiring, project master      {rtf['ceiling']:9.1f}x"
+          "  (the ceiling of the project's master)")
+    print(f"  5 pass-through pythonfmu FMUs, same wiring              {rtf['floor']:9.1f}x"
+          "  (the fmpy/pythonfmu floor)")
+    print(f"  direct Python simulation (no FMI)                       {rtf['direct']:9.1f}x")
+    print(f"  demo SSP on C FMUs in Ecos (stepping only)              {rtf['ecos']:9.1f}x")
+    print(f"  demo SSP on C FMUs in libcosim (stepping only)          {rtf['libcosim']:9.1f}x")
+    print(f"demo on C FMUs / ceiling: {ratio:.2f}  "
+          f"(goal >= 0.7: {'yes' if ratio >= 0.7 else 'NO'})")
+    print(f"demo SSP in Ecos >= 2000x: {'yes' if rtf['ecos'] >= 2000 else 'NO'}")
+    print(f"demo on pythonfmu FMUs / pass-through pythonfmu floor: "
+          f"{rtf['demo_py'] / rtf['floor']:.2f}")
+    print("the non-linear C plants alone, raw ctypes loop, per step:")
+    for plant in ("inner_plant", "outer_plant"):
+        full, step = plant_us[plant]
+        print(f"  {plant:18s} {full:7.1f} us (fmi2SetReal, fmi2DoStep, fmi2GetReal), "
+              f"{step:7.1f} us (fmi2DoStep alone)")
+    print("per component step in the project's master on the C demo (inputs, doStep, "
+          "outputs; median of one timed run):")
+    for name, stats in timed.items():
+        print(f"  {name:18s} {stats['median_s'] * 1e6:7.1f} us")
+    step_s = demo_c.step
+    print(f"one 10 ms step at the ceiling: {step_s / rtf['ceiling'] * 1e6:.1f} us of master; "
+          f"on the C demo: {step_s / rtf['demo_c'] * 1e6:.1f} us")
 
 
 if __name__ == "__main__":
