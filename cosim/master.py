@@ -38,7 +38,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
-from ctypes import c_double, c_uint
+from ctypes import c_double, c_uint, sizeof
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -173,8 +173,16 @@ class Interrupt:
 
 
 class Instance:
-    """One instantiated FMU with pre-built value-reference arrays for its connected
-    inputs and read outputs (fmpy's low-level calls, without per-call conversions)."""
+    """One instantiated FMU with pre-built value-reference and value arrays for its
+    connected inputs and read outputs.
+
+    Set-up and tear-down go through fmpy's FMU2Slave. The per-step calls (:meth:`step`) are
+    the FMU's own fmi2SetReal, fmi2DoStep and fmi2GetReal from its shared library (the ctypes
+    functions, with the argument and return types fmpy gives them) on the preallocated
+    arrays, their status checked here: one call of each per component and step. The read
+    outputs live in a slice of the run's shared output buffer (:meth:`prepare`), where the
+    recorder and the components they feed read them.
+    """
 
     def __init__(self, component: Component, unzip_dir: Path, log: list[LogRecord]):
         from fmpy import calloc, free
@@ -210,10 +218,9 @@ class Instance:
         self.problems: list[str] = []  # messages the FMU logged with status >= discard
         self.instantiated = False
         self.initialized = False
-        self.inputs: list[tuple[int, int]] = []   # (source instance index, source slot)
         self.outputs: list[str] = []
-        self.values: list[float] = []              # current values of self.outputs
-        self.input_values: list[float] = []
+        #: (input slot, index of the source output in the shared output buffer)
+        self.sources: list[tuple[int, int]] = []
 
     def instantiate(self) -> None:
         try:
@@ -224,7 +231,11 @@ class Instance:
             raise FMUCallError("fmi2Instantiate returned no instance") from None
         self.instantiated = True
 
-    def prepare(self, input_names: list[str], output_names: list[str]) -> None:
+    def prepare(self, input_names: list[str], output_names: list[str], buffer,
+                offset: int) -> None:
+        """The arrays of the connected inputs ``input_names`` and the read outputs
+        ``output_names``; the outputs' values are ``buffer[offset:offset + len]`` (a ctypes
+        double array shared by the run's instances)."""
         comp = self.component
         self._in_vr = (c_uint * len(input_names))(
             *(comp.variables[n].value_reference for n in input_names))
@@ -233,23 +244,34 @@ class Instance:
         self.outputs = list(output_names)
         self._out_vr = (c_uint * len(output_names))(
             *(comp.variables[n].value_reference for n in output_names))
-        self._out_val = (c_double * len(output_names))()
         self._n_out = len(output_names)
-        self.values = [0.0] * len(output_names)
+        self._out_val = (c_double * self._n_out).from_buffer(
+            buffer, offset * sizeof(c_double)) if self._n_out else (c_double * 0)()
+        dll = self.fmu.dll  # the ctypes functions fmpy loaded (argtypes and restype set)
+        self._set_real, self._do_step, self._get_real = \
+            dll.fmi2SetReal, dll.fmi2DoStep, dll.fmi2GetReal
 
-    def set_inputs(self, values: list[float]) -> None:
-        if self._n_in:
-            self._in_val[:] = values
-            self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, self._in_val)
-        self.input_values = values
+    @property
+    def values(self) -> list[float]:
+        """The current values of :attr:`outputs`."""
+        return self._out_val[:]
 
     def read_outputs(self) -> None:
+        """fmi2GetReal of the read outputs through fmpy (its FMICallException on failure)."""
         if self._n_out:
             self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_val)
-            self.values = self._out_val[:]
 
-    def do_step(self, t: float, h: float) -> None:
-        self.fmu.fmi2DoStep(self.fmu.component, t, h, 1)
+    def plan(self, ratio: int, h: float, timer: list[float] | None) -> tuple:
+        """What :func:`_step_group` needs to step this instance, looked up once per run:
+        (instance, step ratio, its step ``ratio * h``, timer or None, its inputs' copies from
+        the shared buffer, the input array, fmi2SetReal and its arguments (None: no inputs),
+        fmi2DoStep, the FMU instance, fmi2GetReal and its arguments (None: no outputs
+        read))."""
+        c = self.fmu.component
+        set_args = (c, self._in_vr, self._n_in, self._in_val) if self._n_in else None
+        get_args = (c, self._out_vr, self._n_out, self._out_val) if self._n_out else None
+        return (self, ratio, ratio * h, timer, tuple(self.sources), self._in_val,
+                self._set_real, set_args, self._do_step, c, self._get_real, get_args)
 
     def set_start_values(self, values: dict) -> None:
         comp = self.component
@@ -349,33 +371,36 @@ def run(scenario: Scenario, progress: Progress | None = None,
     with Interrupt() as interrupt:
         try:
             instances = _instantiate(scenario, names, workdir, log)
-            slot = _wire(scenario, instances, index)
-            readers = _recorders(scenario, instances, index, slot)
-            h = scenario.step
-            feed_i = [index[n] for n in feed]
-            other_i = [index[n] for n in others]
-            ratios = [scenario.components[n].step_ratio for n in names]
+            out, slot = _wire(scenario, instances, index)
+            record = _recorders(scenario, out, slot)
+            values = np.frombuffer(out, dtype=np.float64)  # a view of the shared buffer
+            time_slot = int(record[0])
+            t0, h, steps = scenario.start_time, scenario.step, scenario.steps
+            plans = [[instances[index[m]].plan(scenario.components[m].step_ratio, h,
+                                               timers.get(index[m])) for m in group]
+                     for group in (feed, others)]
+            feed_plan, other_plan = plans
             if pacer is not None and not interrupt.requested:
-                pacer.start(scenario.steps)
+                pacer.start(steps)
             t_wall0 = time.perf_counter()
-            for n in range(scenario.steps + 1):
+            for n in range(steps + 1):
                 if interrupt.requested:
                     break
-                t = scenario.time(n)
-                last = n == scenario.steps
-                if pacer is not None and not last:
-                    pacer.wait(n)
+                t = t0 + n * h  # scenario.time(n)
+                last = n == steps
                 if not last:
-                    _step_group(instances, feed_i, ratios, n, t, h, timers)
-                rows[n, 0] = t
-                rows[n, 1:] = [read() for read in readers]
+                    if pacer is not None:
+                        pacer.wait(n)
+                    _step_group(feed_plan, out, n, t)
+                out[time_slot] = t
+                np.take(values, record, out=rows[n])
                 reached = n + 1
                 if not last:
-                    _step_group(instances, other_i, ratios, n, t, h, timers, sequential=False)
+                    _step_group(other_plan, out, n, t, sequential=False)
                     if pacer is not None:
                         pacer.done(n)
                 if progress is not None and (n % progress_every == 0 or last):
-                    progress(n, scenario.steps, time.perf_counter() - t_wall0)
+                    progress(n, steps, time.perf_counter() - t_wall0)
         except StepFailedError as exc:
             failed = exc.component
             error = f"{exc.component}: {exc}"
@@ -448,9 +473,15 @@ def _call(inst: Instance, function) -> None:
                          f"({exc})") from None
 
 
-def _wire(scenario: Scenario, instances: list[Instance], index: dict[str, int]
-          ) -> dict[tuple[str, str], tuple[int, int]]:
-    """Prepare every instance's input/output arrays; returns (comp, output) -> slot."""
+def _wire(scenario: Scenario, instances: list[Instance], index: dict[str, int]):
+    """Prepare every instance's input and output arrays and read its outputs once.
+
+    Returns
+    -------
+    (ctypes double array, dict)
+        The shared output buffer (every instance's read outputs, one slice each; room
+        for :func:`_recorders`'s constants after them) and (comp, output) -> its index in it.
+    """
     read = {n: [] for n in index}
     for c in scenario.connections:
         if c.output not in read[c.source]:
@@ -461,40 +492,48 @@ def _wire(scenario: Scenario, instances: list[Instance], index: dict[str, int]
             read[comp].append(var)
     slot = {}
     for name, outs in read.items():
-        for j, var in enumerate(outs):
-            slot[(name, var)] = (index[name], j)
+        for var in outs:
+            slot[(name, var)] = len(slot)
+    # after the outputs: the time, and a recorded input's start value when no connection
+    # feeds it (at most one per recorded variable)
+    buffer = (c_double * (len(slot) + 1 + len(scenario.record)))()
+    offset = 0
     for inst in instances:
         conns = [c for c in scenario.connections if c.target == inst.name]
-        inst.prepare([c.input for c in conns], read[inst.name])
-        inst.inputs = [slot[(c.source, c.output)] for c in conns]
+        inst.prepare([c.input for c in conns], read[inst.name], buffer, offset)
+        offset += len(read[inst.name])
+        inst.sources = [(k, slot[(c.source, c.output)]) for k, c in enumerate(conns)]
         _call(inst, inst.read_outputs)
-    return slot
+    return buffer, slot
 
 
-def _recorders(scenario: Scenario, instances: list[Instance], index: dict[str, int],
-               slot: dict) -> list[Callable[[], float]]:
-    readers = []
+def _recorders(scenario: Scenario, buffer, slot: dict) -> np.ndarray:
+    """The indices into ``buffer`` of a row (time first, then the recorded variables, in
+    column order); writes the time's slot (0 here) and the constants the row holds."""
+    time_slot = len(slot)
+    buffer[time_slot] = 0.0
+    indices = [time_slot]
+    constants = time_slot + 1
     for comp, var in scenario.record:
         info = scenario.components[comp].variables[var]
         if info.causality == "output":
-            i, j = slot[(comp, var)]
-            readers.append(lambda i=i, j=j: instances[i].values[j])
+            indices.append(slot[(comp, var)])
         else:  # an input: the value the master feeds it (connection or start value)
             source = next((c for c in scenario.connections
                            if c.target == comp and c.input == var), None)
             if source is not None:
-                i, j = slot[(source.source, source.output)]
-                readers.append(lambda i=i, j=j: instances[i].values[j])
+                indices.append(slot[(source.source, source.output)])
             else:
-                value = float(scenario.components[comp].start.get(var, np.nan))
-                readers.append(lambda value=value: value)
-    return readers
+                buffer[constants] = float(scenario.components[comp].start.get(var, np.nan))
+                indices.append(constants)
+                constants += 1
+    return np.array(indices, dtype=np.intp)
 
 
-def _step_group(instances: list[Instance], members: list[int], ratios: list[int], n: int,
-                t: float, h: float, timers: dict[int, list[float]],
+def _step_group(plan: list[tuple], out, n: int, t: float,
                 sequential: bool = True) -> None:
-    """Step ``members`` from ``t`` over their macro step.
+    """Step the members of ``plan`` (:meth:`Instance.plan`, in order) that are due at point
+    ``n`` from ``t`` over their macro step; ``out`` is the shared output buffer.
 
     ``sequential`` (the direct-feedthrough group, in dependency order): each member reads
     its inputs just before its step, so it sees what the members before it computed for
@@ -502,22 +541,28 @@ def _step_group(instances: list[Instance], members: list[int], ratios: list[int]
     outputs at ``t``, taken before any of them steps: a step-test FMU stepped first must
     not hand the plant the voltage of ``t + h`` for the interval from ``t``.
     """
-    due = [i for i in members if not n % ratios[i]]
-    frozen = {} if sequential else {
-        i: [instances[a].values[b] for a, b in instances[i].inputs] for i in due}
-    for i in due:
-        ratio = ratios[i]
-        inst = instances[i]
-        timer = timers.get(i)
-        t_start = time.perf_counter() if timer is not None else 0.0
-        try:
-            inst.set_inputs(frozen[i] if i in frozen else
-                            [instances[a].values[b] for a, b in inst.inputs])
-            inst.do_step(t, ratio * h)
-            inst.read_outputs()
-            if timer is not None:
-                timer.append(time.perf_counter() - t_start)
-        except fmu_errors() as exc:
-            status = getattr(exc, "status", None)
-            kind = {1: "warning", 2: "discard", 3: "error", 4: "fatal"}.get(status, "failure")
-            raise StepFailedError(inst.name, f"step at t = {t:.6g} s failed ({kind})") from None
+    if not sequential:
+        for entry in plan:
+            if not n % entry[1]:
+                in_val = entry[5]
+                for k, j in entry[4]:
+                    in_val[k] = out[j]
+    clock = time.perf_counter
+    for (inst, ratio, h, timer, sources, in_val, set_real, set_args, do_step, c, get_real,
+         get_args) in plan:
+        if n % ratio:
+            continue
+        t_start = clock() if timer is not None else 0.0
+        if sequential:
+            for k, j in sources:
+                in_val[k] = out[j]
+        status = set_real(*set_args) if set_args is not None else 0
+        if status <= 1:  # fmi2OK or fmi2Warning: go on, as fmpy does
+            status = do_step(c, t, h, 1)
+            if status <= 1 and get_args is not None:
+                status = get_real(*get_args)
+        if status > 1:
+            kind = {2: "discard", 3: "error", 4: "fatal"}.get(status, "failure")
+            raise StepFailedError(inst.name, f"step at t = {t:.6g} s failed ({kind})")
+        if timer is not None:
+            timer.append(clock() - t_start)
