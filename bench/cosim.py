@@ -11,13 +11,16 @@
 6. the demo exported as SSP (cosim/ssp_export.py) on the C FMUs in Ecos (ecospy) and in
    libcosim (libcosimpy): only their stepping is timed (loading and initialisation are not),
    with no recording;
-7. the C plant's own step: fmi2SetReal, fmi2DoStep and fmi2GetReal of the inner and the
-   outer non-linear C plant in a loop of raw ctypes calls, for what the FMUs themselves cost.
+7. the C plants' own step: fmi2SetReal, fmi2DoStep and fmi2GetReal of the inner and the
+   outer non-linear C plant in a loop of raw ctypes calls, and the same of the pass-through
+   plant, for what the FMUs themselves cost; and each component's step in the master.
 
     .venv/bin/python bench/cosim.py [--repeats 7]
 
-Each figure is the best of 3 x --repeats runs of the simulation loop (instantiation
-excluded), the variants interleaved so that a change of machine load hits all alike.
+Each figure is the best of 3 x --repeats runs of the simulation loop (instantiation and
+loading excluded), the variants interleaved run by run so that a change of machine load
+hits all alike; the ratio to the ceiling is also given as the median over the rounds of
+one demo run and one ceiling run one after the other.
 
 The demo's controllers read their gains from tuning files (controllers/data/tuned/); the C
 controllers read no files, so for the C runs the gains are given as parameters (as
@@ -36,6 +39,8 @@ import uuid
 import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -341,36 +346,50 @@ def raw_step_us(scenario, name: str, voltages) -> tuple[float, float]:
     return wall / len(voltages) * 1e6, wall_step / len(voltages) * 1e6
 
 
-def best_rtf(scenario, repeats: int) -> float:
-    best = 0.0
-    for _ in range(repeats):
-        result = run(scenario)
-        if not result.completed:
-            raise SystemExit(f"{scenario.name}: {result.error}")
-        best = max(best, result.real_time_factor)
-    return best
+#: the rows of the table: label, variant, note
+TABLE = (
+    ("demo (flare_final_mil) on 5 C FMUs, project master", "demo_c", ""),
+    ("demo on 5 pythonfmu FMUs, project master", "demo_py", ""),
+    ("5 pass-through C FMUs, same wiring, project master", "ceiling",
+     "  (the ceiling of the project's master)"),
+    ("5 pass-through pythonfmu FMUs, same wiring", "floor", "  (the fmpy/pythonfmu floor)"),
+    ("direct Python simulation (no FMI)", "direct", ""),
+    ("demo SSP on C FMUs in Ecos (stepping only)", "ecos", ""),
+    ("demo SSP on C FMUs in libcosim (stepping only)", "libcosim", ""),
+    ("5 pass-through C FMUs' SSP in Ecos (stepping only)", "ecos_ceiling", ""),
+    ("5 pass-through C FMUs' SSP in libcosim (stepping only)", "libcosim_ceiling", ""),
+)
 
 
-def direct_rtf(repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for axis in ("inner", "outer"):
-            simulate_closed_loop(make_plant(axis, "nonlinear"),
-                                 make_controller(axis, "final", "gimbal"),
-                                 thesis_setpoint(axis), 2.5)
-        best = min(best, time.perf_counter() - t0)
-    return 2.5 / best
+def rtf_of(scenario) -> float:
+    """Real-time factor of one run of the project's master (its loop's wall time)."""
+    result = run(scenario)
+    if not result.completed:
+        raise SystemExit(f"{scenario.name}: {result.error}")
+    return result.real_time_factor
 
 
-def best_of(function, repeats: int) -> float:
-    return max(function() for _ in range(repeats))
+def direct_rtf() -> float:
+    t0 = time.perf_counter()
+    for axis in ("inner", "outer"):
+        simulate_closed_loop(make_plant(axis, "nonlinear"),
+                             make_controller(axis, "final", "gimbal"),
+                             thesis_setpoint(axis), 2.5)
+    return 2.5 / (time.perf_counter() - t0)
+
+
+def step_medians(scenario) -> dict[str, float]:
+    """Median time (s) of each component's step (fmi2SetReal, fmi2DoStep, fmi2GetReal) in
+    one run of the project's master with every component timed."""
+    result = run(scenario, timed=tuple(scenario.components))
+    return {n: s["median_s"] for n, s in result.timing["component_step_time"].items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
+    rounds = 3 * args.repeats
     from cosim.ssp_export import export_ssp
 
     demo = load_scenario(FLARE)
@@ -382,57 +401,70 @@ def main() -> None:
         ceiling = load_scenario(ceiling_scenario(
             build_pass_through_c(tmp / "c", demo.step), demo))
         ssp = export_ssp(demo_c, tmp / "ssp").path
+        ceiling_ssp = export_ssp(ceiling, tmp / "ssp").path
         check = run(demo_c)
         if not check.completed:
             raise SystemExit(f"the demo on C FMUs: {check.error}")
-        timed = run(demo_c, timed=tuple(demo_c.components)).timing["component_step_time"]
         variants = {
-            "demo_c": lambda: best_rtf(demo_c, args.repeats),
-            "demo_py": lambda: best_rtf(demo, args.repeats),
-            "ceiling": lambda: best_rtf(ceiling, args.repeats),
-            "floor": lambda: best_rtf(floor, args.repeats),
-            "direct": lambda: direct_rtf(args.repeats),
-            "ecos": lambda: best_of(lambda: ecos_rtf(ssp, demo_c), args.repeats),
-            "libcosim": lambda: best_of(lambda: libcosim_rtf(ssp, demo_c), args.repeats),
+            "demo_c": lambda: rtf_of(demo_c),
+            "ceiling": lambda: rtf_of(ceiling),
+            "demo_py": lambda: rtf_of(demo),
+            "floor": lambda: rtf_of(floor),
+            "direct": direct_rtf,
+            "ecos": lambda: ecos_rtf(ssp, demo_c),
+            "libcosim": lambda: libcosim_rtf(ssp, demo_c),
+            "ecos_ceiling": lambda: ecos_rtf(ceiling_ssp, ceiling),
+            "libcosim_ceiling": lambda: libcosim_rtf(ceiling_ssp, ceiling),
         }
         plants = {p: check.column(f"{p.replace('plant', 'controller')}.voltage")[:-1]
                   for p in ("inner_plant", "outer_plant")}
-        # interleaved so that a change of machine load hits all alike
+        # interleaved run by run so that a change of machine load hits all alike
         rtf = dict.fromkeys(variants, 0.0)
-        plant_us = {p: (float("inf"), float("inf")) for p in plants}
-        for _ in range(3):
-            for key, function in variants.items():
-                rtf[key] = max(rtf[key], function())
+        paired = []  # demo on C FMUs / ceiling, of two runs one after the other
+        plant_us = {(key, p): (float("inf"), float("inf")) for p in plants
+                    for key in ("demo_c", "ceiling")}
+        timed = {"demo_c": {}, "ceiling": {}}
+        for _ in range(rounds):
+            this = {key: function() for key, function in variants.items()}
+            paired.append(this["demo_c"] / this["ceiling"])
+            for key, value in this.items():
+                rtf[key] = max(rtf[key], value)
             for plant, voltages in plants.items():
-                for _ in range(args.repeats):
-                    us = raw_step_us(demo_c, plant, voltages)
-                    plant_us[plant] = tuple(map(min, plant_us[plant], us))
+                for key, scenario in (("demo_c", demo_c), ("ceiling", ceiling)):
+                    plant_us[key, plant] = tuple(map(min, plant_us[key, plant],
+                                                     raw_step_us(scenario, plant, voltages)))
+            for key, scenario in (("demo_c", demo_c), ("ceiling", ceiling)):
+                for name, median in step_medians(scenario).items():
+                    timed[key][name] = min(timed[key].get(name, float("inf")), median)
     ratio = rtf["demo_c"] / rtf["ceiling"]
-    print(f"real-time factor (simulated s per wall s), best of {3 * args.repeats} runs:")
-    print(f"  demo (flare_final_mil) on 5 C FMUs, project master      {rtf['demo_c']:9.1f}x")
-    print(f"  demo on 5 pythonfmu FMUs, project master                {rtf['demo_py']:9.1f}x")
-    print(f"  5 pass-through C FMUs, same wiring, project master      {rtf['ceiling']:9.1f}x"
-          "  (the ceiling of the project's master)")
-    print(f"  5 pass-through pythonfmu FMUs, same wiring              {rtf['floor']:9.1f}x"
-          "  (the fmpy/pythonfmu floor)")
-    print(f"  direct Python simulation (no FMI)                       {rtf['direct']:9.1f}x")
-    print(f"  demo SSP on C FMUs in Ecos (stepping only)              {rtf['ecos']:9.1f}x")
-    print(f"  demo SSP on C FMUs in libcosim (stepping only)          {rtf['libcosim']:9.1f}x")
-    print(f"demo on C FMUs / ceiling: {ratio:.2f}  "
+    step_s = demo_c.step
+    print(f"real-time factor (simulated s per wall s), best of {rounds} runs:")
+    for label, key, note in TABLE:
+        print(f"  {label:56s} {rtf[key]:9.1f}x{note}")
+    print(f"demo on C FMUs / ceiling: {ratio:.2f} of the best-ofs, "
+          f"{float(np.median(paired)):.2f} median of {rounds} paired runs "
           f"(goal >= 0.7: {'yes' if ratio >= 0.7 else 'NO'})")
     print(f"demo SSP in Ecos >= 2000x: {'yes' if rtf['ecos'] >= 2000 else 'NO'}")
+    for host in ("ecos", "libcosim"):
+        demo_us, ceiling_us = (step_s / rtf[key] * 1e6 for key in (host, f"{host}_ceiling"))
+        print(f"one 10 ms step in {host}: {demo_us:.1f} us on the demo, {ceiling_us:.1f} us on "
+              f"the pass-through FMUs ({demo_us - ceiling_us:.1f} us more)")
     print(f"demo on pythonfmu FMUs / pass-through pythonfmu floor: "
           f"{rtf['demo_py'] / rtf['floor']:.2f}")
-    print("the non-linear C plants alone, raw ctypes loop, per step:")
+    print("the plants alone in a raw ctypes loop, per step: fmi2SetReal, fmi2DoStep, "
+          "fmi2GetReal; fmi2DoStep alone:")
     for plant in ("inner_plant", "outer_plant"):
-        full, step = plant_us[plant]
-        print(f"  {plant:18s} {full:7.1f} us (fmi2SetReal, fmi2DoStep, fmi2GetReal), "
-              f"{step:7.1f} us (fmi2DoStep alone)")
-    print("per component step in the project's master on the C demo (inputs, doStep, "
-          "outputs; median of one timed run):")
-    for name, stats in timed.items():
-        print(f"  {name:18s} {stats['median_s'] * 1e6:7.1f} us")
-    step_s = demo_c.step
+        (full, step), (pass_full, pass_step) = (plant_us[key, plant]
+                                                for key in ("demo_c", "ceiling"))
+        print(f"  {plant:12s} non-linear C plant {full:5.1f} us, {step:5.1f} us; "
+              f"pass-through {pass_full:5.1f} us, {pass_step:5.1f} us")
+    print("per component step in the project's master (fmi2SetReal, fmi2DoStep, fmi2GetReal;"
+          f" the least of {rounds} runs' medians):")
+    print(f"  {'':18s} {'C demo':>9s} {'ceiling':>9s}")
+    for name in demo_c.components:
+        demo_us, ceiling_us = (timed[key][name] * 1e6
+                               for key in ("demo_c", "ceiling"))
+        print(f"  {name:18s} {demo_us:6.1f} us {ceiling_us:6.1f} us")
     print(f"one 10 ms step at the ceiling: {step_s / rtf['ceiling'] * 1e6:.1f} us of master; "
           f"on the C demo: {step_s / rtf['demo_c'] * 1e6:.1f} us")
 
