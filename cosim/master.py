@@ -26,8 +26,10 @@ recorded so far. Ctrl-C (SIGINT) or SIGTERM stops the run between two steps: eve
 terminated (a hardware FMU disables the drives), no component is blamed and the rows
 recorded so far are kept too (``RunResult.interrupted``).
 
-Only fmpy's ``FMICallException`` (and a NULL instance) count as an FMU failure; any other
-exception is a bug of the master and propagates with its traceback.
+Only an FMI status worse than warning counts as an FMU failure (fmpy's
+``FMICallException`` in set-up and tear-down, the status the master checks itself in the
+per-step calls), and a NULL instance; any other exception is a bug of the master and
+propagates with its traceback.
 """
 
 from __future__ import annotations
@@ -176,12 +178,12 @@ class Instance:
     """One instantiated FMU with pre-built value-reference and value arrays for its
     connected inputs and read outputs.
 
-    Set-up and tear-down go through fmpy's FMU2Slave. The per-step calls (:meth:`step`) are
-    the FMU's own fmi2SetReal, fmi2DoStep and fmi2GetReal from its shared library (the ctypes
-    functions, with the argument and return types fmpy gives them) on the preallocated
-    arrays, their status checked here: one call of each per component and step. The read
-    outputs live in a slice of the run's shared output buffer (:meth:`prepare`), where the
-    recorder and the components they feed read them.
+    Set-up and tear-down go through fmpy's FMU2Slave. The per-step calls (:meth:`plan`,
+    :func:`_step_group`) are the FMU's own fmi2SetReal, fmi2DoStep and fmi2GetReal from its
+    shared library (the ctypes functions, with the argument and return types fmpy gives
+    them) on the preallocated arrays, their status checked by the master: one call of each
+    per component and step. The read outputs live in a slice of the run's shared output
+    buffer (:meth:`prepare`), where the recorder and the components they feed read them.
     """
 
     def __init__(self, component: Component, unzip_dir: Path, log: list[LogRecord]):
