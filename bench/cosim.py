@@ -21,10 +21,6 @@ Each figure is the best of 3 x --repeats runs of the simulation loop (instantiat
 loading excluded), the variants interleaved run by run so that a change of machine load
 hits all alike; the ratio to the ceiling is also given as the median over the rounds of
 one demo run and one ceiling run one after the other.
-
-The demo's controllers read their gains from tuning files (controllers/data/tuned/); the C
-controllers read no files, so for the C runs the gains are given as parameters (as
-cosim/ssp_export.py does for the SSP) when the scenario loader does not already.
 """
 
 from __future__ import annotations
@@ -241,11 +237,9 @@ def ceiling_scenario(folder: Path, demo) -> Path:
 # -- the demo on the C FMUs, its SSP in Ecos and libcosim -------------------------------
 
 def load_c_demo():
-    """flare_final_mil.toml with the FMUs of build/fmus-c. A controller's ``tuning_file``
-    (the C FMUs read no files) becomes the gains it holds, as parameters, as the SSP export
-    does (cosim/ssp_export.py ``_values``); a no-op once the loader does it itself."""
+    """flare_final_mil.toml with the FMUs of build/fmus-c (``$GIMBAL_FMU_DIR``; the loader
+    hands the C controllers their tuning files' gains as parameters)."""
     from cosim.fmu_files import FMU_DIR_ENV
-    from cosim.ssp_export import _values
 
     saved = os.environ.get(FMU_DIR_ENV)
     os.environ[FMU_DIR_ENV] = str(C_FMU_DIR)
@@ -260,8 +254,6 @@ def load_c_demo():
         if C_FMU_DIR.resolve() not in Path(comp.fmu).resolve().parents:
             raise SystemExit(f"{comp.name}: {comp.fmu} is not a C FMU (build them: "
                              "python build.py --kind c)")
-        if comp.parameters.get("tuning_file"):
-            comp.parameters = {k: v for k, v in _values(comp).items() if k not in comp.start}
     return scenario
 
 
