@@ -151,10 +151,16 @@ PASS_THROUGH_FOR = {"setpoint": "PassSetpoint", "inner_controller": "PassControl
                     "outer_plant": "PassPlant"}
 
 
+def _variability(causality: str, sampled: bool) -> str:
+    if causality == "parameter":
+        return "tunable"
+    return "discrete" if sampled and causality == "output" else "continuous"
+
+
 def _pass_through_xml(name: str, variables, sampled: bool, guid: str, step: float) -> str:
     rows, outputs = [], []
     for vr, (var, causality, start) in enumerate(variables):
-        variability = "discrete" if sampled and causality == "output" else "continuous"
+        variability = _variability(causality, sampled)
         initial = ' initial="exact"' if causality == "output" else ""
         rows.append(f'    <ScalarVariable name={quoteattr(var)} valueReference="{vr}" '
                     f'causality="{causality}" variability="{variability}"{initial}>'
@@ -180,8 +186,8 @@ def _pass_through_xml(name: str, variables, sampled: bool, guid: str, step: floa
 
 def _pass_through_table(name: str, variables, guid: str, fixed_step: float) -> str:
     rows = "\n".join(f'    {{"{var}", TYPE_REAL, CAUSALITY_{causality.upper()}, '
-                     f'VARIABILITY_CONTINUOUS, {float(start)!r}, NULL}},'
-                     for var, causality, start in variables)
+                     f'VARIABILITY_{_variability(causality, False).upper()}, '
+                     f'{float(start)!r}, NULL}},' for var, causality, start in variables)
     return "\n".join([
         "#include <stddef.h>", '#include "model.h"',
         f'const char MODEL_IDENTIFIER[] = "{name}";',
