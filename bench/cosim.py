@@ -1,22 +1,42 @@
 """Co-simulation speed, measured in one run (ratios; the machine is shared and noisy):
 
-1. flare_final_mil.toml through the FMUs (the demo),
-2. the same wiring of trivial pass-through FMUs built with plain pythonfmu (the floor set
-   by fmpy and pythonfmu: same number of FMUs, same connections and recorded variables),
-3. the same closed loops simulated directly in Python (no FMI).
+1. flare_final_mil.toml through the standalone C FMUs (build/fmus-c, the demo on C FMUs),
+2. flare_final_mil.toml through the pythonfmu FMUs (build/fmus, the demo),
+3. the same wiring of trivial pass-through C FMUs (the project's FMI layer
+   fmus/c/fmi2_layer.c with the model bench/c/pass_through.c): the ceiling of the project's
+   master, five FMUs with the demo's interfaces, connections and recorded values;
+4. the same wiring of trivial pass-through pythonfmu FMUs (the floor set by fmpy and
+   pythonfmu),
+5. the same closed loops simulated directly in Python (no FMI),
+6. the demo exported as SSP (cosim/ssp_export.py) on the C FMUs in Ecos (ecospy) and in
+   libcosim (libcosimpy): only their stepping is timed (loading and initialisation are not),
+   with no recording;
+7. the C plants' own step: fmi2SetReal, fmi2DoStep and fmi2GetReal of the inner and the
+   outer non-linear C plant in a loop of raw ctypes calls, and the same of the pass-through
+   plant, for what the FMUs themselves cost; and each component's step in the master.
 
     .venv/bin/python bench/cosim.py [--repeats 7]
 
-Each figure is the best of --repeats runs of the simulation loop (instantiation excluded).
+Each figure is the best of 3 x --repeats runs of the simulation loop (instantiation and
+loading excluded), the variants interleaved run by run so that a change of machine load
+hits all alike; the ratio to the ceiling is also given as the median over the rounds of
+one demo run and one ceiling run one after the other.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import sys
 import tempfile
 import time
+import uuid
+import zipfile
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -29,6 +49,8 @@ from cosim.scenario import load_scenario  # noqa: E402
 from models import make_plant  # noqa: E402
 
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+C_FMU_DIR = ROOT / "build" / "fmus-c"
+PASS_THROUGH_C = Path(__file__).resolve().parent / "c" / "pass_through.c"
 
 # Plain pythonfmu FMUs: two inputs copied to four outputs. "Stateful" declares that its
 # outputs do not depend on its inputs at the same instant (as the plants and the set point
@@ -108,48 +130,341 @@ def build_floor(folder: Path) -> Path:
     return path
 
 
-def best_rtf(scenario, repeats: int) -> float:
-    best = 0.0
-    for _ in range(repeats):
-        result = run(scenario)
-        if not result.completed:
-            raise SystemExit(f"{scenario.name}: {result.error}")
-        best = max(best, result.real_time_factor)
-    return best
+# -- the ceiling: pass-through C FMUs with the demo's interfaces --------------------------
+
+#: (FMU name, its Real variables as (name, causality, start), sampled): the shapes of the
+#: demo's components (FlareSetpoint: 4 outputs; the controllers: 3 inputs, 1 output held over
+#: the 10 ms step, a fixed communication step; the non-linear plants: 1 input, 4 outputs),
+#: with their variable names, so that the demo's connections and record apply unchanged
+PASS_THROUGH_SHAPES = (
+    ("PassSetpoint", [("inner", "output", 4.805), ("inner_rate", "output", 0.0),
+                      ("outer", "output", 2.08), ("outer_rate", "output", 0.0)], False),
+    ("PassController", [("setpoint", "input", 0.0), ("setpoint_rate", "input", 0.0),
+                        ("position", "input", 0.0), ("voltage", "output", 0.0)], True),
+    ("PassPlant", [("voltage", "input", 0.0), ("position", "output", 0.0),
+                   ("rate", "output", 0.0), ("current", "output", 0.0),
+                   ("applied_voltage", "output", 0.0)], False),
+)
+#: the component of the demo -> the pass-through FMU standing in for it
+PASS_THROUGH_FOR = {"setpoint": "PassSetpoint", "inner_controller": "PassController",
+                    "outer_controller": "PassController", "inner_plant": "PassPlant",
+                    "outer_plant": "PassPlant"}
 
 
-def direct_rtf(repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
+def _variability(causality: str, sampled: bool) -> str:
+    if causality == "parameter":
+        return "tunable"
+    return "discrete" if sampled and causality == "output" else "continuous"
+
+
+def _pass_through_xml(name: str, variables, sampled: bool, guid: str, step: float) -> str:
+    rows, outputs = [], []
+    for vr, (var, causality, start) in enumerate(variables):
+        variability = _variability(causality, sampled)
+        initial = ' initial="exact"' if causality == "output" else ""
+        rows.append(f'    <ScalarVariable name={quoteattr(var)} valueReference="{vr}" '
+                    f'causality="{causality}" variability="{variability}"{initial}>'
+                    f'<Real start="{start!r}"/></ScalarVariable>')
+        if causality == "output":
+            outputs.append(vr + 1)
+    # a sampled component (discrete outputs, a fixed step) steps first, as the demo's
+    # controllers do (cosim/fmu_files.read_variables); the others' outputs depend on no input
+    deps = "" if sampled else ' dependencies=""'
+    unknowns = "\n".join(f'      <Unknown index="{i}"{deps}/>' for i in outputs)
+    return "\n".join([
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{guid}" '
+        'generationTool="bench/cosim.py" variableNamingConvention="structured">',
+        f'  <CoSimulation modelIdentifier="{name}" needsExecutionTool="false" '
+        f'canHandleVariableCommunicationStepSize="{"false" if sampled else "true"}" '
+        'canNotUseMemoryManagementFunctions="true"/>',
+        f'  <DefaultExperiment startTime="0.0" stopTime="2.5" stepSize="{step!r}"/>',
+        "  <ModelVariables>", *rows, "  </ModelVariables>",
+        "  <ModelStructure>", "    <Outputs>", unknowns, "    </Outputs>",
+        "  </ModelStructure>", "</fmiModelDescription>", ""])
+
+
+def _pass_through_table(name: str, variables, guid: str, fixed_step: float) -> str:
+    rows = "\n".join(f'    {{"{var}", TYPE_REAL, CAUSALITY_{causality.upper()}, '
+                     f'VARIABILITY_{_variability(causality, False).upper()}, '
+                     f'{float(start)!r}, NULL}},' for var, causality, start in variables)
+    return "\n".join([
+        "#include <stddef.h>", '#include "model.h"',
+        f'const char MODEL_IDENTIFIER[] = "{name}";',
+        f'const char MODEL_GUID[] = "{guid}";',
+        f"const double MODEL_FIXED_STEP = {fixed_step!r};",
+        f"const size_t MODEL_N_VARIABLES = {len(variables)};",
+        "const Variable MODEL_VARIABLES[] = {", rows, "};", ""])
+
+
+def build_pass_through_c(folder: Path, step: float) -> Path:
+    """The pass-through C FMUs in ``folder``: the project's FMI layer (fmus/c/fmi2_layer.c,
+    model.h) with bench/c/pass_through.c, compiled with the C FMUs' gcc line
+    (fmus/c_build.py compile_binary); returns ``folder``."""
+    from fmus.c_build import C_DIR, FMI_HEADERS, LAYER, compile_binary, fmi_header_dir
+
+    for name, variables, sampled in PASS_THROUGH_SHAPES:
+        sources = folder / name / "sources"
+        sources.mkdir(parents=True)
+        for source in LAYER:
+            shutil.copyfile(C_DIR / source, sources / source)
+        for header in FMI_HEADERS:
+            shutil.copyfile(fmi_header_dir() / header, sources / header)
+        shutil.copyfile(PASS_THROUGH_C, sources / PASS_THROUGH_C.name)
+        guid = "{" + str(uuid.uuid4()) + "}"
+        (sources / f"{name}_variables.c").write_text(
+            _pass_through_table(name, variables, guid, step if sampled else 0.0))
+        library = folder / name / f"{name}.so"
+        compile_binary(sources, library)
+        with zipfile.ZipFile(folder / f"{name}.fmu", "w") as fmu:
+            fmu.writestr("modelDescription.xml",
+                         _pass_through_xml(name, variables, sampled, guid, step))
+            fmu.write(library, f"binaries/linux64/{name}.so")
+    return folder
+
+
+def ceiling_scenario(folder: Path, demo) -> Path:
+    """The demo's wiring (connections, record, step, stop time) on the pass-through C FMUs
+    of ``folder``; returns the scenario file."""
+    def strings(items):
+        return "[" + ", ".join(f'"{item}"' for item in items) + "]"
+
+    lines = ["[scenario]", 'name = "ceiling"', f"start_time = {demo.start_time!r}",
+             f"stop_time = {demo.stop_time!r}", f"step = {demo.step!r}",
+             f"connections = {strings(str(c) for c in demo.connections)}",
+             f"record = {strings(f'{c}.{v}' for c, v in demo.record)}"]
+    for name in demo.components:
+        lines += ["", f"[components.{name}]", f'fmu = "{PASS_THROUGH_FOR[name]}.fmu"']
+    path = folder / "ceiling.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# -- the demo on the C FMUs, its SSP in Ecos and libcosim -------------------------------
+
+def load_c_demo():
+    """flare_final_mil.toml with the FMUs of build/fmus-c (``$GIMBAL_FMU_DIR``; the loader
+    hands the C controllers their tuning files' gains as parameters)."""
+    from cosim.fmu_files import FMU_DIR_ENV
+
+    saved = os.environ.get(FMU_DIR_ENV)
+    os.environ[FMU_DIR_ENV] = str(C_FMU_DIR)
+    try:
+        scenario = load_scenario(FLARE)
+    finally:
+        if saved is None:
+            del os.environ[FMU_DIR_ENV]
+        else:
+            os.environ[FMU_DIR_ENV] = saved
+    for comp in scenario.components.values():
+        if C_FMU_DIR.resolve() not in Path(comp.fmu).resolve().parents:
+            raise SystemExit(f"{comp.name}: {comp.fmu} is not a C FMU (build them: "
+                             "python build.py --kind c)")
+    return scenario
+
+
+def ecos_rtf(ssp: Path, scenario) -> float:
+    """Ecos on ``ssp``: only ``step`` over the whole run is timed."""
+    from ecospy.EcosSimulation import EcosSimulation
+    from ecospy.lib import EcosLib
+
+    from cosim.ssp_export import parameter_set_name
+
+    EcosLib.set_log_level("err")
+    with EcosSimulation(ssp_path=str(ssp), step_size=scenario.step) as sim:
+        if not sim.init(parameter_set=parameter_set_name(scenario)):
+            raise SystemExit("Ecos: init failed")
         t0 = time.perf_counter()
-        for axis in ("inner", "outer"):
-            simulate_closed_loop(make_plant(axis, "nonlinear"),
-                                 make_controller(axis, "final", "gimbal"),
-                                 thesis_setpoint(axis), 2.5)
-        best = min(best, time.perf_counter() - t0)
-    return 2.5 / best
+        sim.step(scenario.steps)
+        wall = time.perf_counter() - t0
+        sim.terminate()
+    return scenario.steps * scenario.step / wall
+
+
+def libcosim_rtf(ssp: Path, scenario) -> float:
+    """libcosim on ``ssp`` (its default parameter set, the one SSP export writes): the
+    first step initialises the FMUs and is not timed; the other steps are."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_ssp_file(str(ssp), round(scenario.step * 1e9))
+    if not ex.step(1):
+        raise SystemExit("libcosim: the first step failed")
+    t0 = time.perf_counter()
+    ok = ex.step(scenario.steps - 1)
+    wall = time.perf_counter() - t0
+    if not ok:
+        raise SystemExit("libcosim: a step failed")
+    return (scenario.steps - 1) * scenario.step / wall
+
+
+def raw_step_us(scenario, name: str, voltages) -> tuple[float, float]:
+    """Microseconds per step of component ``name`` (a plant) in a loop of raw ctypes calls:
+    fmi2SetReal of its voltage, fmi2DoStep, fmi2GetReal of position, rate and current (what
+    the FMU costs without any master); then fmi2DoStep alone, as many steps again with the
+    last voltage."""
+    from ctypes import c_double, c_uint
+
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+
+    comp = scenario.components[name]
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu = FMU2Slave(guid=comp.guid, unzipDirectory=extract(str(comp.fmu), tmp),
+                        modelIdentifier=comp.model_identifier, instanceName=name)
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=scenario.start_time)
+        fmu.enterInitializationMode()
+        for var, value in comp.parameters.items():
+            fmu.setReal([comp.variables[var].value_reference], [value])
+        fmu.exitInitializationMode()
+        in_vr = (c_uint * 1)(comp.variables["voltage"].value_reference)
+        out_vr = (c_uint * 3)(*(comp.variables[v].value_reference
+                                for v in ("position", "rate", "current")))
+        in_val, out_val = (c_double * 1)(), (c_double * 3)()
+        set_real, do_step, get_real = (fmu.dll.fmi2SetReal, fmu.dll.fmi2DoStep,
+                                       fmu.dll.fmi2GetReal)
+        c, h = fmu.component, scenario.step
+        t0 = time.perf_counter()
+        for n, u in enumerate(voltages):
+            in_val[0] = u
+            set_real(c, in_vr, 1, in_val)
+            if do_step(c, scenario.time(n), h, 1) > 1:
+                raise SystemExit(f"{name}: step {n} failed")
+            get_real(c, out_vr, 3, out_val)
+        wall = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for n in range(len(voltages), 2 * len(voltages)):
+            if do_step(c, scenario.time(n), h, 1) > 1:
+                raise SystemExit(f"{name}: step {n} failed")
+        wall_step = time.perf_counter() - t0
+        fmu.terminate()
+        fmu.freeInstance()
+    return wall / len(voltages) * 1e6, wall_step / len(voltages) * 1e6
+
+
+#: the rows of the table: label, variant, note
+TABLE = (
+    ("demo (flare_final_mil) on 5 C FMUs, project master", "demo_c", ""),
+    ("demo on 5 pythonfmu FMUs, project master", "demo_py", ""),
+    ("5 pass-through C FMUs, same wiring, project master", "ceiling",
+     "  (the ceiling of the project's master)"),
+    ("5 pass-through pythonfmu FMUs, same wiring", "floor", "  (the fmpy/pythonfmu floor)"),
+    ("direct Python simulation (no FMI)", "direct", ""),
+    ("demo SSP on C FMUs in Ecos (stepping only)", "ecos", ""),
+    ("demo SSP on C FMUs in libcosim (stepping only)", "libcosim", ""),
+    ("5 pass-through C FMUs' SSP in Ecos (stepping only)", "ecos_ceiling", ""),
+    ("5 pass-through C FMUs' SSP in libcosim (stepping only)", "libcosim_ceiling", ""),
+)
+
+
+def rtf_of(scenario) -> float:
+    """Real-time factor of one run of the project's master (its loop's wall time)."""
+    result = run(scenario)
+    if not result.completed:
+        raise SystemExit(f"{scenario.name}: {result.error}")
+    return result.real_time_factor
+
+
+def direct_rtf() -> float:
+    t0 = time.perf_counter()
+    for axis in ("inner", "outer"):
+        simulate_closed_loop(make_plant(axis, "nonlinear"),
+                             make_controller(axis, "final", "gimbal"),
+                             thesis_setpoint(axis), 2.5)
+    return 2.5 / (time.perf_counter() - t0)
+
+
+def step_medians(scenario) -> dict[str, float]:
+    """Median time (s) of each component's step (fmi2SetReal, fmi2DoStep, fmi2GetReal) in
+    one run of the project's master with every component timed."""
+    result = run(scenario, timed=tuple(scenario.components))
+    return {n: s["median_s"] for n, s in result.timing["component_step_time"].items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
+    rounds = 3 * args.repeats
+    from cosim.ssp_export import export_ssp
+
     demo = load_scenario(FLARE)
+    demo_c = load_c_demo()
     with tempfile.TemporaryDirectory() as tmp:
-        floor = load_scenario(build_floor(Path(tmp)))
-        # interleaved so that a change of machine load hits all three alike
-        rtf_demo = rtf_floor = rtf_direct = 0.0
-        for _ in range(3):
-            rtf_demo = max(rtf_demo, best_rtf(demo, args.repeats))
-            rtf_floor = max(rtf_floor, best_rtf(floor, args.repeats))
-            rtf_direct = max(rtf_direct, direct_rtf(args.repeats))
-    print(f"real-time factor (simulated s per wall s), best of {3 * args.repeats} runs:")
-    print(f"  flare_final_mil through 5 FMUs      {rtf_demo:8.1f}x")
-    print(f"  5 pass-through FMUs, same wiring    {rtf_floor:8.1f}x  (the fmpy/pythonfmu floor)")
-    print(f"  direct Python simulation            {rtf_direct:8.1f}x")
-    print(f"demo cost / floor cost: {rtf_floor / rtf_demo:.2f}  (goal <= 2)")
-    print(f"demo cost / direct Python cost: {rtf_direct / rtf_demo:.2f}")
-    print(f"demo real-time factor >= 50: {'yes' if rtf_demo >= 50 else 'NO'}")
+        tmp = Path(tmp)
+        (tmp / "py").mkdir()
+        floor = load_scenario(build_floor(tmp / "py"))
+        ceiling = load_scenario(ceiling_scenario(
+            build_pass_through_c(tmp / "c", demo.step), demo))
+        ssp = export_ssp(demo_c, tmp / "ssp").path
+        ceiling_ssp = export_ssp(ceiling, tmp / "ssp").path
+        check = run(demo_c)
+        if not check.completed:
+            raise SystemExit(f"the demo on C FMUs: {check.error}")
+        variants = {
+            "demo_c": lambda: rtf_of(demo_c),
+            "ceiling": lambda: rtf_of(ceiling),
+            "demo_py": lambda: rtf_of(demo),
+            "floor": lambda: rtf_of(floor),
+            "direct": direct_rtf,
+            "ecos": lambda: ecos_rtf(ssp, demo_c),
+            "libcosim": lambda: libcosim_rtf(ssp, demo_c),
+            "ecos_ceiling": lambda: ecos_rtf(ceiling_ssp, ceiling),
+            "libcosim_ceiling": lambda: libcosim_rtf(ceiling_ssp, ceiling),
+        }
+        plants = {p: check.column(f"{p.replace('plant', 'controller')}.voltage")[:-1]
+                  for p in ("inner_plant", "outer_plant")}
+        # interleaved run by run so that a change of machine load hits all alike
+        rtf = dict.fromkeys(variants, 0.0)
+        paired = []  # demo on C FMUs / ceiling, of two runs one after the other
+        plant_us = {(key, p): (float("inf"), float("inf")) for p in plants
+                    for key in ("demo_c", "ceiling")}
+        timed = {"demo_c": {}, "ceiling": {}}
+        for _ in range(rounds):
+            this = {key: function() for key, function in variants.items()}
+            paired.append(this["demo_c"] / this["ceiling"])
+            for key, value in this.items():
+                rtf[key] = max(rtf[key], value)
+            for plant, voltages in plants.items():
+                for key, scenario in (("demo_c", demo_c), ("ceiling", ceiling)):
+                    plant_us[key, plant] = tuple(map(min, plant_us[key, plant],
+                                                     raw_step_us(scenario, plant, voltages)))
+            for key, scenario in (("demo_c", demo_c), ("ceiling", ceiling)):
+                for name, median in step_medians(scenario).items():
+                    timed[key][name] = min(timed[key].get(name, float("inf")), median)
+    ratio = rtf["demo_c"] / rtf["ceiling"]
+    step_s = demo_c.step
+    print(f"real-time factor (simulated s per wall s), best of {rounds} runs:")
+    for label, key, note in TABLE:
+        print(f"  {label:56s} {rtf[key]:9.1f}x{note}")
+    print(f"demo on C FMUs / ceiling: {ratio:.2f} of the best-ofs, "
+          f"{float(np.median(paired)):.2f} median of {rounds} paired runs "
+          f"(goal >= 0.7: {'yes' if ratio >= 0.7 else 'NO'})")
+    print(f"demo SSP in Ecos >= 2000x: {'yes' if rtf['ecos'] >= 2000 else 'NO'}")
+    for host in ("ecos", "libcosim"):
+        demo_us, ceiling_us = (step_s / rtf[key] * 1e6 for key in (host, f"{host}_ceiling"))
+        print(f"one 10 ms step in {host}: {demo_us:.1f} us on the demo, {ceiling_us:.1f} us on "
+              f"the pass-through FMUs ({demo_us - ceiling_us:.1f} us more)")
+    print(f"demo on pythonfmu FMUs / pass-through pythonfmu floor: "
+          f"{rtf['demo_py'] / rtf['floor']:.2f}")
+    print("the plants alone in a raw ctypes loop, per step: fmi2SetReal, fmi2DoStep, "
+          "fmi2GetReal; fmi2DoStep alone:")
+    for plant in ("inner_plant", "outer_plant"):
+        (full, step), (pass_full, pass_step) = (plant_us[key, plant]
+                                                for key in ("demo_c", "ceiling"))
+        print(f"  {plant:12s} non-linear C plant {full:5.1f} us, {step:5.1f} us; "
+              f"pass-through {pass_full:5.1f} us, {pass_step:5.1f} us")
+    print("per component step in the project's master (fmi2SetReal, fmi2DoStep, fmi2GetReal;"
+          f" the least of {rounds} runs' medians):")
+    print(f"  {'':18s} {'C demo':>9s} {'ceiling':>9s}")
+    for name in demo_c.components:
+        demo_us, ceiling_us = (timed[key][name] * 1e6
+                               for key in ("demo_c", "ceiling"))
+        print(f"  {name:18s} {demo_us:6.1f} us {ceiling_us:6.1f} us")
+    print(f"one 10 ms step at the ceiling: {step_s / rtf['ceiling'] * 1e6:.1f} us of master; "
+          f"on the C demo: {step_s / rtf['demo_c'] * 1e6:.1f} us")
 
 
 if __name__ == "__main__":
