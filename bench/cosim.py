@@ -15,7 +15,7 @@
    outer non-linear C plant in a loop of raw ctypes calls, and the same of the pass-through
    plant, for what the FMUs themselves cost; and each component's step in the master.
 
-    .venv/bin/python bench/cosim.py [--repeats 7]
+    .venv/bin/python bench/cosim.py [--repeats 7] [--cpus 1]
 
 Each figure is the best of 3 x --repeats runs of the simulation loop (instantiation and
 loading excluded), the variants interleaved run by run so that a change of machine load
@@ -386,7 +386,15 @@ def step_medians(scenario) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--cpus", type=lambda text: {int(c) for c in text.split(",")},
+                        metavar="LIST", help="run pinned to these CPUs (e.g. 1): Ecos steps "
+                        "its FMUs in a TBB parallel_for over the CPUs it may use, whose "
+                        "hand-offs cost more than five small FMUs' steps; pinned to one CPU "
+                        "it steps them in turn (the master is single-threaded either way)")
     args = parser.parse_args()
+    if args.cpus:  # before ecospy loads TBB, which reads the affinity mask once
+        os.sched_setaffinity(0, args.cpus)
+        print(f"pinned to CPU(s) {sorted(os.sched_getaffinity(0))}")
     rounds = 3 * args.repeats
     from cosim.ssp_export import export_ssp
 

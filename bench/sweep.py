@@ -1,23 +1,24 @@
 """``gimbal sweep`` speed: the speed-up of 2 local workers over 1, and the overhead per run.
 
-    .venv/bin/python bench/sweep.py [--runs 24] [--scenario FILE]
+    .venv/bin/python bench/sweep.py [--runs 24] [--repeats 3] [--scenario FILE]
 
 1. ``gimbal sweep`` of --runs samples (plant.motor.J over a range) with ``--workers 1``
-   and ``--workers 2``: wall time from summary.json (first submission to last result, the
-   LocalCluster's start-up excluded); the speed-up is their ratio (the issue's goal: >= 1.7
-   on a 2-core machine with both cores free).
+   and ``--workers 2``, --repeats times each, interleaved (1, 2, 1, 2, ...) so that a change
+   of machine load hits both alike: the least wall time of each from summary.json (first
+   submission to last result; the LocalCluster's start-up and the workers' warm-up run
+   excluded); the speed-up is their ratio (the issue's goal: >= 1.7 on a 2-core machine
+   with both cores free).
 2. The same run in this process, without Dask: load_scenario + run + evaluate, as a worker
    does (the median of --runs); the overhead per run is the 1-worker sweep's time per run
    minus it.
 
 Reading the figures: the sweeps' samples are seeded (``--seed`` 0), so both sweeps run the
-same plants. Each worker is a fresh process whose first run also pays the FMUs' first
-instantiation (about 0.9 s on the development machine; the imports are done before the
-clock starts), so on a short sweep (``--runs 4``, a smoke test) 2 workers can be slower
-than 1 and the overhead per run is mostly that cost spread over few runs; only a long sweep
-(the default 24, or more) says what the issue's goal is about. The figures also need both
-cores free: with another process busy, the 2-worker sweep shares one core (docs/sweep.md,
-"Speed").
+same plants. Before the clock starts each worker runs the scenario once, unrecorded, so its
+first FMU loads (about ten runs' worth with the pythonfmu FMUs) are not counted. What
+remains per run is Dask's (the task's hand-off and result) and the other processes' share
+of the two cores: with 2 workers the scheduler and the client share the cores with them.
+The figures need both cores free: with another process busy, the 2-worker sweep shares one
+core (docs/sweep.md, "Speed").
 """
 
 from __future__ import annotations
@@ -62,13 +63,16 @@ def plain_time(scenario: Path, runs: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=24)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
     args = parser.parse_args()
+    one = two = float("inf")
     with tempfile.TemporaryDirectory() as tmp:
-        one = sweep_time(args.scenario, args.runs, 1, Path(tmp) / "one")
-        two = sweep_time(args.scenario, args.runs, 2, Path(tmp) / "two")
+        for k in range(args.repeats):
+            one = min(one, sweep_time(args.scenario, args.runs, 1, Path(tmp) / f"one{k}"))
+            two = min(two, sweep_time(args.scenario, args.runs, 2, Path(tmp) / f"two{k}"))
     plain = plain_time(args.scenario, args.runs)
-    print(f"{args.runs} runs of {args.scenario.name}:")
+    print(f"{args.runs} runs of {args.scenario.name}, the least of {args.repeats} sweeps each:")
     print(f"  1 worker  {one:7.2f} s ({one / args.runs * 1e3:7.1f} ms/run)")
     print(f"  2 workers {two:7.2f} s ({two / args.runs * 1e3:7.1f} ms/run): speed-up "
           f"{one / two:.2f}x")

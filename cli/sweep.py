@@ -11,6 +11,7 @@ import time
 import uuid
 from contextlib import suppress
 from pathlib import Path
+from typing import Any
 
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir, say
 from cli.run import _integer
@@ -235,12 +236,17 @@ def _retried(dask_scheduler, keys: list[str]) -> int:
     return count
 
 
-def _warm_up() -> None:
-    """On a worker: import what a run needs, so that the first run is not also the
-    imports (done before the clock starts, like the cluster's start-up)."""
-    import cosim.master
-    import cosim.report
-    import cosim.scenario  # noqa: F401
+def _warm_up(where: str, uploaded: bool, dask_worker=None) -> None:
+    """On a worker: one unrecorded run of the first scenario (``where``: its path, or its
+    ``KEY/NAME`` when ``uploaded``), so that the runs' times do not include the worker's
+    first FMU loads (the project's and, in the pythonfmu FMUs, numpy's and scipy's imports:
+    about ten runs' worth). Done before the clock starts, like the cluster's start-up;
+    :func:`cosim.sweep.run_one` never raises for a bad scenario or an FMU error."""
+    from cosim.sweep import run_one as run_unrecorded  # not a name a test may patch here
+
+    if uploaded:  # Client.run passes the worker as dask_worker (no get_worker() there)
+        where = str(Path(dask_worker.local_directory) / UPLOADED / where)
+    run_unrecorded(-1, where, {}, 0)
 
 
 def start_client(args: argparse.Namespace):
@@ -271,14 +277,22 @@ def upload(client, packed: dict[str, Bundle]) -> str:
     return plugin.name
 
 
-def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
-           packed: dict[str, Bundle] | None) -> dict:
-    """Submit the runs as one graph (by path, or of the uploaded ``packed`` bundles);
-    returns {future: run index}."""
+def targets(runs: list[tuple[str, str, dict]], packed: dict[str, Bundle] | None
+            ) -> tuple[Any, list[str]]:
+    """The task and where each run's scenario is on the workers: by path, or the uploaded
+    ``packed`` bundles' ``KEY/NAME``."""
     task, where = run_one, [absolute for _, absolute, _ in runs]
     if packed is not None:
         task = run_uploaded
         where = [f"{packed[w].key}/{packed[w].name}" for w in where]
+    return task, where
+
+
+def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
+           packed: dict[str, Bundle] | None) -> dict:
+    """Submit the runs as one graph (by path, or of the uploaded ``packed`` bundles);
+    returns {future: run index}."""
+    task, where = targets(runs, packed)
     futures = client.map(task, range(len(runs)), where, [sample for _, _, sample in runs],
                          [args.seed] * len(runs), pure=False, retries=args.retries)
     return {future: i for i, future in enumerate(futures)}
@@ -343,10 +357,11 @@ def run(args: argparse.Namespace) -> int:
         workers = len(client.scheduler_info()["workers"])
         say(f"  on {workers} worker(s)" + (f" of {args.scheduler}" if args.scheduler else
                                            " (LocalCluster)"))
-        client.run(_warm_up)
-        started = time.perf_counter()
         if packed is not None:
             uploaded = upload(client, packed)
+        if runs:
+            client.run(_warm_up, targets(runs, packed)[1][0], packed is not None)
+        started = time.perf_counter()
         futures = submit(client, args, runs, packed)
         rows, interrupted = collect(client, futures, runs)
         if not interrupted:
