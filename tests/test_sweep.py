@@ -226,3 +226,39 @@ def test_upload_to_a_worker_elsewhere_gives_the_rows_by_path(fmu_dir, tmp_path, 
     assert _rows(by_path)[0]["status"] == "completed"
     assert (uploaded / "sweep.csv").read_text() == (by_path / "sweep.csv").read_text()
 
+
+
+@pytest.mark.slow
+def test_several_scenarios_run_as_one_batch(fmu_dir, tmp_path):
+    """Three thesis scenarios (both gimbals) on the same list of samples: one row per
+    scenario and sample, sorted by run, each with its own gimbal's max mRMS, which is what
+    the scenario gives run on its own with that value (cosim.master.run + evaluate in this
+    process, without Dask)."""
+    from cosim.master import run
+    from cosim.report import evaluate
+
+    scenarios = ["scenarios/thesis/outer_final_nonlinear.toml",
+                 "scenarios/thesis/inner_final_nonlinear.toml",
+                 "scenarios/thesis/outer_linear_nonlinear.toml"]
+    out = tmp_path / "batch"
+    code = main(["sweep", *scenarios, "--out", str(out), "--vary", "plant.motor.B=0.009,0.012",
+                 "--workers", "1"])
+    assert code in (0, 1)
+    rows = _rows(out)
+    assert [r["run"] for r in rows] == [str(i) for i in range(6)]
+    assert sorted((r["scenario"], r["plant.motor.B"]) for r in rows) == sorted(
+        (s, b) for s in scenarios for b in ("0.009", "0.012"))
+    for row in rows:
+        gimbal = "inner" if "inner_" in row["scenario"] else "outer"
+        other = "outer" if gimbal == "inner" else "inner"
+        assert row["status"] == "completed"
+        assert row[f"max_mrms.{other}"] == ""  # the scenario has no such gimbal
+        alone = evaluate(run(load_scenario(
+            ROOT / row["scenario"], settings={"plant": {"motor.B": float(row["plant.motor.B"])}})))
+        assert float(row[f"max_mrms.{gimbal}"]) == pytest.approx(alone["max_mrms"][gimbal],
+                                                                 rel=1e-12)
+    by_b = {b: next(float(r["max_mrms.outer"]) for r in rows if r["plant.motor.B"] == b and
+                r["scenario"] == scenarios[0]) for b in ("0.009", "0.012")}
+    assert by_b["0.009"] != by_b["0.012"]  # the varied value reaches the plant
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 6
