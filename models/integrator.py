@@ -305,31 +305,44 @@ class ExponentialIntegrator:
                 rest = 0.0
         forcing, region_of = system.forcing, system.region
         on_substep, constrain = system.on_substep, system.constrain
+        last_mode = c = part = None  # the mode of the previous step, its coefficients
         for step in range(n + (rest > 0.0)):
             length = tau if step < n else rest
             if on_substep is not None:
                 on_substep(x)
             mode = system.mode
-            part = self._parts[mode]
+            if mode != last_mode or part is None:  # a mode mostly holds for many steps
+                last_mode, part, c = mode, self._parts[mode], self.coefficients(mode, tau)
             r0 = region_of(x)
             system.enter_region(r0)
             if step < n:
-                c = self.coefficients(mode, tau)
                 x1 = c.stepper(c, x, u, forcing)
             else:
                 x1 = part.step_once(x, u, length, forcing)
-            for _ in range(MAX_EVENTS):
-                if region_of(x1) == r0:
-                    break
-                s, xm = self._locate(system, part, x, x1, u, length, r0)
-                if s is None:
-                    break
-                xm, r0 = system.cross(xm, x1)
-                part = self._parts[system.mode]
-                x, length = xm, (1.0 - s) * length
-                x1 = part.step_once(x, u, length, forcing)
+            if region_of(x1) != r0:  # the rare case, kept out of the common path
+                x1 = self._split_at_events(system, part, x, x1, u, length, r0)
+                last_mode = None  # a crossing may have changed the mode
             x = constrain(x1) if constrain is not None else x1
         return x
+
+    def _split_at_events(self, system: SteppedSystem, part: LinearPart, x: list[float],
+                         x1: list[float], u: float, length: float, r0: Hashable
+                         ) -> list[float]:
+        """The step ``x -> x1`` (length ``length``) that left the region ``r0``, redone in
+        parts split at each switching instant (up to :data:`MAX_EVENTS`): the state at
+        its end."""
+        forcing, region_of = system.forcing, system.region
+        for _ in range(MAX_EVENTS):
+            if region_of(x1) == r0:
+                break
+            s, xm = self._locate(system, part, x, x1, u, length, r0)
+            if s is None:
+                break
+            xm, r0 = system.cross(xm, x1)
+            part = self._parts[system.mode]
+            x, length = xm, (1.0 - s) * length
+            x1 = part.step_once(x, u, length, forcing)
+        return x1
 
     @staticmethod
     def _locate(system: SteppedSystem, part: LinearPart, x: list[float], x1: list[float],

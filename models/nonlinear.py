@@ -256,8 +256,12 @@ class NonlinearPlant(Plant):
             else ()
         friction = ("friction.state",) if self.sticks else ()
         self.state_names = ("u_f", "i_a", "omega", "theta", "u_i", *memory, *friction)
-        if self.load.has_memory or self.sticks:
+        if not self.sticks:
+            self.forcing = self._forcing_without_friction
+        if self.sticks:
             self.on_substep = self._on_substep
+        elif self.load.has_memory:  # the hook alone, without a call around it
+            self.on_substep = self._update_load_memory
         if self.sticks:
             self.constrain = self._constrain
         super().__init__(params, max_step)
@@ -424,6 +428,22 @@ class NonlinearPlant(Plant):
         elif self._slip * x[2] < 0.0:
             self._stop_sliding(x)
         return x
+
+    def _forcing_without_friction(self, x: list[float]) -> float:
+        # forcing() of a model without stick-slip friction (the thesis models), without
+        # its friction tests: it runs twice per internal step
+        u_a = x[0] if self._gate_open else 0.0
+        omega, theta = x[2], x[3]
+        rate_band, stop_band = self._region
+        stop = 0.0
+        if stop_band != 1:  # beyond a limit switch
+            stop = limit_stop_torque(theta, omega, self.lower, self.upper,
+                                     self.stop_stiffness, self.stop_damping,
+                                     engaged_below=stop_band == 0)
+        torque = self.load(u_a, omega, rate_band) - stop
+        if self.torque_effects is not None:
+            torque += self.torque_effects(theta, omega) + self._time_torque
+        return torque / self.J
 
     def forcing(self, x: list[float]) -> float:
         slip = self._slip
