@@ -514,8 +514,9 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommu
                                   fmi2Real communicationStepSize,
                                   fmi2Boolean noSetFMUStatePriorToCurrentCommunicationPoint)
 {
-    char reason[MESSAGE_SIZE] = "";
+    char reason[MESSAGE_SIZE]; /* not zero-filled: this runs every step */
     const double t = currentCommunicationPoint, h = communicationStepSize;
+    reason[0] = '\0';
     INSTANCE("fmi2DoStep");
     (void)noSetFMUStatePriorToCurrentCommunicationPoint;
     if (c->mode != MODE_STEP) return wrong_mode(c, "fmi2DoStep");
