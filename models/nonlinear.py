@@ -429,26 +429,9 @@ class NonlinearPlant(Plant):
             self._stop_sliding(x)
         return x
 
-    def _forcing_without_friction(self, x: list[float]) -> float:
-        # forcing() of a model without stick-slip friction (the thesis models), without
-        # its friction tests: it runs twice per internal step
-        u_a = x[0] if self._gate_open else 0.0
-        omega, theta = x[2], x[3]
-        rate_band, stop_band = self._region
-        stop = 0.0
-        if stop_band != 1:  # beyond a limit switch
-            stop = limit_stop_torque(theta, omega, self.lower, self.upper,
-                                     self.stop_stiffness, self.stop_damping,
-                                     engaged_below=stop_band == 0)
-        torque = self.load(u_a, omega, rate_band) - stop
-        if self.torque_effects is not None:
-            torque += self.torque_effects(theta, omega) + self._time_torque
-        return torque / self.J
-
-    def forcing(self, x: list[float]) -> float:
-        slip = self._slip
-        if self.sticks and slip == STUCK:
-            return 0.0
+    def _torque_without_friction(self, x: list[float]) -> float:
+        """Every torque on the gimbal at the state ``x`` but friction's (N.m), in the
+        entered region: the load's, the end stop's and the effects'."""
         u_a = x[0] if self._gate_open else 0.0
         omega, theta = x[2], x[3]
         rate_band, stop_band = self._region[0], self._region[1]
@@ -460,8 +443,18 @@ class NonlinearPlant(Plant):
         torque = self.load(u_a, omega, rate_band) - stop
         if self.torque_effects is not None:
             torque += self.torque_effects(theta, omega) + self._time_torque
-        if self.sticks:
-            torque -= slip * self.friction.sliding(omega)
+        return torque
+
+    def _forcing_without_friction(self, x: list[float]) -> float:
+        # forcing() of a model without stick-slip friction (the thesis models), without
+        # its friction tests: it runs twice per internal step
+        return self._torque_without_friction(x) / self.J
+
+    def forcing(self, x: list[float]) -> float:
+        slip = self._slip
+        if slip == STUCK:  # only a model with stick-slip friction uses this forcing
+            return 0.0
+        torque = self._torque_without_friction(x) - slip * self.friction.sliding(x[2])
         return torque / self.J
 
     def _update_load_memory(self, x: list[float]) -> None:
