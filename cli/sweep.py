@@ -288,11 +288,10 @@ def targets(runs: list[tuple[str, str, dict]], packed: dict[str, Bundle] | None
     return task, where
 
 
-def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]],
-           packed: dict[str, Bundle] | None) -> dict:
-    """Submit the runs as one graph (by path, or of the uploaded ``packed`` bundles);
+def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]], task,
+           where: list[str]) -> dict:
+    """Submit the runs as one graph of ``task`` on the scenarios ``where`` (:func:`targets`);
     returns {future: run index}."""
-    task, where = targets(runs, packed)
     futures = client.map(task, range(len(runs)), where, [sample for _, _, sample in runs],
                          [args.seed] * len(runs), pure=False, retries=args.retries)
     return {future: i for i, future in enumerate(futures)}
@@ -359,10 +358,11 @@ def run(args: argparse.Namespace) -> int:
                                            " (LocalCluster)"))
         if packed is not None:
             uploaded = upload(client, packed)
+        task, where = targets(runs, packed)
         if runs:
-            client.run(_warm_up, targets(runs, packed)[1][0], packed is not None)
+            client.run(_warm_up, where[0], packed is not None)
         started = time.perf_counter()
-        futures = submit(client, args, runs, packed)
+        futures = submit(client, args, runs, task, where)
         rows, interrupted = collect(client, futures, runs)
         if not interrupted:
             try:
