@@ -26,6 +26,7 @@ SUBCOMMANDS = (
     "cli.run",
     "cli.sweep",
     "cli.tune",
+    "cli.view",
 )
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2

@@ -75,6 +75,17 @@ def add_parser(subparsers) -> None:
                     help="a strict run: stop safely after more than N steps overrun their "
                          "period, however little (default: the overrun budget, "
                          + overrun_budget_text().replace("%", "%%") + ")")
+    live = parser.add_argument_group("live view (docs/monitor.md)")
+    live.add_argument("--monitor", metavar="[HOST:]PORT", default=None,
+                      help="serve a live page of the run at http://HOST:PORT/ (HOST "
+                           "127.0.0.1 unless given; another address is reachable from other "
+                           "machines and prints a warning)")
+    live.add_argument("--pace", action="store_true",
+                      help="pace a model-in-the-loop run in real time, as --hardware runs "
+                           "are (to watch it)")
+    live.add_argument("--linger", type=float, default=None, metavar="S",
+                      help="with --monitor: go on serving the final state S seconds after "
+                           "the run (default 5; Ctrl-C ends it)")
     parser.set_defaults(run=run)
 
 
@@ -105,6 +116,32 @@ class TerminalProgress:
 
 
 def run(args: argparse.Namespace) -> int:
+    listener = _open_monitor(args)
+    try:
+        return _run(args, listener)
+    finally:
+        if listener is not None and listener[1].fileno() != -1:
+            listener[1].close()  # not handed to a server (bad input, or no run)
+
+
+def _open_monitor(args: argparse.Namespace):
+    """--monitor's listening socket, before anything else (port in use: exit 2)."""
+    if args.linger is not None and (args.monitor is None or args.linger < 0):
+        raise UserError(f"--linger {args.linger:g}: expected seconds >= 0, with --monitor")
+    if args.pace and (args.no_pace or args.hardware is not None):
+        raise UserError("--pace paces a model-in-the-loop run; a --hardware run is paced "
+                        "already (--no-pace turns that off)")
+    if args.monitor is None:
+        return None
+    from monitor import live
+
+    try:
+        return live.open_listener(args.monitor)
+    except live.AddressError as exc:
+        raise UserError(f"--monitor {exc}") from None
+
+
+def _run(args: argparse.Namespace, listener) -> int:
     if args.no_pace and args.hardware is None:
         raise UserError("--no-pace applies only with --hardware URL (a run without hardware "
                         "is never paced)")
@@ -145,9 +182,23 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         trace.unlink(missing_ok=True)
         scenario.components[HARDWARE_COMPONENT].parameters["approach.file"] = str(trace)
+    if args.pace:
+        pacer = Pacer(scenario.step, args.max_overruns)
+        print(f"  real time: {raise_priority()}; paced at {1 / scenario.step:g} Hz", flush=True)
+    monitor = None
+    if listener is not None:
+        from monitor import live
+
+        monitor = live.start(listener, scenario, pacer, args.hardware is not None)
     progress = TerminalProgress()
-    result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed,
-                          algorithm=args.algorithm)
+    try:
+        result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed,
+                              algorithm=args.algorithm,
+                              observer=monitor.observe if monitor is not None else None)
+    except BaseException:
+        if monitor is not None:
+            monitor.close()
+        raise
     progress.finish()
     metrics, paths = write_outputs(result, out)
     if trace.exists():
@@ -158,6 +209,8 @@ def run(args: argparse.Namespace) -> int:
     report(metrics)
     for path in paths:
         print(f"wrote {path}")
+    if monitor is not None:
+        live.end(monitor, out, result, live.LINGER_S if args.linger is None else args.linger)
     if result.interrupted:
         return EXIT_INTERRUPTED
     return EXIT_OK if metrics["passed"] else EXIT_FAILED

@@ -23,6 +23,7 @@ from cosim.model import Component, Connection, Reference
 from cosim.problems import Problems, check_keys, number
 from cosim.wiring import check_connections, check_inputs_fed
 from hardware.approach import setting_fields
+from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
 
 HARDWARE_COMPONENT = "hardware"
 HARDWARE_FMU = "GimbalHardware"
@@ -145,10 +146,18 @@ def swap_in_hardware(problems: Problems, parts: Parts, table: dict[str, str], ur
     if len(check_connections(problems, valid, components)) == len(valid):
         check_inputs_fed(problems, {HARDWARE_COMPONENT: hardware}, connections, set())
     record = [swap(r) for r in parts.record] + [(HARDWARE_COMPONENT, "round_trip")] + \
-        approach_record(replaced.values())
+        device_record() + approach_record(replaced.values())
     gimbals = {g: (swap(sp), swap(pos)) for g, (sp, pos) in parts.gimbals.items()}
     log = {column: swap(ref) for column, ref in parts.log.items()}
     return Parts(components, connections, record, gimbals, log)
+
+
+def device_record() -> list[Reference]:
+    """The hardware FMU's outputs on the device and the link that a run records: status
+    bits, fault code and the link counters (cosim/report.py puts the counters' last values
+    into metrics.json's ``link``)."""
+    return [(HARDWARE_COMPONENT, STATUS_OUTPUT), (HARDWARE_COMPONENT, FAULT_OUTPUT),
+            *((HARDWARE_COMPONENT, counter_output(c)) for c in COUNTERS)]
 
 
 def approach_record(channels) -> list[Reference]:

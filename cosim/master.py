@@ -51,8 +51,8 @@ from cosim.model import Component, Scenario
 from cosim.runlog import LogRecord
 from hardware.realtime import PacingError, summarize
 
-__all__ = ["ALGORITHMS", "FMUCallError", "Instance", "RunResult", "StepFailedError", "run",
-           "step_groups", "stepping_order"]
+__all__ = ["ALGORITHMS", "FMUCallError", "Instance", "Observer", "RunResult", "StepFailedError",
+           "record_columns", "run", "step_groups", "stepping_order"]
 
 #: the master algorithms: the default first
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -337,11 +337,19 @@ def step_groups(scenario: Scenario, algorithm: str = ALGORITHMS[0]
 
 
 Progress = Callable[[int, int, float], None]
+#: ``observer(n, t, row)`` after the row of point n at time t is recorded (``row`` is the
+#: run's own array, valid until the call returns: copy what you keep)
+Observer = Callable[[int, float, np.ndarray], None]
+
+
+def record_columns(scenario: Scenario) -> list[str]:
+    """A run's columns: ``time`` and ``component.variable`` of each recorded variable."""
+    return ["time"] + [f"{c}.{v}" for c, v in scenario.record]
 
 
 def run(scenario: Scenario, progress: Progress | None = None,
         pacer=None, progress_every: int = 100, timed: tuple[str, ...] = (),
-        algorithm: str = ALGORITHMS[0]) -> RunResult:
+        algorithm: str = ALGORITHMS[0], observer: Observer | None = None) -> RunResult:
     """Run ``scenario`` headless.
 
     Parameters
@@ -357,6 +365,9 @@ def run(scenario: Scenario, progress: Progress | None = None,
         Median, 99th percentile and maximum go into ``timing["component_step_time"]``.
     algorithm : str
         ``gauss-seidel`` (the default) or ``jacobi`` (:func:`step_groups`).
+    observer : callable, optional
+        ``observer(n, t, row)`` (:data:`Observer`) after each recorded row, in the loop: it
+        must return at once (a live view hands the row on without waiting, monitor/feed.py).
     """
     feed, others = step_groups(scenario, algorithm)
     names = list(scenario.components)
@@ -364,7 +375,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
     log: list[LogRecord] = []
     workdir = Path(tempfile.mkdtemp(prefix="gimbal_run_"))
     instances: list[Instance] = []
-    columns = ["time"] + [f"{c}.{v}" for c, v in scenario.record]
+    columns = record_columns(scenario)
     rows = np.full((scenario.steps + 1, len(columns)), np.nan)
     reached = 0
     error = failed = None
@@ -397,6 +408,8 @@ def run(scenario: Scenario, progress: Progress | None = None,
                 out[time_slot] = t
                 np.take(values, record, out=rows[n])
                 reached = n + 1
+                if observer is not None:
+                    observer(n, t, rows[n])
                 if not last:
                     _step_group(other_plan, out, n, t, sequential=False)
                     if pacer is not None:

@@ -12,6 +12,7 @@ import numpy as np
 from analysis.measured import write_measured
 from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms, rms
 from cosim.master import RunResult
+from hardware.link import COUNTERS, counter_output
 from hardware.realtime import summarize
 
 MRMS_WINDOW_S = MRMS_WINDOW * MRMS_SAMPLE_TIME  # 0.5 s, (4.3)
@@ -81,6 +82,16 @@ def approach_metrics(result: RunResult) -> dict | None:
     return {"duration_s": first(name), "final_error_rad": errors}
 
 
+def link_counts(result: RunResult) -> dict[str, int] | None:
+    """The link counters of a hardware run at its last recorded row (hardware/link.py
+    COUNTERS); None without hardware or rows."""
+    names = {c: f"hardware.{counter_output(c)}" for c in COUNTERS}
+    if not len(result.data) or any(n not in result.columns for n in names.values()):
+        return None
+    last = {c: float(result.column(n)[-1]) for c, n in names.items()}
+    return {c: int(v) if math.isfinite(v) else None for c, v in last.items()}
+
+
 def evaluate(result: RunResult) -> dict:
     """The metrics.json content; ``passed`` is False when the run failed or a criterion
     does not hold."""
@@ -107,6 +118,8 @@ def evaluate(result: RunResult) -> dict:
         "steps_completed": max(len(result.data) - 1, 0),
         "steps_planned": scenario.steps,
         "max_mrms": {g: m["max_mrms"] for g, m in gimbals.items()},
+        "gimbal_columns": {g: {"setpoint": ".".join(sp), "position": ".".join(pos)}
+                           for g, (sp, pos) in scenario.gimbals.items()},
         "gimbals": gimbals,
         "mrms_window_samples": mrms_window(scenario.step),
         "criteria": criteria,
@@ -118,6 +131,7 @@ def evaluate(result: RunResult) -> dict:
                        for n, c in scenario.components.items()},
         **({"timing": timing} if timing else {}),
         **({"approach": approach} if (approach := approach_metrics(result)) else {}),
+        **({"link": link} if (link := link_counts(result)) is not None else {}),
     }
 
 

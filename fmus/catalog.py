@@ -18,6 +18,7 @@ from fmus.setpoint import SetpointSlave
 from fmus.variables import FmuSpec, Variable, parameter, real_input, real_output
 from hardware import link_defaults
 from hardware.approach import setting_fields
+from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
 from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
 from models.drive import VOLTAGE_LIMIT
 from models.effects import EFFECTS
@@ -262,6 +263,14 @@ def hardware_entry() -> Entry:
                                          "rate)"))
     variables.append(real_output("round_trip", "s", "Time from sending this step's SETPOINT "
                                  "to its TELEMETRY (the link's round trip)", discrete=True))
+    variables.append(real_output(STATUS_OUTPUT, "", "The device's status bits in the last "
+                                 "telemetry (docs/protocol.md Status)", discrete=True))
+    variables.append(real_output(FAULT_OUTPUT, "", "The device's fault code in the last "
+                                 "telemetry (0: none; docs/protocol.md Fault)", discrete=True))
+    for counter in COUNTERS:
+        variables.append(real_output(counter_output(counter), "", f"The link's {counter} "
+                                     "since the session opened (hardware/link.py LinkStats)",
+                                     discrete=True))
     variables.append(real_output("approach_duration", "s", "How long the move to the start "
                                  "took, in initialisation (0: the gimbals were there; "
                                  "hardware/approach.py)", discrete=True))

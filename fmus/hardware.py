@@ -20,10 +20,28 @@ from hardware.approach import (
     approach,
     plan_problems,
 )
-from hardware.link import GimbalLink, LinkError, LinkFailure
+from hardware.link import (
+    COUNTERS,
+    FAULT_OUTPUT,
+    STATUS_OUTPUT,
+    GimbalLink,
+    LinkError,
+    LinkFailure,
+    counter_output,
+)
 from models.sensors import counts_to_amps, counts_to_radians
 
 CHANNELS = ("inner", "outer")
+
+#: in-process observers of the move to the start: a host that runs this FMU in its own
+#: interpreter (``gimbal run --monitor``, monitor/feed.py) appends ``f(columns, row)``, called
+#: with each sample of the move as it comes (hardware/approach.py ``on_sample``)
+APPROACH_OBSERVERS: list = []
+
+
+def _approach_sample(columns: tuple[str, ...], row: tuple[float, ...]) -> None:
+    for observer in APPROACH_OBSERVERS:
+        observer(columns, row)
 
 
 class HardwareSlave(DeclaredSlave):
@@ -69,7 +87,7 @@ class HardwareSlave(DeclaredSlave):
             self.log(f"{self.SPEC.name}: connected to device {info.device_id} (firmware "
                      f"{info.firmware}) on {v['port']}", Fmi2Status.ok, category="logAll")
             moved = approach(link, telemetry, targets, settings, v["period"], v["realtime"],
-                             trace)
+                             trace, on_sample=_approach_sample if APPROACH_OBSERVERS else None)
         except (LinkError, ApproachError) as exc:
             link.disable(best_effort=True)
             link.close()
@@ -132,6 +150,10 @@ class HardwareSlave(DeclaredSlave):
             out[f"{name}.current"] = counts_to_amps(g.current_counts, info.amps_per_count)
             out[f"{name}.applied_voltage"] = g.applied_voltage
         out["round_trip"] = self.link.last_round_trip
+        out[STATUS_OUTPUT], out[FAULT_OUTPUT] = t.status, t.fault
+        stats = self.link.stats
+        for counter in COUNTERS:
+            out[counter_output(counter)] = getattr(stats, counter)
         out["approach_duration"] = self.approach.duration
         for name in CHANNELS:
             out[f"{name}.approach_error"] = self.approach.error.get(name, float("nan"))

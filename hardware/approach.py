@@ -273,7 +273,9 @@ def approach(link, first: p.Telemetry, targets: Mapping[str, float],
              settings: ApproachSettings, period: float, realtime: bool,
              trace: ApproachTrace | None = None,
              clock: Callable[[], float] = time.perf_counter,
-             sleep: Callable[[float], None] = time.sleep) -> ApproachResult:
+             sleep: Callable[[float], None] = time.sleep,
+             on_sample: Callable[[tuple[str, ...], tuple[float, ...]], None] | None = None
+             ) -> ApproachResult:
     """Bring the gimbals in ``targets`` to their targets (the move of the module docstring).
 
     Parameters
@@ -295,6 +297,9 @@ def approach(link, first: p.Telemetry, targets: Mapping[str, float],
         Filled with the move's samples as they come (kept when the move is refused).
     clock, sleep : callable
         The wall clock and sleep (s), injectable for tests.
+    on_sample : callable, optional
+        ``on_sample(columns, row)`` with each row of the trace as it comes (a live view;
+        it must return at once).
 
     Returns
     -------
@@ -328,6 +333,8 @@ def approach(link, first: p.Telemetry, targets: Mapping[str, float],
             sv = servos[a]
             row += [position, sv.reference, sv.target, sv.voltage, current]
         trace.rows.append(tuple(row))
+        if on_sample is not None:
+            on_sample(trace.columns, trace.rows[-1])
 
     def result(k: int, t: p.Telemetry, moved: bool) -> ApproachResult:
         error = {a: targets[a] - state(t, a)[0] for a in axes}

@@ -8,7 +8,7 @@ from __future__ import annotations
 import random
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import StrEnum
 
 from hardware import link_defaults
@@ -105,6 +105,19 @@ class LinkStats:
     late_replies: int = 0
     duplicate_replies: int = 0
     events: list[tuple[int, str]] = field(default_factory=list)
+
+
+#: the counters of :class:`LinkStats`: metrics.json's ``link`` and the hardware FMU's
+#: ``link.<counter>`` outputs
+COUNTERS = tuple(f.name for f in fields(LinkStats) if f.type == "int")
+#: the hardware FMU's outputs of the last telemetry's status bits (protocol.Status) and
+#: fault code (protocol.Fault), which a hardware run records with the link counters
+STATUS_OUTPUT, FAULT_OUTPUT = "device_status", "device_fault"
+
+
+def counter_output(counter: str) -> str:
+    """The hardware FMU's output of a link counter (one of :data:`COUNTERS`)."""
+    return f"link.{counter}"
 
 
 class GimbalLink:

@@ -1,0 +1,187 @@
+// The run page: polls /api/data for what is new and extends the traces; live or finished.
+"use strict";
+const POLL_MS = 50;          // ask again this long after the last request began (20 Hz)
+const PANEL_PX = 160;
+const ALARMS = new Set(["FAULT", "ESTOP", "WATCHDOG", "LIMIT_INNER", "LIMIT_OUTER", "OVERCURRENT"]);
+window.monitor = { updates: 0, points: 0, approach: 0, events: 0, polls: 0, errors: 0 };
+let meta = null, traces = [], next = { rows: 0, approach: 0, events: 0 }, haveFinal = false;
+let approach = { columns: [], rows: [] };
+
+function panels(m) {
+  const list = [];
+  const cols = m.point_columns;
+  for (const [g, c] of Object.entries(m.gimbals)) {
+    list.push({ title: `${g}: set point and position (rad)`, traces: [
+      { name: `${g} set point (${c.setpoint})`, col: c.setpoint, dash: "dash" },
+      { name: `${g} position (${c.position})`, col: c.position }] });
+  }
+  const gs = Object.keys(m.gimbals);
+  list.push({ title: "error set point − position (mrad)",
+              traces: gs.map((g) => ({ name: `${g} error`, col: `error.${g}`, scale: 1e3 })) });
+  list.push({ title: "mRMS (4.3) (mrad), goal 2 mrad", goal: m.goal * 1e3,
+              traces: gs.map((g) => ({ name: `${g} mRMS`, col: `mrms.${g}`, scale: 1e3 })) });
+  const volt = cols.filter((c) => /voltage$/.test(c));
+  if (volt.length) list.push({ title: "voltage (V)", traces: volt.map((c) => ({ name: c, col: c })) });
+  const amp = cols.filter((c) => /current$/.test(c));
+  if (amp.length) list.push({ title: "current (A)", traces: amp.map((c) => ({ name: c, col: c })) });
+  const timing = [];
+  if (cols.includes("hardware.round_trip"))
+    timing.push({ name: "link round trip", col: "hardware.round_trip", scale: 1e3 });
+  if (m.paced) timing.push({ name: "step start lateness", col: "pacer.lateness", scale: 1e3 });
+  if (timing.length) list.push({ title: "link and pacing (ms)", traces: timing });
+  return list;
+}
+
+function setupPlot(m) {
+  const ps = panels(m), n = ps.length, gap = 0.035, h = (1 - gap * (n - 1)) / n;
+  const data = [], layout = { height: PANEL_PX * n + 60, margin: { l: 60, r: 10, t: 20, b: 40 },
+    showlegend: true, legend: { orientation: "v", x: 1.01, xanchor: "left", y: 1, font: { size: 10 } },
+    xaxis: { title: { text: "time (s)" }, range: [m.start_time, m.stop_time], anchor: n === 1 ? "y" : `y${n}` },
+    annotations: [], shapes: [] };
+  ps.forEach((p, i) => {
+    const top = 1 - i * (h + gap), axis = i === 0 ? "y" : `y${i + 1}`;
+    layout[i === 0 ? "yaxis" : `yaxis${i + 1}`] = { domain: [Math.max(0, top - h), top], anchor: "x" };
+    layout.annotations.push({ text: p.title, xref: "paper", yref: "paper", x: 0, y: top,
+      xanchor: "left", yanchor: "bottom", showarrow: false, font: { size: 12 } });
+    if (p.goal !== undefined) layout.shapes.push({ type: "line", xref: "paper", x0: 0, x1: 1,
+      yref: axis, y0: p.goal, y1: p.goal, line: { color: "red", dash: "dot" } });
+    for (const t of p.traces) {
+      traces.push({ index: m.point_columns.indexOf(t.col), scale: t.scale || 1 });
+      data.push({ x: [], y: [], name: t.name, yaxis: axis, type: "scatter", mode: "lines",
+                  line: { dash: t.dash || "solid", width: 1.5 } });
+    }
+  });
+  Plotly.newPlot("plot-run", data, layout, { displaylogo: false, responsive: true });
+}
+
+function extend(points) {
+  if (!points.length) return;
+  const timeCol = meta.point_columns.indexOf("time");
+  const t = points[timeCol];
+  const xs = [], ys = [], idx = [];
+  traces.forEach((tr, i) => {
+    xs.push(t);
+    ys.push(tr.index < 0 ? t.map(() => null)
+      : points[tr.index].map((v) => (v === null ? null : v * tr.scale)));
+    idx.push(i);
+  });
+  Plotly.extendTraces("plot-run", { x: xs, y: ys }, idx);
+  window.monitor.points += t.length;
+}
+
+function showApproach(d) {
+  if (!d.approach.length) return;
+  approach.columns = d.approach_columns;
+  approach.rows.push(...d.approach);
+  window.monitor.approach = approach.rows.length;
+  const box = document.getElementById("plot-approach");
+  box.classList.remove("hidden");
+  const col = (name) => approach.rows.map((r) => r[approach.columns.indexOf(name)]);
+  const t = col("time"), data = [];
+  for (const c of approach.columns) {
+    const m = /^(\w+)\.(position|reference|target|voltage)$/.exec(c);
+    if (!m) continue;
+    data.push({ x: t, y: col(c), name: `${m[1]} ${m[2]}`, mode: "lines",
+                yaxis: m[2] === "voltage" ? "y2" : "y", line: { dash: m[2] === "target" ? "dot" : "solid" } });
+  }
+  Plotly.react(box, data, { height: 300, margin: { l: 60, r: 20, t: 30, b: 40 },
+    title: { text: "move to the start (before t = 0)", font: { size: 13 } },
+    xaxis: { title: { text: "time from the start of the move (s)" } },
+    yaxis: { title: { text: "rad" }, domain: [0.45, 1] },
+    yaxis2: { title: { text: "V" }, domain: [0, 0.35] } }, { displaylogo: false });
+}
+
+function showStatus(s) {
+  const st = document.getElementById("state");
+  st.textContent = s.state; st.className = `badge ${s.state}`;
+  document.getElementById("time").textContent = fmt(s.time, 2);
+  document.getElementById("stop-time").textContent = fmt(s.stop_time, 2);
+  const table = document.getElementById("mrms");
+  table.replaceChildren(el("tr", {}, ""));
+  table.firstChild.append(el("td", {}, ""), el("td", {}, "max"), el("td", {}, "now"), el("td", {}, "error"));
+  for (const [g, v] of Object.entries(s.max_mrms)) {
+    const row = el("tr");
+    const cls = v === null ? "" : v < s.goal ? "ok" : "bad";
+    row.append(el("td", {}, g),
+      el("td", { id: `max-mrms-${g}`, "data-value": v === null ? "" : String(v), class: cls }, mrad(v)),
+      el("td", { id: `mrms-${g}` }, mrad(s.mrms[g])), el("td", { id: `error-${g}` }, mrad(s.error[g])));
+    table.append(row);
+  }
+  const ov = document.getElementById("overruns");
+  ov.textContent = s.overruns === null ? "not paced" : String(s.overruns);
+  ov.dataset.value = s.overruns === null ? "" : String(s.overruns);
+  ov.className = "big " + (s.late_overruns > s.max_overruns ? "bad" : "ok");
+  document.getElementById("overrun-budget").textContent = s.overruns === null ? "" :
+    `${s.late_overruns} late of ${s.max_overruns} allowed`;
+  const link = document.getElementById("link");
+  link.replaceChildren();
+  const rt = el("tr"); rt.append(el("td", {}, "round trip"),
+    el("td", { id: "round-trip" }, s.round_trip === null ? "n/a" : fmt(s.round_trip, 3, 1e3) + " ms"));
+  link.append(rt);
+  for (const [k, v] of Object.entries(s.link || {})) {
+    const row = el("tr");
+    row.append(el("td", {}, k.replace(/_/g, " ")),
+               el("td", { id: `link-${k}`, "data-value": String(v) }, v === null ? "n/a" : String(v)));
+    link.append(row);
+  }
+  if (!Object.keys(s.link || {}).length) link.append(el("tr", {}, "no hardware link"));
+  const dev = document.getElementById("device-status");
+  dev.replaceChildren();
+  if (s.device) {
+    for (const f of s.device.status) dev.append(el("span", { class: ALARMS.has(f) ? "chip alarm" : "chip" }, f));
+    document.getElementById("device-fault").textContent = s.device.fault || "none";
+  } else { dev.textContent = "model in the loop"; document.getElementById("device-fault").textContent = "–"; }
+}
+
+function showEvents(d) {
+  const list = document.getElementById("events");
+  for (const e of d.events) {
+    list.append(el("li", {}, `${e.time === null ? "" : "t = " + fmt(e.time, 3) + " s: "}${e.name}: ${e.what}`));
+  }
+  window.monitor.events = list.children.length;
+}
+
+function showFinal(m) {
+  document.getElementById("card-criteria").classList.remove("hidden");
+  const table = document.getElementById("criteria");
+  table.replaceChildren();
+  for (const c of m.criteria) {
+    const row = el("tr", { class: "criterion" });
+    row.append(el("td", { class: c.pass ? "ok" : "bad" }, c.pass ? "PASS" : "FAIL"), el("td", {}, c.criterion),
+               el("td", { class: "value", "data-value": c.value === null ? "" : String(c.value) },
+                  c.value === null ? "n/a" : Number(c.value).toPrecision(6)));
+    table.append(row);
+  }
+  const v = document.getElementById("verdict");
+  v.textContent = m.passed ? "PASSED" : `NOT PASSED (${m.status})`;
+  v.className = "big " + (m.passed ? "ok" : "bad");
+}
+
+async function poll() {
+  const began = performance.now();
+  let done = false;
+  try {
+    const d = await getJSON(`/api/data?rows=${next.rows}&approach=${next.approach}` +
+                            `&events=${next.events}&have_final=${haveFinal ? 1 : 0}`);
+    window.monitor.polls += 1;
+    if (d.rows_next > next.rows) { extend(d.points); window.monitor.updates += 1; }
+    next = { rows: d.rows_next, approach: d.approach_next, events: d.events_next };
+    showApproach(d); showStatus(d.status); showEvents(d);
+    if (d.final && !haveFinal) { haveFinal = true; showFinal(d.final); }
+    done = haveFinal && (d.status.state === "finished" || d.status.state === "failed");
+  } catch (e) {
+    window.monitor.errors += 1;  // the server went away (the run ended): keep what we have
+    done = window.monitor.errors > 20;
+  }
+  window.monitor.done = done;
+  if (!done) setTimeout(poll, Math.max(0, POLL_MS - (performance.now() - began)));
+}
+
+(async () => {
+  meta = await getJSON("/api/describe");
+  document.getElementById("scenario").textContent = meta.scenario;
+  document.getElementById("description").textContent = meta.description || meta.folder || "";
+  document.title = `${meta.scenario} – gimbal monitor`;
+  setupPlot(meta);
+  poll();
+})();
