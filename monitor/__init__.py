@@ -1,6 +1,6 @@
 """The operator's live view of a run (``gimbal run --monitor``) and the viewer of finished
-output folders (``gimbal view``): a page served over HTTP with plotly.js shipped in the
-``plotly`` package (no network needed). docs/monitor.md describes the page, docs/design.md
+output folders (``gimbal view``): a page served over HTTP with the uPlot charts shipped in
+the ``uplot-python`` package (no network needed). docs/monitor.md describes the page, docs/design.md
 why it is built this way.
 
 - :mod:`monitor.address`: ``[HOST:]PORT`` and the listening socket (checked before the run);

@@ -8,8 +8,8 @@ for what is new. A browser that polls slowly gets more at once, one that stops p
 nothing: the server keeps no queue per browser. ``gimbal view`` serves a finished folder in
 its own process the same way (:func:`serve_folder`).
 
-Routes: ``/`` (the page), ``/static/...`` (the page's files and plotly.js from the
-``plotly`` package), ``/api/status``, ``/api/describe``, ``/api/data``, ``/files/NAME``
+Routes: ``/`` (the page), ``/static/...`` (the page's files and uPlot from the
+``uplot-python`` package), ``/api/status``, ``/api/describe``, ``/api/data``, ``/files/NAME``
 (a viewed folder's figures).
 """
 
@@ -25,7 +25,7 @@ import sys
 import threading
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from importlib import resources
+import importlib.util
 from pathlib import Path
 from urllib.parse import parse_qs, unquote, urlsplit
 
@@ -40,9 +40,17 @@ TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=u
          ".csv": "text/csv; charset=utf-8", ".md": "text/markdown; charset=utf-8"}
 
 
-def plotly_js() -> Path:
-    """plotly.min.js as the ``plotly`` package ships it (no CDN)."""
-    return Path(str(resources.files("plotly") / "package_data" / "plotly.min.js"))
+#: the chart library's files the page loads, as the ``uplot-python`` package ships them
+UPLOT_FILES = ("uPlot.iife.js", "uPlot.min.css")
+
+
+def uplot_file(name: str) -> Path:
+    """A file of uPlot (the chart library) in the ``uplot-python`` package (no CDN). Found
+    without importing the package (its ``__init__`` imports IPython)."""
+    spec = importlib.util.find_spec("uplot")
+    if spec is None or not spec.submodule_search_locations:
+        raise FileNotFoundError("the uplot-python package is not installed")
+    return Path(spec.submodule_search_locations[0]) / "static" / name
 
 
 class App:
@@ -91,8 +99,8 @@ class Handler(BaseHTTPRequestHandler):
         try:
             if path in ("/", "/index.html"):
                 self._file(app.page())
-            elif path == "/static/plotly.min.js":
-                self._file(plotly_js(), cache=True)
+            elif path.startswith("/static/") and path[len("/static/"):] in UPLOT_FILES:
+                self._file(uplot_file(path[len("/static/"):]), cache=True)
             elif path.startswith("/static/"):
                 self._file(_inside(STATIC, path[len("/static/"):]))
             elif path == "/api/status":

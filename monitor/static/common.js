@@ -14,3 +14,39 @@ function el(tag, attrs = {}, text = "") {
   if (text !== "") e.textContent = text;
   return e;
 }
+
+// uPlot charts (uPlot.iife.js from the uplot-python package)
+const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+                "#7f7f7f", "#bcbd22", "#17becf"];
+function chartWidth() { return Math.max(400, document.querySelector("main").clientWidth - 40); }
+// series: [{label, color, dash, points (a scatter), bars}]; xRange: [min, max] or undefined
+function chart(parent, { title, xlabel, ylabel, series, height = 200, sync, xRange, hooks, id }) {
+  const box = el("div", { class: "chart" });
+  if (id) box.id = id;
+  parent.append(box);
+  const opts = {
+    title, width: chartWidth(), height, hooks: hooks || {},
+    cursor: sync ? { sync: { key: sync } } : {},
+    scales: { x: { time: false, ...(xRange ? { range: xRange } : {}) } },
+    axes: [{ label: xlabel }, { label: ylabel, size: 60 }],
+    series: [{ label: xlabel }, ...series.map((s, i) => {
+      const color = s.color || COLORS[i % COLORS.length];
+      const spec = { label: s.label, stroke: color, width: 1.5, dash: s.dash, points: { show: false } };
+      if (s.points) Object.assign(spec, { paths: () => null, points: { show: true, size: 7, fill: color, stroke: color } });
+      if (s.bars) Object.assign(spec, { paths: uPlot.paths.bars({ size: [0.9, 40] }), fill: color + "99" });
+      return spec;
+    })],
+  };
+  const u = new uPlot(opts, [[], ...series.map(() => [])], box);
+  box.uplot = u;
+  return u;
+}
+// a vertical line at x (a limit) drawn on a chart
+function vline(x, color = "red") {
+  return (u) => {
+    const px = u.valToPos(x, "x", true), ctx = u.ctx;
+    ctx.save(); ctx.strokeStyle = color; ctx.setLineDash([6, 4]); ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.moveTo(px, u.bbox.top); ctx.lineTo(px, u.bbox.top + u.bbox.height);
+    ctx.stroke(); ctx.restore();
+  };
+}

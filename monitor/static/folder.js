@@ -2,7 +2,6 @@
 // has the run page (run.js).
 "use strict";
 const content = document.getElementById("content");
-const CONFIG = { displaylogo: false, responsive: true };
 
 function section(title, id) {
   const box = el("div", { class: "plot", id });
@@ -40,6 +39,24 @@ function images(names) {
   }
 }
 
+// before/after side by side: a table with a bar per value, scaled to the row's larger one
+function compare(parent, rows, before, after, id) {
+  const t = el("table", { class: "data", id, style: "margin:6px 10px" });
+  const head = el("tr"); head.append(el("th", {}, ""), el("th", {}, before), el("th", {}, after)); t.append(head);
+  for (const [name, a, b] of rows) {
+    const top = Math.max(Math.abs(a ?? 0), Math.abs(b ?? 0)) || 1, tr = el("tr");
+    tr.append(el("td", {}, name));
+    for (const [v, color] of [[a, "#9aa5b8"], [b, "#2e7d32"]]) {
+      const td = el("td", { style: "text-align:left;min-width:220px" });
+      const bar = el("span", { style: `display:inline-block;height:10px;background:${color};width:${Math.round(160 * Math.abs(v ?? 0) / top)}px` });
+      td.append(bar, el("span", { style: "margin-left:6px" }, v === null ? "n/a" : Number(v).toPrecision(4)));
+      tr.append(td);
+    }
+    t.append(tr);
+  }
+  parent.append(t);
+}
+
 // ---------------------------------------------------------------- sweep
 function matches(row, columns, terms) {
   return terms.every((term) => {
@@ -71,36 +88,36 @@ function showSweep(d) {
   }
   const col = (name) => d.rows.map((r) => r[d.columns.indexOf(name)]);
   const passed = col("passed").map((v) => String(v) === "true");
-  const hist = section("distribution of max mRMS against the limit", "sweep-hist");
-  const data = [], shapes = [];
-  d.gimbals.forEach((g, i) => {
-    const axis = i === 0 ? "" : String(i + 1);
-    data.push({ x: col(`max_mrms.${g}`).map((v) => (typeof v === "number" ? v * 1e3 : null)), type: "histogram",
-                name: `${g} max mRMS (mrad)`, xaxis: `x${axis}`, yaxis: `y${axis}`, nbinsx: 30 });
-    shapes.push({ type: "line", xref: `x${axis}`, yref: `y${axis} domain`, x0: d.limits[g] * 1e3, x1: d.limits[g] * 1e3,
-                  y0: 0, y1: 1, line: { color: "red", dash: "dash" } });
-  });
-  const layout = { height: 320, grid: { rows: 1, columns: d.gimbals.length, pattern: "independent" }, shapes,
-                   margin: { t: 20, l: 50, r: 10, b: 50 } };
-  d.gimbals.forEach((g, i) => {
-    layout[i === 0 ? "xaxis" : `xaxis${i + 1}`] = { title: { text: `${g}: max mRMS (mrad); limit dashed` } };
-    layout[i === 0 ? "yaxis" : `yaxis${i + 1}`] = { title: { text: "runs" } };
-  });
-  const hdiv = el("div"); hist.append(hdiv); Plotly.newPlot(hdiv, data, layout, CONFIG);
+  const hist = section("distribution of max mRMS against the limit (dashed)", "sweep-hist");
+  for (const g of d.gimbals) {
+    const values = col(`max_mrms.${g}`).filter((v) => typeof v === "number").map((v) => v * 1e3);
+    const limit = d.limits[g] * 1e3, bins = 20;
+    const lo = Math.min(...values, limit), hi = Math.max(...values, limit);
+    const width = (hi - lo) / bins || 1, centres = [], counts = new Array(bins).fill(0);
+    for (let i = 0; i < bins; i++) centres.push(lo + (i + 0.5) * width);
+    for (const v of values) counts[Math.min(bins - 1, Math.floor((v - lo) / width))] += 1;
+    const u = chart(hist, { title: `${g}: max mRMS, ${values.length} runs; limit ${fmt(limit, 2)} mrad`,
+                            xlabel: "max mRMS (mrad)", ylabel: "runs", height: 220, id: `hist-${g}`,
+                            series: [{ label: `${g} runs`, bars: true }],
+                            xRange: [lo - width, hi + width], hooks: { draw: [vline(limit)] } });
+    u.setData([centres, counts]);
+  }
   for (const v of d.varied) {
     const box = section(`max mRMS against ${v}`, `sweep-scatter-${v}`);
-    const sd = [];
-    d.gimbals.forEach((g) => {
+    const order = d.rows.map((_, i) => i).filter((i) => typeof col(v)[i] === "number")
+      .sort((a, b) => col(v)[a] - col(v)[b]);
+    const series = [], data = [order.map((i) => col(v)[i])];
+    for (const g of d.gimbals) {
       for (const ok of [true, false]) {
-        const pick = d.rows.map((_, i) => passed[i] === ok);
-        sd.push({ x: col(v).filter((_, i) => pick[i]), y: col(`max_mrms.${g}`).filter((_, i) => pick[i]).map((y) => (typeof y === "number" ? y * 1e3 : null)),
-                  mode: "markers", type: "scatter", name: `${g} ${ok ? "passed" : "failed"}`,
-                  marker: { symbol: ok ? "circle" : "x", size: 7 } });
+        series.push({ label: `${g} ${ok ? "passed" : "failed"}`, points: true });
+        data.push(order.map((i) => {
+          const y = col(`max_mrms.${g}`)[i];
+          return passed[i] === ok && typeof y === "number" ? y * 1e3 : null;
+        }));
       }
-    });
-    const div = el("div"); box.append(div);
-    Plotly.newPlot(div, sd, { height: 300, margin: { t: 10, l: 60, r: 10, b: 50 }, xaxis: { title: { text: v } },
-                              yaxis: { title: { text: "max mRMS (mrad)" } } }, CONFIG);
+    }
+    chart(box, { title: "", xlabel: v, ylabel: "max mRMS (mrad)", series, height: 240,
+                 id: `scatter-${v}` }).setData(data);
   }
   const tbox = section("runs", "sweep-runs-table");
   const bar = el("div", { style: "margin:4px 10px" });
@@ -129,13 +146,10 @@ function showCalibration(d) {
   card(cards, "calibration", [["axis", r.axis], ["effect found", r.effect || "none", "cal-effect"],
        ["fit before", fmt(r.fit_before, 2) + " %", "cal-fit-before"], ["fit after", fmt(r.fit_after, 2) + " %", "cal-fit-after"]]);
   const res = section("residuals on the held-out runs, before and after", "cal-residuals");
-  const div = el("div"); res.append(div);
   const pairs = [["fit (3.9) (%)", "fit_before", "fit_after", 1], ["position RMS (mrad)", "position_rms_before", "position_rms_after", 1e3],
                  ["current RMS (mA)", "current_rms_before", "current_rms_after", 1e3]].filter((p) => r[p[1]] !== undefined);
-  const bars = [["before (base model)", 1], ["after (calibrated)", 2]].map(([name, k]) => ({
-    type: "bar", name, x: pairs.map((p) => p[0]), y: pairs.map((p) => (r[p[k]] === null ? null : r[p[k]] * p[3])) }));
-  Plotly.newPlot(div, bars, { height: 300, barmode: "group", margin: { t: 10, l: 60, r: 10, b: 40 },
-                              yaxis: { title: { text: "value (units on each bar group)" } } }, CONFIG);
+  compare(res, pairs.map(([name, a, b, k]) => [name, r[a] === null ? null : r[a] * k, r[b] === null ? null : r[b] * k]),
+          "before (base model)", "after (calibrated)", "residuals-table");
   const cand = section("candidate effects and their evidence", "cal-candidates");
   const keys = ["round", "name", "improvement", "significant", "explains", "correlation"];
   const extra = r.candidates.length ? Object.keys(r.candidates[0]).filter((k) => !keys.includes(k) && typeof r.candidates[0][k] !== "object") : [];
@@ -155,13 +169,10 @@ function showTuning(d) {
   content.append(cards);
   card(cards, "tuning", [["axis", t.axis], ["controller", t.strategy], ["feasible", String(t.feasible)],
                          ["simulations", String(t.simulations)], ["seed", String(t.seed)]]);
-  const box = section("max mRMS before (thesis tuning) and after (tuned)", "tuning-bars");
-  const div = el("div"); box.append(div);
+  const box = section("max mRMS (mrad) before (thesis tuning) and after (tuned); goal 2 mrad", "tuning-bars");
   const cases = [["nominal", "max_mrms"], ["one sample more delay", "max_mrms_delayed"], ["worst case", "max_mrms_worst"]];
-  Plotly.newPlot(div, [["before", "baseline_"], ["after", ""]].map(([name, pre]) => ({
-    type: "bar", name, x: cases.map((c) => c[0]), y: cases.map((c) => (t[pre + c[1]] ?? null) * 1e3) })),
-    { height: 300, barmode: "group", margin: { t: 10, l: 60, r: 10, b: 40 }, yaxis: { title: { text: "max mRMS (mrad)" } },
-      shapes: [{ type: "line", xref: "paper", x0: 0, x1: 1, y0: 2, y1: 2, line: { color: "red", dash: "dot" } }] }, CONFIG);
+  compare(box, cases.map(([name, k]) => [name, (t[`baseline_${k}`] ?? null) === null ? null : t[`baseline_${k}`] * 1e3,
+                                          (t[k] ?? null) === null ? null : t[k] * 1e3]), "before", "after", "tuning-table");
   const gains = section("gains", "tuning-gains");
   table(gains, ["gain", "before", "after"], Object.keys(t.gains).map((k) => [k, (t.baseline_gains || {})[k], t.gains[k]]), "gains-table");
   if (t.cases) {

@@ -12,7 +12,7 @@ function panels(m) {
   const cols = m.point_columns;
   for (const [g, c] of Object.entries(m.gimbals)) {
     list.push({ title: `${g}: set point and position (rad)`, traces: [
-      { name: `${g} set point (${c.setpoint})`, col: c.setpoint, dash: "dash" },
+      { name: `${g} set point (${c.setpoint})`, col: c.setpoint, dash: [6, 3] },
       { name: `${g} position (${c.position})`, col: c.position }] });
   }
   const gs = Object.keys(m.gimbals);
@@ -32,40 +32,32 @@ function panels(m) {
   return list;
 }
 
+let charts = [], store = [], approachCharts = null;
+
 function setupPlot(m) {
-  const ps = panels(m), n = ps.length, gap = 0.035, h = (1 - gap * (n - 1)) / n;
-  const data = [], layout = { height: PANEL_PX * n + 60, margin: { l: 60, r: 10, t: 20, b: 40 },
-    showlegend: true, legend: { orientation: "v", x: 1.01, xanchor: "left", y: 1, font: { size: 10 } },
-    xaxis: { title: { text: "time (s)" }, range: [m.start_time, m.stop_time], anchor: n === 1 ? "y" : `y${n}` },
-    annotations: [], shapes: [] };
-  ps.forEach((p, i) => {
-    const top = 1 - i * (h + gap), axis = i === 0 ? "y" : `y${i + 1}`;
-    layout[i === 0 ? "yaxis" : `yaxis${i + 1}`] = { domain: [Math.max(0, top - h), top], anchor: "x" };
-    layout.annotations.push({ text: p.title, xref: "paper", yref: "paper", x: 0, y: top,
-      xanchor: "left", yanchor: "bottom", showarrow: false, font: { size: 12 } });
-    if (p.goal !== undefined) layout.shapes.push({ type: "line", xref: "paper", x0: 0, x1: 1,
-      yref: axis, y0: p.goal, y1: p.goal, line: { color: "red", dash: "dot" } });
-    for (const t of p.traces) {
-      traces.push({ index: m.point_columns.indexOf(t.col), scale: t.scale || 1 });
-      data.push({ x: [], y: [], name: t.name, yaxis: axis, type: "scatter", mode: "lines",
-                  line: { dash: t.dash || "solid", width: 1.5 } });
-    }
-  });
-  Plotly.newPlot("plot-run", data, layout, { displaylogo: false, responsive: true });
+  const box = document.getElementById("plot-run");
+  for (const p of panels(m)) {
+    const series = p.traces.map((t) => ({ label: t.name, dash: t.dash }));
+    if (p.goal !== undefined) series.push({ label: `goal ${p.goal} mrad`, color: "#d00", dash: [4, 4] });
+    const u = chart(box, { title: p.title, xlabel: "time (s)", ylabel: p.title.replace(/^.*\((.*)\).*$/, "$1"),
+                           series, height: PANEL_PX, sync: "run", xRange: [m.start_time, m.stop_time] });
+    charts.push({ u, traces: p.traces.map((t) => ({ index: m.point_columns.indexOf(t.col), scale: t.scale || 1 })),
+                  goal: p.goal, data: [[], ...series.map(() => [])] });
+  }
 }
 
 function extend(points) {
   if (!points.length) return;
-  const timeCol = meta.point_columns.indexOf("time");
-  const t = points[timeCol];
-  const xs = [], ys = [], idx = [];
-  traces.forEach((tr, i) => {
-    xs.push(t);
-    ys.push(tr.index < 0 ? t.map(() => null)
-      : points[tr.index].map((v) => (v === null ? null : v * tr.scale)));
-    idx.push(i);
-  });
-  Plotly.extendTraces("plot-run", { x: xs, y: ys }, idx);
+  const t = points[meta.point_columns.indexOf("time")];
+  for (const c of charts) {
+    c.data[0].push(...t);
+    c.traces.forEach((tr, i) => {
+      const col = tr.index < 0 ? t.map(() => null) : points[tr.index];
+      for (const v of col) c.data[i + 1].push(v === null ? null : v * tr.scale);
+    });
+    if (c.goal !== undefined) for (let k = 0; k < t.length; k++) c.data[c.traces.length + 1].push(c.goal);
+    c.u.setData(c.data);
+  }
   window.monitor.points += t.length;
 }
 
@@ -77,18 +69,18 @@ function showApproach(d) {
   const box = document.getElementById("plot-approach");
   box.classList.remove("hidden");
   const col = (name) => approach.rows.map((r) => r[approach.columns.indexOf(name)]);
-  const t = col("time"), data = [];
-  for (const c of approach.columns) {
-    const m = /^(\w+)\.(position|reference|target|voltage)$/.exec(c);
-    if (!m) continue;
-    data.push({ x: t, y: col(c), name: `${m[1]} ${m[2]}`, mode: "lines",
-                yaxis: m[2] === "voltage" ? "y2" : "y", line: { dash: m[2] === "target" ? "dot" : "solid" } });
+  const pick = (kinds) => approach.columns.filter((c) => kinds.test(c));
+  const rad = pick(/\.(position|reference|target)$/), volt = pick(/\.voltage$/);
+  if (!approachCharts) {
+    const x = "time from the start of the move (s)";
+    approachCharts = [
+      [chart(box, { title: "move to the start (before t = 0): position, reference, target (rad)", xlabel: x, ylabel: "rad",
+                    series: rad.map((c) => ({ label: c, dash: /target/.test(c) ? [4, 4] : undefined })), height: 220, sync: "approach" }), rad],
+      [chart(box, { title: "move to the start: voltage (V)", xlabel: x, ylabel: "V",
+                    series: volt.map((c) => ({ label: c })), height: 150, sync: "approach" }), volt]];
   }
-  Plotly.react(box, data, { height: 300, margin: { l: 60, r: 20, t: 30, b: 40 },
-    title: { text: "move to the start (before t = 0)", font: { size: 13 } },
-    xaxis: { title: { text: "time from the start of the move (s)" } },
-    yaxis: { title: { text: "rad" }, domain: [0.45, 1] },
-    yaxis2: { title: { text: "V" }, domain: [0, 0.35] } }, { displaylogo: false });
+  const t = col("time");
+  for (const [u, cols] of approachCharts) u.setData([t, ...cols.map(col)]);
 }
 
 function showStatus(s) {
