@@ -69,18 +69,24 @@ function showApproach(d) {
   const box = document.getElementById("plot-approach");
   box.classList.remove("hidden");
   const col = (name) => approach.rows.map((r) => r[approach.columns.indexOf(name)]);
-  const pick = (kinds) => approach.columns.filter((c) => kinds.test(c));
-  const rad = pick(/\.(position|reference|target)$/), volt = pick(/\.voltage$/);
+  const axes = approach.columns.filter((c) => /\.target$/.test(c)).map((c) => c.split(".")[0]);
+  // each gimbal against its own target (mrad): the gimbals' start positions are far apart
+  const offset = (axis, what) => {
+    const v = col(`${axis}.${what}`), target = col(`${axis}.target`);
+    return v.map((x, i) => (x === null || target[i] === null ? null : (x - target[i]) * 1e3));
+  };
   if (!approachCharts) {
     const x = "time from the start of the move (s)";
     approachCharts = [
-      [chart(box, { title: "move to the start (before t = 0): position, reference, target (rad)", xlabel: x, ylabel: "rad",
-                    series: rad.map((c) => ({ label: c, dash: /target/.test(c) ? [4, 4] : undefined })), height: 220, sync: "approach" }), rad],
-      [chart(box, { title: "move to the start: voltage (V)", xlabel: x, ylabel: "V",
-                    series: volt.map((c) => ({ label: c })), height: 150, sync: "approach" }), volt]];
+      chart(box, { title: "move to the start (before t = 0): position and reference minus target (mrad)", xlabel: x,
+                   ylabel: "mrad", height: 220, sync: "approach", id: "approach-position",
+                   series: axes.flatMap((a) => [{ label: `${a} position − target` }, { label: `${a} reference − target`, dash: [4, 4] }]) }),
+      chart(box, { title: "move to the start: voltage (V)", xlabel: x, ylabel: "V", height: 150, sync: "approach",
+                   series: axes.map((a) => ({ label: `${a} voltage` })) })];
   }
   const t = col("time");
-  for (const [u, cols] of approachCharts) u.setData([t, ...cols.map(col)]);
+  approachCharts[0].setData([t, ...axes.flatMap((a) => [offset(a, "position"), offset(a, "reference")])]);
+  approachCharts[1].setData([t, ...axes.map((a) => col(`${a}.voltage`))]);
 }
 
 function showStatus(s) {
