@@ -16,6 +16,7 @@ Routes: ``/`` (the page), ``/static/...`` (the page's files and uPlot from the
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import select
@@ -25,7 +26,6 @@ import sys
 import threading
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-import importlib.util
 from pathlib import Path
 from urllib.parse import parse_qs, unquote, urlsplit
 
