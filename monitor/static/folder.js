@@ -153,7 +153,8 @@ function showCalibration(d) {
   const cand = section("candidate effects and their evidence", "cal-candidates");
   const keys = ["round", "name", "improvement", "significant", "explains", "correlation"];
   const extra = r.candidates.length ? Object.keys(r.candidates[0]).filter((k) => !keys.includes(k) && typeof r.candidates[0][k] !== "object") : [];
-  table(cand, [...keys, ...extra], r.candidates.map((c) => [...keys, ...extra].map((k) => c[k])), "candidates-table");
+  table(cand, [...keys, ...extra, "reasons"], r.candidates.map((c) => [...[...keys, ...extra].map((k) => c[k]),
+        (c.reasons || []).join("; ")]), "candidates-table");
   const par = section("fitted parameters with their 95 % intervals", "cal-parameters");
   const iv = r.parameter_intervals || {};
   table(par, ["parameter", "value", "low", "high"], Object.entries(r.parameters).map(([k, v]) => {

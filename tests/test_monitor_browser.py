@@ -1,0 +1,303 @@
+"""The monitor's pages in a real browser (tests/browser.py: playwright driving Debian's
+chromium): `gimbal run --pace --monitor` watched while it runs, reloaded, watched twice,
+closed; `gimbal view` of a run, a sweep and a calibration folder.
+
+The live runs are paced model-in-the-loop runs of the demo lasting longer than a browser
+takes to start on a loaded machine. They run with --max-overruns 100000: whether a loaded
+machine keeps real time is the real-time tests' concern (tests/test_late_replies.py), not
+the page's; bench/monitor.py compares the overruns with and without a browser.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from cli.main import main
+from tests.browser import chromium, gimbal, open_page, stop, url_of
+from tests.test_monitor import FLARE, long_flare
+
+pytestmark = pytest.mark.slow
+
+#: the live runs' length (s of scenario, paced): long enough to watch on a loaded machine
+LIVE_S = 15.0
+#: the page's updates a second while the run steps at 100 Hz (the issue's floor)
+MIN_UPDATES_PER_S = 10.0
+#: the window the update rate is measured over (s of wall time)
+RATE_WINDOW_S = 3.0
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with chromium() as b:
+        yield b
+
+
+def status(url: str) -> dict:
+    with urllib.request.urlopen(url + "api/status", timeout=30) as response:
+        return json.loads(response.read())
+
+
+def live_run(tmp_path: Path, linger: float = 60.0):
+    """A paced demo run of :data:`LIVE_S` with the monitor; (process, url, out)."""
+    out = tmp_path / "out"
+    run = gimbal("run", str(long_flare(tmp_path, LIVE_S)), "--pace", "--max-overruns",
+                 "100000", "--monitor", "0", "--linger", str(linger), "--out", str(out))
+    return run, url_of(run, r"monitor: (http://\S+/)"), out
+
+
+def wait_state(url: str, states: tuple[str, ...], timeout: float = 180.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        s = status(url)
+        if s["state"] in states:
+            return s
+        time.sleep(0.2)
+    raise AssertionError(f"state never became one of {states}: {s}")
+
+
+def monitor(page) -> dict:
+    return page.evaluate("window.monitor")
+
+
+def shown_numbers(page) -> dict:
+    """The numbers the page shows (their data-value attributes: the exact values)."""
+    return page.evaluate("""() => {
+        const v = (sel) => [...document.querySelectorAll(sel)].map((e) => e.dataset.value);
+        return {
+          mrms: Object.fromEntries([...document.querySelectorAll('[id^="max-mrms-"]')]
+                  .map((e) => [e.id.slice(9), e.dataset.value])),
+          mrms_text: Object.fromEntries([...document.querySelectorAll('[id^="max-mrms-"]')]
+                  .map((e) => [e.id.slice(9), e.textContent])),
+          overruns: document.getElementById('overruns').dataset.value,
+          criteria: v('#criteria .value'),
+          verdict: document.getElementById('verdict').textContent,
+          state: document.getElementById('state').textContent,
+        };
+    }""")
+
+
+def trace_lengths(page) -> list[int]:
+    """Points drawn per chart of the run (uPlot's data, x column)."""
+    return page.evaluate("""() => [...document.querySelectorAll('#plot-run .chart')]
+        .map((c) => c.uplot.data[0].length)""")
+
+
+@pytest.mark.realtime
+def test_the_page_loads_grows_while_the_run_runs_and_ends_with_metrics_json(browser, fmu_dir,
+                                                                          tmp_path):
+    run, url, out = live_run(tmp_path)
+    try:
+        page = open_page(browser, url)
+        assert page.text_content("#scenario") == "flare_final_mil"
+        titles = page.evaluate("""() => [...document.querySelectorAll('#plot-run .u-title')]
+            .map((e) => e.textContent)""")
+        assert titles[:2] == ["inner: set point and position (rad)",
+                              "outer: set point and position (rad)"]
+        page.wait_for_function("window.monitor.points > 0")
+        assert status(url)["state"] == "running", "the browser came too late to watch"
+        # both gimbals' set point and position traces have points, and they grow
+        before, updates0, t0 = trace_lengths(page), monitor(page)["updates"], time.monotonic()
+        time.sleep(RATE_WINDOW_S)
+        after, updates1, t1 = trace_lengths(page), monitor(page)["updates"], time.monotonic()
+        still = status(url)
+        assert still["state"] == "running", "the run ended inside the rate window"
+        assert all(a > b > 0 for a, b in zip(after, before, strict=True))
+        rate = (updates1 - updates0) / (t1 - t0)
+        assert rate >= MIN_UPDATES_PER_S, f"{rate:.1f} updates a second"
+        wait_state(url, ("finished", "failed"))
+        page.wait_for_function("window.monitor.done === true")
+        metrics = json.loads((out / "metrics.json").read_text())
+        shown = shown_numbers(page)
+        assert shown["state"] == "finished" and metrics["status"] == "completed"
+        for g, value in metrics["max_mrms"].items():
+            assert float(shown["mrms"][g]) == value
+            assert shown["mrms_text"][g] == f"{value * 1e3:.3f} mrad"
+        assert int(shown["overruns"]) == metrics["timing"]["overruns"]
+        assert [float(v) for v in shown["criteria"]] == [c["value"] for c in metrics["criteria"]]
+        assert shown["verdict"] == ("PASSED" if metrics["passed"] else
+                                    f"NOT PASSED ({metrics['status']})")
+        # every row drawn: the traces hold the whole run
+        assert set(trace_lengths(page)) == {metrics["steps_completed"] + 1}
+        assert not page.errors
+    finally:
+        stop(run)
+
+
+@pytest.mark.realtime
+def test_a_reload_resumes_and_two_browsers_watch_at_once(browser, fmu_dir, tmp_path):
+    run, url, out = live_run(tmp_path)
+    try:
+        first, second = open_page(browser, url), open_page(browser, url)
+        for page in (first, second):
+            page.wait_for_function("window.monitor.points > 0")
+        assert status(url)["state"] == "running"
+        drawn = trace_lengths(first)[0]
+        first.reload()
+        # the reloaded page has the run from its start at once, then goes on growing
+        first.wait_for_function(f"window.monitor.points >= {drawn}")
+        assert first.evaluate("window.monitor.polls") >= 1
+        reloaded = trace_lengths(first)[0]
+        first.wait_for_function(f"window.monitor.points > {reloaded}")
+        second.wait_for_function(f"window.monitor.points > {trace_lengths(second)[0]}")
+        wait_state(url, ("finished", "failed"))
+        for page in (first, second):
+            page.wait_for_function("window.monitor.done === true")
+        metrics = json.loads((out / "metrics.json").read_text())
+        rows = metrics["steps_completed"] + 1
+        for page in (first, second):
+            assert set(trace_lengths(page)) == {rows}
+            assert float(shown_numbers(page)["mrms"]["outer"]) == metrics["max_mrms"]["outer"]
+            assert not page.errors
+        # the reloaded page's time axis holds each row once (no gap, no repeat)
+        times = first.evaluate("""() => document.querySelector('#plot-run .chart')
+            .uplot.data[0]""")
+        assert times == sorted(times) and len(set(times)) == rows
+    finally:
+        stop(run)
+
+
+@pytest.mark.realtime
+def test_closing_the_browser_neither_stops_nor_slows_nor_changes_the_run(browser, fmu_dir,
+                                                                         tmp_path):
+    """A browser closed mid-run: the run completes on its schedule and its results are those
+    of the same scenario run unpaced without a monitor."""
+    run, url, out = live_run(tmp_path, linger=0)
+    page = open_page(browser, url)
+    page.wait_for_function("window.monitor.points > 0")
+    assert status(url)["state"] == "running"
+    page.context.close()
+    rest = stop_after_run(run)
+    assert run.returncode == 0, rest
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "completed"
+    assert metrics["steps_completed"] == round(LIVE_S / 0.01)
+    # paced: the loop took the scenario's time (a stalled loop would take longer); the bound
+    # allows the loaded machine's overruns (at most 5 periods each, caught up after)
+    assert metrics["wall_time_s"] < LIVE_S + 1.0
+    plain = tmp_path / "plain"
+    assert main(["run", str(tmp_path / "long.toml"), "--out", str(plain)]) == 0
+    assert (plain / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
+
+
+def stop_after_run(run) -> str:
+    """Wait for a run's own end (it lingers 0 s) and return its output."""
+    return run.communicate(timeout=300)[0]
+
+
+# ---------------------------------------------------------------------------- gimbal view
+
+def view(folder: Path):
+    process = gimbal("view", str(folder), "--port", "0")
+    return process, url_of(process)
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory, fmu_dir) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    assert main(["run", str(FLARE), "--out", str(out)]) == 0
+    return out
+
+
+def test_view_of_a_run_shows_its_series_mrms_and_criteria(browser, run_folder):
+    process, url = view(run_folder)
+    try:
+        page = open_page(browser, url)
+        page.wait_for_function("window.monitor.done === true")
+        metrics = json.loads((run_folder / "metrics.json").read_text())
+        rows = metrics["steps_completed"] + 1
+        lengths = trace_lengths(page)
+        assert len(lengths) >= 6 and set(lengths) == {rows}
+        shown = shown_numbers(page)
+        assert {g: float(v) for g, v in shown["mrms"].items()} == metrics["max_mrms"]
+        assert [float(v) for v in shown["criteria"]] == [c["value"] for c in metrics["criteria"]]
+        # the series drawn are results.csv's: the inner position at the last row
+        csv_last = (run_folder / "results.csv").read_text().strip().splitlines()[-1].split(",")
+        header = (run_folder / "results.csv").read_text().splitlines()[0].split(",")
+        drawn = page.evaluate("""() => document.querySelector('#plot-run .chart')
+            .uplot.data[2].at(-1)""")
+        assert drawn == float(csv_last[header.index("inner_plant.position")])
+        assert not page.errors
+    finally:
+        stop(process)
+
+
+@pytest.fixture(scope="module")
+def sweep_folder(tmp_path_factory, fmu_dir) -> Path:
+    out = tmp_path_factory.mktemp("sweep")
+    main(["sweep", str(FLARE), "--out", str(out), "--vary",
+          "inner_plant.initial_position=4.805:4.812", "--samples", "6", "--workers", "1",
+          "--seed", "3"])
+    assert (out / "sweep.csv").exists()
+    return out
+
+
+def test_view_of_a_sweep_shows_the_distribution_scatter_and_a_filterable_table(browser,
+                                                                             sweep_folder):
+    process, url = view(sweep_folder)
+    try:
+        page = open_page(browser, url)
+        page.wait_for_function("window.viewReady === true")
+        summary = json.loads((sweep_folder / "summary.json").read_text())
+        lines = (sweep_folder / "sweep.csv").read_text().strip().splitlines()
+        header, rows = lines[0].split(","), [r.split(",") for r in lines[1:]]
+        # the histograms count every run that has a max mRMS
+        counts = page.evaluate("""() => [...document.querySelectorAll('#sweep-hist .chart')]
+            .map((c) => c.uplot.data[1].reduce((a, b) => a + b, 0))""")
+        with_mrms = sum(1 for r in rows if r[header.index("max_mrms.inner")])
+        assert counts == [with_mrms, with_mrms]
+        points = page.evaluate("""() => document.querySelector(
+            '[id="scatter-inner_plant.initial_position"]').uplot.data[0].length""")
+        assert points == len(rows)
+        assert page.text_content("#sweep-runs") == f"{summary['runs']} of {summary['planned']}"
+        assert page.get_attribute("#rows-shown", "data-count") == str(len(rows))
+        page.fill("#filter", "inner_plant.initial_position>4.808")
+        wanted = sum(1 for r in rows if float(r[header.index("inner_plant.initial_position")])
+                     > 4.808)
+        assert page.get_attribute("#rows-shown", "data-count") == str(wanted)
+        visible = page.evaluate("""() => [...document.querySelectorAll('#sweep-table tr')]
+            .slice(1).filter((r) => !r.classList.contains('hidden')).length""")
+        assert visible == wanted
+        assert page.evaluate("document.querySelector('img.figure').naturalWidth") > 0
+        assert not page.errors
+    finally:
+        stop(process)
+
+
+@pytest.fixture(scope="module")
+def calibration_folder(tmp_path_factory) -> Path:
+    from calibration.report import write_report
+    from tests.test_calibration import calibrated
+
+    out = tmp_path_factory.mktemp("calibration")
+    write_report(calibrated("outer", "cogging", 1), out, "tests")
+    return out
+
+
+def test_view_of_a_calibration_shows_residuals_candidates_parameters_and_figures(
+        browser, calibration_folder):
+    process, url = view(calibration_folder)
+    try:
+        page = open_page(browser, url)
+        page.wait_for_function("window.viewReady === true")
+        report = json.loads((calibration_folder / "report.json").read_text())
+        assert page.text_content("#cal-effect") == report["effect"]
+        assert page.text_content("#cal-fit-after") == f"{report['fit_after']:.2f} %"
+        names = page.evaluate("""() => [...document.querySelectorAll('#candidates-table tr')]
+            .slice(1).map((r) => r.children[1].textContent)""")
+        assert names == [c["name"] for c in report["candidates"]]
+        params = page.evaluate("""() => [...document.querySelectorAll('#parameters-table tr')]
+            .slice(1).map((r) => r.children[0].textContent)""")
+        assert params == list(report["parameters"])
+        shown = page.evaluate("""() => [...document.querySelectorAll('img.figure')]
+            .map((i) => [i.alt, i.naturalWidth])""")
+        assert sorted(name for name, _ in shown) == sorted(
+            p.name for p in calibration_folder.glob("*.png"))
+        assert all(width > 0 for _, width in shown)
+        assert not page.errors
+    finally:
+        stop(process)
