@@ -16,6 +16,7 @@ Routes: ``/`` (the page), ``/static/...`` (the page's files and uPlot from the
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
 import os
@@ -24,6 +25,7 @@ import signal
 import socket
 import sys
 import threading
+import time
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -34,6 +36,10 @@ from monitor.state import RunState, json_safe
 
 #: how often the pump drains the rings (s): 50 Hz, five times the page's 10 updates a second
 PUMP_PERIOD_S = 0.02
+#: how often /api/stream sends a page what is new (s): 20 a second
+STREAM_PERIOD_S = 0.05
+#: the states after which nothing changes
+ENDED = ("finished", "failed")
 STATIC = Path(__file__).parent / "static"
 TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
          ".css": "text/css; charset=utf-8", ".png": "image/png", ".json": "application/json",
@@ -88,6 +94,9 @@ class App:
 
 class Handler(BaseHTTPRequestHandler):
     server_version = "gimbal-monitor"
+    # headers and body are two writes: without TCP_NODELAY the second waits for the
+    # browser's delayed ACK (tens of ms a request)
+    disable_nagle_algorithm = True
 
     def log_message(self, format, *args) -> None:
         pass  # the run's terminal is the operator's: no request log on it
@@ -111,6 +120,10 @@ class Handler(BaseHTTPRequestHandler):
                 number = lambda key: int(query.get(key, ["0"])[0])  # noqa: E731
                 self._json(app.state.data(number("rows"), number("approach"),
                                           number("events"), final=not number("have_final")))
+            elif path == "/api/stream" and app.state is not None:
+                number = lambda key: int(query.get(key, ["0"])[0])  # noqa: E731
+                self._stream(app.state, number("rows"), number("approach"), number("events"),
+                             bool(number("have_final")))
             elif path.startswith("/files/") and app.folder is not None:
                 self._file(_inside(app.folder, path[len("/files/"):]))
             else:
@@ -119,6 +132,27 @@ class Handler(BaseHTTPRequestHandler):
             self.send_error(HTTPStatus.BAD_REQUEST)
         except (BrokenPipeError, ConnectionResetError):
             pass  # the browser went away: nothing to do
+
+    def _stream(self, state: RunState, rows: int, approach: int, events: int,
+                have_final: bool) -> None:
+        """Server-sent events: every :data:`STREAM_PERIOD_S` what is new since the cursors
+        (the rows, approach samples and events the page has), until the final state is
+        sent. The page's cursors live here, nothing else: a slow page gets more at once,
+        a closed one ends its thread at the next write."""
+        self.send_response(HTTPStatus.OK)
+        self.send_header("Content-Type", "text/event-stream")
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        tick = time.monotonic()
+        while True:
+            d = state.data(rows, approach, events, final=not have_final)
+            self.wfile.write(b"data: " + json.dumps(d, allow_nan=False).encode() + b"\n\n")
+            self.wfile.flush()
+            rows, approach, events = d["rows_next"], d["approach_next"], d["events_next"]
+            if d["status"]["state"] in ENDED:  # the final state (with metrics.json) is sent
+                return
+            tick = max(tick + STREAM_PERIOD_S, time.monotonic() - STREAM_PERIOD_S)
+            time.sleep(max(0.0, tick - time.monotonic()))
 
     def _refuse(self) -> None:
         self.send_error(HTTPStatus.METHOD_NOT_ALLOWED, "the monitor is read-only")
@@ -222,6 +256,10 @@ class Pump:
 def serve_live(spec: dict) -> None:
     """The live server process: ``spec`` from monitor/feed.py (inherited descriptors)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it ends us via EOF
+    # a paced run raised its own priority (hardware/realtime.py) before starting us: the
+    # page must never win the CPU over the run, so we go back to the default niceness
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, max(os.getpriority(os.PRIO_PROCESS, 0), 0))
     state = RunState(spec["meta"])
     sock = socket.socket(fileno=spec["socket"])
     server = Server(sock, App("run", state=state))

@@ -10,8 +10,8 @@ the page's; bench/monitor.py compares the overruns with and without a browser.
 
 from __future__ import annotations
 
+import itertools
 import json
-import time
 import urllib.request
 from pathlib import Path
 
@@ -23,12 +23,14 @@ from tests.test_monitor import FLARE, long_flare
 
 pytestmark = pytest.mark.slow
 
-#: the live runs' length (s of scenario, paced): long enough to watch on a loaded machine
-LIVE_S = 15.0
+#: the live runs' length (s of scenario, paced): long enough to watch on a loaded machine,
+#: where a page takes 10-20 s to load
+LIVE_S = 30.0
+#: the run the pages interact with (reload, close): a page's commands may wait tens of
+#: seconds on a loaded machine
+INTERACTIVE_S = 60.0
 #: the page's updates a second while the run steps at 100 Hz (the issue's floor)
 MIN_UPDATES_PER_S = 10.0
-#: the window the update rate is measured over (s of wall time)
-RATE_WINDOW_S = 3.0
 
 
 @pytest.fixture(scope="module")
@@ -37,31 +39,23 @@ def browser():
         yield b
 
 
+def wait(page, expression: str) -> None:
+    """Until ``expression`` holds in the page, polled every 100 ms (playwright's default,
+    requestAnimationFrame, hardly fires in a headless page on a loaded machine)."""
+    page.wait_for_function(expression, polling=100)
+
+
 def status(url: str) -> dict:
     with urllib.request.urlopen(url + "api/status", timeout=30) as response:
         return json.loads(response.read())
 
 
-def live_run(tmp_path: Path, linger: float = 60.0):
-    """A paced demo run of :data:`LIVE_S` with the monitor; (process, url, out)."""
+def live_run(tmp_path: Path, seconds: float, linger: float = 120.0):
+    """A paced demo run of ``seconds`` with the monitor; (process, url, out)."""
     out = tmp_path / "out"
-    run = gimbal("run", str(long_flare(tmp_path, LIVE_S)), "--pace", "--max-overruns",
+    run = gimbal("run", str(long_flare(tmp_path, seconds)), "--pace", "--max-overruns",
                  "100000", "--monitor", "0", "--linger", str(linger), "--out", str(out))
     return run, url_of(run, r"monitor: (http://\S+/)"), out
-
-
-def wait_state(url: str, states: tuple[str, ...], timeout: float = 180.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        s = status(url)
-        if s["state"] in states:
-            return s
-        time.sleep(0.2)
-    raise AssertionError(f"state never became one of {states}: {s}")
-
-
-def monitor(page) -> dict:
-    return page.evaluate("window.monitor")
 
 
 def shown_numbers(page) -> dict:
@@ -87,10 +81,17 @@ def trace_lengths(page) -> list[int]:
         .map((c) => c.uplot.data[0].length)""")
 
 
+def running_log(page) -> list[list]:
+    """The page's log of messages received while the run was running (run.js)."""
+    return [e for e in page.evaluate("window.monitor.log") if e[4] == "running"]
+
+
 @pytest.mark.realtime
 def test_the_page_loads_grows_while_the_run_runs_and_ends_with_metrics_json(browser, fmu_dir,
                                                                           tmp_path):
-    run, url, out = live_run(tmp_path)
+    """The page's own log is read after the run: on a loaded machine a test's commands to
+    the page may wait many seconds while the page itself keeps up with the run."""
+    run, url, out = live_run(tmp_path, LIVE_S)
     try:
         page = open_page(browser, url)
         assert page.text_content("#scenario") == "flare_final_mil"
@@ -98,20 +99,19 @@ def test_the_page_loads_grows_while_the_run_runs_and_ends_with_metrics_json(brow
             .map((e) => e.textContent)""")
         assert titles[:2] == ["inner: set point and position (rad)",
                               "outer: set point and position (rad)"]
-        page.wait_for_function("window.monitor.points > 0")
-        assert status(url)["state"] == "running", "the browser came too late to watch"
-        # both gimbals' set point and position traces have points, and they grow
-        before, updates0, t0 = trace_lengths(page), monitor(page)["updates"], time.monotonic()
-        time.sleep(RATE_WINDOW_S)
-        after, updates1, t1 = trace_lengths(page), monitor(page)["updates"], time.monotonic()
-        still = status(url)
-        assert still["state"] == "running", "the run ended inside the rate window"
-        assert all(a > b > 0 for a, b in zip(after, before, strict=True))
-        rate = (updates1 - updates0) / (t1 - t0)
-        assert rate >= MIN_UPDATES_PER_S, f"{rate:.1f} updates a second"
-        wait_state(url, ("finished", "failed"))
-        page.wait_for_function("window.monitor.done === true")
+        wait(page, "window.monitor.done === true")
         metrics = json.loads((out / "metrics.json").read_text())
+        log = running_log(page)
+        assert len(log) > 2 * MIN_UPDATES_PER_S, "the page watched less than 2 s of the run"
+        # the traces grew message after message while the run ran, as the run's time did
+        points = [e[1] for e in log]
+        times = [e[3] for e in log]
+        assert points == sorted(points) and points[-1] > points[0]
+        assert times == sorted(times) and times[-1] > times[0]
+        grew = sum(1 for a, b in itertools.pairwise(points) if b > a)
+        seconds = (log[-1][0] - log[0][0]) / 1e3
+        assert grew / seconds >= MIN_UPDATES_PER_S, f"{grew / seconds:.1f} updates a second"
+        # at the end: metrics.json's numbers, every row drawn on both gimbals' charts
         shown = shown_numbers(page)
         assert shown["state"] == "finished" and metrics["status"] == "completed"
         for g, value in metrics["max_mrms"].items():
@@ -121,7 +121,6 @@ def test_the_page_loads_grows_while_the_run_runs_and_ends_with_metrics_json(brow
         assert [float(v) for v in shown["criteria"]] == [c["value"] for c in metrics["criteria"]]
         assert shown["verdict"] == ("PASSED" if metrics["passed"] else
                                     f"NOT PASSED ({metrics['status']})")
-        # every row drawn: the traces hold the whole run
         assert set(trace_lengths(page)) == {metrics["steps_completed"] + 1}
         assert not page.errors
     finally:
@@ -129,64 +128,41 @@ def test_the_page_loads_grows_while_the_run_runs_and_ends_with_metrics_json(brow
 
 
 @pytest.mark.realtime
-def test_a_reload_resumes_and_two_browsers_watch_at_once(browser, fmu_dir, tmp_path):
-    run, url, out = live_run(tmp_path)
-    try:
-        first, second = open_page(browser, url), open_page(browser, url)
-        for page in (first, second):
-            page.wait_for_function("window.monitor.points > 0")
-        assert status(url)["state"] == "running"
-        drawn = trace_lengths(first)[0]
-        first.reload()
-        # the reloaded page has the run from its start at once, then goes on growing
-        first.wait_for_function(f"window.monitor.points >= {drawn}")
-        assert first.evaluate("window.monitor.polls") >= 1
-        reloaded = trace_lengths(first)[0]
-        first.wait_for_function(f"window.monitor.points > {reloaded}")
-        second.wait_for_function(f"window.monitor.points > {trace_lengths(second)[0]}")
-        wait_state(url, ("finished", "failed"))
-        for page in (first, second):
-            page.wait_for_function("window.monitor.done === true")
-        metrics = json.loads((out / "metrics.json").read_text())
-        rows = metrics["steps_completed"] + 1
-        for page in (first, second):
-            assert set(trace_lengths(page)) == {rows}
-            assert float(shown_numbers(page)["mrms"]["outer"]) == metrics["max_mrms"]["outer"]
-            assert not page.errors
-        # the reloaded page's time axis holds each row once (no gap, no repeat)
-        times = first.evaluate("""() => document.querySelector('#plot-run .chart')
-            .uplot.data[0]""")
-        assert times == sorted(times) and len(set(times)) == rows
-    finally:
-        stop(run)
-
-
-@pytest.mark.realtime
-def test_closing_the_browser_neither_stops_nor_slows_nor_changes_the_run(browser, fmu_dir,
-                                                                         tmp_path):
-    """A browser closed mid-run: the run completes on its schedule and its results are those
-    of the same scenario run unpaced without a monitor."""
-    run, url, out = live_run(tmp_path, linger=0)
-    page = open_page(browser, url)
-    page.wait_for_function("window.monitor.points > 0")
-    assert status(url)["state"] == "running"
-    page.context.close()
-    rest = stop_after_run(run)
+def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alone(
+        browser, fmu_dir, tmp_path):
+    """Two pages watch; one reloads mid-run and resumes from the run's start; then both are
+    closed mid-run: the run completes on its schedule with the results of the same scenario
+    run unpaced without a monitor."""
+    run, url, out = live_run(tmp_path, INTERACTIVE_S, linger=0)
+    first, second = open_page(browser, url), open_page(browser, url)
+    for page in (first, second):
+        wait(page, "window.monitor.points > 0")
+    assert status(url)["state"] == "running", "the browsers came too late to watch"
+    first.reload()
+    wait(first, "window.monitor.points > 0")
+    drawn = first.evaluate("window.monitor.points")
+    wait(first, f"window.monitor.points > {drawn}")
+    wait(second, f"window.monitor.points > {second.evaluate('window.monitor.points')}")
+    reloaded = first.evaluate("window.monitor.log")
+    assert reloaded[0][2] == 0  # its first message holds the run from its first row
+    times = first.evaluate("() => document.querySelector('#plot-run .chart').uplot.data[0]")
+    assert times == sorted(times) and len(set(times)) == len(times)  # no gap, no repeat
+    assert times[0] == 0.0 and len(times) == round(times[-1] / 0.01) + 1
+    assert not first.errors and not second.errors
+    assert status(url)["state"] == "running", "the run ended before the browsers closed"
+    first.context.close()
+    second.context.close()
+    rest = run.communicate(timeout=300)[0]
     assert run.returncode == 0, rest
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "completed"
-    assert metrics["steps_completed"] == round(LIVE_S / 0.01)
-    # paced: the loop took the scenario's time (a stalled loop would take longer); the bound
-    # allows the loaded machine's overruns (at most 5 periods each, caught up after)
-    assert metrics["wall_time_s"] < LIVE_S + 1.0
+    assert metrics["steps_completed"] == round(INTERACTIVE_S / 0.01)
+    # paced: the loop took the scenario's time (a loop the page held up would take longer;
+    # the loaded machine's overruns are each at most a few periods, caught up after)
+    assert metrics["wall_time_s"] < INTERACTIVE_S + 1.0
     plain = tmp_path / "plain"
     assert main(["run", str(tmp_path / "long.toml"), "--out", str(plain)]) == 0
     assert (plain / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
-
-
-def stop_after_run(run) -> str:
-    """Wait for a run's own end (it lingers 0 s) and return its output."""
-    return run.communicate(timeout=300)[0]
 
 
 # ---------------------------------------------------------------------------- gimbal view
@@ -207,7 +183,7 @@ def test_view_of_a_run_shows_its_series_mrms_and_criteria(browser, run_folder):
     process, url = view(run_folder)
     try:
         page = open_page(browser, url)
-        page.wait_for_function("window.monitor.done === true")
+        wait(page, "window.monitor.done === true")
         metrics = json.loads((run_folder / "metrics.json").read_text())
         rows = metrics["steps_completed"] + 1
         lengths = trace_lengths(page)
@@ -241,7 +217,7 @@ def test_view_of_a_sweep_shows_the_distribution_scatter_and_a_filterable_table(b
     process, url = view(sweep_folder)
     try:
         page = open_page(browser, url)
-        page.wait_for_function("window.viewReady === true")
+        wait(page, "window.viewReady === true")
         summary = json.loads((sweep_folder / "summary.json").read_text())
         lines = (sweep_folder / "sweep.csv").read_text().strip().splitlines()
         header, rows = lines[0].split(","), [r.split(",") for r in lines[1:]]
@@ -283,7 +259,7 @@ def test_view_of_a_calibration_shows_residuals_candidates_parameters_and_figures
     process, url = view(calibration_folder)
     try:
         page = open_page(browser, url)
-        page.wait_for_function("window.viewReady === true")
+        wait(page, "window.viewReady === true")
         report = json.loads((calibration_folder / "report.json").read_text())
         assert page.text_content("#cal-effect") == report["effect"]
         assert page.text_content("#cal-fit-after") == f"{report['fit_after']:.2f} %"

@@ -3,7 +3,12 @@
 const POLL_MS = 50;          // ask again this long after the last request began (20 Hz)
 const PANEL_PX = 160;
 const ALARMS = new Set(["FAULT", "ESTOP", "WATCHDOG", "LIMIT_INNER", "LIMIT_OUTER", "OVERCURRENT"]);
-window.monitor = { updates: 0, points: 0, approach: 0, events: 0, polls: 0, errors: 0 };
+// what the page did (tests and the bench read it): updates with new rows, points drawn,
+// messages, the time spent drawing (ms), and a log of the messages: [page time (ms), points
+// drawn, the first row the message held, the run's time, its state] (the first LOG_MAX)
+const LOG_MAX = 20000;
+window.monitor = { updates: 0, points: 0, approach: 0, events: 0, polls: 0, errors: 0,
+                   render_ms: 0, log: [] };
 let meta = null, traces = [], next = { rows: 0, approach: 0, events: 0 }, haveFinal = false;
 let approach = { columns: [], rows: [] };
 
@@ -132,6 +137,7 @@ function showStatus(s) {
 }
 
 function showEvents(d) {
+  if (!d.events.length) return;
   const list = document.getElementById("events");
   for (const e of d.events) {
     list.append(el("li", {}, `${e.time === null ? "" : "t = " + fmt(e.time, 3) + " s: "}${e.name}: ${e.what}`));
@@ -155,24 +161,47 @@ function showFinal(m) {
   v.className = "big " + (m.passed ? "ok" : "bad");
 }
 
-async function poll() {
-  const began = performance.now();
-  let done = false;
-  try {
-    const d = await getJSON(`/api/data?rows=${next.rows}&approach=${next.approach}` +
-                            `&events=${next.events}&have_final=${haveFinal ? 1 : 0}`);
-    window.monitor.polls += 1;
-    if (d.rows_next > next.rows) { extend(d.points); window.monitor.updates += 1; }
-    next = { rows: d.rows_next, approach: d.approach_next, events: d.events_next };
-    showApproach(d); showStatus(d.status); showEvents(d);
-    if (d.final && !haveFinal) { haveFinal = true; showFinal(d.final); }
-    done = haveFinal && (d.status.state === "finished" || d.status.state === "failed");
-  } catch (e) {
-    window.monitor.errors += 1;  // the server went away (the run ended): keep what we have
-    done = window.monitor.errors > 20;
+// one message of /api/stream (or /api/data): what is new since the cursors it was asked
+// from; a part the page has already (a message after a reconnection) is skipped
+function apply(d) {
+  if (d.rows_next > next.rows) {
+    const skip = next.rows - d.rows_from;
+    extend(skip > 0 ? d.points.map((c) => c.slice(skip)) : d.points);
+    window.monitor.updates += 1;
   }
-  window.monitor.done = done;
-  if (!done) setTimeout(poll, Math.max(0, POLL_MS - (performance.now() - began)));
+  if (d.approach_next > next.approach) {
+    showApproach({ ...d, approach: d.approach.slice(Math.max(0, next.approach - d.approach_from)) });
+  }
+  if (d.events_next > next.events) {
+    showEvents({ events: d.events.slice(Math.max(0, next.events - d.events_from)) });
+  }
+  next = { rows: Math.max(next.rows, d.rows_next), approach: Math.max(next.approach, d.approach_next),
+           events: Math.max(next.events, d.events_next) };
+  showStatus(d.status);
+  if (window.monitor.log.length < LOG_MAX) {
+    window.monitor.log.push([performance.now(), window.monitor.points, d.rows_from, d.status.time, d.status.state]);
+  }
+  if (d.final && !haveFinal) { haveFinal = true; showFinal(d.final); }
+  return haveFinal && (d.status.state === "finished" || d.status.state === "failed");
+}
+
+// the server pushes a message every 50 ms (20 a second) while the run runs; after a lost
+// connection the page asks again from where it is
+function connect() {
+  const source = new EventSource(`/api/stream?rows=${next.rows}&approach=${next.approach}` +
+                                 `&events=${next.events}&have_final=${haveFinal ? 1 : 0}`);
+  source.onmessage = (event) => {
+    const began = performance.now();
+    window.monitor.polls += 1;
+    window.monitor.done = apply(JSON.parse(event.data));
+    window.monitor.render_ms += performance.now() - began;
+    if (window.monitor.done) source.close();
+  };
+  source.onerror = () => {
+    source.close();  // no automatic reconnection: it would start from the first cursors
+    window.monitor.errors += 1;
+    if (!window.monitor.done && window.monitor.errors < 30) setTimeout(connect, 1000);
+  };
 }
 
 (async () => {
@@ -181,5 +210,5 @@ async function poll() {
   document.getElementById("description").textContent = meta.description || meta.folder || "";
   document.title = `${meta.scenario} – gimbal monitor`;
   setupPlot(meta);
-  poll();
+  connect();
 })();
