@@ -7,7 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test tbb cc fmus lint results docs bench loop confusion tune clean
+.PHONY: demo test tbb cc chromium fmus lint results docs bench loop confusion tune screenshots clean
 
 # editable_mode=compat puts the repository root on sys.path, so that a new package needs
 # no reinstall; setuptools warns on every install that this mode is transitional (silenced)
@@ -36,6 +36,13 @@ cc:
 		  { apt-get update -q >/dev/null && apt-get install -y -q gcc libc6-dev >/dev/null; }; }; } || \
 		{ echo "gcc (builds the C FMUs) is missing and cannot be installed here: run 'sudo apt-get install gcc' and make again" >&2; exit 1; }
 
+# Debian's chromium, the real browser of the monitor's page tests (playwright cannot download
+# its own here): installed when missing and we are root, else a clear message
+chromium:
+	@[ -x /usr/bin/chromium ] || { [ "$$(id -u)" = 0 ] && \
+		apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null; } || \
+		{ echo "chromium (the browser of the monitor's page tests) is missing and cannot be installed here: run 'sudo apt-get install chromium' and make again" >&2; exit 1; }
+
 fmus: $(STAMP)
 	$(BIN)/python build.py --if-stale
 
@@ -44,7 +51,7 @@ demo: fmus
 
 # two phases: everything else on two workers, then the real-time hardware-in-the-loop
 # tests alone (each keeps real time against the virtual gimbal; some add a CPU hog)
-test: fmus
+test: fmus chromium
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -m "not realtime"
 	$(BIN)/python -m pytest -m realtime -n 0
@@ -81,6 +88,11 @@ bench: fmus
 	$(BIN)/python bench/realtime.py
 	$(BIN)/python bench/hil_under_load.py
 	$(BIN)/python bench/tune.py --parallel
+	$(BIN)/python bench/monitor.py
+
+# the monitor's pages as the README shows them (docs/monitor_*.png)
+screenshots: fmus chromium
+	$(BIN)/python -m tests.monitor_screenshots --out docs
 
 clean:
 	rm -rf $(VENV) build out

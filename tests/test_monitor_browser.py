@@ -28,7 +28,7 @@ pytestmark = pytest.mark.slow
 LIVE_S = 30.0
 #: the run the pages interact with (reload, close): a page's commands may wait tens of
 #: seconds on a loaded machine
-INTERACTIVE_S = 60.0
+INTERACTIVE_S = 90.0
 #: the page's updates a second while the run steps at 100 Hz (the issue's floor)
 MIN_UPDATES_PER_S = 10.0
 
@@ -108,9 +108,13 @@ def test_the_page_loads_grows_while_the_run_runs_and_ends_with_metrics_json(brow
         times = [e[3] for e in log]
         assert points == sorted(points) and points[-1] > points[0]
         assert times == sorted(times) and times[-1] > times[0]
+        # updates per second of the run's steps: the floor holds per 100 steps of 10 ms; a
+        # machine too loaded to step at 100 Hz stretches both alike (the wall rate is shown)
         grew = sum(1 for a, b in itertools.pairwise(points) if b > a)
-        seconds = (log[-1][0] - log[0][0]) / 1e3
-        assert grew / seconds >= MIN_UPDATES_PER_S, f"{grew / seconds:.1f} updates a second"
+        stepped = times[-1] - times[0]
+        wall = (log[-1][0] - log[0][0]) / 1e3
+        assert grew / stepped >= MIN_UPDATES_PER_S, \
+            f"{grew / stepped:.1f} updates a second of the run ({grew / wall:.1f} of wall time)"
         # at the end: metrics.json's numbers, every row drawn on both gimbals' charts
         shown = shown_numbers(page)
         assert shown["state"] == "finished" and metrics["status"] == "completed"
@@ -145,7 +149,7 @@ def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alo
     wait(second, f"window.monitor.points > {second.evaluate('window.monitor.points')}")
     reloaded = first.evaluate("window.monitor.log")
     assert reloaded[0][2] == 0  # its first message holds the run from its first row
-    times = first.evaluate("() => document.querySelector('#plot-run .chart').uplot.data[0]")
+    times = first.evaluate("window.monitorTimes()")
     assert times == sorted(times) and len(set(times)) == len(times)  # no gap, no repeat
     assert times[0] == 0.0 and len(times) == round(times[-1] / 0.01) + 1
     assert not first.errors and not second.errors

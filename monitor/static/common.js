@@ -27,7 +27,7 @@ function chart(parent, { title, xlabel, ylabel, series, height = 200, sync, xRan
   const opts = {
     title, width: chartWidth(), height, hooks: hooks || {},
     cursor: sync ? { sync: { key: sync } } : {},
-    scales: { x: { time: false, ...(xRange ? { range: xRange } : {}) } },
+    scales: { x: { time: false, ...(xRange ? { range: typeof xRange === "function" ? () => xRange() : xRange } : {}) } },
     axes: [{ label: xlabel }, { label: ylabel, size: 60 }],
     series: [{ label: xlabel }, ...series.map((s, i) => {
       const color = s.color || COLORS[i % COLORS.length];

@@ -39,13 +39,21 @@ function panels(m) {
 
 let charts = [], store = [], approachCharts = null;
 
+// while the run runs the charts show its last LIVE_WINDOW_S, as a scope does (a redraw then
+// costs the same at any length of run); the whole run once it has ended
+const LIVE_WINDOW_S = 20;
+let xRange = [0, 1];
+// every time the page holds (tests: the whole run, not only the window drawn)
+window.monitorTimes = () => (charts.length ? charts[0].data[0] : []);
+
 function setupPlot(m) {
+  xRange = [m.start_time, m.stop_time];
   const box = document.getElementById("plot-run");
   for (const p of panels(m)) {
     const series = p.traces.map((t) => ({ label: t.name, dash: t.dash }));
     if (p.goal !== undefined) series.push({ label: `goal ${p.goal} mrad`, color: "#d00", dash: [4, 4] });
     const u = chart(box, { title: p.title, xlabel: "time (s)", ylabel: p.title.replace(/^.*\((.*)\).*$/, "$1"),
-                           series, height: PANEL_PX, sync: "run", xRange: [m.start_time, m.stop_time] });
+                           series, height: PANEL_PX, sync: "run", xRange: () => xRange });
     charts.push({ u, traces: p.traces.map((t) => ({ index: m.point_columns.indexOf(t.col), scale: t.scale || 1 })),
                   goal: p.goal, data: [[], ...series.map(() => [])] });
   }
@@ -55,15 +63,27 @@ function extend(points) {
   if (!points.length) return;
   const t = points[meta.point_columns.indexOf("time")];
   for (const c of charts) {
-    c.data[0].push(...t);
+    for (const v of t) c.data[0].push(v);
     c.traces.forEach((tr, i) => {
       const col = tr.index < 0 ? t.map(() => null) : points[tr.index];
       for (const v of col) c.data[i + 1].push(v === null ? null : v * tr.scale);
     });
     if (c.goal !== undefined) for (let k = 0; k < t.length; k++) c.data[c.traces.length + 1].push(c.goal);
-    c.u.setData(c.data);
   }
   window.monitor.points += t.length;
+}
+
+// draw what the charts hold: the last LIVE_WINDOW_S while ``live``, else everything
+function draw(live) {
+  if (!charts.length || !charts[0].data[0].length) return;
+  const times = charts[0].data[0], last = times[times.length - 1];
+  const from = live ? Math.max(meta.start_time, last - LIVE_WINDOW_S) : meta.start_time;
+  xRange = live ? [from, Math.max(from + LIVE_WINDOW_S, last)].map((x) => Math.min(x, Math.max(meta.stop_time, last)))
+                : [meta.start_time, Math.max(meta.stop_time, last)];
+  if (xRange[1] <= xRange[0]) xRange = [meta.start_time, meta.stop_time];
+  let first = 0;
+  if (live) { let lo = 0, hi = times.length; while (lo < hi) { const mid = (lo + hi) >> 1; if (times[mid] < from) lo = mid + 1; else hi = mid; } first = lo; }
+  for (const c of charts) c.u.setData(first ? c.data.map((col) => col.slice(first)) : c.data);
 }
 
 function showApproach(d) {
@@ -182,7 +202,9 @@ function apply(d) {
     window.monitor.log.push([performance.now(), window.monitor.points, d.rows_from, d.status.time, d.status.state]);
   }
   if (d.final && !haveFinal) { haveFinal = true; showFinal(d.final); }
-  return haveFinal && (d.status.state === "finished" || d.status.state === "failed");
+  const ended = haveFinal && (d.status.state === "finished" || d.status.state === "failed");
+  draw(!ended);
+  return ended;
 }
 
 // the server pushes a message every 50 ms (20 a second) while the run runs; after a lost

@@ -1,0 +1,121 @@
+"""Does the live view slow a paced hardware run? One paced ``gimbal run --hardware`` against
+``gimbal emulate`` with ``--monitor`` and a browser (Debian's chromium via playwright)
+watching it, and one without, side by side, repeated and interleaved: the overruns and the
+link's round-trip p99 of each, and whether the monitored runs lie within the unmonitored
+runs' run-to-run spread.
+
+    .venv/bin/python bench/monitor.py [--repeats 3] [--seconds 20]
+
+Each run gets a fresh virtual gimbal (started at the scenario's start position) and runs
+with ``--max-overruns 100000`` and a watchdog and reply timeout for a loaded machine
+(``--watchdog``, ``--timeout``), so that its stalls are counted, not fatal, in both kinds.
+Figures: docs/performance.md (Live view).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from orchestration.emulator_process import EmulatorProcess  # noqa: E402
+from tests.browser import chromium, open_page, url_of  # noqa: E402
+from tests.test_monitor import long_flare  # noqa: E402
+
+START = ("--initial-position", "inner=4.805", "--initial-position", "outer=2.08")
+
+
+def one_run(work: Path, scenario: Path, browser, tag: str, link: list[str]) -> dict:
+    """One paced hardware run; with a browser watching it when ``browser`` is given."""
+    config = work / "device.toml"
+    config.write_text("")
+    out = work / tag
+    with EmulatorProcess(config, work / f"{tag}.device.log", START) as device:
+        args = [sys.executable, "-m", "cli.main", "run", str(scenario), "--hardware",
+                device.url, "--max-overruns", "100000", "--out", str(out), *link]
+        if browser is not None:
+            args += ["--monitor", "0", "--linger", "0"]
+        run = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+        page = None
+        if browser is not None:
+            page = open_page(browser, url_of(run, r"monitor: (http://\S+/)"))
+        output = run.communicate(timeout=900)[0]
+        watched = page.evaluate("window.monitor.updates") if page is not None else None
+        if page is not None:
+            page.context.close()
+    metrics = json.loads((out / "metrics.json").read_text())
+    timing = metrics.get("timing", {})
+    if metrics["status"] != "completed":
+        raise SystemExit(f"{tag}: the run stopped: {metrics['error']}\n{output[-2000:]}")
+    return {"tag": tag, "monitor": browser is not None, "overruns": timing["overruns"],
+            "late_overruns": timing["late_overruns"],
+            "round_trip_p99_ms": timing["round_trip"]["p99_s"] * 1e3,
+            "lateness_p99_ms": timing["lateness"]["p99_s"] * 1e3,
+            "step_p99_ms": timing["step_time"]["p99_s"] * 1e3,
+            "page_updates": watched}
+
+
+def spread(values: list[float]) -> tuple[float, float, float]:
+    return min(values), statistics.median(values), max(values)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each kind (default 3)")
+    parser.add_argument("--seconds", type=float, default=20.0,
+                        help="length of the flare scenario run (s, default 20)")
+    parser.add_argument("--watchdog", type=float, default=1.0,
+                        help="the device watchdog (s, default 1.0: the stalls of a loaded "
+                             "machine would trip the default 0.1 s in both kinds of run)")
+    parser.add_argument("--timeout", type=float, default=0.5,
+                        help="the link's reply timeout (s, default 0.5, for the same reason)")
+    args = parser.parse_args(argv)
+    link = [f"--set=hardware.watchdog={args.watchdog}", f"--set=hardware.timeout={args.timeout}"]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_monitor_") as tmp, chromium() as browser:
+        work = Path(tmp)
+        scenario = long_flare(work, args.seconds)
+        for k in range(args.repeats):
+            for watched in (False, True):  # interleaved: the machine's load drifts
+                tag = f"{'on' if watched else 'off'}{k}"
+                started = time.monotonic()
+                rows.append(one_run(work, scenario, browser if watched else None, tag, link))
+                print(f"  {tag}: {rows[-1]} ({time.monotonic() - started:.0f} s)", flush=True)
+    print(f"\npaced hardware runs of {args.seconds:g} s ({args.seconds * 100:.0f} steps) "
+          "against gimbal emulate, with and without the monitor and a browser; "
+          f"{' '.join(link)}")
+    print(f"{'':>24}{'min':>10}{'median':>10}{'max':>10}")
+    verdict = []
+    for key in ("overruns", "late_overruns", "round_trip_p99_ms", "lateness_p99_ms",
+                "step_p99_ms"):
+        figures = {}
+        for watched in (False, True):
+            lo, mid, hi = spread([r[key] for r in rows if r["monitor"] == watched])
+            figures[watched] = (lo, mid, hi)
+            label = f"{key} {'on' if watched else 'off'}"
+            print(f"{label:>24}{lo:>10.3f}{mid:>10.3f}{hi:>10.3f}")
+        if key in ("overruns", "round_trip_p99_ms"):
+            off, on = figures[False], figures[True]
+            # the monitored median within the unmonitored runs' range, or the ranges overlap
+            agree = off[0] <= on[1] <= off[2] or (on[0] <= off[2] and off[0] <= on[2])
+            verdict.append(f"{key}: {'agree' if agree else 'DIFFER'} (median on {on[1]:.3f}, "
+                           f"off {off[0]:.3f}..{off[2]:.3f})")
+    updates = [r["page_updates"] for r in rows if r["monitor"]]
+    print(f"page updates per run: {updates} (about {statistics.median(updates) / args.seconds:.1f}"
+          " a second of run)")
+    for line in verdict:
+        print(line)
+    return 0 if all("agree" in v for v in verdict) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
