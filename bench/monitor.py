@@ -31,6 +31,20 @@ from tests.browser import chromium, open_page, url_of  # noqa: E402
 from tests.test_monitor import long_flare  # noqa: E402
 
 START = ("--initial-position", "inner=4.805", "--initial-position", "outer=2.08")
+STEP_TEST = ROOT / "scenarios" / "step_test_outer_rig.toml"
+
+
+def scenario_file(kind: str, seconds: float, work: Path) -> Path:
+    """The benchmark's scenario lasting ``seconds``: the demo flare (closed loop), or the
+    outer gimbal's voltage step test (open loop: the loaded machine's stalls cannot make a
+    controller trip the device's over-current limit), one +/- step pair every 2 s."""
+    if kind == "flare":
+        return long_flare(work, seconds)
+    path = work / "steps.toml"
+    cycles = max(1, int(seconds / 2))
+    path.write_text(STEP_TEST.read_text().replace("stop_time = 2.2", f"stop_time = {seconds}")
+                    .replace("delay = 0.1 }", f"delay = 0.1, cycles = {cycles} }}"))
+    return path
 
 
 def one_run(work: Path, scenario: Path, browser, tag: str, link: list[str]) -> dict:
@@ -73,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="runs of each kind (default 3)")
     parser.add_argument("--seconds", type=float, default=20.0,
                         help="length of the flare scenario run (s, default 20)")
+    parser.add_argument("--scenario", choices=("step", "flare"), default="step",
+                        help="the outer gimbal's voltage steps (default, open loop) or the "
+                             "demo flare (closed loop)")
     parser.add_argument("--watchdog", type=float, default=1.0,
                         help="the device watchdog (s, default 1.0: the stalls of a loaded "
                              "machine would trip the default 0.1 s in both kinds of run)")
@@ -83,14 +100,15 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_monitor_") as tmp, chromium() as browser:
         work = Path(tmp)
-        scenario = long_flare(work, args.seconds)
+        scenario = scenario_file(args.scenario, args.seconds, work)
         for k in range(args.repeats):
             for watched in (False, True):  # interleaved: the machine's load drifts
                 tag = f"{'on' if watched else 'off'}{k}"
                 started = time.monotonic()
                 rows.append(one_run(work, scenario, browser if watched else None, tag, link))
                 print(f"  {tag}: {rows[-1]} ({time.monotonic() - started:.0f} s)", flush=True)
-    print(f"\npaced hardware runs of {args.seconds:g} s ({args.seconds * 100:.0f} steps) "
+    print(f"\npaced hardware runs ({args.scenario}) of {args.seconds:g} s "
+          f"({args.seconds * 100:.0f} steps) "
           "against gimbal emulate, with and without the monitor and a browser; "
           f"{' '.join(link)}")
     print(f"{'':>24}{'min':>10}{'median':>10}{'max':>10}")
