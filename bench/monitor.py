@@ -30,7 +30,9 @@ from orchestration.emulator_process import EmulatorProcess  # noqa: E402
 from tests.browser import chromium, open_page, url_of  # noqa: E402
 from tests.test_monitor import long_flare  # noqa: E402
 
-START = ("--initial-position", "inner=4.805", "--initial-position", "outer=2.08")
+#: where each scenario's virtual gimbal starts: at the scenario's start (no move to it)
+START = {"flare": ("--initial-position", "inner=4.805", "--initial-position", "outer=2.08"),
+         "step": ("--initial-position", "inner=4.9", "--initial-position", "outer=1.9675")}
 STEP_TEST = ROOT / "scenarios" / "step_test_outer_rig.toml"
 
 
@@ -47,12 +49,13 @@ def scenario_file(kind: str, seconds: float, work: Path) -> Path:
     return path
 
 
-def one_run(work: Path, scenario: Path, browser, tag: str, link: list[str]) -> dict:
+def one_run(work: Path, scenario: Path, browser, tag: str, link: list[str],
+            start: tuple[str, ...]) -> dict:
     """One paced hardware run; with a browser watching it when ``browser`` is given."""
     config = work / "device.toml"
     config.write_text("")
     out = work / tag
-    with EmulatorProcess(config, work / f"{tag}.device.log", START) as device:
+    with EmulatorProcess(config, work / f"{tag}.device.log", start) as device:
         args = [sys.executable, "-m", "cli.main", "run", str(scenario), "--hardware",
                 device.url, "--max-overruns", "100000", "--out", str(out), *link]
         if browser is not None:
@@ -105,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
             for watched in (False, True):  # interleaved: the machine's load drifts
                 tag = f"{'on' if watched else 'off'}{k}"
                 started = time.monotonic()
-                rows.append(one_run(work, scenario, browser if watched else None, tag, link))
+                rows.append(one_run(work, scenario, browser if watched else None, tag, link,
+                                    START[args.scenario]))
                 print(f"  {tag}: {rows[-1]} ({time.monotonic() - started:.0f} s)", flush=True)
     print(f"\npaced hardware runs ({args.scenario}) of {args.seconds:g} s "
           f"({args.seconds * 100:.0f} steps) "

@@ -1,6 +1,6 @@
-// The run page: polls /api/data for what is new and extends the traces; live or finished.
+// The run page: /api/stream pushes what is new 20 times a second and the charts grow; live,
+// or a finished run (gimbal view) in one message.
 "use strict";
-const POLL_MS = 50;          // ask again this long after the last request began (20 Hz)
 const PANEL_PX = 160;
 const ALARMS = new Set(["FAULT", "ESTOP", "WATCHDOG", "LIMIT_INNER", "LIMIT_OUTER", "OVERCURRENT"]);
 // what the page did (tests and the bench read it): updates with new rows, points drawn,
@@ -9,7 +9,7 @@ const ALARMS = new Set(["FAULT", "ESTOP", "WATCHDOG", "LIMIT_INNER", "LIMIT_OUTE
 const LOG_MAX = 20000;
 window.monitor = { updates: 0, points: 0, approach: 0, events: 0, polls: 0, errors: 0,
                    render_ms: 0, log: [] };
-let meta = null, traces = [], next = { rows: 0, approach: 0, events: 0 }, haveFinal = false;
+let meta = null, next = { rows: 0, approach: 0, events: 0 }, haveFinal = false;
 let approach = { columns: [], rows: [] };
 
 function panels(m) {
@@ -21,10 +21,14 @@ function panels(m) {
       { name: `${g} position (${c.position})`, col: c.position }] });
   }
   const gs = Object.keys(m.gimbals);
-  list.push({ title: "error set point − position (mrad)",
-              traces: gs.map((g) => ({ name: `${g} error`, col: `error.${g}`, scale: 1e3 })) });
-  list.push({ title: "mRMS (4.3) (mrad), goal 2 mrad", goal: m.goal * 1e3,
-              traces: gs.map((g) => ({ name: `${g} mRMS`, col: `mrms.${g}`, scale: 1e3 })) });
+  if (gs.length) {
+    list.push({ title: "error set point − position (mrad)",
+                traces: gs.map((g) => ({ name: `${g} error`, col: `error.${g}`, scale: 1e3 })) });
+    list.push({ title: "mRMS (4.3) (mrad), goal 2 mrad", goal: m.goal * 1e3,
+                traces: gs.map((g) => ({ name: `${g} mRMS`, col: `mrms.${g}`, scale: 1e3 })) });
+  }
+  const positions = cols.filter((c) => /position$/.test(c) && !gs.some((g) => m.gimbals[g].position === c));
+  if (positions.length) list.push({ title: "position (rad)", traces: positions.map((c) => ({ name: c, col: c })) });
   const volt = cols.filter((c) => /voltage$/.test(c));
   if (volt.length) list.push({ title: "voltage (V)", traces: volt.map((c) => ({ name: c, col: c })) });
   const amp = cols.filter((c) => /current$/.test(c));
@@ -37,7 +41,7 @@ function panels(m) {
   return list;
 }
 
-let charts = [], store = [], approachCharts = null;
+let charts = [], approachCharts = null;
 
 // while the run runs the charts show its last LIVE_WINDOW_S, as a scope does (a redraw then
 // costs the same at any length of run); the whole run once it has ended
