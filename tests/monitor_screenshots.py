@@ -26,11 +26,12 @@ def shoot(page, path: Path) -> None:
 
 
 def live(browser, work: Path, out: Path) -> None:
-    """A paced model-in-the-loop run of 30 s, 12 s into it."""
-    run = gimbal("run", str(long_flare(work, 30.0)), "--pace", "--max-overruns", "100000",
+    """A paced model-in-the-loop run, 12 s or more into it (a long run: on a loaded machine
+    the browser's commands may lag the page by tens of seconds)."""
+    run = gimbal("run", str(long_flare(work, 300.0)), "--pace", "--max-overruns", "100000",
                  "--monitor", "0", "--linger", "0", "--out", str(work / "live"))
     page = open_page(browser, url_of(run, r"monitor: (http://\S+/)"))
-    page.wait_for_function("window.monitor.log.length && window.monitor.log.at(-1)[3] > 12",
+    page.wait_for_function("window.monitor.log.length > 0 && window.monitor.log.at(-1)[3] > 12",
                            polling=100)
     shoot(page, out / "monitor_live.png")
     page.context.close()
@@ -85,12 +86,20 @@ def folders(work: Path) -> dict[str, Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "docs")
+    parser.add_argument("--live-only", action="store_true", help="the live page only")
+    parser.add_argument("--folders", type=Path, default=None,
+                        help="take the sweep, calibration and tuning folders from here "
+                             "(FOLDERS/sweep ...) instead of making them")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="monitor_shots_") as tmp, chromium() as browser:
         work = Path(tmp)
         live(browser, work, args.out)
+        if args.live_only:
+            return 0
         hardware(browser, work, args.out)
-        for kind, folder in folders(work).items():
+        made = {k: args.folders / k for k in ("sweep", "calibration", "tuning")} \
+            if args.folders else folders(work)
+        for kind, folder in made.items():
             view(browser, folder, args.out / f"monitor_{kind}.png")
     return 0
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import signal
+import time
 import urllib.request
 from pathlib import Path
 
@@ -137,7 +139,9 @@ def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alo
     """Two pages watch; one reloads mid-run and resumes from the run's start; then both are
     closed mid-run: the run completes on its schedule with the results of the same scenario
     run unpaced without a monitor."""
-    run, url, out = live_run(tmp_path, INTERACTIVE_S, linger=0)
+    # lingering: a page that loads late on a loaded machine still finds the server (and
+    # the test then says the browsers came too late, rather than timing out)
+    run, url, out = live_run(tmp_path, INTERACTIVE_S, linger=600)
     first, second = open_page(browser, url), open_page(browser, url)
     for page in (first, second):
         wait(page, "window.monitor.points > 0")
@@ -156,7 +160,11 @@ def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alo
     assert status(url)["state"] == "running", "the run ended before the browsers closed"
     first.context.close()
     second.context.close()
-    rest = run.communicate(timeout=300)[0]
+    deadline = time.monotonic() + 300
+    while status(url)["state"] not in ("finished", "failed") and time.monotonic() < deadline:
+        time.sleep(0.5)
+    run.send_signal(signal.SIGINT)  # ends the linger; the exit code stays the run's
+    rest = run.communicate(timeout=120)[0]
     assert run.returncode == 0, rest
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "completed"
