@@ -115,17 +115,9 @@ class TerminalProgress:
             self.stream.flush()
 
 
-def run(args: argparse.Namespace) -> int:
-    listener = _open_monitor(args)
-    try:
-        return _run(args, listener)
-    finally:
-        if listener is not None and listener[1].fileno() != -1:
-            listener[1].close()  # not handed to a server (bad input, or no run)
-
-
 def _open_monitor(args: argparse.Namespace):
-    """--monitor's listening socket, before anything else (port in use: exit 2)."""
+    """--monitor's listening socket, before anything else (port in use: exit 2; a socket
+    never handed to a server closes with the process)."""
     if args.linger is not None and (args.monitor is None or args.linger < 0):
         raise UserError(f"--linger {args.linger:g}: expected seconds >= 0, with --monitor")
     if args.pace and (args.no_pace or args.hardware is not None):
@@ -141,7 +133,8 @@ def _open_monitor(args: argparse.Namespace):
         raise UserError(f"--monitor {exc}") from None
 
 
-def _run(args: argparse.Namespace, listener) -> int:
+def run(args: argparse.Namespace) -> int:
+    listener = _open_monitor(args)
     if args.no_pace and args.hardware is None:
         raise UserError("--no-pace applies only with --hardware URL (a run without hardware "
                         "is never paced)")

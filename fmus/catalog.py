@@ -263,12 +263,12 @@ def hardware_entry() -> Entry:
                                          "rate)"))
     variables.append(real_output("round_trip", "s", "Time from sending this step's SETPOINT "
                                  "to its TELEMETRY (the link's round trip)", discrete=True))
-    variables.append(real_output(STATUS_OUTPUT, "", "The device's status bits in the last "
+    variables.append(real_output(STATUS_OUTPUT, "1", "The device's status bits in the last "
                                  "telemetry (docs/protocol.md Status)", discrete=True))
-    variables.append(real_output(FAULT_OUTPUT, "", "The device's fault code in the last "
+    variables.append(real_output(FAULT_OUTPUT, "1", "The device's fault code in the last "
                                  "telemetry (0: none; docs/protocol.md Fault)", discrete=True))
     for counter in COUNTERS:
-        variables.append(real_output(counter_output(counter), "", f"The link's {counter} "
+        variables.append(real_output(counter_output(counter), "1", f"The link's {counter} "
                                      "since the session opened (hardware/link.py LinkStats)",
                                      discrete=True))
     variables.append(real_output("approach_duration", "s", "How long the move to the start "
