@@ -250,6 +250,34 @@ def test_a_stalled_server_never_blocks_the_run():
         m.close()
 
 
+def test_a_browser_that_stops_reading_holds_up_nothing():
+    """A client opens the page's stream and never reads it (a stalled browser): the rows go
+    on arriving for everyone else."""
+    steps = 10_000
+    m = Monitor(listen(parse("0")), parse("0"), meta(steps))
+    stalled = socket.create_connection(("127.0.0.1", m.port))
+    try:
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stalled.sendall(b"GET /api/stream HTTP/1.0\r\n\r\n")
+        row = np.zeros(3)
+        for n in range(steps + 1):
+            row[0] = n * 0.01
+            m.observe(n, row[0], row)
+            if n % 1000 == 0:
+                time.sleep(0.02)  # the ring's depth: the server keeps up with a slower feed
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            status = get(m.url + "api/status")
+            if status["steps_completed"] == steps:
+                break
+            time.sleep(0.1)
+        assert status["steps_completed"] == steps
+        assert get(m.url + "api/data?rows=100000")["status"]["steps_completed"] == steps
+    finally:
+        stalled.close()
+        m.close()
+
+
 def test_the_server_exits_when_the_run_process_dies(tmp_path):
     """The run killed (SIGKILL, no clean-up): its server process ends by itself."""
     code = ("import sys, time; from monitor.address import parse, listen; "
