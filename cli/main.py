@@ -24,6 +24,7 @@ SUBCOMMANDS = (
     "cli.loop",
     "cli.results",
     "cli.run",
+    "cli.suite",
     "cli.sweep",
     "cli.tune",
 )

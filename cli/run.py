@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -10,8 +11,10 @@ from pathlib import Path
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir
 from cosim.errors import ScenarioError
 from cosim.hardware_swap import HARDWARE_COMPONENT
-from cosim.master import ALGORITHMS
+from cosim.junit import scenario_suite, write_junit
+from cosim.master import ALGORITHMS, RunResult
 from cosim.master import run as run_scenario
+from cosim.recording_formats import FORMATS
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
 from hardware import protocol as p
@@ -58,6 +61,24 @@ def add_parser(subparsers) -> None:
                              "first, on this communication point's positions; jacobi steps "
                              "every FMU on the outputs of the previous point, as libcosim and "
                              "Ecos do (one sample more of delay; docs/scenarios.md)")
+    add_report_options(parser)
+    parser.add_argument("--junit", type=Path, default=None, metavar="FILE",
+                        help="write a JUnit XML report: one testsuite for the scenario, one "
+                             "testcase per criterion")
+    add_hardware_options(parser)
+    parser.set_defaults(run=run)
+
+
+def add_report_options(parser) -> None:
+    """``--format``, shared with ``gimbal test``."""
+    parser.add_argument("--format", dest="formats", action="append", default=[],
+                        choices=list(FORMATS),
+                        help="also write the recording as results.<format> beside results.csv "
+                             "(repeatable): mf4 (ASAM MDF 4.10), mat (MATLAB)")
+
+
+def add_hardware_options(parser) -> None:
+    """``--hardware`` and its options, shared with ``gimbal test``."""
     hw = parser.add_argument_group("hardware in the loop")
     hw.add_argument("--hardware", metavar="URL", default=None,
                     help="replace the scenario's [hardware] components by the gimbals at this "
@@ -75,7 +96,6 @@ def add_parser(subparsers) -> None:
                     help="a strict run: stop safely after more than N steps overrun their "
                          "period, however little (default: the overrun budget, "
                          + overrun_budget_text().replace("%", "%%") + ")")
-    parser.set_defaults(run=run)
 
 
 class TerminalProgress:
@@ -104,7 +124,9 @@ class TerminalProgress:
             self.stream.flush()
 
 
-def run(args: argparse.Namespace) -> int:
+def check_hardware_options(args: argparse.Namespace) -> None:
+    """``--no-pace`` without ``--hardware``, and a ``--hardware`` port that cannot be a link,
+    are usage errors (before anything runs)."""
     if args.no_pace and args.hardware is None:
         raise UserError("--no-pace applies only with --hardware URL (a run without hardware "
                         "is never paced)")
@@ -114,19 +136,63 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--hardware {args.hardware}: {problem} (expected a serial device "
                             "such as /dev/ttyUSB0 or the virtual gimbal's /dev/pts/N, or "
                             "socket://host:port of a listening gimbal)")
-    if args.out is not None:
-        check_output_dir(args.out)
+
+
+def check_junit(path: Path | None) -> None:
+    """``--junit FILE`` must be a file that can be written: in an existing, writable
+    directory, and not a directory itself (checked before anything runs)."""
+    if path is None:
+        return
+    expected = "expected the path of a file in an existing directory"
+    if path.is_dir():
+        raise UserError(f"--junit {path}: is a directory ({expected})")
+    parent = path.parent
+    if not parent.is_dir():
+        what = "does not exist" if not parent.exists() else "is not a directory"
+        raise UserError(f"--junit {path}: the directory {parent} {what} ({expected})")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UserError(f"--junit {path}: the directory {parent} is not writable ({expected})")
+
+
+def load(path: Path, args: argparse.Namespace, hardware: str | None = None):
+    """The scenario at ``path`` as ``args`` (``--set``, ``--hardware`` and its options) run
+    it; a bad one is a :class:`UserError` listing every problem. ``hardware``: a URL used
+    instead of ``--hardware`` (``gimbal test`` checks a hardware-only scenario with one)."""
+    hardware = hardware or args.hardware
+    extra = {"baudrate": args.baudrate} if args.baudrate else {}
+    if args.no_pace:  # a lockstep device: no real-time reply deadline (--set wins)
+        extra.update(LOCKSTEP)
     try:
-        extra = {"baudrate": args.baudrate} if args.baudrate else {}
-        if args.no_pace:  # a lockstep device: no real-time reply deadline (--set wins)
-            extra.update(LOCKSTEP)
-        scenario = load_scenario(args.scenario, args.overrides, hardware=args.hardware,
-                                 hardware_parameters=extra)
+        return load_scenario(path, getattr(args, "overrides", []), hardware=hardware,
+                             hardware_parameters=extra)
     except ScenarioError as exc:
         raise UserError(f"{len(exc.problems)} problem(s) in the scenario:\n  " +
                         "\n  ".join(exc.problems)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    check_hardware_options(args)
+    check_junit(args.junit)
+    if args.out is not None:
+        check_output_dir(args.out)
+    scenario = load(args.scenario, args)
     out = args.out or Path("out") / scenario.name
     check_output_dir(out)
+    result, metrics, paths = execute(scenario, out, args)
+    for path in paths:
+        print(f"wrote {path}")
+    if args.junit is not None:
+        print(f"wrote {write_junit(args.junit, [scenario_suite(metrics)])}")
+    if result.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if metrics["passed"] else EXIT_FAILED
+
+
+def execute(scenario, out: Path, args: argparse.Namespace
+            ) -> tuple[RunResult, dict, list[Path]]:
+    """Run a loaded scenario as ``gimbal run`` does (against the hardware with
+    ``args.hardware``: the operator's view first, paced unless ``args.no_pace``), write its
+    outputs into ``out`` and print the outcome; returns (result, metrics, paths written)."""
     print(f"running {scenario.name}: {len(scenario.components)} FMUs, {scenario.steps} steps "
           f"of {scenario.step:g} s", flush=True)
     pacer = None
@@ -149,18 +215,16 @@ def run(args: argparse.Namespace) -> int:
     result = run_scenario(scenario, progress=progress, pacer=pacer, timed=timed,
                           algorithm=args.algorithm)
     progress.finish()
-    metrics, paths = write_outputs(result, out)
+    metrics, paths = write_outputs(result, out, tuple(args.formats))
     if trace.exists():
         paths.insert(1, trace)
     for record in result.log:  # what the hardware FMU said (first lines: no tracebacks)
         if record.component == HARDWARE_COMPONENT and not record.text.startswith("Traceback"):
             print(f"  {str(record).splitlines()[0]}")
+    for event in metrics["events"]:
+        print(f"  event at {event['time_s']:.6g} s: {event['event']}: {event['what']}")
     report(metrics)
-    for path in paths:
-        print(f"wrote {path}")
-    if result.interrupted:
-        return EXIT_INTERRUPTED
-    return EXIT_OK if metrics["passed"] else EXIT_FAILED
+    return result, metrics, paths
 
 
 def parameter(component, name: str):
@@ -254,9 +318,10 @@ def operator_view(scenario, url: str, max_overruns: int | None, paced: bool) -> 
 def report(metrics: dict) -> None:
     """Print the outcome: stop reason, max mRMS per gimbal, criteria, speed."""
     if metrics["status"] != "completed":
+        expected = " (as the criteria expect)" if metrics.get("stop_expected") else ""
         print(f"RUN STOPPED after {metrics['steps_completed']} of {metrics['steps_planned']} "
-              f"steps: {metrics['error']}", file=sys.stderr)
-    covered = {c["metric"].partition(".")[2] for c in metrics["criteria"]}
+              f"steps{expected}: {metrics['error']}", file=sys.stderr)
+    covered = {c["gimbal"] for c in metrics["criteria"]}
     uncovered = [g for g in metrics["max_mrms"] if g not in covered]
     for gimbal, value in metrics["max_mrms"].items():
         text = "n/a" if value is None else f"{value * 1e3:.3f} mrad"

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir, say
-from cli.run import _integer
+from cli.run import _integer, check_junit
 from cosim.errors import ScenarioError
 from cosim.sweep import (
     PLANT_COMPONENT,
@@ -71,6 +71,8 @@ def add_parser(subparsers) -> None:
                         help="send the scenarios, their FMUs and *_file files to the workers "
                              "(for workers without the shared filesystem; default: the "
                              "workers read them by path)")
+    parser.add_argument("--junit", type=Path, default=None, metavar="FILE",
+                        help="write a JUnit XML report: one testcase per run")
     parser.set_defaults(run=run)
 
 
@@ -97,6 +99,7 @@ def plan(args: argparse.Namespace
     except ValueError as exc:
         raise UserError(str(exc)) from None
     check_output_dir(args.out)
+    check_junit(args.junit)
     varied = [v.name for v in variations]
     problems = []
     units: dict[str, str | None] = {}
@@ -380,6 +383,10 @@ def run(args: argparse.Namespace) -> int:
     summary = summarize(rows, len(runs), workers, wall, retried, interrupted)
     for path in write_outputs(rows, varied, summary, args.out, units):
         say(f"wrote {path}")
+    if args.junit is not None:
+        from cosim.junit import sweep_suite, write_junit
+
+        say(f"wrote {write_junit(args.junit, [sweep_suite(args.out.name, rows, wall)])}")
     report(summary, cluster is not None)
     if interrupted:
         return EXIT_INTERRUPTED

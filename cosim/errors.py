@@ -35,8 +35,16 @@ class StepFailedError(CosimError):
         The scenario's name of the component whose call failed.
     message : str
         Which call failed and how (FMI status).
+    time : float, optional
+        The communication point (s) of the failed step; None in set-up and tear-down.
     """
 
-    def __init__(self, component: str, message: str):
+    def __init__(self, component: str, message: str, time: float | None = None):
         self.component = component
+        self.time = time
         super().__init__(message)
+
+
+class RunStoppedError(CosimError):
+    """A ``stop`` event of the scenario ended the run (cosim/event_engine.py); the message
+    says which, when and why."""

@@ -24,6 +24,8 @@ class VariableInfo:
         The declared unit (e.g. ``rad``, ``V``), None when the variable has none.
     start : str or None
         The declared start value as written in the model description.
+    description : str or None
+        The variable's description, None when it has none.
     """
 
     name: str
@@ -33,6 +35,7 @@ class VariableInfo:
     value_reference: int
     unit: str | None
     start: str | None = None
+    description: str | None = None
 
 
 def fmu_directories() -> list[Path]:
@@ -90,7 +93,7 @@ def read_variables(path: Path):
 
     md = read_model_description(str(path))
     variables = {v.name: VariableInfo(v.name, v.causality, v.variability, v.type,
-                                      v.valueReference, v.unit, v.start)
+                                      v.valueReference, v.unit, v.start, v.description)
                  for v in md.modelVariables}
     feedthrough = False
     inputs = {v.name for v in md.modelVariables if v.causality == "input"}

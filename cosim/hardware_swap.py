@@ -125,14 +125,11 @@ def swap_in_hardware(problems: Problems, parts: Parts, table: dict[str, str], ur
         return parts
 
     def swap(ref: Reference) -> Reference:
-        comp, var = ref
-        if comp not in replaced:
-            return ref
-        name = f"{replaced[comp]}.{var}"
-        if name not in hardware.variables:
-            problems.add(f"hardware.{comp}", f"{comp}.{var} has no counterpart on "
-                         f"{HARDWARE_FMU} (no variable {name!r})")
-        return HARDWARE_COMPONENT, name
+        new = swapped_reference(ref, replaced)
+        if new != ref and new[1] not in hardware.variables:
+            problems.add(f"hardware.{ref[0]}", f"{'.'.join(ref)} has no counterpart on "
+                         f"{HARDWARE_FMU} (no variable {new[1]!r})")
+        return new
 
     components = {n: c for n, c in parts.components.items() if n not in replaced}
     components[HARDWARE_COMPONENT] = hardware
@@ -149,6 +146,15 @@ def swap_in_hardware(problems: Problems, parts: Parts, table: dict[str, str], ur
     gimbals = {g: (swap(sp), swap(pos)) for g, (sp, pos) in parts.gimbals.items()}
     log = {column: swap(ref) for column, ref in parts.log.items()}
     return Parts(components, connections, record, gimbals, log)
+
+
+def swapped_reference(ref: Reference, table: dict[str, str]) -> Reference:
+    """What ``ref`` becomes once the components of ``table`` (component -> channel) are
+    replaced by the hardware FMU: ``inner_plant.position`` -> ``hardware.inner.position``."""
+    comp, var = ref
+    if comp not in table:
+        return ref
+    return HARDWARE_COMPONENT, f"{table[comp]}.{var}"
 
 
 def approach_record(channels) -> list[Reference]:

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import CosimError, ScenarioError, StepFailedError
+from cosim.errors import CosimError, RunStoppedError, ScenarioError, StepFailedError
 from cosim.model import Component, Scenario
 from cosim.runlog import LogRecord
 from hardware.realtime import PacingError, summarize
@@ -85,6 +85,13 @@ class RunResult:
         recorded so far.
     algorithm : str
         The master algorithm of the run (one of :data:`ALGORITHMS`).
+    events : list of cosim.events.FiredEvent
+        The scenario's events as they fired (time, event, what it did), in order.
+    faults : list of cosim.event_engine.FaultWindow
+        Every fault that started: when it acted and on what.
+    failed_at : float or None
+        The communication point (s) of the step that failed; None when none did or the
+        failure was in set-up or tear-down.
     """
 
     scenario: Scenario
@@ -97,6 +104,9 @@ class RunResult:
     timing: dict = field(default_factory=dict)
     interrupted: bool = False
     algorithm: str = ALGORITHMS[0]
+    events: list = field(default_factory=list)
+    faults: list = field(default_factory=list)
+    failed_at: float | None = None
 
     @property
     def completed(self) -> bool:
@@ -341,7 +351,7 @@ Progress = Callable[[int, int, float], None]
 
 def run(scenario: Scenario, progress: Progress | None = None,
         pacer=None, progress_every: int = 100, timed: tuple[str, ...] = (),
-        algorithm: str = ALGORITHMS[0]) -> RunResult:
+        algorithm: str = ALGORITHMS[0], on_event=None) -> RunResult:
     """Run ``scenario`` headless.
 
     Parameters
@@ -357,6 +367,10 @@ def run(scenario: Scenario, progress: Progress | None = None,
         Median, 99th percentile and maximum go into ``timing["component_step_time"]``.
     algorithm : str
         ``gauss-seidel`` (the default) or ``jacobi`` (:func:`step_groups`).
+    on_event : callable, optional
+        ``on_event(fired)`` with each :class:`cosim.events.FiredEvent` (time, event, what it
+        did) as the scenario's events fire, in the master's thread; they are also in
+        ``RunResult.events`` and the log.
     """
     feed, others = step_groups(scenario, algorithm)
     names = list(scenario.components)
@@ -367,14 +381,16 @@ def run(scenario: Scenario, progress: Progress | None = None,
     columns = ["time"] + [f"{c}.{v}" for c, v in scenario.record]
     rows = np.full((scenario.steps + 1, len(columns)), np.nan)
     reached = 0
-    error = failed = None
+    error = failed = failed_at = None
     t_wall0: float | None = None
     timers: dict[int, list[float]] = {index[n]: [] for n in timed}
+    engine = None
     with Interrupt() as interrupt:
         try:
             instances = _instantiate(scenario, names, workdir, log)
-            out, slot = _wire(scenario, instances, index)
-            record = _recorders(scenario, out, slot)
+            faulted = _faulted(scenario)
+            out, slot, fault_slots = _wire(scenario, instances, index, faulted)
+            record, constants = _recorders(scenario, out, slot, fault_slots)
             values = np.frombuffer(out, dtype=np.float64)  # a view of the shared buffer
             time_slot = int(record[0])
             t0, h, steps = scenario.start_time, scenario.step, scenario.steps
@@ -382,6 +398,12 @@ def run(scenario: Scenario, progress: Progress | None = None,
                                                timers.get(index[m])) for m in group]
                      for group in (feed, others)]
             feed_plan, other_plan = plans
+            if scenario.events:  # else the lean loop, as fast as before events existed
+                from cosim.event_engine import EventEngine
+
+                engine = EventEngine(scenario, out, slot, fault_slots, constants, feed,
+                                     others, feed_plan, other_plan, _step_group,
+                                     _setter(instances, index), log, on_event)
             if pacer is not None and not interrupt.requested:
                 pacer.start(steps)
             t_wall0 = time.perf_counter()
@@ -390,24 +412,36 @@ def run(scenario: Scenario, progress: Progress | None = None,
                     break
                 t = t0 + n * h  # scenario.time(n)
                 last = n == steps
+                if engine is not None:
+                    engine.begin(n, t)
                 if not last:
                     if pacer is not None:
                         pacer.wait(n)
-                    _step_group(feed_plan, out, n, t)
+                    if engine is None:
+                        _step_group(feed_plan, out, n, t)
+                    else:
+                        engine.step_first(n, t)
                 out[time_slot] = t
                 np.take(values, record, out=rows[n])
                 reached = n + 1
+                if engine is not None:
+                    engine.after_row(n, t)
                 if not last:
-                    _step_group(other_plan, out, n, t, sequential=False)
+                    if engine is None:
+                        _step_group(other_plan, out, n, t, sequential=False)
+                    else:
+                        engine.step_rest(n, t)
                     if pacer is not None:
                         pacer.done(n)
                 if progress is not None and (n % progress_every == 0 or last):
                     progress(n, steps, time.perf_counter() - t_wall0)
         except StepFailedError as exc:
-            failed = exc.component
+            failed, failed_at = exc.component, exc.time
             error = f"{exc.component}: {exc}"
         except PacingError as exc:
             error = f"stopped safely: {exc}"
+        except RunStoppedError as exc:
+            error = str(exc)
         finally:
             wall = time.perf_counter() - t_wall0 if t_wall0 is not None else 0.0
             for inst in reversed(instances):
@@ -423,7 +457,9 @@ def run(scenario: Scenario, progress: Progress | None = None,
     if error is not None and failed is not None:
         error += _reason(log, failed, next((i for i in instances if i.name == failed), None))
     return RunResult(scenario, columns, rows[:reached], wall, error, failed, log, timing,
-                     interrupted, algorithm)
+                     interrupted, algorithm,
+                     engine.fired if engine is not None else [],
+                     engine.windows if engine is not None else [], failed_at)
 
 
 def _reason(log: list[LogRecord], component: str | None, instance: Instance | None) -> str:
@@ -475,14 +511,39 @@ def _call(inst: Instance, function) -> None:
                          f"({exc})") from None
 
 
-def _wire(scenario: Scenario, instances: list[Instance], index: dict[str, int]):
+def _faulted(scenario: Scenario) -> list[int]:
+    """The indices of the connections a fault of the scenario's events acts on."""
+    if not scenario.events:
+        return []
+    from cosim.event_engine import faulted_connections
+
+    return faulted_connections(scenario)
+
+
+def _setter(instances: list[Instance], index: dict[str, int]):
+    """``set_value(component, variable, value)`` on a running instance (an event's set)."""
+    def set_value(component: str, variable: str, value) -> None:
+        inst = instances[index[component]]
+        _call(inst, lambda: inst.set_start_values({variable: value}))
+    return set_value
+
+
+def _wire(scenario: Scenario, instances: list[Instance], index: dict[str, int],
+          faulted: list[int] = ()):
     """Prepare every instance's input and output arrays and read its outputs once.
+
+    Parameters
+    ----------
+    faulted : list of int
+        Indices of the connections a fault acts on: each input reads a slot of its own,
+        which the event engine writes (cosim/event_engine.py).
 
     Returns
     -------
-    (ctypes double array, dict)
+    (ctypes double array, dict, dict)
         The shared output buffer (every instance's read outputs, one slice each; room
-        for :func:`_recorders`'s constants after them) and (comp, output) -> its index in it.
+        for :func:`_recorders`'s constants and the faulted connections' slots after them),
+        (comp, output) -> its index in it, and connection index -> its fault slot.
     """
     read = {n: [] for n in index}
     for c in scenario.connections:
@@ -496,40 +557,53 @@ def _wire(scenario: Scenario, instances: list[Instance], index: dict[str, int]):
     for name, outs in read.items():
         for var in outs:
             slot[(name, var)] = len(slot)
-    # after the outputs: the time, and a recorded input's start value when no connection
-    # feeds it (at most one per recorded variable)
-    buffer = (c_double * (len(slot) + 1 + len(scenario.record)))()
+    # after the outputs: the time, a recorded input's start value when no connection
+    # feeds it (at most one per recorded variable), and one slot per faulted connection
+    first_fault = len(slot) + 1 + len(scenario.record)
+    fault_slots = {i: first_fault + k for k, i in enumerate(faulted)}
+    buffer = (c_double * (first_fault + len(fault_slots)))()
     offset = 0
     for inst in instances:
-        conns = [c for c in scenario.connections if c.target == inst.name]
-        inst.prepare([c.input for c in conns], read[inst.name], buffer, offset)
+        conns = [(i, c) for i, c in enumerate(scenario.connections) if c.target == inst.name]
+        inst.prepare([c.input for _, c in conns], read[inst.name], buffer, offset)
         offset += len(read[inst.name])
-        inst.sources = [(k, slot[(c.source, c.output)]) for k, c in enumerate(conns)]
+        inst.sources = [(k, fault_slots.get(i, slot[(c.source, c.output)]))
+                        for k, (i, c) in enumerate(conns)]
         _call(inst, inst.read_outputs)
-    return buffer, slot
+    for i, k in fault_slots.items():  # until the engine writes them: the outputs' values
+        conn = scenario.connections[i]
+        buffer[k] = buffer[slot[(conn.source, conn.output)]]
+    return buffer, slot, fault_slots
 
 
-def _recorders(scenario: Scenario, buffer, slot: dict) -> np.ndarray:
+def _recorders(scenario: Scenario, buffer, slot: dict, fault_slots: dict | None = None
+               ) -> tuple[np.ndarray, dict]:
     """The indices into ``buffer`` of a row (time first, then the recorded variables, in
-    column order); writes the time's slot (0 here) and the constants the row holds."""
+    column order), and (component, input) -> slot of each recorded unconnected input;
+    writes the time's slot (0 here) and the constants the row holds. A recorded input fed
+    by a faulted connection reads the fault's slot: the value its FMU received."""
     time_slot = len(slot)
     buffer[time_slot] = 0.0
     indices = [time_slot]
-    constants = time_slot + 1
+    constants = {}
+    free = time_slot + 1
+    fault_slots = fault_slots or {}
     for comp, var in scenario.record:
         info = scenario.components[comp].variables[var]
         if info.causality == "output":
             indices.append(slot[(comp, var)])
         else:  # an input: the value the master feeds it (connection or start value)
-            source = next((c for c in scenario.connections
+            source = next(((i, c) for i, c in enumerate(scenario.connections)
                            if c.target == comp and c.input == var), None)
             if source is not None:
-                indices.append(slot[(source.source, source.output)])
+                i, c = source
+                indices.append(fault_slots.get(i, slot[(c.source, c.output)]))
             else:
-                buffer[constants] = float(scenario.components[comp].start.get(var, np.nan))
-                indices.append(constants)
-                constants += 1
-    return np.array(indices, dtype=np.intp)
+                buffer[free] = float(scenario.components[comp].start.get(var, np.nan))
+                constants[(comp, var)] = free
+                indices.append(free)
+                free += 1
+    return np.array(indices, dtype=np.intp), constants
 
 
 def _step_group(plan: list[tuple], out, n: int, t: float,
@@ -565,6 +639,6 @@ def _step_group(plan: list[tuple], out, n: int, t: float,
                 status = get_real(*get_args)
         if status > 1:
             kind = {2: "discard", 3: "error", 4: "fatal"}.get(status, "failure")
-            raise StepFailedError(inst.name, f"step at t = {t:.6g} s failed ({kind})")
+            raise StepFailedError(inst.name, f"step at t = {t:.6g} s failed ({kind})", t)
         if timer is not None:
             timer.append(clock() - t_start)

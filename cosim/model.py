@@ -82,6 +82,8 @@ class Scenario:
         The ``[hardware]`` table: component -> gimbal channel.
     log : dict
         Measured-data column -> reference (``[log]``).
+    events : list of cosim.events.Event
+        ``[[events]]``, checked (none: the master's lean loop).
     """
 
     path: Path
@@ -97,6 +99,7 @@ class Scenario:
     criteria: list[Criterion]
     hardware: dict[str, str] = field(default_factory=dict)
     log: dict[str, Reference] = field(default_factory=dict)
+    events: list = field(default_factory=list)
 
     @property
     def steps(self) -> int:

@@ -1,4 +1,5 @@
-"""What ``gimbal run`` writes: results.csv, metrics.json and one PNG per gimbal."""
+"""What ``gimbal run`` writes: results.csv, metrics.json, one PNG per gimbal, events.csv
+when events fired, and the recordings of ``--format``."""
 
 from __future__ import annotations
 
@@ -11,8 +12,18 @@ import numpy as np
 
 from analysis.measured import write_measured
 from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms, rms
+from cosim.criterion_values import criterion_value, device_events_seen, expected_stop
+from cosim.events import FiredEvent
+from cosim.hardware_swap import HARDWARE_COMPONENT
 from cosim.master import RunResult
+from cosim.recording_formats import write_formats
+from hardware.link import device_events_in
 from hardware.realtime import summarize
+
+#: the columns of DIR/events.csv
+EVENT_COLUMNS = ("time", "event", "what")
+#: the ``event`` of an events.csv row on a fault the device reported
+DEVICE_EVENT = "device"
 
 MRMS_WINDOW_S = MRMS_WINDOW * MRMS_SAMPLE_TIME  # 0.5 s, (4.3)
 
@@ -46,13 +57,6 @@ def gimbal_metrics(result: RunResult) -> dict[str, dict[str, float | None]]:
     return metrics
 
 
-def metric_value(name: str, gimbals: dict, result: RunResult) -> float | None:
-    head, _, gimbal = name.partition(".")
-    if gimbal:
-        return gimbals.get(gimbal, {}).get(head)
-    return {"real_time_factor": result.real_time_factor, "wall_time_s": result.wall_time_s}[name]
-
-
 def status(result: RunResult) -> str:
     """``completed``, ``interrupted`` (Ctrl-C: the rows so far are kept) or ``failed``."""
     if result.completed:
@@ -62,7 +66,7 @@ def status(result: RunResult) -> str:
 
 def uncovered_gimbals(scenario) -> list[str]:
     """The gimbals no criterion judges (their figures do not enter ``passed``)."""
-    covered = {c.metric.partition(".")[2] for c in scenario.criteria}
+    covered = {c.gimbal for c in scenario.criteria}
     return [g for g in scenario.gimbals if g not in covered]
 
 
@@ -82,17 +86,22 @@ def approach_metrics(result: RunResult) -> dict | None:
 
 
 def evaluate(result: RunResult) -> dict:
-    """The metrics.json content; ``passed`` is False when the run failed or a criterion
-    does not hold."""
+    """The metrics.json content; ``passed`` is False when a criterion does not hold or the
+    run stopped early, unless a device fault that an ``event("NAME")`` criterion expects
+    stopped it (``stop_expected``: the criteria are then judged on the rows recorded)."""
     gimbals = gimbal_metrics(result)
     timing = dict(result.timing)
     if "hardware.round_trip" in result.columns and len(result.data) > 1:
         timing["round_trip"] = summarize(list(result.column("hardware.round_trip")[1:]))
+    stop_expected = expected_stop(result)
+    judged = result.completed or stop_expected
+    window = mrms_window(result.scenario.step)
     criteria = []
     for c in result.scenario.criteria:
-        value = metric_value(c.metric, gimbals, result) if result.completed else None
-        criteria.append({"criterion": c.text, "metric": c.metric, "value": value,
-                         "limit": c.limit, "op": c.op, "pass": c.evaluate(value)})
+        value = criterion_value(c, gimbals, result, window) if judged else None
+        criteria.append({"criterion": c.text, "metric": c.metric, "gimbal": c.gimbal,
+                         "value": value, "limit": c.limit, "op": c.op,
+                         "pass": c.evaluate(value)})
     scenario = result.scenario
     return {
         "scenario": scenario.name,
@@ -110,7 +119,11 @@ def evaluate(result: RunResult) -> dict:
         "gimbals": gimbals,
         "mrms_window_samples": mrms_window(scenario.step),
         "criteria": criteria,
-        "passed": result.completed and all(c["pass"] for c in criteria),
+        "passed": judged and all(c["pass"] for c in criteria),
+        "stop_expected": stop_expected,
+        "events": [{"time_s": e.time, "event": e.event, "what": e.what}
+                   for e in result.events],
+        "device_events": sorted(device_events_seen(result)),
         "wall_time_s": result.wall_time_s,
         "real_time_factor": result.real_time_factor,
         "components": {n: {"fmu": str(c.fmu), "step_ratio": c.step_ratio,
@@ -139,6 +152,27 @@ def write_csv(result: RunResult, path: Path) -> None:
             writer.writerow([repr(float(v)) for v in row])
 
 
+def event_rows(result: RunResult) -> list[FiredEvent]:
+    """What DIR/events.csv holds: the events that fired, then the device fault that stopped
+    the run (hardware.link's ``device fault NAME``), if one did."""
+    rows = list(result.events)
+    error = result.error or ""
+    if result.failed_component == HARDWARE_COMPONENT and device_events_in(error):
+        t = result.failed_at if result.failed_at is not None else \
+            (float(result.data[-1, 0]) if len(result.data) else result.scenario.start_time)
+        rows.append(FiredEvent(t, DEVICE_EVENT, error.split(": ", 1)[-1]))
+    return rows
+
+
+def write_events(rows: list[FiredEvent], path: Path) -> None:
+    """DIR/events.csv: one row per fired event (time in s, event, what it did)."""
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(EVENT_COLUMNS)
+        for e in rows:
+            writer.writerow([repr(float(e.time)), e.event, e.what])
+
+
 def write_measured_log(result: RunResult, path: Path) -> None:
     """The scenario's [log] columns as a measured-data CSV (analysis/measured.py), uniform
     sampling at the scenario step."""
@@ -148,13 +182,22 @@ def write_measured_log(result: RunResult, path: Path) -> None:
     write_measured(path, columns)
 
 
-def write_outputs(result: RunResult, out: Path) -> tuple[dict, list[Path]]:
-    """Write results.csv, metrics.json and the plots into ``out``; returns (metrics, paths)."""
+def write_outputs(result: RunResult, out: Path, formats: tuple[str, ...] = ()
+                  ) -> tuple[dict, list[Path]]:
+    """Write results.csv, metrics.json, the plots, events.csv (when the scenario has events
+    or the device reported a fault) and the recordings of ``formats``
+    (cosim.recording_formats.FORMATS) into ``out``; returns (metrics, paths)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     csv_path = out / "results.csv"
     write_csv(result, csv_path)
     paths.append(csv_path)
+    paths += write_formats(result, out, list(formats))
+    rows = event_rows(result)
+    if rows or result.scenario.events:
+        events_path = out / "events.csv"
+        write_events(rows, events_path)
+        paths.append(events_path)
     if result.scenario.log:
         log_path = out / "log.csv"
         write_measured_log(result, log_path)

@@ -22,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from cosim.components import COMPONENT_KEYS, load_component
-from cosim.criteria import parse_criterion
+from cosim.criteria import load_criteria
 from cosim.errors import ScenarioError
+from cosim.events import RunTimes, check_criteria, load_events, rename_criteria, rename_events
 from cosim.fmu_files import (
     FMU_DIR_ENV,
     REPO_FMU_DIR,
@@ -40,6 +41,7 @@ from cosim.hardware_swap import (
     Parts,
     load_approach,
     swap_in_hardware,
+    swapped_reference,
 )
 from cosim.model import Component, Connection, Reference, Scenario
 from cosim.overrides import group_overrides, parse_override
@@ -60,7 +62,7 @@ __all__ = [
     "resolve_fmu",
 ]
 
-TOP_KEYS = {"scenario", "components", "gimbals", "hardware", "log"}
+TOP_KEYS = {"scenario", "components", "gimbals", "hardware", "log", "events"}
 SCENARIO_KEYS = {"name", "description", "start_time", "stop_time", "step", "connections",
                  "record", "criteria"}
 GIMBAL_KEYS = {"setpoint", "position"}
@@ -165,8 +167,13 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
     record = load_record(problems, head.get("record"), components, broken)
     gimbals, unresolved_gimbals = _load_gimbals(problems, raw.get("gimbals", {}), components,
                                                 broken)
-    criteria = _load_criteria(problems, head.get("criteria", []),
-                              set(gimbals) | unresolved_gimbals)
+    criteria = load_criteria(problems, head.get("criteria", []),
+                             set(gimbals) | unresolved_gimbals)
+    times = RunTimes(start, stop, step) if None not in (start, stop, step) and stop > start \
+        else None
+    events = load_events(problems, raw.get("events", []), times, components, connections,
+                         record, gimbals, broken, replaced, hardware is not None)
+    check_criteria(problems, criteria, record, events, times, hardware is not None)
     hardware_table, approach = _load_hardware(problems, hardware_raw, components, broken)
     log = load_log(problems, raw.get("log", {}), components, broken)
     parts = Parts(components, connections, record, gimbals, log)
@@ -183,23 +190,15 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
         check_recording_size(problems, start, stop, step, len(parts.record))
     if problems.items:
         raise ScenarioError(problems.items)
+    criteria = [c for _, c in criteria]
+    if hardware is not None:
+        def rename(ref):
+            return swapped_reference(ref, hardware_table)
+
+        criteria, events = rename_criteria(criteria, rename), rename_events(events, rename)
     return Scenario(path, head.get("name", path.stem), head.get("description", ""), start,
                     stop, step, parts.components, parts.connections, parts.record,
-                    parts.gimbals, criteria, hardware_table, parts.log)
-
-
-def _load_criteria(problems: Problems, raw: Any, gimbals: set[str]) -> list:
-    if not isinstance(raw, list):
-        problems.add("scenario.criteria", "expected a list of strings like "
-                     "'max_mrms.outer < 2.0e-3'")
-        return []
-    criteria = []
-    for i, text in enumerate(raw):
-        try:
-            criteria.append(parse_criterion(text, gimbals))
-        except ValueError as exc:
-            problems.add(f"scenario.criteria[{i}]", str(exc))
-    return criteria
+                    parts.gimbals, criteria, hardware_table, parts.log, events)
 
 
 def _load_gimbals(problems: Problems, raw: Any, components: dict[str, Component],

@@ -293,8 +293,8 @@ def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -
     -------
     dict
         ``run``, ``scenario``, the sample, ``max_mrms`` ({gimbal: rad or None}),
-        ``limits`` ({gimbal: rad} of the scenario's ``max_mrms`` criteria), ``passed``,
-        ``status``.
+        ``limits`` ({gimbal: rad} of the scenario's ``max_mrms`` criteria), ``criteria``
+        (metrics.json's, when the run ran), ``passed``, ``status``.
     """
     from cosim.errors import ScenarioError
     from cosim.master import run
@@ -319,6 +319,7 @@ def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -
         row["status"] = f"error: {type(exc).__name__}: {exc}"
         return row
     row["max_mrms"] = metrics["max_mrms"]
+    row["criteria"] = metrics["criteria"]
     row["passed"] = bool(metrics["passed"])
     row["status"] = metrics["status"] if metrics["error"] is None else \
         f"{metrics['status']}: {metrics['error']}"

@@ -248,7 +248,7 @@ def step_test_entry() -> Entry:
 
 def hardware_entry() -> Entry:
     """GimbalHardware: the two plants replaced by the serial link to the gimbals."""
-    from fmus.hardware import CHANNELS, HardwareSlave
+    from fmus.hardware import CHANNELS, LINK_DROPOUT, HardwareSlave
 
     variables: list[Variable] = []
     for channel in CHANNELS:
@@ -318,6 +318,11 @@ def hardware_entry() -> Entry:
                       f"{channel} soft limit: no voltage driving it further above "
                       "(Sect. 2.4.2 travel)"),
         ]
+    # after the others, so that their value references stay as they were
+    variables.append(parameter(LINK_DROPOUT, False, "", "While true the link is down: no "
+                               "frame is sent, the outputs hold, and a step lasts its period "
+                               "on the wall clock, so that the device's watchdog acts (the "
+                               "scenario fault link_dropout sets it)", tunable=True))
     spec = FmuSpec("GimbalHardware", "Flare motion simulator: both gimbals over the serial "
                    "link (docs/protocol.md). It cannot roll back (no FMU state), runs at a "
                    "fixed step equal to its period, and only one instance per process "

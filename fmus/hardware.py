@@ -24,6 +24,8 @@ from hardware.link import GimbalLink, LinkError, LinkFailure
 from models.sensors import counts_to_amps, counts_to_radians
 
 CHANNELS = ("inner", "outer")
+#: the tunable parameter that takes the link down (the scenario fault link_dropout)
+LINK_DROPOUT = "link_dropout"
 
 
 class HardwareSlave(DeclaredSlave):
@@ -108,6 +110,13 @@ class HardwareSlave(DeclaredSlave):
         if abs(step_size - period) > 1e-9 * period:
             raise LinkError(LinkFailure.PROTOCOL, f"communication step {step_size:g} s "
                             f"differs from the configured period {period:g} s")
+        if self.values[LINK_DROPOUT]:
+            # the link is down: nothing is sent and the outputs hold; the master paces a
+            # real-time run, else the step waits its period here, so that the device's
+            # watchdog sees the silence as it would on the rig
+            if not self.values["realtime"]:
+                time.sleep(step_size)
+            return
         try:
             self.telemetry = self.link.exchange(self.values["inner.voltage"],
                                                 self.values["outer.voltage"])

@@ -6,6 +6,7 @@ lists. The hardware FMU is a thin wrapper over this class.
 from __future__ import annotations
 
 import random
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,6 +39,21 @@ class LinkFailure(StrEnum):
     PORT = "port"
     #: a reply the protocol does not allow (version, type, length, refusal, ...)
     PROTOCOL = "protocol"
+
+
+#: the device's faults and events by the lower-case names the scenario criteria use
+#: (``event("watchdog")``, cosim/criteria.py)
+DEVICE_EVENT_NAMES = tuple(sorted({m.name.lower() for m in p.Fault if m is not p.Fault.NONE}
+                                  | {m.name.lower() for m in p.Event}))
+#: how the link's messages and the hardware FMU's log name a device fault or event
+_DEVICE_MENTION = re.compile(r"\bdevice (?:fault|event) ([A-Z_]+)\b")
+
+
+def device_events_in(text: str) -> set[str]:
+    """The device faults and events (:data:`DEVICE_EVENT_NAMES`) that ``text`` mentions: a
+    :class:`LinkError`'s ``device fault WATCHDOG ...`` and the hardware FMU's ``device event
+    WATCHDOG ...`` log lines."""
+    return {m.lower() for m in _DEVICE_MENTION.findall(text)} & set(DEVICE_EVENT_NAMES)
 
 
 class LinkError(Exception):

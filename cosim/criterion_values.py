@@ -1,0 +1,102 @@
+"""The value of each criterion form of cosim/criteria.py on a run's result, and what the
+run saw of the device (its faults and events, from the hardware FMU's log)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis.metrics import ACCURACY_GOAL, moving_rms
+from cosim.criteria import BOUNDS, EVENT, RECOVERY, Criterion
+from cosim.hardware_swap import HARDWARE_COMPONENT
+from cosim.master import RunResult
+from hardware.link import device_events_in
+
+
+def device_events_seen(result: RunResult) -> set[str]:
+    """The device faults and events (hardware.link.DEVICE_EVENT_NAMES) the hardware FMU
+    reported during the run: its log (the link's ``device fault ...`` failures, the
+    ``device event ...`` lines at terminate) and the run's error."""
+    seen = set()
+    for record in result.log:
+        if record.component == HARDWARE_COMPONENT:
+            seen |= device_events_in(record.text)
+    if result.failed_component == HARDWARE_COMPONENT and result.error:
+        seen |= device_events_in(result.error)
+    return seen
+
+
+def expected_stop(result: RunResult) -> bool:
+    """The run was stopped by a device fault that an ``event("NAME")`` criterion expects
+    (a link dropout's watchdog): the criteria are then judged on the rows recorded."""
+    if result.completed or result.failed_component != HARDWARE_COMPONENT:
+        return False
+    expected = {c.device_event for c in result.scenario.criteria
+                if c.device_event is not None and c.op == ">="}
+    return bool(expected & device_events_in(result.error or ""))
+
+
+def recovery_time(result: RunResult, gimbal: str, step: float, window: int) -> float | None:
+    """Seconds from the end of the last fault until the gimbal's mRMS (4.3) is below the
+    accuracy goal and stays there to the end of the run; None when a fault lasted to the
+    end, none ended, or the mRMS is not below the goal at the end.
+
+    Parameters
+    ----------
+    result : RunResult
+    gimbal : str
+    step : float
+        The recording step (s).
+    window : int
+        Samples of the mRMS window.
+    """
+    ends = [f.end for f in result.faults]
+    if not ends or None in ends or len(result.data) < 2:
+        return None
+    end = max(ends)
+    sp, pos = result.scenario.gimbals[gimbal]
+    t = result.column("time")[1:]
+    mrms = moving_rms(result.column(".".join(sp))[1:] - result.column(".".join(pos))[1:],
+                      window)
+    above = np.flatnonzero(~(mrms < ACCURACY_GOAL))
+    first = int(above[-1]) + 1 if above.size else 0
+    if first >= t.size:
+        return None
+    start = int(np.searchsorted(t, end - 1e-9 * step))
+    return float(t[max(first, start)] - end)
+
+
+def criterion_value(c: Criterion, gimbals: dict, result: RunResult, window: int
+                    ) -> float | None:
+    """The value criterion ``c`` compares with its limit on ``result`` (None: none).
+
+    Parameters
+    ----------
+    c : Criterion
+    gimbals : dict
+        cosim.report.gimbal_metrics of the run.
+    result : RunResult
+    window : int
+        Samples of the mRMS window.
+    """
+    head, _, name = c.metric.partition(".")
+    if c.metric in BOUNDS:
+        if not len(result.data):
+            return None
+        values = result.column(c.variable)
+        if c.window is not None:
+            t = result.column("time")
+            tol = 1e-9 * result.scenario.step
+            values = values[(t >= c.window[0] - tol) & (t <= c.window[1] + tol)]
+            if not values.size:
+                return None
+        if c.metric == "max_abs":
+            values = np.abs(values)
+        return float(np.min(values) if c.metric == "min" else np.max(values))
+    if head == RECOVERY:
+        return recovery_time(result, name, result.scenario.step, window)
+    if head == EVENT:
+        return 1.0 if name in device_events_seen(result) else 0.0
+    if name:
+        return gimbals.get(name, {}).get(head)
+    return {"real_time_factor": result.real_time_factor, "wall_time_s": result.wall_time_s}[
+        c.metric]
