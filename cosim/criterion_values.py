@@ -26,9 +26,11 @@ def device_events_seen(result: RunResult) -> set[str]:
 
 
 def expected_stop(result: RunResult) -> bool:
-    """The run was stopped by a device fault that an ``event("NAME")`` criterion expects
-    (a link dropout's watchdog): the criteria are then judged on the rows recorded."""
-    if result.completed or result.failed_component != HARDWARE_COMPONENT:
+    """The run was stopped during its steps (not in the set-up, the move to the start) by a
+    device fault that an ``event("NAME")`` criterion expects (a link dropout's watchdog):
+    the criteria are then judged on the rows recorded."""
+    if result.completed or result.failed_component != HARDWARE_COMPONENT or \
+            result.failed_at is None:
         return False
     expected = {c.device_event for c in result.scenario.criteria
                 if c.device_event is not None and c.op == ">="}

@@ -34,8 +34,8 @@ class ControllerSlave(DeclaredSlave):
 
     def _build(self):
         # `tuning` picks the thesis table; a gain parameter the host set acts (even when set
-        # to its start value, the non-linear model's table), and all do once one was changed
-        # during the run
+        # to its start value, the non-linear model's table), during the run too: it replaces
+        # that gain only, the others stay the table's or the tuning file's
         values = {g: self.values[g] for g in self.GAINS if g in self.explicitly_set}
         tuning = self.values["tuning"]
         if tuning not in TARGETS and not (tuning == "design" and self.STRATEGY == "linear"):
@@ -46,8 +46,6 @@ class ControllerSlave(DeclaredSlave):
             # a tuning file (gimbal tune) replaces the table's gains; a gain the host set
             # still wins; a wrong gimbal, strategy or a missing file raises TuningFileError
             values = {**read_tuning_file(path, self.AXIS, self.STRATEGY), **values}
-        if self._retune:
-            values = {g: self.values[g] for g in self.GAINS}
         return make_controller(self.AXIS, self.STRATEGY, tuning, values=values)
 
     def create(self):
