@@ -115,7 +115,8 @@ def columns(result, *names):
      "events[0]: expected exactly one of 'at' or 'when', got at and when"),
     ("[[events]]\nlog = 'x'\n", "events[0]: expected exactly one of 'at' or 'when'"),
     ("[[events]]\nat = 0.5\n", "events[0]: expected at least one action: set, log, fault, stop"),
-    ("[[events]]\nat = 0.5\nfor = 0.1\nlog = 'x'\n", "events[0].for: applies only to a 'when' event"),
+    ("[[events]]\nat = 0.5\nfor = 0.1\nlog = 'x'\n",
+     "events[0].for: applies only to a 'when' event"),
     ("[[events]]\nat = 0.5\nlog = 'x'\nrepeat = 3\n", "events[0].repeat: unknown key"),
     (fault(FREEZE, kind="frozen"), "events[0].fault.kind: expected one of stuck, offset, gain"),
     (fault(FREEZE, kind="noise", sd=1e-4), "events[0].fault.seed: missing: noise needs seed"),
@@ -345,8 +346,8 @@ def test_set_of_an_unconnected_input_is_recorded(fmu_dir, tmp_path):
               'start = { setpoint = 4.9 }').replace(
         'setpoint = "setpoint.inner"', 'setpoint = "inner_controller.setpoint"').replace(
         'record = ["setpoint.inner",', 'record = ["inner_controller.setpoint",')
-    result = run_with(tmp_path, "[[events]]\nat = 0.5\nset = { 'inner_controller.setpoint' = 4.95 }\n",
-                      text=text)
+    step = "[[events]]\nat = 0.5\nset = { 'inner_controller.setpoint' = 4.95 }\n"
+    result = run_with(tmp_path, step, text=text)
     t, sp, x = columns(result, "time", "inner_controller.setpoint", "inner_plant.position")
     assert np.all(sp[t < 0.5 - 1e-9] == 4.9) and np.all(sp[t >= 0.5 - 1e-9] == 4.95)
     assert abs(x[-1] - 4.95) < 5e-3 < abs(x[t == 0.5][0] - 4.95)

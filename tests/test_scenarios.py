@@ -55,7 +55,14 @@ def problems_of(path, overrides=None):
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT)))
 def test_shipped_scenarios_load(fmu_dir, path):
-    scenario = load_scenario(path)
+    """Each loads as it runs: a hardware-only one (scenarios/acceptance/link_dropout.toml)
+    with --hardware (loop://: loading opens no port), the others without."""
+    import tomllib
+
+    from cosim.events import needs_hardware
+
+    hardware = "loop://" if needs_hardware(tomllib.loads(path.read_text())) else None
+    scenario = load_scenario(path, hardware=hardware)
     assert scenario.steps > 0
 
 
