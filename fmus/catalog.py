@@ -320,9 +320,11 @@ def hardware_entry() -> Entry:
         ]
     # after the others, so that their value references stay as they were
     variables.append(parameter(LINK_DROPOUT, False, "", "While true the link is down: no "
-                               "frame is sent, the outputs hold, and a step lasts its period "
-                               "on the wall clock, so that the device's watchdog acts (the "
-                               "scenario fault link_dropout sets it)", tunable=True))
+                               "frame is sent, the outputs hold, and the k-th step of the "
+                               "dropout ends no earlier than k periods after it began on the "
+                               "wall clock, so that the device's watchdog sees the whole "
+                               "silence (the scenario fault link_dropout sets it)",
+                               tunable=True))
     spec = FmuSpec("GimbalHardware", "Flare motion simulator: both gimbals over the serial "
                    "link (docs/protocol.md). It cannot roll back (no FMU state), runs at a "
                    "fixed step equal to its period, and only one instance per process "

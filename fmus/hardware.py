@@ -36,6 +36,7 @@ class HardwareSlave(DeclaredSlave):
     link: GimbalLink | None = None
     approach: ApproachResult | None = None
     _anchor: float | None = None  # wall time of simulated time 0 (s, perf_counter)
+    _dropout: list | None = None  # link_dropout: [its wall start (s), steps dropped]
 
     def create(self):
         """Open, handshake, configure, enable; then the move to the start
@@ -111,12 +112,19 @@ class HardwareSlave(DeclaredSlave):
             raise LinkError(LinkFailure.PROTOCOL, f"communication step {step_size:g} s "
                             f"differs from the configured period {period:g} s")
         if self.values[LINK_DROPOUT]:
-            # the link is down: nothing is sent and the outputs hold; the master paces a
-            # real-time run, else the step waits its period here, so that the device's
-            # watchdog sees the silence as it would on the rig
-            if not self.values["realtime"]:
-                time.sleep(step_size)
+            # the link is down: nothing is sent and the outputs hold. The k-th dropped step
+            # ends no earlier than k periods after the dropout began on the wall clock, so
+            # that the device's watchdog sees the whole silence also when the master is
+            # behind its real-time schedule (or does not pace at all)
+            now = time.perf_counter()
+            if self._dropout is None:
+                self._dropout = [now, 0]
+            self._dropout[1] += 1
+            remaining = self._dropout[0] + self._dropout[1] * step_size - now
+            if remaining > 0:
+                time.sleep(remaining)
             return
+        self._dropout = None
         try:
             self.telemetry = self.link.exchange(self.values["inner.voltage"],
                                                 self.values["outer.voltage"])
