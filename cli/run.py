@@ -328,7 +328,8 @@ def report(metrics: dict) -> None:
         print(f"  max mRMS {gimbal}: {text}" + (" (no criterion)" if gimbal in uncovered
                                                 else ""))
     for c in metrics["criteria"]:
-        value = "n/a" if c["value"] is None else f"{c['value']:.6g}"
+        value = f"n/a: {c['note']}" if c["value"] is None and c.get("note") else \
+            "n/a" if c["value"] is None else f"{c['value']:.6g}"
         print(f"  {'PASS' if c['pass'] else 'FAIL'}  {c['criterion']}  (value {value})")
     judged = [g for g in metrics["max_mrms"] if g in covered]
     if uncovered:

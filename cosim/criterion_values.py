@@ -102,3 +102,19 @@ def criterion_value(c: Criterion, gimbals: dict, result: RunResult, window: int
         return gimbals.get(name, {}).get(head)
     return {"real_time_factor": result.real_time_factor, "wall_time_s": result.wall_time_s}[
         c.metric]
+
+
+def missing_reason(c: Criterion, result: RunResult) -> str:
+    """Why criterion ``c`` has no value on a judged run, for people ("" when it has one or
+    the form always has one)."""
+    head = c.metric.partition(".")[0]
+    if head == RECOVERY:
+        ends = [f.end for f in result.faults]
+        if not ends:
+            return "no fault started"
+        if None in ends:
+            return "a fault lasted to the end of the run"
+        return "the mRMS is not below the accuracy goal at the end of the run"
+    if c.metric in BOUNDS:
+        return "no sample in the window" if len(result.data) else "no sample"
+    return ""

@@ -35,7 +35,8 @@ def _suite(name: str, file: str, cases: list[Element], time_s: float) -> Element
 def criterion_message(c: dict) -> str:
     """Why criterion ``c`` (an entry of metrics.json ``criteria``) failed."""
     if c["value"] is None:
-        return f"no value for {c['criterion']} (bound {c['op']} {_number(c['limit'])})"
+        note = f": {c['note']}" if c.get("note") else ""
+        return f"no value{note} (bound {c['op']} {_number(c['limit'])})"
     return f"value {_number(c['value'])}, bound {c['op']} {_number(c['limit'])}"
 
 

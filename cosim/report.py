@@ -12,7 +12,12 @@ import numpy as np
 
 from analysis.measured import write_measured
 from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms, rms
-from cosim.criterion_values import criterion_value, device_events_seen, expected_stop
+from cosim.criterion_values import (
+    criterion_value,
+    device_events_seen,
+    expected_stop,
+    missing_reason,
+)
 from cosim.events import FiredEvent
 from cosim.hardware_swap import HARDWARE_COMPONENT
 from cosim.master import RunResult
@@ -99,9 +104,11 @@ def evaluate(result: RunResult) -> dict:
     criteria = []
     for c in result.scenario.criteria:
         value = criterion_value(c, gimbals, result, window) if judged else None
-        criteria.append({"criterion": c.text, "metric": c.metric, "gimbal": c.gimbal,
-                         "value": value, "limit": c.limit, "op": c.op,
-                         "pass": c.evaluate(value)})
+        entry = {"criterion": c.text, "metric": c.metric, "gimbal": c.gimbal, "value": value,
+                 "limit": c.limit, "op": c.op, "pass": c.evaluate(value)}
+        if value is None:
+            entry["note"] = missing_reason(c, result) if judged else "the run stopped early"
+        criteria.append(entry)
     scenario = result.scenario
     return {
         "scenario": scenario.name,

@@ -75,6 +75,37 @@ def test_link_dropout_trips_the_devices_watchdog_lockstep(fmu_dir, tmp_path):
     assert suite.get("failures") == "0" and suite.get("errors") == "0"
 
 
+def test_a_signal_fault_and_a_condition_follow_the_hardware_swap(fmu_dir, tmp_path):
+    """The encoder-freeze scenario against a lockstep device: the fault's connection
+    becomes hardware.inner.position -> inner_controller.position, the condition on
+    inner_plant.position reads hardware.inner.position; the recorded input is held from
+    1.2 s at the device's position of 1.2 s while the device's gimbal moves, as in the
+    model-in-the-loop run, until the gimbal reaches its limit switch: the device cuts the
+    drives (LIMIT_SWITCH) and the run stops there (docs/scenarios.md, the acceptance
+    suite)."""
+    import numpy as np
+
+    from cosim.master import run
+    from tests.test_hardware import hil
+
+    scenario = tmp_path / "freeze.toml"
+    scenario.write_text('[[events]]\nname = "far"\nwhen = "inner_plant.position > 4.9"\n'
+                        'log = "beyond 4.9 rad"\n'
+                        + (ACCEPTANCE / "encoder_freeze.toml").read_text()
+                        .replace("../../controllers", str(ROOT / "controllers")))
+    with emulator(tmp_path) as device:
+        result = run(hil(device.path, scenario))
+    assert result.failed_component == "hardware", result.error
+    assert "device fault LIMIT_SWITCH" in result.error and 1.2 < result.failed_at < 1.5
+    t, x, u = (result.column(c) for c in ("time", "hardware.inner.position",
+                                          "inner_controller.position"))
+    during = t >= 1.2 - 1e-9
+    assert during.sum() >= 10 and np.all(u[during] == x[t == 1.2][0])
+    assert np.ptp(x[during]) > 0.05 and np.array_equal(u[~during], x[~during])
+    far = [e for e in result.events if e.event == "far"]
+    assert far[0].time == t[np.argmax(x > 4.9)]
+
+
 def dropout_variant(tmp_path: Path, duration: float) -> Path:
     """scenarios/acceptance/link_dropout.toml with a dropout of ``duration`` seconds."""
     scenario = tmp_path / "dropout.toml"

@@ -21,7 +21,7 @@ from cosim.master import RunResult, run
 from cosim.report import evaluate
 from cosim.runlog import LogRecord
 from cosim.scenario import load_scenario
-from tests.test_events import FREEZE, LOOP, fault, write
+from tests.test_events import LOOP, fault, write
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "scenarios" / "flare_final_mil.toml"
@@ -111,7 +111,8 @@ def test_device_events_are_read_from_the_hardware_fmus_log_and_error(fmu_dir):
     # another device fault stops the run unexpectedly
     other = fake_hardware_run(scenario, [], error.replace("WATCHDOG", "OVERCURRENT"))
     assert not expected_stop(other) and not evaluate(other)["passed"]
-    negated = replace(stopped.scenario, criteria=[parse_criterion('not event("limit_switch")', set())])
+    negated = replace(stopped.scenario,
+                      criteria=[parse_criterion('not event("limit_switch")', set())])
     assert not evaluate(replace(stopped, scenario=negated, error=None,
                                 failed_component=None))["passed"]
     assert evaluate(replace(stopped, scenario=negated, log=[], error=None,
