@@ -155,6 +155,11 @@ def check_exportable(scenario: Scenario) -> None:
         problems.append(
             "log: the [log] table maps a rig run's measured-data columns to the scenario's "
             "variables; SSP has no such mapping (remove [log] to export the scenario)")
+    if scenario.events:
+        problems.append(
+            "events: the [[events]] set values, start faults and stop the run at times the "
+            "master chooses; SSP 1.0 has no timed actions, so the exported system would run "
+            "differently (remove them to export the scenario)")
     if problems:
         raise ExportError(problems)
 

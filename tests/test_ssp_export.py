@@ -176,6 +176,13 @@ def test_log_table_is_refused_naming_the_key(fmu_dir, tmp_path, capsys):
     assert not list(tmp_path.glob("*.ssp"))
 
 
+def test_events_are_refused_naming_the_key(fmu_dir, tmp_path, capsys):
+    path = ROOT / "scenarios" / "acceptance" / "outer_kp_step.toml"
+    assert main(["export", str(path), "--out", str(tmp_path)]) == 2
+    assert "events: the [[events]] set values" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.ssp"))
+
+
 def test_a_parameter_file_is_refused_naming_the_key(fmu_dir, tmp_path):
     params = ROOT / "models" / "data"
     files = sorted(params.glob("*inner*.toml"))
