@@ -352,3 +352,27 @@ def test_set_of_an_unconnected_input_is_recorded(fmu_dir, tmp_path):
     assert np.all(sp[t < 0.5 - 1e-9] == 4.9) and np.all(sp[t >= 0.5 - 1e-9] == 4.95)
     assert abs(x[-1] - 4.95) < 5e-3 < abs(x[t == 0.5][0] - 4.95)
 
+
+
+
+def test_an_fmu_that_accepts_a_nan_stops_the_run_too(fmu_dir, tmp_path):
+    """A third-party FMU (tests/test_cosim.py's Failer, failing only at t = 10 s) takes the
+    NaN of a nan fault without complaint: the master stops the run at the fault's first
+    point, naming the component and the input."""
+    from pythonfmu.builder import FmuBuilder
+
+    from tests.test_cosim import FAILER
+
+    script = tmp_path / "Failer.py"
+    script.write_text(FAILER)
+    FmuBuilder.build_FMU(script, dest=tmp_path, needsExecutionTool=False)
+    text = LOOP.replace(f'    "{DRIVE}",\n', f'    "{DRIVE}",\n'
+                        '    "inner_plant.position -> failer.u",\n') + \
+        '\n[components.failer]\nfmu = "Failer.fmu"\nparameters = { fail_at = 10.0 }\n'
+    result = run(load_scenario(write(tmp_path, fault("inner_plant.position -> failer.u",
+                                                      kind="nan", duration=0.1), text)))
+    assert not result.completed and result.failed_component == "failer"
+    assert result.error.startswith("failer: accepted input u = nan at t = 0.5 s (a fault of "
+                                   "kind nan): an FMU must refuse a non-finite input (status "
+                                   "fmi2Error)")
+    assert result.failed_at == 0.5
