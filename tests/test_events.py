@@ -376,3 +376,23 @@ def test_an_fmu_that_accepts_a_nan_stops_the_run_too(fmu_dir, tmp_path):
                                    "kind nan): an FMU must refuse a non-finite input (status "
                                    "fmi2Error)")
     assert result.failed_at == 0.5
+
+
+def test_every_declared_fault_kind_is_applied_by_the_master():
+    """Each kind of cosim/signal_faults.py's FAULT_KINDS that acts on a connection has its
+    action (the parameters of its documented example), and the link's kind has none."""
+    import tomllib
+
+    from cosim.signal_faults import FAULT_KINDS, ActiveFault
+
+    for kind in FAULT_KINDS.values():
+        params = tomllib.loads(f"f = {kind.example}")["f"]
+        active = ActiveFault(kind.name, {p.name: params[p.name] for p in kind.parameters})
+        if kind.on_link:
+            with pytest.raises(ValueError, match="does not act on a connection"):
+                active.apply(1.0)
+            continue
+        active.start()
+        if active.observes:
+            active.observe(1.0)
+        assert isinstance(active.apply(1.0), float), kind.name
