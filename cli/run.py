@@ -27,6 +27,7 @@ from models.sensors import Encoder
 
 PROGRESS_AFTER_S = 2.0  # show progress only for runs longer than this
 APPROACH_FILE = "approach.csv"  # the move to the start's trace, in the output directory
+DEFAULT_OUT = Path("out")  # the outputs go to out/<scenario name>/ by default
 
 
 def _integer(minimum: int, what: str):
@@ -138,15 +139,21 @@ def check_hardware_options(args: argparse.Namespace) -> None:
                             "socket://host:port of a listening gimbal)")
 
 
-def check_junit(path: Path | None) -> None:
+def check_junit(path: Path | None, out: Path | None = None) -> None:
     """``--junit FILE`` must be a file that can be written: in an existing, writable
-    directory, and not a directory itself (checked before anything runs)."""
+    directory, or in the output directory ``out`` (or one of its parents) that the command
+    creates; not a directory itself. Checked before anything runs."""
     if path is None:
         return
-    expected = "expected the path of a file in an existing directory"
+    expected = "expected the path of a file in an existing directory or in the output " \
+        "directory"
     if path.is_dir():
         raise UserError(f"--junit {path}: is a directory ({expected})")
     parent = path.parent
+    created = out is not None and parent.resolve() in (out.resolve(), *out.resolve().parents)
+    if created and not parent.exists():
+        check_output_dir(parent, "--junit")
+        return
     if not parent.is_dir():
         what = "does not exist" if not parent.exists() else "is not a directory"
         raise UserError(f"--junit {path}: the directory {parent} {what} ({expected})")
@@ -172,11 +179,11 @@ def load(path: Path, args: argparse.Namespace, hardware: str | None = None):
 
 def run(args: argparse.Namespace) -> int:
     check_hardware_options(args)
-    check_junit(args.junit)
+    check_junit(args.junit, args.out or DEFAULT_OUT)
     if args.out is not None:
         check_output_dir(args.out)
     scenario = load(args.scenario, args)
-    out = args.out or Path("out") / scenario.name
+    out = args.out or DEFAULT_OUT / scenario.name
     check_output_dir(out)
     result, metrics, paths = execute(scenario, out, args)
     for path in paths:

@@ -1,4 +1,4 @@
-"""``gimbal test PATH... --out DIR [--hardware URL] [--junit FILE]``: run a suite of scenario
+"""``gimbal test PATH... [--out DIR] [--hardware URL] [--junit FILE]``: run a suite of scenario
 files (the rig's acceptance tests), one after the other, and report every verdict.
 
 Every file is loaded and checked before the first runs (bad input: exit 2, nothing run).
@@ -15,6 +15,7 @@ from pathlib import Path
 
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir, say
 from cli.run import (
+    DEFAULT_OUT,
     add_hardware_options,
     add_report_options,
     check_hardware_options,
@@ -56,7 +57,10 @@ def add_parser(subparsers) -> None:
                     "event(\"NAME\") criterion) is skipped.")
     parser.add_argument("paths", type=Path, nargs="+", metavar="PATH",
                         help="scenario files and folders of them")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help="output directory: each scenario's outputs go into "
+                             "DIR/<scenario name>/ (default: out, as gimbal run's default "
+                             "out/<scenario name>)")
     parser.add_argument("--junit", type=Path, default=None, metavar="FILE",
                         help="write a JUnit XML report: one testsuite per scenario, one "
                              "testcase per criterion")
@@ -150,7 +154,7 @@ def summary(entries: list[Entry]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     check_hardware_options(args)
-    check_junit(args.junit)
+    check_junit(args.junit, args.out)
     check_output_dir(args.out)
     entries = plan(args)
     say(f"gimbal test: {len(entries)} scenario(s)"

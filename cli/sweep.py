@@ -99,7 +99,7 @@ def plan(args: argparse.Namespace
     except ValueError as exc:
         raise UserError(str(exc)) from None
     check_output_dir(args.out)
-    check_junit(args.junit)
+    check_junit(args.junit, args.out)
     varied = [v.name for v in variations]
     problems = []
     units: dict[str, str | None] = {}

@@ -94,7 +94,9 @@ def sweep_suite(name: str, rows: list[dict], wall_time_s: float) -> Element:
 
 
 def write_junit(path: Path, suites: list[Element]) -> Path:
-    """``<testsuites>`` holding ``suites``, written to ``path`` (UTF-8)."""
+    """``<testsuites>`` holding ``suites``, written to ``path`` (UTF-8; its directory is
+    created, the command line having checked that it may be: the output directory)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     root = Element("testsuites")
     root.extend(suites)
     for k in ("tests", "failures", "errors", "skipped"):

@@ -190,7 +190,7 @@ def test_run_junit_has_one_testcase_per_criterion_and_failures_with_value_and_bo
     (["--format", "xlsx"], "argument --format: invalid choice: 'xlsx'"),
     (["--junit", "nowhere/r.xml"], "--junit nowhere/r.xml: the directory nowhere does not "
                                    "exist (expected the path of a file in an existing "
-                                   "directory)"),
+                                   "directory or in the output directory)"),
     (["--junit", "."], "--junit .: is a directory"),
 ])
 def test_bad_report_options_exit_2_with_one_message(fmu_dir, tmp_path, capsys, monkeypatch,
@@ -205,6 +205,19 @@ def test_bad_report_options_exit_2_with_one_message(fmu_dir, tmp_path, capsys, m
         assert expected in err and "Traceback" not in err
         assert len([line for line in err.splitlines() if "error:" in line]) == 1
         assert not (tmp_path / "out").exists()
+
+
+def test_junit_into_the_output_directory_the_command_creates(fmu_dir, tmp_path, monkeypatch):
+    """From a fresh directory: `gimbal test PATH --junit out/a.xml` and `gimbal run ...
+    --junit out/r.xml` write into out/, which the command creates (the default --out)."""
+    path = write(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    assert main(["test", str(path), "--junit", "out/a.xml"]) == 0
+    assert (tmp_path / "out" / "loop" / "results.csv").is_file()
+    assert [s.get("name") for s in ET.parse(tmp_path / "out" / "a.xml").getroot()] == ["loop"]
+    (tmp_path / "out" / "a.xml").unlink()
+    assert main(["run", str(path), "--junit", "out/sub/r.xml", "--out", "out/sub/run"]) == 0
+    assert ET.parse(tmp_path / "out" / "sub" / "r.xml").getroot()[0].get("name") == "loop"
 
 
 class _nothing:  # noqa: N801 - a context manager that catches nothing
