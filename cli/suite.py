@@ -64,9 +64,13 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--junit", type=Path, default=None, metavar="FILE",
                         help="write a JUnit XML report: one testsuite per scenario, one "
                              "testcase per criterion")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="COMPONENT.VARIABLE=VALUE",
+                        help="set a parameter or input start value in every scenario "
+                             "(repeatable), e.g. --set hardware.watchdog=0.2")
     add_report_options(parser)
     add_hardware_options(parser)
-    parser.set_defaults(run=run, algorithm=ALGORITHMS[0], overrides=[])
+    parser.set_defaults(run=run, algorithm=ALGORITHMS[0])
 
 
 def scenario_files(paths: list[Path]) -> list[Path]:

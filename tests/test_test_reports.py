@@ -290,6 +290,11 @@ def test_gimbal_test_checks_every_file_first_and_runs_nothing_on_bad_input(fmu_d
         "number" in err
     assert not (tmp_path / "out").exists()
     assert main(["test", str(tmp_path / "none"), "--out", str(tmp_path / "out")]) == 2
+    # --set applies to every scenario: a component one of them lacks is bad input
+    assert main(["test", str(folder / "a_pass.toml"), str(folder / "b_fail.toml"), "--set",
+                 "inner_controller.kQ=1", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("--set inner_controller.kQ: InnerFinalController has no variable") == 2
 
 
 @pytest.mark.slow
