@@ -70,11 +70,12 @@ def point_at(t: float, t0: float, h: float) -> int:
 
 
 class _Running:
-    """A fault started by an event: its points [first, end) and how it acts."""
+    """A fault started by an event: the point it ends at (None: the run's end), its record
+    and how it acts (None: on the hardware link)."""
 
-    def __init__(self, event: Event, spec: FaultSpec, first: int, end: int | None,
-                 window: FaultWindow, fault: ActiveFault | None):
-        self.event, self.spec, self.first, self.end = event, spec, first, end
+    def __init__(self, event: Event, spec: FaultSpec, end: int | None, window: FaultWindow,
+                 fault: ActiveFault | None):
+        self.event, self.spec, self.end = event, spec, end
         self.window, self.fault = window, fault
 
 
@@ -114,7 +115,6 @@ class EventEngine:
         self.out = out
         self.slot = slot
         self.t0, self.h = scenario.start_time, scenario.step
-        self.first, self.rest = first, rest
         self.first_plan, self.rest_plan = first_plan, rest_plan
         self.step_group = step_group
         self.set_value = set_value
@@ -134,7 +134,7 @@ class EventEngine:
         self._link: list[_Running] = []
         self._observers: dict[int, list[ActiveFault]] = {}  # delay faults, fed every point
         self._events_of_fault: dict[int, ActiveFault] = {}  # id(event) -> its fault
-        gimbal_slots = {}
+        measured: set[str] = set()  # the gimbals whose mRMS a condition reads
         for event in scenario.events:
             if event.fault is not None and event.fault.connection is not None:
                 fault = ActiveFault(event.fault.kind, dict(event.fault.parameters))
@@ -148,7 +148,7 @@ class EventEngine:
                 if cond.reference is not None:
                     self._armed.append((event, self._value_slot(cond.reference, fault_slots)))
                 else:
-                    gimbal_slots[cond.gimbal] = None
+                    measured.add(cond.gimbal)
                     self._armed.append((event, None))
         from analysis.metrics import MovingRms
         from cosim.report import mrms_window
@@ -156,7 +156,7 @@ class EventEngine:
         #: gimbal -> (set-point slot, position slot, MovingRms, current mRMS)
         self._gimbals = {g: [self._value_slot(sp, fault_slots), self._value_slot(pos, fault_slots),
                              MovingRms(mrms_window(self.h)), 0.0]
-                         for g, (sp, pos) in scenario.gimbals.items() if g in gimbal_slots}
+                         for g, (sp, pos) in scenario.gimbals.items() if g in measured}
         conns = scenario.connections
         first_set = set(first)
         # faulted connections evaluated in begin (sources that hold their value for t_n)
@@ -281,7 +281,7 @@ class EventEngine:
         window = FaultWindow(event.name, spec.kind, target, t)
         self.windows.append(window)
         fault = self._events_of_fault.get(id(event))
-        run = _Running(event, spec, n, end, window, fault)
+        run = _Running(event, spec, end, window, fault)
         lasting = "to the end of the run" if end is None else \
             f"until {self.t0 + end * h:g} s"
         self._note(t, event, f"fault {spec.kind} on {target} {lasting}"
