@@ -126,14 +126,11 @@ def swap_in_hardware(problems: Problems, parts: Parts, table: dict[str, str], ur
         return parts
 
     def swap(ref: Reference) -> Reference:
-        comp, var = ref
-        if comp not in replaced:
-            return ref
-        name = f"{replaced[comp]}.{var}"
-        if name not in hardware.variables:
-            problems.add(f"hardware.{comp}", f"{comp}.{var} has no counterpart on "
-                         f"{HARDWARE_FMU} (no variable {name!r})")
-        return HARDWARE_COMPONENT, name
+        new = swapped_reference(ref, replaced)
+        if new != ref and new[1] not in hardware.variables:
+            problems.add(f"hardware.{ref[0]}", f"{'.'.join(ref)} has no counterpart on "
+                         f"{HARDWARE_FMU} (no variable {new[1]!r})")
+        return new
 
     components = {n: c for n, c in parts.components.items() if n not in replaced}
     components[HARDWARE_COMPONENT] = hardware
@@ -158,6 +155,15 @@ def device_record() -> list[Reference]:
     into metrics.json's ``link``)."""
     return [(HARDWARE_COMPONENT, STATUS_OUTPUT), (HARDWARE_COMPONENT, FAULT_OUTPUT),
             *((HARDWARE_COMPONENT, counter_output(c)) for c in COUNTERS)]
+
+
+def swapped_reference(ref: Reference, table: dict[str, str]) -> Reference:
+    """What ``ref`` becomes once the components of ``table`` (component -> channel) are
+    replaced by the hardware FMU: ``inner_plant.position`` -> ``hardware.inner.position``."""
+    comp, var = ref
+    if comp not in table:
+        return ref
+    return HARDWARE_COMPONENT, f"{table[comp]}.{var}"
 
 
 def approach_record(channels) -> list[Reference]:

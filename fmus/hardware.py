@@ -32,6 +32,8 @@ from hardware.link import (
 from models.sensors import counts_to_amps, counts_to_radians
 
 CHANNELS = ("inner", "outer")
+#: the tunable parameter that takes the link down (the scenario fault link_dropout)
+LINK_DROPOUT = "link_dropout"
 
 #: in-process observers of the move to the start: a host that runs this FMU in its own
 #: interpreter (``gimbal run --monitor``, monitor/feed.py) appends ``f(columns, row)``, called
@@ -52,6 +54,7 @@ class HardwareSlave(DeclaredSlave):
     link: GimbalLink | None = None
     approach: ApproachResult | None = None
     _anchor: float | None = None  # wall time of simulated time 0 (s, perf_counter)
+    _dropout: list | None = None  # link_dropout: [its wall start (s), steps dropped]
 
     def create(self):
         """Open, handshake, configure, enable; then the move to the start
@@ -126,6 +129,20 @@ class HardwareSlave(DeclaredSlave):
         if abs(step_size - period) > 1e-9 * period:
             raise LinkError(LinkFailure.PROTOCOL, f"communication step {step_size:g} s "
                             f"differs from the configured period {period:g} s")
+        if self.values[LINK_DROPOUT]:
+            # the link is down: nothing is sent and the outputs hold. The k-th dropped step
+            # ends no earlier than k periods after the dropout began on the wall clock, so
+            # that the device's watchdog sees the whole silence also when the master is
+            # behind its real-time schedule (or does not pace at all)
+            now = time.perf_counter()
+            if self._dropout is None:
+                self._dropout = [now, 0]
+            self._dropout[1] += 1
+            remaining = self._dropout[0] + self._dropout[1] * step_size - now
+            if remaining > 0:
+                time.sleep(remaining)
+            return
+        self._dropout = None
         try:
             self.telemetry = self.link.exchange(self.values["inner.voltage"],
                                                 self.values["outer.voltage"])
