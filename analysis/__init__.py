@@ -1,1 +1,3 @@
-"""Metrics, linear analysis and the closed-loop results of the thesis, in plain Python."""
+"""Studies of the control loop in plain Python, above the models and the controllers: the
+linear analysis, the direct closed-loop simulation, the results tables of the thesis and the
+tuning of the controllers (``gimbal tune``) with its report."""

@@ -14,13 +14,13 @@ fmus/catalog.py ``sample_lead``).
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.metrics import MRMS_WINDOW, moving_rms
 from controllers import Controller
+from measures.accuracy import MRMS_WINDOW, moving_rms
 from models import Plant
 
 
@@ -34,7 +34,9 @@ class ClosedLoopRun:
         Sample times (s).
     setpoint, position, rate, current, voltage : ndarray
         Set point (rad), measured position (rad), rate (rad/s), current (A) at t_k and
-        the voltage (V) the controller commanded at t_k.
+        the voltage (V) the plant got from t_k on.
+    peak_current : float
+        Largest |current| (A) at the samples and measurements (NaN: not recorded).
     """
 
     t: np.ndarray
@@ -43,6 +45,7 @@ class ClosedLoopRun:
     rate: np.ndarray
     current: np.ndarray
     voltage: np.ndarray
+    peak_current: float = float("nan")
 
     @property
     def error(self) -> np.ndarray:
@@ -91,8 +94,10 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
                          setpoint: Callable[[float], float], duration: float,
                          start_position: float | None = None, delay_samples: int = 0,
                          sample_lead: float = 0.0,
-                         setpoint_rate: Callable[[float], float] | None = None
-                         ) -> ClosedLoopRun:
+                         setpoint_rate: Callable[[float], float] | None = None,
+                         setpoint_acceleration: Callable[[float], float] | None = None,
+                         lead: float = 0.0, late: Sequence[float] | None = None,
+                         delayed_host: bool = True) -> ClosedLoopRun:
     """Run ``controller`` on ``plant`` tracking ``setpoint(t)`` for ``duration`` seconds.
 
     Parameters
@@ -109,46 +114,96 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
         Initial plant position (rad).
     delay_samples : int
         Extra samples (of T) between the controller's output and the plant: 0 is the
-        project master's Gauss-Seidel timing, 1 a Jacobi host's (cosim/master.py). The
-        plant gets 0 V until the first output arrives.
+        project master's Gauss-Seidel timing, 1 a Jacobi host's (cosim/master.py,
+        libcosim, Ecos). Over the first step the plant gets the first sample's command,
+        which the controller FMU outputs in initialisation mode and the hosts propagate
+        there (:meth:`controllers.Controller.first_output`); each later command acts a step
+        after the sample that computed it.
     sample_lead : float
         How long before t_k the position the controller sees at t_k was measured (s),
         ``0 <= sample_lead < T``: the hardware FMU's real-time SAMPLE (its ``sample_lead``
         parameter). The recorded position is that measurement.
-    setpoint_rate : callable, optional
-        ``t -> d theta_sp / dt`` (rad/s), the controller's third input (the final
-        controller's extension reads it); default 0.
+    setpoint_rate, setpoint_acceleration : callable, optional
+        ``t -> d theta_sp / dt`` (rad/s) and ``t -> d2 theta_sp / dt2`` (rad/s^2), the
+        final controller's extension's inputs; default 0.
+    lead : float
+        The set point's preview (s, >= 0): the controller gets the rate and acceleration
+        at ``t_k + lead`` (the flare FMU's ``lead`` parameter).
+    late : sequence of float, optional
+        Per sample, how late (s, >= 0) its voltage reaches the plant (a real-time step that
+        starts late: the previous voltage acts until then). A measurement due before the
+        late voltage arrives is taken when it arrives (the hardware FMU's SAMPLE follows the
+        step's exchange). Each entry must be at least the previous one minus T (a late step
+        delays the next). With ``sample_lead``; not with ``delay_samples``.
+    delayed_host : bool
+        With ``delay_samples``: the controller is told that its host applies each output a
+        step late (the controller FMUs' ``delayed_host``, set by the Jacobi hosts), so the
+        sample of initialisation is its first and its first step computes the second; False:
+        it computes the first sample again in its first step (a controller not told, whose
+        first command the plant then gets twice).
     """
     T = controller.period
     if delay_samples < 0:
         raise ValueError(f"delay_samples must be >= 0, got {delay_samples!r}")
     if not 0.0 <= sample_lead < T:
         raise ValueError(f"sample_lead must be in [0, {T:g}) s, got {sample_lead!r}")
+    if not lead >= 0.0:
+        raise ValueError(f"lead must be >= 0 s, got {lead!r}")
     n = round(duration / T)
     t = np.arange(n + 1) * T  # t_k = k T, never accumulated
+    if late is not None:
+        late = np.asarray(late, dtype=float)
+        if delay_samples or late.shape != (n,) or np.any(late < 0.0) or \
+                np.any(late[1:] < late[:-1] - T * (1 + 1e-9)):
+            raise ValueError(f"late must be {n} lateness values >= 0 s, each at least the "
+                             "previous one minus T, without delay_samples")
+    rate_of = setpoint_rate or (lambda _t: 0.0)
+    acceleration_of = setpoint_acceleration or (lambda _t: 0.0)
     sp0 = setpoint(0.0)
     plant.reset(sp0 if start_position is None else start_position)
     controller.reset(sp0, plant.position)
-    pending = deque([0.0] * delay_samples)
     measured = plant.position
-    applied = 0.0
+    first = controller.first_output(sp0, measured, rate_of(lead), acceleration_of(lead))
+    pending = deque([first] * delay_samples)
+    applied = first if delay_samples else 0.0
+    now = 0.0  # the plant's time (with late steps)
+    peak = 0.0
     rows = np.empty((n + 1, 6))
     for k in range(n + 1):
         sp = setpoint(float(t[k]))
         if k < n:
-            rate = setpoint_rate(float(t[k])) if setpoint_rate is not None else 0.0
-            u = controller.update(sp, measured, rate)
+            ahead = float(t[k]) + lead
+            u = controller.update(sp, measured, rate_of(ahead), acceleration_of(ahead))
+            if delay_samples and k == 0 and delayed_host:
+                # the first sample acted from initialisation: this step computes the second
+                u = controller.update(sp, measured, rate_of(ahead), acceleration_of(ahead))
             if delay_samples:
                 pending.append(u)
                 u = pending.popleft()
+            if late is not None and float(t[k]) + late[k] > now:
+                # the previous voltage acts until this one arrives
+                plant.step(applied, float(t[k]) + late[k] - now)
+                now = float(t[k]) + late[k]
+                peak = max(peak, abs(plant.current))
             applied = u
         rows[k] = (t[k], sp, measured, plant.rate, plant.current, applied)
-        if k < n:
-            if sample_lead > 0.0:
-                plant.step(applied, T - sample_lead)
-                measured = plant.position
-                plant.step(applied, sample_lead)
-            else:
-                plant.step(applied, T)
-                measured = plant.position
-    return ClosedLoopRun(*rows.T.copy())
+        peak = max(peak, abs(plant.current))
+        if k == n:
+            break
+        if late is not None:
+            # the next sample's measurement: at t_k+1 - sample_lead, or at once when the
+            # late voltage arrived after that
+            due = max(float(t[k + 1]) - sample_lead, now)
+            if due > now:
+                plant.step(applied, due - now)
+                now = due
+            measured = plant.position
+        elif sample_lead > 0.0:
+            plant.step(applied, T - sample_lead)
+            measured = plant.position
+            peak = max(peak, abs(plant.current))
+            plant.step(applied, sample_lead)
+        else:
+            plant.step(applied, T)
+            measured = plant.position
+    return ClosedLoopRun(*rows.T.copy(), peak_current=float(peak))

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from analysis.closed_loop import ClosedLoopRun, simulate_closed_loop
-from analysis.metrics import ACCURACY_GOAL
 from controllers import STRATEGIES, TUNING_FOR_TARGET, make_controller
-from controllers.tuning_file import SHIPPED_TUNINGS, read_tuning_file
+from controllers.tuning_file import PREVIEW_LEAD, SHIPPED_TUNINGS, read_tuning_file
+from measures.accuracy import ACCURACY_GOAL
 from models import AXES, make_plant
 from models.drive import VOLTAGE_LIMIT
 from models.flare import FlareSetpoint
@@ -99,7 +99,7 @@ def thesis_setpoint(axis: str) -> Callable[[float], float]:
 def compute_cases(progress: Callable[[Case], None] | None = None) -> list[Case]:
     """Run every controller on every model of each gimbal for the flare's duration: the
     thesis's strategies with its tunings, then the shipped tunings (row :data:`TUNED`),
-    which read the set point's rate."""
+    which read the set point's rate and acceleration ``PREVIEW_LEAD`` ahead."""
     flare = FlareSetpoint()
     duration = flare.duration
     cases = []
@@ -109,13 +109,19 @@ def compute_cases(progress: Callable[[Case], None] | None = None) -> list[Case]:
         for strategy in ROWS:
             for model in MODELS:
                 plant = make_plant(axis, model)
+                # the shipped tunings with the preview and the acceleration they were
+                # made for (the demo's set point, scenarios/flare_final_mil.toml)
+                preview = {}
                 if strategy == TUNED:
                     gains = read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
                     controller = make_controller(axis, "final", model, values=gains)
+                    preview = {"lead": PREVIEW_LEAD, "setpoint_acceleration":
+                               lambda t, i=index: flare.acceleration(t)[i]}
                 else:
                     controller = make_controller(axis, strategy, model)
                 run = simulate_closed_loop(plant, controller, setpoint, duration,
-                                           setpoint_rate=lambda t, i=index: flare.rate(t)[i])
+                                           setpoint_rate=lambda t, i=index: flare.rate(t)[i],
+                                           **preview)
                 case = Case(axis, strategy, model, run, (plant.lower, plant.upper))
                 cases.append(case)
                 if progress is not None:

@@ -6,7 +6,9 @@
    fmus/c/fmi2_layer.c with the model bench/c/pass_through.c): the ceiling of the project's
    master, five FMUs with the demo's interfaces, connections and recorded values;
 4. the same wiring of trivial pass-through pythonfmu FMUs (the floor set by fmpy and
-   pythonfmu),
+   pythonfmu), and the demo on pythonfmu FMUs with its two plants replaced by pass-through
+   pythonfmu FMUs with the plants' interface (what the demo would reach with plants that
+   cost nothing: the share of the floor the set point and the controllers leave),
 5. the same closed loops simulated directly in Python (no FMI),
 6. the demo exported as SSP (cosim/ssp_export.py) on the C FMUs in Ecos (ecospy) and in
    libcosim (libcosimpy): only their stepping is timed (loading and initialisation are not),
@@ -20,7 +22,9 @@
 Each figure is the best of 3 x --repeats runs of the simulation loop (instantiation and
 loading excluded), the variants interleaved run by run so that a change of machine load
 hits all alike; the ratio to the ceiling is also given as the median over the rounds of
-one demo run and one ceiling run one after the other.
+one demo run and one ceiling run one after the other. The pythonfmu demo's ratio to its
+floor is also given in CPU time (the loop's thread CPU time), which a loaded machine
+disturbs less than wall time.
 """
 
 from __future__ import annotations
@@ -116,6 +120,59 @@ start = {{ b = 0.0 }}
 fmu = "Stateful.fmu"
 start = {{ b = 0.0 }}
 '''
+
+
+# A pass-through pythonfmu FMU with the plants' interface (voltage in; position, rate,
+# current, applied voltage out; initial_position): the demo's plants at the floor's cost
+PASS_PLANT = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Initial
+
+
+class PassPlantPython(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.voltage = self.initial_position = 0.0
+        self.position = self.rate = self.current = self.applied_voltage = 0.0
+        self.register_variable(Real("voltage", causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous))
+        self.register_variable(Real("initial_position", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.fixed))
+        for n in ("position", "rate", "current", "applied_voltage"):
+            self.register_variable(Real(n, causality=Fmi2Causality.output,
+                                        variability=Fmi2Variability.continuous,
+                                        initial=Fmi2Initial.exact))
+
+    def exit_initialization_mode(self):
+        self.position = self.initial_position
+
+    def do_step(self, t, h):
+        self.rate, self.current, self.applied_voltage = 0.0, self.voltage, self.voltage
+        return True
+
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        for unknown in root.find("ModelStructure").find("Outputs"):
+            unknown.set("dependencies", "")
+        return root
+'''
+
+
+def plants_at_floor(folder: Path, demo) -> Path:
+    """The demo's scenario with its two plants replaced by :data:`PASS_PLANT` FMUs built
+    into ``folder``; returns the scenario file."""
+    from pythonfmu.builder import FmuBuilder
+
+    script = folder / "PassPlantPython.py"
+    script.write_text(PASS_PLANT)
+    FmuBuilder.build_FMU(script, dest=folder, needsExecutionTool=False)
+    text = FLARE.read_text()
+    for plant in ("InnerNonlinearPlant", "OuterNonlinearPlant"):
+        text = text.replace(f'fmu = "{plant}"', f'fmu = "{folder / "PassPlantPython.fmu"}"')
+    text = text.replace('tuning_file = "../', f'tuning_file = "{ROOT}/')
+    path = folder / "plants_at_floor.toml"
+    path.write_text(text)
+    return path
 
 
 def build_floor(folder: Path) -> Path:
@@ -351,6 +408,8 @@ TABLE = (
     ("5 pass-through C FMUs, same wiring, project master", "ceiling",
      "  (the ceiling of the project's master)"),
     ("5 pass-through pythonfmu FMUs, same wiring", "floor", "  (the fmpy/pythonfmu floor)"),
+    ("demo on pythonfmu FMUs, its plants pass-through pythonfmu FMUs", "plants_at_floor",
+     "  (no plant cost)"),
     ("direct Python simulation (no FMI)", "direct", ""),
     ("demo SSP on C FMUs in Ecos (stepping only)", "ecos", ""),
     ("demo SSP on C FMUs in libcosim (stepping only)", "libcosim", ""),
@@ -359,11 +418,22 @@ TABLE = (
 )
 
 
+#: the CPU real-time factors of the runs of :func:`rtf_of`, by scenario (id; the least CPU
+#: time is what a loaded machine leaves of a run: time the process waited is not in it)
+CPU_RTF: dict[int, float] = {}
+
+
 def rtf_of(scenario) -> float:
-    """Real-time factor of one run of the project's master (its loop's wall time)."""
-    result = run(scenario)
+    """Real-time factor of one run of the project's master (its loop's wall time); the
+    run's real-time factor in this thread's CPU time, from the progress call after its
+    first step to the one after its last, goes into :data:`CPU_RTF`."""
+    marks = []
+    result = run(scenario, progress=lambda n, steps, wall: marks.append(time.thread_time()),
+                 progress_every=scenario.steps)
     if not result.completed:
         raise SystemExit(f"{scenario.name}: {result.error}")
+    cpu = (scenario.steps - 1) * scenario.step / (marks[-1] - marks[0])
+    CPU_RTF[id(scenario)] = max(CPU_RTF.get(id(scenario), 0.0), cpu)
     return result.real_time_factor
 
 
@@ -404,6 +474,8 @@ def main() -> None:
         tmp = Path(tmp)
         (tmp / "py").mkdir()
         floor = load_scenario(build_floor(tmp / "py"))
+        (tmp / "pass_plant").mkdir()
+        at_floor = load_scenario(plants_at_floor(tmp / "pass_plant", demo))
         ceiling = load_scenario(ceiling_scenario(
             build_pass_through_c(tmp / "c", demo.step), demo))
         ssp = export_ssp(demo_c, tmp / "ssp").path
@@ -416,6 +488,7 @@ def main() -> None:
             "ceiling": lambda: rtf_of(ceiling),
             "demo_py": lambda: rtf_of(demo),
             "floor": lambda: rtf_of(floor),
+            "plants_at_floor": lambda: rtf_of(at_floor),
             "direct": direct_rtf,
             "ecos": lambda: ecos_rtf(ssp, demo_c),
             "libcosim": lambda: libcosim_rtf(ssp, demo_c),
@@ -455,8 +528,17 @@ def main() -> None:
         demo_us, ceiling_us = (step_s / rtf[key] * 1e6 for key in (host, f"{host}_ceiling"))
         print(f"one 10 ms step in {host}: {demo_us:.1f} us on the demo, {ceiling_us:.1f} us on "
               f"the pass-through FMUs ({demo_us - ceiling_us:.1f} us more)")
-    print(f"demo on pythonfmu FMUs / pass-through pythonfmu floor: "
-          f"{rtf['demo_py'] / rtf['floor']:.2f}")
+    ratio_py = rtf["demo_py"] / rtf["floor"]
+    cpu = {key: CPU_RTF[id(scenario)] for key, scenario in
+           (("demo_py", demo), ("floor", floor), ("plants_at_floor", at_floor))}
+    cpu_py = cpu["demo_py"] / cpu["floor"]
+    print(f"demo on pythonfmu FMUs / pass-through pythonfmu floor: {ratio_py:.2f} "
+          f"(goal >= 0.6: {'yes' if ratio_py >= 0.6 else 'NO'}); with its plants "
+          f"pass-through (no plant cost): {rtf['plants_at_floor'] / rtf['floor']:.2f}")
+    print(f"  the same in CPU time (best of {rounds}: demo {cpu['demo_py']:.1f}x, floor "
+          f"{cpu['floor']:.1f}x, plants pass-through {cpu['plants_at_floor']:.1f}x): "
+          f"{cpu_py:.2f} (goal >= 0.6: {'yes' if cpu_py >= 0.6 else 'NO'}); with its plants "
+          f"pass-through: {cpu['plants_at_floor'] / cpu['floor']:.2f}")
     print("the plants alone in a raw ctypes loop, per step: fmi2SetReal, fmi2DoStep, "
           "fmi2GetReal; fmi2DoStep alone:")
     for plant in ("inner_plant", "outer_plant"):

@@ -4,11 +4,14 @@ scenarios/flare_final_mil.toml --hardware URL`` twice in a row against it (the s
 starts where the first left the gimbals), with the machine idle and with another process
 keeping one core busy; beside the model-in-the-loop run of the same scenario.
 
-    .venv/bin/python bench/hil_under_load.py [--repeats 1]
+    .venv/bin/python bench/hil_under_load.py [--repeats 1] [--config device.toml]
 
-Prints per run: the approach move's duration and final errors, the overruns (count, late
-ones against the budget, the worst lateness), the round trip's p99 and the outer gimbal's
-max mRMS against the model-in-the-loop run's.
+``--config`` runs the emulator with that settings file instead of the defaults (e.g.
+docs/hardware.md's example with the outer gimbal's harness spring).
+
+Prints per run: the exit code and status, the approach move's duration and final errors,
+the overruns (count, late ones against the budget, the worst lateness), each gimbal's max
+mRMS and the outer gimbal's against the model-in-the-loop run's.
 """
 
 from __future__ import annotations
@@ -33,9 +36,10 @@ def _metrics(out: Path) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
-def two_runs(folder: Path, label: str) -> list[dict]:
-    """Two documented runs against one plain emulator; their metrics."""
-    (folder / "device.toml").write_text("")  # the defaults
+def two_runs(folder: Path, label: str, config: str = "") -> list[dict]:
+    """Two documented runs against one emulator with the settings ``config`` (default:
+    none, a plain emulator); their metrics."""
+    (folder / "device.toml").write_text(config)
     found = []
     with EmulatorProcess(folder / "device.toml", folder / "device.log") as device:
         for k in (1, 2):
@@ -52,19 +56,23 @@ def line(label: str, k: int, m: dict, mil: float) -> str:
     a = m.get("approach", {})
     errors = ", ".join(f"{ch} {1e3 * e:+.3f}" for ch, e in
                        (a.get("final_error_rad") or {}).items())
-    outer = m["max_mrms"]["outer"]
+    outer = m["max_mrms"]["outer"] or float("nan")
+    each = ", ".join(f"{g} {1e3 * (v or float('nan')):.3f}" for g, v in m["max_mrms"].items())
     return (f"{label:5s} run {k}: exit {m['exit_code']}, {m['status']}; approach "
             f"{a.get('duration_s') or 0:.2f} s (final error {errors} mrad); overruns "
             f"{t.get('overruns')} ({t.get('late_overruns')} late, budget "
             f"{t.get('max_overruns')}), worst {1e3 * (t.get('overrun_worst_s') or 0):.1f} ms;"
-            f" outer max mRMS {1e3 * outer:.3f} mrad (MIL {1e3 * mil:.3f}, "
-            f"difference {1e3 * (outer - mil):+.3f})")
+            f" max mRMS {each} mrad; outer against the MIL run's {1e3 * mil:.3f}: "
+            f"{1e3 * (outer - mil):+.3f}")
 
 
 def main_bench(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--config", type=Path, help="the emulator's device.toml (default: "
+                        "none, its defaults)")
     args = parser.parse_args(argv)
+    config = args.config.read_text() if args.config else ""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         assert main(["run", str(FLARE), "--out", str(folder / "mil")]) == 0
@@ -75,9 +83,9 @@ def main_bench(argv: list[str] | None = None) -> int:
                 sub.mkdir()
                 if label == "busy":
                     with one_core_busy():
-                        runs = two_runs(sub, label)
+                        runs = two_runs(sub, label, config)
                 else:
-                    runs = two_runs(sub, label)
+                    runs = two_runs(sub, label, config)
                 for k, m in enumerate(runs, 1):
                     print(line(label, k, m, mil), flush=True)
     return 0

@@ -127,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{label:>24}{lo:>10.3f}{mid:>10.3f}{hi:>10.3f}")
         if key in ("overruns", "round_trip_p99_ms"):
             off, on = figures[False], figures[True]
-            # the monitored median within the unmonitored runs' range, or the ranges overlap
-            agree = off[0] <= on[1] <= off[2] or (on[0] <= off[2] and off[0] <= on[2])
+            # the monitored median within the unmonitored runs' range (overlapping ranges
+            # alone are not agreement: with three runs a kind they nearly always overlap)
+            agree = off[0] <= on[1] <= off[2]
             verdict.append(f"{key}: {'agree' if agree else 'DIFFER'} (median on {on[1]:.3f}, "
                            f"off {off[0]:.3f}..{off[2]:.3f})")
     updates = [r["page_updates"] for r in rows if r["monitor"]]

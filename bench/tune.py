@@ -1,4 +1,4 @@
-"""Tuning time per axis: ``gimbal tune``'s search (controllers/tuning.py) with its default
+"""Tuning time per axis: ``gimbal tune``'s search (analysis/tuning.py) with its default
 budget on the thesis's non-linear models, seed 0, one axis after the other.
 
 The goal (issue 13): under 5 minutes per axis on a 2-core machine.
@@ -25,7 +25,7 @@ GOAL = 300.0  # s per axis
 
 
 def tune_axis(axis: str) -> str:
-    from controllers.tuning import Problem, tune
+    from analysis.tuning import Problem, tune
     from models.params import load_builtin
 
     problem = Problem(axis, load_builtin(axis))

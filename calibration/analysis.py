@@ -42,13 +42,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from analysis.metrics import rms
 from calibration.electrical import ELECTRICAL_NAMES, fit_electrical
 from calibration.fit import DIFFERENCE_STEP, FitResult, Problem, Progress, fit, fit_global
 from calibration.simulate import RunBatch
 from calibration.start import equation_error
 from calibration.uncertainty import uncertainty
 from calibration.variables import Candidate
+from measures.accuracy import rms
 
 BIC_DROP = 10.0
 VALIDATION_GAIN = 0.10
@@ -186,6 +186,9 @@ class Trial:
     size_statistic: float = math.nan
     size_limit: float = math.nan
     reasons: list[str] = field(default_factory=list)
+    #: for a significant candidate: why the choice among them took it or not
+    #: (calibration.pipeline.choose)
+    choice: str = ""
 
     @property
     def significant(self) -> bool:
@@ -242,7 +245,7 @@ def per_run_primary(trial: Trial, base: FitResult, extended: Problem, middle: fl
     primary = trial.candidate.to_effect(joint, middle)[trial.candidate.primary]
     sizes = []
     for run in extended.batch.runs:
-        problem = Problem(RunBatch([run], extended.batch.substeps), extended.travel, held,
+        problem = Problem(RunBatch([run]), extended.travel, held,
                           linear, extended.sigma)
         X = np.array([[v.to_x(float(np.clip(k * joint[v.name], v.lower, v.upper)))
                        for v in linear] for k in RUN_SCALES])
@@ -290,30 +293,66 @@ def vanished(trial: Trial) -> list[str]:
             and trial.fit.values[v.name] <= v.lower + 1e-12]
 
 
+@dataclass(frozen=True)
+class Check:
+    """One acceptance test of a candidate, as :func:`verdict` judges it.
+
+    Attributes
+    ----------
+    name : str
+        What is tested (``"bic"``, ``"validation"``, ``"strong_validation"``, ``"size"``,
+        ``"footprint"``, ``"switched_on"``).
+    value : float
+        What the candidate scored (BIC drop; validation gain as a fraction; Wald statistic
+        over its 95 % point; footprint in noise units; NaN for ``switched_on``).
+    threshold : float
+        What it must exceed (``footprint``: reach).
+    passed : bool
+    reason : str
+        Why it fails ("" when it passes), as the report gives it.
+    """
+
+    name: str
+    value: float
+    threshold: float
+    passed: bool
+    reason: str = ""
+
+
+def checks(trial: Trial) -> list[Check]:
+    """The acceptance tests of a fitted candidate (the module notes), in order; the size
+    and footprint are not judged when the fit switched the effect off."""
+    out = []
+    zero = vanished(trial)
+    out.append(Check("switched_on", math.nan, math.nan, not zero,
+                     f"the fit switched it off ({', '.join(zero)} = 0)" if zero else ""))
+    out.append(Check("bic", trial.bic_drop, BIC_DROP, trial.bic_drop > BIC_DROP,
+                     f"BIC drops by {trial.bic_drop:.1f} (needs > {BIC_DROP:g})"))
+    gain = trial.validation_gain
+    out.append(Check("validation", gain, VALIDATION_GAIN, gain > VALIDATION_GAIN,
+                     f"validation error changes by {-100 * gain:+.1f} % "
+                     f"(needs < -{100 * VALIDATION_GAIN:.0f} %)"))
+    left = trial.validation_position_rms / trial.fit.problem.sigma.position
+    if gain > VALIDATION_GAIN and left > STRUCTURE_RATIO:
+        out.append(Check("strong_validation", gain, STRONG_GAIN, gain > STRONG_GAIN,
+                         f"it lowers the validation error by {100 * gain:.0f} % and leaves "
+                         f"{left:.1f} x the noise: it explains a part of something else "
+                         f"(needs > {100 * STRONG_GAIN:.0f} % when structure is left)"))
+    if not zero:
+        ratio = trial.size_statistic / trial.size_limit if trial.size_limit > 0 else math.nan
+        out.append(Check("size", ratio, 1.0, trial.size_statistic > trial.size_limit,
+                         f"its size is not significant: the 95 % interval contains zero "
+                         f"(Wald {trial.size_statistic:.1f} <= {trial.size_limit:.1f})"))
+        out.append(Check("footprint", trial.footprint, MIN_FOOTPRINT,
+                         trial.footprint >= MIN_FOOTPRINT,
+                         f"it moves the validation outputs by {trial.footprint:.2f} x the "
+                         f"noise (needs >= {MIN_FOOTPRINT:g}: below detection)"))
+    return [c if not c.passed else Check(c.name, c.value, c.threshold, True) for c in out]
+
+
 def verdict(trial: Trial) -> list[str]:
     """The reasons the effect is not accepted (empty: accepted), see the module notes."""
-    reasons = []
-    zero = vanished(trial)
-    if zero:
-        reasons.append(f"the fit switched it off ({', '.join(zero)} = 0)")
-    if not trial.bic_drop > BIC_DROP:
-        reasons.append(f"BIC drops by {trial.bic_drop:.1f} (needs > {BIC_DROP:g})")
-    if not trial.validation_gain > VALIDATION_GAIN:
-        reasons.append(f"validation error changes by {-100 * trial.validation_gain:+.1f} % "
-                       f"(needs < -{100 * VALIDATION_GAIN:.0f} %)")
-    left = trial.validation_position_rms / trial.fit.problem.sigma.position
-    if trial.validation_gain > VALIDATION_GAIN and left > STRUCTURE_RATIO and \
-            not trial.validation_gain > STRONG_GAIN:
-        reasons.append(f"it lowers the validation error by {100 * trial.validation_gain:.0f} % "
-                       f"and leaves {left:.1f} x the noise: it explains a part of something "
-                       f"else (needs > {100 * STRONG_GAIN:.0f} % when structure is left)")
-    if not zero and not trial.size_statistic > trial.size_limit:
-        reasons.append(f"its size is not significant: the 95 % interval contains zero (Wald "
-                       f"{trial.size_statistic:.1f} <= {trial.size_limit:.1f})")
-    if not zero and not trial.footprint >= MIN_FOOTPRINT:
-        reasons.append(f"it moves the validation outputs by {trial.footprint:.2f} x the noise "
-                       f"(needs >= {MIN_FOOTPRINT:g}: below detection)")
-    return reasons
+    return [c.reason for c in checks(trial) if not c.passed]
 
 
 def switched_off(candidate: Candidate, values: Mapping[str, float]) -> dict[str, float]:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.measured import COLUMNS, write_measured
+from measures.measured_csv import COLUMNS, write_measured
 
 REQUIRED_COLUMNS = COLUMNS
 MIN_SAMPLES = 20                 # fewer rows than this: refused
@@ -289,15 +289,19 @@ def travel_problems(run: Run, lower: float, upper: float, margin: float,
     switches ``margin`` beyond it: a position past a switch means the run hit an end stop
     or is of the other gimbal (or in other units), and the model would fit the stop.
     Empty when it stays inside; otherwise one message naming the file and the line of its
-    worst sample."""
+    first sample outside (where to look first), with how many are and the worst."""
     outside = np.maximum(lower - margin - run.position, run.position - upper - margin)
-    k = int(np.argmax(outside))
-    if not outside[k] > 0:
+    beyond = np.flatnonzero(outside > 0)
+    if not beyond.size:
         return []
+    k, worst = int(beyond[0]), int(np.argmax(outside))
+    more = "" if beyond.size == 1 else \
+        f" ({beyond.size} samples are; the farthest, {run.position[worst]:.6g} rad, at " \
+        f"{line_of(run, worst)})"
     return [f"{run.name}: {line_of(run, k)}: position {run.position[k]:.6g} rad is outside "
-            f"the travel [{lower:g}, {upper:g}] rad (+-{margin:g} rad to the limit switches); "
-            f"expected a run of {gimbal} that stays clear of its end stops (a run of the "
-            f"other gimbal? check --axis)"]
+            f"the travel [{lower:g}, {upper:g}] rad (+-{margin:g} rad to the limit switches)"
+            f"{more}; expected a run of {gimbal} that stays clear of its end stops (a run "
+            f"of the other gimbal? check --axis)"]
 
 
 
@@ -425,5 +429,5 @@ def _validation_names(runs: Sequence[Run], validation: Sequence[str]) -> set[str
 
 def write_run(path: str | Path, run: Run) -> None:
     """Write ``run`` as a CSV that :func:`read_run` reads back exactly
-    (analysis.measured.write_measured; ``run.name`` is not written)."""
+    (measures.measured_csv.write_measured; ``run.name`` is not written)."""
     write_measured(path, {column: getattr(run, column) for column in REQUIRED_COLUMNS})

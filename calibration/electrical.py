@@ -105,17 +105,43 @@ class CurrentModel:
         current, var = self.predict(values)
         return (current - self.measured) / np.sqrt(self.sigma ** 2 + var)
 
-    def linear_solve(self, filter_hz: float, dead_zone: float, delay: float, offset: bool,
-                     filtered: tuple[np.ndarray, np.ndarray] | None = None
-                     ) -> tuple[float, float, float, float]:
-        """``1/R``, ``K/R`` (and ``i0``) by least squares for a gate, and the cost."""
-        u_f, p = self.gate(filter_hz, dead_zone, delay, filtered)
-        columns = [p * u_f, -self.rate] + ([np.ones_like(u_f)] if offset else [])
-        A = np.column_stack(columns)
-        solution, *_ = np.linalg.lstsq(A, self.measured, rcond=None)
-        error = A @ solution - self.measured
-        g, kr = solution[0], solution[1]
-        return g, kr, float(solution[2]) if offset else 0.0, float(error @ error)
+    def linear_solves(self, filter_hz: float, dead_zones: np.ndarray, delay: float,
+                      offset: bool, filtered: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``1/R``, ``K/R`` (and ``i0``) by least squares for the gate of each dead zone of
+        ``dead_zones``, and the cost, one array each (one entry per dead zone).
+
+        Solved for all dead zones at once from the normal equations (a 2 x 2 or 3 x 3
+        system per dead zone; pseudo-inverted, so that a gate that passes no sample gets
+        ``1/R`` = 0 as a minimum-norm least-squares solution would): the grid of
+        :func:`_grid` solves thousands of these, and one small least-squares call each cost
+        more than the fit around them.
+        """
+        u_f, u_in = filtered or self.filtered(filter_hz, delay)
+        scale = np.abs(2 * math.pi * filter_hz * (u_in - u_f)) * GATE_TIMING * self.dt
+        distance = np.abs(u_f)[None, :] - np.asarray(dead_zones, dtype=float)[:, None]
+        p = (distance > 0).astype(float)
+        # the normal CDF only where it is neither 0 nor 1 in double precision (|z| < 40),
+        # as gate() has it
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            z = distance / scale
+        soft = (scale > 1e-12) & (np.abs(z) < 40.0)
+        p[soft] = ndtr(z[soft])
+        gated = p * u_f                                   # the first column, per dead zone
+        fixed = [-self.rate] + ([np.ones_like(u_f)] if offset else [])
+        F = np.column_stack(fixed)                        # the columns all dead zones share
+        n = 1 + len(fixed)
+        G = np.empty((len(p), n, n))
+        G[:, 0, 0] = np.einsum("zi,zi->z", gated, gated)
+        G[:, 0, 1:] = G[:, 1:, 0] = gated @ F
+        G[:, 1:, 1:] = F.T @ F
+        b = np.empty((len(p), n))
+        b[:, 0] = gated @ self.measured
+        b[:, 1:] = F.T @ self.measured
+        solution = np.einsum("zij,zj->zi", np.linalg.pinv(G), b)
+        error = solution[:, :1] * gated + (solution[:, 1:] @ F.T) - self.measured
+        i0 = solution[:, 2] if offset else np.zeros(len(p))
+        return solution[:, 0], solution[:, 1], i0, np.einsum("zi,zi->z", error, error)
 
 
 def fit_electrical(runs: Sequence[Run], sigma: float, variables: Sequence[FitVariable],
@@ -204,18 +230,18 @@ def _grid(model: CurrentModel, by_name: Mapping[str, FitVariable],
     for delay in delays:
         for cutoff in cutoffs:
             cutoff = by_name["filter_hz"].clip(float(cutoff))
-            filtered = model.filtered(cutoff, delay)
-            for zone in zones:
-                g, kr, i0, cost = model.linear_solve(cutoff, float(zone), delay, offset,
-                                                     filtered)
-                if not g > 0 or not cost < best_cost:
-                    continue
-                R = by_name["R"].clip(1.0 / g)
-                K = by_name["K"].clip(kr * R) if "K" in by_name else values["K"]
-                best_cost = cost
-                best = {"dead_zone": float(zone), "filter_hz": cutoff, "R": R, "K": K}
-                if "delay" in by_name:
-                    best["delay"] = by_name["delay"].clip(delay)
-                if offset:
-                    best["current_offset"] = by_name["current_offset"].clip(i0)
+            g, kr, i0, cost = model.linear_solves(cutoff, zones, delay, offset,
+                                                  model.filtered(cutoff, delay))
+            cost = np.where(g > 0, cost, np.inf)
+            k = int(np.argmin(cost))  # the first of equal costs, as a scan in order keeps
+            if not cost[k] < best_cost:
+                continue
+            R = by_name["R"].clip(1.0 / g[k])
+            K = by_name["K"].clip(kr[k] * R) if "K" in by_name else values["K"]
+            best_cost = float(cost[k])
+            best = {"dead_zone": float(zones[k]), "filter_hz": cutoff, "R": R, "K": K}
+            if "delay" in by_name:
+                best["delay"] = by_name["delay"].clip(delay)
+            if offset:
+                best["current_offset"] = by_name["current_offset"].clip(float(i0[k]))
     return best

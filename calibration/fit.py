@@ -53,6 +53,10 @@ def _mad(x: np.ndarray) -> float:
     return 1.4826 * float(np.median(np.abs(x - np.median(x)))) if x.size else 0.0
 
 
+#: the largest weighted residual a simulation gives (see Problem.residuals)
+RESIDUAL_CAP = 1e12
+
+
 class Problem:
     """The least-squares problem of one model structure on one set of runs.
 
@@ -151,11 +155,12 @@ class Problem:
 
     def residuals(self, X: np.ndarray) -> np.ndarray:
         """Weighted residual vectors, shape (S, 2 samples + priors). A parameter set whose
-        simulation blows up (non-finite values) gets residuals of 1e12 instead, which the
-        optimiser backs away from."""
+        simulation blows up (non-finite values, or finite ones beyond
+        :data:`RESIDUAL_CAP`) gets residuals of that cap instead, which the optimiser backs
+        away from; capped, a finite-difference Jacobian across the blow-up stays finite."""
         w_pos, w_cur = self.weighted_errors(X)
         r = np.hstack([w_pos, w_cur, self.prior_residuals(X)])
-        return np.where(np.isfinite(r), r, 1e12)
+        return np.where(np.isfinite(r), np.clip(r, -RESIDUAL_CAP, RESIDUAL_CAP), RESIDUAL_CAP)
 
     def prior_residuals(self, X: np.ndarray) -> np.ndarray:
         """``(x - prior) / spread`` of the variables with a prior, shape (S, priors)."""

@@ -86,10 +86,29 @@ class Calibration:
         return self.structure_ratio > STRUCTURE_RATIO
 
 
+def fitted_model(accepted: Sequence[Trial]) -> str:
+    """Which model the calibration fitted, as its figures name it: the base model with the
+    accepted effects (the model ``calibrated.toml`` holds unless the starting model is kept,
+    calibration/report.py)."""
+    names = [t.candidate.name for t in accepted]
+    return "the fitted base model" + (f" with {', '.join(names)}" if names else "")
+
+
+def residual_line(cal: Calibration) -> str:
+    """The progress line on what the fitted model leaves of the held-out runs, naming that
+    model (calibrated.toml may hold another: the starting model, when it predicts them at
+    least as well, calibration/report.py)."""
+    return (f"residual of {fitted_model(cal.accepted)} on the validation runs: "
+            f"{cal.structure_ratio:.1f} x its noise level"
+            + (" (structure no candidate explains)" if cal.structure_left else ""))
+
+
 def travel_of(params: ParameterSet) -> Travel:
+    """The travel and end stops of ``params``, with the file (what the fitting simulator's
+    plant takes from it)."""
     v = params.value
     return Travel(v("travel.lower"), v("travel.upper"), v("limit_stop.stiffness"),
-                  v("limit_stop.damping"))
+                  v("limit_stop.damping"), params)
 
 
 def visited_span(runs: Sequence[Run]) -> float:
@@ -151,9 +170,8 @@ def calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
     iterations : bool
         Also report every optimiser iteration.
     """
-    # The simulator's numba threads use every core; BLAS threads (scipy's least squares)
-    # spinning beside them on the same cores halve the speed (bench/calibration.py), and
-    # the matrices here are too small to gain from them.
+    # BLAS threads (scipy's least squares) spinning beside the simulator on the same cores
+    # slow it down, and the matrices here are too small to gain from them.
     with threadpool_limits(limits=1, user_api="blas"):
         return _calibrate(axis, estimation, validation, params, Reporter(progress, iterations))
 
@@ -197,8 +215,7 @@ def _calibrate(axis: str, estimation: Sequence[Run], validation: Sequence[Run],
     cal.final_validation = validate(cal.final.problem, cal.final.values, val)
     cal.noise = sigma.position
     cal.structure_ratio = cal.final_validation.position_rms / cal.noise
-    report(f"residual left on the validation runs: {cal.structure_ratio:.1f} x its noise level"
-           + (" (structure no candidate explains)" if cal.structure_left else ""))
+    report(residual_line(cal))
     cal.seconds = time.perf_counter() - report.t0
     return cal
 
@@ -209,13 +226,19 @@ def choose(trials: Sequence[Trial]) -> Trial | None:
     preferred (a harness spring contains a constant torque: on data with only a bias it
     fits as well, and its extra stiffness must earn its place like any effect), and that a
     candidate containing a simpler significant one must also lower the held-out error by
-    :data:`calibration.analysis.VALIDATION_GAIN` against it."""
+    :data:`calibration.analysis.VALIDATION_GAIN` against it.
+
+    Every significant trial's ``choice`` says why it was or was not taken (candidates.png,
+    report.md)."""
     significant = [t for t in trials if t.significant]
     if not significant:
         return None
-    best = min(t.fit.bic() for t in significant)
-    close = [t for t in significant if t.fit.bic() <= best + BIC_DROP]
+    lowest = min(significant, key=lambda t: t.fit.bic())
+    close = [t for t in significant if t.fit.bic() <= lowest.fit.bic() + BIC_DROP]
     chosen = min(close, key=lambda t: (len(t.candidate.variables), t.fit.bic()))
+    why = "the lowest BIC of the significant candidates" if chosen is lowest else (
+        f"fewer parameters than {lowest.candidate.name} and a BIC within {BIC_DROP:g} of "
+        f"{lowest.candidate.name}'s ({chosen.fit.bic() - lowest.fit.bic():+.1f})")
     # and an effect that contains a simpler significant one must predict the held-out runs
     # better than it, as any effect must beat the base model (a spring's stiffness can buy
     # BIC from how exactly runs that barely break away stick, without predicting better)
@@ -224,7 +247,23 @@ def choose(trials: Sequence[Trial]) -> Trial | None:
         other = by_name.get(simpler)
         if other is not None and \
                 not chosen.validation < (1.0 - VALIDATION_GAIN) * other.validation:
-            return other
+            gain = 100 * (1.0 - chosen.validation / other.validation)
+            chosen.choice = (f"not chosen: it contains {simpler} and lowers the held-out error "
+                             f"by {gain:.1f} % against it (needs > {100 * VALIDATION_GAIN:.0f} "
+                             "%)")
+            chosen, why = other, (f"{chosen.candidate.name}, which contains it, does not "
+                                  "predict the held-out runs better")
+            break
+    chosen.choice = f"chosen: {why}"
+    for t in significant:
+        if t is chosen or t.choice:
+            continue
+        if t in close:
+            t.choice = (f"not chosen: {chosen.candidate.name} has fewer parameters and a BIC "
+                        f"within {BIC_DROP:g} of this one's")
+        else:
+            t.choice = (f"not chosen: its BIC is {t.fit.bic() - lowest.fit.bic():.1f} above "
+                        f"{lowest.candidate.name}'s")
     return chosen
 
 

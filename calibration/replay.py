@@ -1,9 +1,9 @@
-"""Replay measured runs through the plant code of models/ (the code the plant FMUs run).
+"""Replay measured runs through the plant the plant FMUs run (the compiled plant,
+models/compiled.py), one run at a time as an FMU steps it.
 
-The calibration fits with its own fast simulator (calibration/simulate.py); the figures it
-reports (fit before and after) are computed here, with :class:`models.nonlinear.
-NonlinearPlant` built from the parameter files it writes, so they hold for the model a
-user actually loads.
+The figures a calibration reports (fit before and after) are computed here, with the
+non-linear plant built from the parameter files it writes, so they hold for the model a
+user actually loads (``build.py --calibrated``, a plant FMU's ``parameter_file``).
 """
 
 from __future__ import annotations
@@ -13,10 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.metrics import fit_percent, pooled_fit_percent, rms
 from calibration.data import Run
-from models.nonlinear import NonlinearPlant
+from measures.accuracy import fit_percent, pooled_fit_percent, rms
+from models.compiled import CompiledPlant
 from models.params import ParameterSet
+from models.plant import Plant
 
 
 @dataclass(frozen=True)
@@ -95,9 +96,9 @@ def replay(params: ParameterSet, run: Run, quantum: float = 0.0) -> Replay:
     trajectory is shifted by its mean error over the run, within half a count, so that the
     rounding of where a run starts is not counted as a model error.
     """
-    plant = NonlinearPlant(params)
-    lower, upper = plant.lower, plant.upper
-    margin = plant.START_MARGIN
+    plant = CompiledPlant(params, "nonlinear")
+    lower, upper = params.value("travel.lower"), params.value("travel.upper")
+    margin = Plant.START_MARGIN
     plant.reset(float(np.clip(run.position[0], lower - margin, upper + margin)))
     n = run.samples
     position, current = np.empty(n), np.empty(n)
@@ -118,7 +119,7 @@ def replay_all(params: ParameterSet, runs: Sequence[Run], quantum: float = 0.0
 
 def pooled_fit(replays: Sequence[Replay]) -> Figure:
     """Fit % (3.9) of the position pooled over every sample of the runs
-    (:func:`analysis.metrics.pooled_fit_percent`): a run that barely moves weighs little
+    (:func:`measures.accuracy.pooled_fit_percent`): a run that barely moves weighs little
     instead of dividing by its own tiny spread."""
     try:
         value = pooled_fit_percent([r.run.position for r in replays],

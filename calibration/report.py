@@ -2,8 +2,8 @@
 docs/design.md and more), figures and a short ``report.md`` a person reads first.
 
 The figures of merit (fit % (3.9) before and after, RMS errors) are computed by replaying
-the validation runs through the plant code of models/ with the written parameter files
-(calibration/replay.py), not with the fitting code's own simulator. The starting model
+the validation runs through the plant the plant FMUs run, with the written parameter files
+(calibration/replay.py), one run at a time as an FMU steps it. The starting model
 competes with the calibrated one on those replays, and is kept when it is not worse.
 """
 
@@ -18,7 +18,7 @@ from pathlib import Path
 from calibration.analysis import Trial
 from calibration.base import COULOMB, base_parameters
 from calibration.fit import FitResult
-from calibration.pipeline import STRUCTURE_RATIO, Calibration
+from calibration.pipeline import STRUCTURE_RATIO, Calibration, fitted_model
 from calibration.replay import (
     Figure,
     Replay,
@@ -122,14 +122,42 @@ def candidate_entry(trial: Trial, round_index: int, accepted: bool, middle: floa
         "significant": trial.significant,
         "accepted": accepted,
         "reasons": list(trial.reasons),
+        "choice": trial.choice,
     }
 
 
-def structure_message(ratio: float, left: bool) -> str:
+def written_model(cal: Calibration, kept_start: bool) -> str:
+    """Which model ``calibrated.toml`` holds, as the report names it."""
+    if kept_start:
+        return "calibrated.toml (the starting model, kept)"
+    return f"calibrated.toml ({fitted_model(cal.accepted)})"
+
+
+def structure_message(ratio: float, left: bool, model: str) -> str:
+    """What is left of the held-out runs' residual by ``model`` (named in the message: the
+    fitted model and the one written can differ, see :class:`Models`)."""
+    head = f"the validation residual of {model} is {ratio:.1f} x the measurement noise"
     if left:
-        return (f"the validation residual is {ratio:.1f} x the measurement noise: structure "
-                "that no candidate effect explains is left (see residuals.png)")
-    return f"the validation residual is {ratio:.1f} x the measurement noise: no structure left"
+        return f"{head}: structure that no candidate effect explains is left (see residuals.png)"
+    return f"{head}: no structure left"
+
+
+def structure_entry(cal: Calibration, models: Models) -> dict:
+    """``report.json``'s ``structure``: the written model's residual on the held-out runs
+    (replayed with the plant code of models/) in noise units, and the fitted model's (the
+    calibration loop's simulator, the figure its progress line gives), each naming its
+    model."""
+    noise = cal.base.problem.sigma.position
+    ratio = position_rms(models.replays["after"]) / noise
+    left = ratio > STRUCTURE_RATIO
+    model = written_model(cal, models.kept_start)
+    fitted = fitted_model(cal.accepted)
+    return {"ratio": _number(ratio), "left": left, "model": model,
+            "message": structure_message(ratio, left, model),
+            "fitted": {"model": fitted, "ratio": _number(cal.structure_ratio),
+                       "left": cal.structure_left,
+                       "message": structure_message(cal.structure_ratio, cal.structure_left,
+                                                    fitted)}}
 
 
 def figure_entry(figure: Figure) -> dict:
@@ -166,8 +194,6 @@ def report_dict(cal: Calibration, models: Models, files: Mapping[str, str]) -> d
     rep = models.replays
     noise = cal.base.problem.sigma
     pooled = {k: pooled_fit(rep[k]) for k in rep}
-    ratio = position_rms(rep["after"]) / noise.position
-    left = ratio > STRUCTURE_RATIO
     return {
         "axis": cal.axis,
         "fit_before": _number(pooled["before"].value),
@@ -200,8 +226,7 @@ def report_dict(cal: Calibration, models: Models, files: Mapping[str, str]) -> d
         "estimation": [r.name for r in cal.estimation],
         "validation": [r.name for r in cal.validation],
         "noise": {"position": noise.position, "current": noise.current},
-        "structure": {"ratio": _number(ratio), "left": left,
-                      "message": structure_message(ratio, left)},
+        "structure": structure_entry(cal, models),
         "seconds": _number(cal.seconds),
         "files": dict(files),
     }

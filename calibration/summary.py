@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+#: what a chosen candidate's verdict adds when the starting model was kept
+KEPT_NOTE = "; but the starting model was kept: it predicts the held-out runs at least as well"
+
 
 def _fmt(value) -> str:
     if value is None:
@@ -13,7 +16,9 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def _verdict(report: Mapping) -> str:
+def verdict_paragraph(report: Mapping) -> str:
+    """The finding, and what the written model leaves of the held-out runs (with the
+    fitted model's figure too when the starting model was kept)."""
     effects = report["effects"]
     if report["kept_start"]:
         text = ("**Nothing better than the starting model was found**: the parameter file "
@@ -26,7 +31,16 @@ def _verdict(report: Mapping) -> str:
         text = "**Effect found: " + ", ".join(
             f"`{name}` (" + ", ".join(f"{k} = {_fmt(v)}" for k, v in p.items()) + ")"
             for name, p in effects.items()) + "**, added to the model."
-    return f"{text} {report['structure']['message'].capitalize()}."
+    structure = report["structure"]
+    text = f"{text} {_sentence(structure['message'])}."
+    if report["kept_start"]:  # the fitted model is not the one written: its figure too
+        text += (f" (By comparison, {structure['fitted']['message']}, in the calibration's "
+                 "own simulation.)")
+    return text
+
+
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
 
 
 def _cell(text: str) -> str:
@@ -42,7 +56,9 @@ def _candidate_rows(report: Mapping) -> list[str]:
             f"{100 * c['explains']:.1f} % (r = {c['correlation']:.2f}; "
             f"{100 * c['position_share']:.0f} %)")
         gain = "-" if c["validation_gain"] is None else f"{100 * c['validation_gain']:+.1f} %"
-        verdict = "**accepted**" if c["accepted"] else "; ".join(c["reasons"]) or "significant"
+        verdict = f"**accepted** ({c['choice']})" if c["accepted"] else \
+            "; ".join(c["reasons"]) or f"significant, {c['choice']}" + (
+                KEPT_NOTE if report["kept_start"] and c["choice"].startswith("chosen") else "")
         rows.append(f"| {c['round']} | `{c['name']}` | {_cell(c['signal'])} | {explains} | "
                     f"{_fmt(c['bic_drop'])} | {gain} | {_cell(verdict)} |")
     return rows
@@ -72,7 +88,7 @@ def summary_markdown(report: Mapping) -> str:
     lines = [
         f"# Calibration of the {report['axis']} gimbal",
         "",
-        _verdict(report),
+        verdict_paragraph(report),
         "",
         "Fit % (3.9) of the position on the held-out validation runs, pooled over their "
         "samples (each run's spread about its own mean), with the plant code of models/:",

@@ -25,10 +25,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser = subparsers.add_parser(
         "calibrate",
         help="fit the gimbal model to measured runs and find the effect it lacks",
-        description="Calibrate a gimbal model on measured step-test or trajectory runs: fit "
-                    "the base model on estimation runs, test every candidate effect against "
-                    "the residual, add the one that is significant on the held-out runs, "
-                    "and write report.json, report.md, calibrated.toml and PNG figures.")
+        description="Calibrate a gimbal model on measured step-test or trajectory runs (CSV "
+                    "time,voltage,position,rate,current): fit the base model on estimation "
+                    "runs, test every candidate effect against the residual, add the one "
+                    "that is significant on the held-out runs, and write report.json, "
+                    "report.md, calibrated.toml and PNG figures (docs/calibration.md). "
+                    "build.py --calibrated DIR/calibrated.toml bakes the result into a "
+                    "plant FMU (pythonfmu and standalone C); any pythonfmu plant FMU loads "
+                    "it as parameter_file.")
     parser.add_argument("--axis", required=True, choices=AXES, help="which gimbal the runs are of")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR",
                         help="directory for the report and the calibrated parameter file")

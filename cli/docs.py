@@ -1,5 +1,8 @@
-"""``gimbal docs``: regenerate the reference pages of ``docs/`` from their single sources
-(the parameter files now; the FMU model descriptions once they are built)."""
+"""``gimbal docs``: regenerate the reference pages of ``docs/`` from their single sources:
+the parameter files (docs/parameters.md, docs/step_responses.png), the built FMUs' model
+descriptions (docs/fmus.md), the declarations of events, faults and criteria (the
+reference tables of docs/scenarios.md) and the command's parsers (docs/cli.md and the
+generated blocks of README.md and the docs pages, :mod:`cli.reference`)."""
 
 from __future__ import annotations
 
@@ -203,15 +206,32 @@ def with_scenario_forms(page: str) -> str:
     return f"{head}{FORMS_BEGIN}\n\n{scenario_forms()}\n\n{FORMS_END}{tail}"
 
 
+#: what ``--only`` can pick: the pages each source gives
+PARTS = {"parameters": "docs/parameters.md and docs/step_responses.png",
+         "fmus": "docs/fmus.md",
+         "scenarios": "the reference tables of docs/scenarios.md (events, faults, criteria)",
+         "cli": "docs/cli.md and the generated blocks of README.md and docs/*.md"}
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
-        "docs", help="regenerate docs/parameters.md, docs/fmus.md, docs/step_responses.png "
-                     "and the reference tables of docs/scenarios.md",
-        description="Regenerate the reference pages of docs/ from their single sources.")
-    parser.add_argument("--out", type=Path, default=Path("docs"),
-                        help="output directory (default: docs)")
-    parser.add_argument("--fmus", type=Path, default=None,
+        "docs", help="regenerate the reference pages of docs/ and README.md's command list",
+        description="Regenerate the reference pages of docs/ from their single sources: "
+                    "docs/parameters.md and docs/step_responses.png from the parameter "
+                    "files, docs/fmus.md from the built FMUs' model descriptions, the "
+                    "reference tables of docs/scenarios.md from cosim/events.py, "
+                    "cosim/signal_faults.py and cosim/criteria.py, and "
+                    "docs/cli.md and the generated blocks of README.md and the docs pages "
+                    "(the command list, the option lists) from the command's own parsers: "
+                    "after adding an option or a command, run gimbal docs --only cli.")
+    parser.add_argument("--out", type=Path, default=Path("docs"), metavar="DIR",
+                        help="the docs folder (default: docs); the README.md beside it gets "
+                             "its command list")
+    parser.add_argument("--fmus", type=Path, default=None, metavar="DIR",
                         help="folder of the built FMUs (default: build/fmus)")
+    parser.add_argument("--only", choices=PARTS, action="append", default=None,
+                        help="regenerate only this part (repeatable): "
+                             + "; ".join(f"{k}: {v}" for k, v in PARTS.items()))
     parser.set_defaults(run=run)
 
 
@@ -223,11 +243,13 @@ def missing_fmus(fmu_dir: Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cli.reference import write_reference
     from cosim.fmu_files import REPO_FMU_DIR
 
     check_output_dir(args.out)
+    parts = set(args.only or PARTS)
     fmu_dir = args.fmus or REPO_FMU_DIR
-    missing = missing_fmus(fmu_dir)
+    missing = missing_fmus(fmu_dir) if "fmus" in parts else []
     if missing:
         from fmus.catalog import entries
 
@@ -239,17 +261,28 @@ def run(args: argparse.Namespace) -> int:
                         "(run `python build.py`; default build/fmus), so that docs/fmus.md is "
                         "not written with missing rows")
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "parameters.md"
-    path.write_text(parameters_page(), encoding="utf-8")
-    say(f"wrote {path}")
-    path = args.out / "step_responses.png"
-    step_response_plot(path)
-    say(f"wrote {path}")
-    path = args.out / "fmus.md"
-    path.write_text(fmus_page(fmu_dir), encoding="utf-8")
-    say(f"wrote {path}")
-    path = args.out / "scenarios.md"
-    source = path if path.is_file() else SCENARIOS_PAGE
-    path.write_text(with_scenario_forms(source.read_text(encoding="utf-8")), encoding="utf-8")
-    say(f"wrote {path}")
+    if "parameters" in parts:
+        path = args.out / "parameters.md"
+        path.write_text(parameters_page(), encoding="utf-8")
+        say(f"wrote {path}")
+        path = args.out / "step_responses.png"
+        step_response_plot(path)
+        say(f"wrote {path}")
+    if "fmus" in parts:
+        path = args.out / "fmus.md"
+        path.write_text(fmus_page(fmu_dir), encoding="utf-8")
+        say(f"wrote {path}")
+    if "scenarios" in parts:
+        path = args.out / "scenarios.md"
+        source = path if path.is_file() else SCENARIOS_PAGE
+        path.write_text(with_scenario_forms(source.read_text(encoding="utf-8")),
+                        encoding="utf-8")
+        say(f"wrote {path}")
+    if "cli" in parts:
+        try:
+            written = write_reference(args.out)
+        except ValueError as exc:  # a page with a block of an unknown kind
+            raise UserError(str(exc)) from None
+        for path in written:
+            say(f"wrote {path}")
     return 0

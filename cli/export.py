@@ -16,14 +16,19 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "export", help="export a scenario as an SSP 1.0 archive for other co-simulation "
                        "engines (libcosim, Ecos, ...)",
-        description="Write DIR/<scenario name>.ssp: SystemStructure.ssd (components, "
-                    "connections, DefaultExperiment with the step as an OSP annotation), the "
-                    "FMUs under resources/ and the parameter values as one parameter set "
-                    "named after the scenario (resources/*.ssv). A multi-rate component, a "
-                    "[log] table or a *_file parameter cannot be exported (exit code 2, "
-                    "naming the key). docs/fmu_hosts.md shows how to run the archive.")
-    parser.add_argument("scenario", type=Path, help="scenario file (TOML)")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+        description="Write DIR/<scenario name>.ssp, an SSP 1.0 archive for other "
+                    "co-simulation engines (docs/fmu_hosts.md shows how to run it in "
+                    "libcosim and Ecos): SystemStructure.ssd (components, connections, "
+                    "DefaultExperiment with the step as an OSP annotation), the FMUs under "
+                    "resources/ and the parameter values as one parameter set named after "
+                    "the scenario (resources/*.ssv). A controller's tuning_file is exported "
+                    "as the gains it holds. Refused, exit code 2, naming the key: a "
+                    "multi-rate component, a [log] table, and any other *_file parameter (a "
+                    "path on this machine that the FMU opens at run time, such as a plant's "
+                    "parameter_file).")
+    parser.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (TOML)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR",
+                        help="output directory")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="COMPONENT.VARIABLE=VALUE",
                         help="set a parameter or input start value (repeatable)")

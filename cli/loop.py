@@ -17,7 +17,7 @@ from cli.main import UserError, check_output_dir
 
 
 def add_parser(subparsers) -> None:
-    from controllers.tuning import DEFAULT_BUDGET
+    from analysis.tuning import DEFAULT_BUDGET
 
     parser = subparsers.add_parser(
         "loop", help="close the loop on the virtual rig: step tests, calibration, reruns, "
@@ -29,7 +29,8 @@ def add_parser(subparsers) -> None:
                     "model-versus-device error before and after; then tune both final "
                     "controllers on the calibrated models (as gimbal tune), run the flare "
                     "scenario with the tuned controllers on the rig and on the models, and "
-                    "report its max mRMS, thesis tuning versus tuned.")
+                    "report its max mRMS, thesis tuning versus tuned (docs/calibration.md; "
+                    "make loop).")
     parser.add_argument("--out", type=Path, default=Path("out") / "loop", metavar="DIR",
                         help="output directory (default: out/loop)")
     parser.add_argument("--rig", type=Path, default=None, metavar="FILE",
@@ -44,6 +45,10 @@ def add_parser(subparsers) -> None:
                         help="active-set rounds of each tuning (default "
                              f"{DEFAULT_BUDGET.rounds}, as gimbal tune; 0: the nominal plant "
                              "only)")
+    parser.add_argument("--tune-polish-sweeps", type=int, default=DEFAULT_BUDGET.polish_sweeps,
+                        metavar="N",
+                        help="sweeps of each tuning's final compass search (default "
+                             f"{DEFAULT_BUDGET.polish_sweeps}, as gimbal tune; 0: none)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.set_defaults(run=run)
 
@@ -51,8 +56,8 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from analysis.tuning import DEFAULT_BUDGET
     from calibration.data import DataError
-    from controllers.tuning import DEFAULT_BUDGET
     from cosim.scenario import ScenarioError
     from hardware.device_config import DeviceConfigError, load_device_config
     from orchestration.emulator_process import EmulatorError
@@ -62,8 +67,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--tune-generations {args.tune_generations}: expected at least 1")
     if args.tune_rounds < 0:
         raise UserError(f"--tune-rounds {args.tune_rounds}: expected 0 or more")
+    if args.tune_polish_sweeps < 0:
+        raise UserError(f"--tune-polish-sweeps {args.tune_polish_sweeps}: expected 0 or more")
     budget = dataclasses.replace(DEFAULT_BUDGET, maxiter=args.tune_generations,
-                                 rounds=args.tune_rounds)
+                                 rounds=args.tune_rounds,
+                                 polish_sweeps=args.tune_polish_sweeps)
     # a relative --rig is the user's, relative to where they are (the emulator process
     # that reads it runs elsewhere)
     settings = LoopSettings(tuning_budget=budget) if args.rig is None else \

@@ -14,21 +14,24 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-# one module per subcommand; each registers its own name
+# one module per subcommand; each registers its own name (in this order in --help and in
+# the generated README.md and docs/cli.md: cli/reference.py)
 SUBCOMMANDS = (
-    "cli.analyze",
-    "cli.calibrate",
-    "cli.docs",
-    "cli.emulate",
-    "cli.export",
-    "cli.loop",
-    "cli.results",
     "cli.run",
     "cli.suite",
     "cli.sweep",
+    "cli.export",
+    "cli.results",
+    "cli.analyze",
+    "cli.emulate",
+    "cli.calibrate",
+    "cli.loop",
     "cli.tune",
     "cli.view",
+    "cli.docs",
 )
+#: the installed distribution, whose metadata (pyproject.toml) gives ``gimbal --version``
+DISTRIBUTION = "gimbal-hils"
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
@@ -36,6 +39,37 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
 
 class UserError(Exception):
     """Bad input from the user: printed as ``gimbal: error: <message>``, exit code 2."""
+
+
+def exit_code_of(exc: BaseException) -> int | None:
+    """The exit code of an exception of the project that no subcommand caught: 2 for bad
+    input (a parameter, tuning, plant, data or scenario file, a device configuration, an
+    address or folder of the monitor), 1 for a failure (the root of each package's
+    exceptions: hardware, co-simulation, FMUs, firmware build, orchestration), None for
+    any other (a bug: its traceback is shown). Imported here, not at start-up: only a
+    failing command pays for it."""
+    from analysis.tuning_setup import PlantFileError
+    from calibration.data import DataError
+    from controllers.tuning_file import TuningFileError
+    from cosim.errors import CosimError, ScenarioError
+    from firmware.build import FirmwareBuildError
+    from fmus.errors import FmuError
+    from hardware.device_config import DeviceConfigError
+    from hardware.errors import HardwareError
+    from models.errors import ModelsError
+    from models.params import ParameterFileError
+    from monitor.errors import MonitorError
+    from orchestration.errors import OrchestrationError
+
+    bad_input = (ParameterFileError, TuningFileError, PlantFileError, DataError, ScenarioError,
+                 DeviceConfigError, MonitorError)
+    failures = (HardwareError, CosimError, FmuError, FirmwareBuildError, OrchestrationError,
+                ModelsError)
+    if isinstance(exc, bad_input):
+        return EXIT_USAGE
+    if isinstance(exc, failures):
+        return EXIT_FAILED
+    return None
 
 
 def check_output_dir(path: Path, option: str = "--out") -> None:
@@ -83,10 +117,23 @@ def say(text: str = "") -> None:
         _stdout_gone()
 
 
+def version() -> str:
+    """The version of the installed project (its package metadata, from pyproject.toml)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed(DISTRIBUTION)
+    except PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown (not installed: pip install -e .)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gimbal",
         description="Flare motion simulator: thesis models, controllers and FMU co-simulation.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}",
+                        help="print the version (the installed package's metadata) and exit")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in SUBCOMMANDS:
         importlib.import_module(module).add_parser(subparsers)
@@ -110,6 +157,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         _stdout_gone()  # the reader went away: quietly
         return EXIT_FAILED if code is None else int(code)
+    except Exception as exc:
+        failed = exit_code_of(exc)
+        if failed is None:
+            raise
+        print(f"gimbal: error: {exc}", file=sys.stderr)
+        return failed
     return EXIT_OK if code is None else int(code)
 
 

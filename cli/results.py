@@ -13,9 +13,10 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "results", help="every thesis controller on every model: max mRMS table and plots",
         description="Simulate every controller on every model of each gimbal on the thesis "
-                    "flare set point, print the maximum-mRMS table beside the thesis figures "
-                    "and write results.md, results.json and one PNG per gimbal.")
-    parser.add_argument("--out", type=Path, default=Path("docs"),
+                    "flare set point, directly in Python (no FMUs), print the maximum-mRMS "
+                    "table beside the thesis figures and write results.md, results.json and "
+                    "one PNG per gimbal (make results writes docs/results.md).")
+    parser.add_argument("--out", type=Path, default=Path("docs"), metavar="DIR",
                         help="directory for results.md, results.json and the PNGs "
                              "(default: docs)")
     parser.set_defaults(run=run)

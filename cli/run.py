@@ -46,12 +46,30 @@ def _integer(minimum: int, what: str):
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "run", help="run a scenario file headless (results.csv, metrics.json, plots)",
-        description="Run a scenario (docs/scenarios.md) with fmpy and write DIR/results.csv, "
-                    "DIR/metrics.json and one PNG per gimbal. Exit code 0 when every "
-                    "criterion passes, 1 when one fails or the run stops early, 2 for bad "
-                    "input.")
-    parser.add_argument("scenario", type=Path, help="scenario file (TOML)")
-    parser.add_argument("--out", type=Path, default=None,
+        description="Run a scenario (docs/scenarios.md) headless with fmpy and write "
+                    "DIR/results.csv, DIR/metrics.json, one PNG per gimbal and, for a "
+                    "scenario with a [log] table (the step tests), DIR/log.csv. With "
+                    "--hardware URL the components of the scenario's [hardware] table are "
+                    "replaced by the gimbals (or the virtual gimbal of gimbal emulate) at URL "
+                    "and the run is paced in real time: it first shows the device, the "
+                    "gimbals' positions, the move to the start and the limits, then moves "
+                    "each gimbal to the scenario's start (DIR/approach.csv) and runs "
+                    "(docs/hardware.md). --format writes the recording as ASAM MDF 4 "
+                    "(results.mf4) or MATLAB (results.mat) too, --junit a JUnit report. A "
+                    "scenario may hold [[events]]: timed and conditional set points of "
+                    "tunable parameters, log lines, stop, and signal-level faults on any "
+                    "connection (stuck, offset, gain, noise, delay, quantise, saturate, nan; a "
+                    "link dropout under --hardware), with criteria on any recorded variable, "
+                    "the recovery after a fault and the device's faults (docs/scenarios.md). "
+                    "--monitor serves a live page of the run in a browser (set point and "
+                    "position, error and mRMS against the 2 mrad goal, voltages, currents, "
+                    "the link, overruns, the device's status, events, criteria; "
+                    "docs/monitor.md), --pace paces a model-in-the-loop run to watch it. "
+                    "Exit code 0 when every criterion passes, 1 when one fails or the run "
+                    "stops early, 2 for bad input, 130 on Ctrl-C (the rows recorded so far "
+                    "are kept).")
+    parser.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario file (TOML)")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="output directory (default: out/<scenario name>)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="COMPONENT.VARIABLE=VALUE",

@@ -54,7 +54,8 @@ def add_parser(subparsers) -> None:
                     "0 when every criterion of every scenario run passes, 1 otherwise, 2 for "
                     "bad input (checked for every file before the first run). Without "
                     "--hardware, a scenario that needs it (a link_dropout fault, an "
-                    "event(\"NAME\") criterion) is skipped.")
+                    "event(\"NAME\") criterion) is skipped. scenarios/acceptance/ is an "
+                    "example suite (docs/scenarios.md).")
     parser.add_argument("paths", type=Path, nargs="+", metavar="PATH",
                         help="scenario files and folders of them")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,

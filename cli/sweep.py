@@ -8,7 +8,6 @@ import logging
 import os
 import sys
 import time
-import uuid
 from contextlib import suppress
 from pathlib import Path
 from typing import Any
@@ -16,18 +15,25 @@ from typing import Any
 from cli.main import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, UserError, check_output_dir, say
 from cli.run import _integer, check_junit
 from cosim.errors import ScenarioError
+from cosim.scenario import load_scenario
 from cosim.sweep import (
-    PLANT_COMPONENT,
     Bundle,
+    Variation,
     bundle,
-    check_names,
     design,
     empty_row,
-    from_calibration,
     parse_vary,
     run_one,
     summarize,
     write_outputs,
+)
+from cosim.sweep_inputs import (
+    CalibrationReport,
+    calibration_component,
+    calibration_variations,
+    check_sweep,
+    parse_settings,
+    read_calibration,
 )
 
 RETRIES = 2  # default --retries: a run that raises inside Dask is tried this often again
@@ -38,83 +44,152 @@ UPLOADED = "gimbal-sweep"
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "sweep", help="run scenarios over varied parameters on Dask (sweep.csv, summary.json)",
-        description="Run each scenario once per sample, on a Dask LocalCluster of processes "
-                    "(default) or an existing cluster (--scheduler), and write DIR/sweep.csv, "
-                    "DIR/summary.json and DIR/sweep.png (docs/sweep.md). Each run is the "
-                    "gimbal run code path with the sample as --set settings. Exit code 0 "
-                    "when every run passes, 1 when one fails, 2 for bad input, 130 on "
-                    "Ctrl-C (the finished rows are written).")
+        description="Run each scenario once per sample of the varied parameters (--vary, or "
+                    "a calibration's intervals with --from-calibration), on a Dask "
+                    "LocalCluster of processes (default) or an existing cluster "
+                    "(--scheduler), and write DIR/sweep.csv, DIR/summary.json and "
+                    "DIR/sweep.png (docs/sweep.md). Each run is the gimbal run code path "
+                    "with the sample and the --set values as settings; the workers read the "
+                    "FMUs by path on a shared filesystem, or have them uploaded (--upload). "
+                    "Bad input (a name, a setting, a listed value or a range's end that the "
+                    "scenario refuses) is exit code 2 before any run. Exit code 0 when every "
+                    "run passes, 1 when one fails, 130 on Ctrl-C (the finished rows are "
+                    "written).")
     parser.add_argument("scenarios", type=Path, nargs="+", metavar="SCENARIO",
                         help="scenario file(s) (TOML); several run as one batch")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR",
+                        help="output directory")
     parser.add_argument("--vary", action="append", default=[], metavar="COMP.VAR=SPEC",
-                        help="a varied variable (repeatable): COMP.VAR=LOW:HIGH (uniform), "
-                             "COMP.VAR=normal:MEAN:SD, or COMP.VAR=a,b,c (the full grid)")
+                        help="a varied variable (repeatable): COMP.VAR=LOW:HIGH (uniform "
+                             "on [LOW, HIGH]), COMP.VAR=normal:MEAN:SD (normal), or "
+                             "COMP.VAR=a,b,c (a list: TOML scalars, or bare words as strings; "
+                             "the lists form a full grid), in the unit of the FMU variable")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="COMPONENT.VARIABLE=VALUE",
+                        help="set a parameter or input start value in every run (repeatable), "
+                             "as gimbal run --set does")
     parser.add_argument("--from-calibration", type=Path, default=None, metavar="REPORT",
-                        help="vary the plant parameters uniformly over a gimbal calibrate "
-                             f"report.json's parameter_intervals (component {PLANT_COMPONENT!r})")
+                        help="a sweep of the calibrated plant: the component --component "
+                             "gets the calibration's calibrated.toml (beside the gimbal "
+                             "calibrate report.json REPORT) as its parameter_file, and every "
+                             "parameter of the report's parameter_intervals is varied "
+                             "uniformly over its interval (a zero-width one is held; a --vary "
+                             "of the same parameter wins)")
+    parser.add_argument("--component", default=None, metavar="NAME",
+                        help="with --from-calibration: the component that takes the "
+                             "calibrated parameters (default: the scenario's one plant of the "
+                             "calibrated gimbal, e.g. outer_plant)")
     parser.add_argument("--samples", type=_integer(1, "a number of samples >= 1"), default=10,
-                        metavar="N", help="Latin hypercube points of the ranges, run for each "
-                                          "point of the grid of the lists (default 10)")
+                        metavar="N", help="Latin hypercube points "
+                                          "(scipy.stats.qmc.LatinHypercube, seeded with "
+                                          "--seed) over all the ranges together, each run "
+                                          "for every point of the grid of the lists "
+                                          "(default 10)")
     parser.add_argument("--seed", type=_integer(0, "a seed >= 0"), default=0,
                         help="seed of the Latin hypercube; run i is seeded with SEED + i "
                              "(default 0)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_integer(1, "a number of workers >= 1"),
                        default=None, metavar="N",
-                       help="worker processes of the LocalCluster (default: the CPU count)")
+                       help="worker processes of the LocalCluster, one thread each "
+                            "(default: the CPU count)")
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="use the Dask cluster of this scheduler, e.g. tcp://host:8786")
     parser.add_argument("--retries", type=_integer(0, "a number of retries >= 0"),
-                        default=RETRIES, help=f"Dask retries of a run (default {RETRIES})")
+                        default=RETRIES, metavar="N",
+                        help=f"Dask's retries of a run that raises (default {RETRIES})")
     parser.add_argument("--upload", action="store_true",
                         help="send the scenarios, their FMUs and *_file files to the workers "
                              "(for workers without the shared filesystem; default: the "
                              "workers read them by path)")
     parser.add_argument("--junit", type=Path, default=None, metavar="FILE",
-                        help="write a JUnit XML report: one testcase per run")
+                        help="write a JUnit XML report: one testsuite for the sweep, one "
+                             "testcase per run (run 3 (inner_controller.kP=52)), a failing "
+                             "run's failure naming its failing criteria with their values and "
+                             "bounds (cosim/junit.py)")
     parser.set_defaults(run=run)
 
 
 def plan(args: argparse.Namespace
-         ) -> tuple[list[str], list[tuple[str, str, dict]], dict[str, str | None]]:
-    """Check the input and list the runs, before any cluster starts.
+         ) -> tuple[list[str], list[tuple[str, str, dict]], dict[str, str | None], dict]:
+    """Check the input and list the runs, before any cluster starts: every name, the
+    settings, and each listed value and range end against each scenario
+    (:func:`cosim.sweep_inputs.check_sweep`).
 
     Returns
     -------
-    (list of str, list of (str, str, dict), dict)
+    (list of str, list of (str, str, dict), dict, dict)
         The varied names; per run: the scenario as given, its absolute path (what the
-        workers read) and the sample; the varied variables' units.
+        workers read) and the sample; the varied variables' units; the settings of every
+        run (``{"comp.var": value}``).
 
     Raises
     ------
     UserError
-        Bad ``--vary``, ``--from-calibration``, scenario or ``--out``.
+        Bad ``--vary``, ``--set``, ``--from-calibration``, ``--component``, scenario or
+        ``--out``.
     """
+    if args.component is not None and args.from_calibration is None:
+        raise UserError(f"--component {args.component}: applies only with --from-calibration "
+                        "REPORT (it names the component that takes the calibrated parameters)")
     try:
         variations = [parse_vary(text) for text in args.vary]
-        if args.from_calibration is not None:
-            variations += from_calibration(args.from_calibration)
-        samples = design(variations, args.samples, args.seed)
+        fixed = parse_settings(args.overrides)
+        report = None if args.from_calibration is None else \
+            read_calibration(args.from_calibration)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     check_output_dir(args.out)
     check_junit(args.junit, args.out)
-    varied = [v.name for v in variations]
-    problems = []
-    units: dict[str, str | None] = {}
-    for path in args.scenarios:
-        try:
-            found, declared = check_names(path, varied)
-            problems += found
-            units.update(declared)
-        except ScenarioError as exc:
-            problems += exc.problems
+    labels = {v.name: f"--vary {v.name}" for v in variations}
+    if report is not None:
+        apply_calibration(report, args, fixed, variations, labels)
+    both = sorted(set(fixed) & {v.name for v in variations})
+    if both:
+        raise UserError(f"{', '.join(both)}: both set (--set) and varied; give one")
+    try:
+        samples = design(variations, args.samples, args.seed)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    problems, units = check_sweep(args.scenarios, variations, fixed, labels)
     if problems:
         raise UserError(f"{len(problems)} problem(s):\n  " + "\n  ".join(problems))
     runs = [(str(path), str(path.resolve()), sample)
             for path in args.scenarios for sample in samples]
-    return varied, runs, units
+    return [v.name for v in variations], runs, units, fixed
+
+
+def apply_calibration(report: CalibrationReport, args: argparse.Namespace, fixed: dict,
+                      variations: list[Variation], labels: dict[str, str]) -> None:
+    """``--from-calibration``: the component (``--component``, else the scenarios' one
+    plant of the calibrated gimbal) gets the calibrated parameter file in every run
+    (``fixed``), and the report's intervals join ``variations`` (a ``--vary`` of the same
+    name wins); ``labels`` name them in messages."""
+    component = args.component
+    if component is None:
+        scenarios, problems = {}, []
+        for path in args.scenarios:
+            try:
+                scenarios[str(path)] = load_scenario(path)
+            except ScenarioError as exc:
+                problems += exc.problems
+        if problems:
+            raise UserError(f"{len(problems)} problem(s):\n  " + "\n  ".join(problems))
+        try:
+            component = calibration_component(report, scenarios)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+    name = f"{component}.parameter_file"
+    if name in fixed:
+        raise UserError(f"--set {name}: {report.option} sets it to the calibrated parameter "
+                        f"file {report.parameter_file}; give one of them")
+    fixed[name] = str(report.parameter_file)
+    labels[name] = f"{report.option} ({name})"
+    explicit = {v.name for v in variations}
+    for v in calibration_variations(report, component):
+        if v.name not in explicit:
+            variations.append(v)
+            labels[v.name] = f"{report.option} ({v.name})"
 
 
 class Progress:
@@ -161,69 +236,14 @@ def bundles(runs: list[tuple[str, str, dict]]) -> dict[str, Bundle]:
     return out
 
 
-def _plugin_classes() -> dict[str, type]:
-    """The Dask worker plugins of a sweep (built on first use: distributed takes most of a
-    second to import, which no other gimbal command should pay). Dask sets a registered
-    plugin up on every worker of the cluster and on every worker that joins later (one
-    restarted after its process died)."""
-    import signal
-
-    from distributed.diagnostics.plugin import WorkerPlugin
-
-    class UploadPlugin(WorkerPlugin):
-        """``--upload``: writes bundles into the worker's local directory.
-
-        Parameters
-        ----------
-        packed : list of Bundle
-        """
-
-        def __init__(self, packed: list[Bundle]):
-            self.packed = packed
-            # one sweep's own (it unregisters it at the end; the bundles' files are shared)
-            self.name = f"{UPLOADED}-{uuid.uuid4().hex}"
-
-        def setup(self, worker) -> None:
-            for b in self.packed:
-                b.write(Path(worker.local_directory) / UPLOADED / b.key)
-
-    class IgnoreCtrlC(WorkerPlugin):
-        """A LocalCluster's worker ignores SIGINT: Ctrl-C reaches the terminal's whole
-        process group, and the sweep, not each worker, stops them (without a worker's
-        KeyboardInterrupt traceback)."""
-
-        name = "gimbal-sweep-ignore-ctrl-c"
-
-        def setup(self, worker) -> None:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-    classes = {"UploadPlugin": UploadPlugin, "IgnoreCtrlC": IgnoreCtrlC}
-    for name, cls in classes.items():  # pickled by reference, as cli.sweep.NAME
-        cls.__module__, cls.__qualname__ = __name__, name
-    return classes
-
-
-def __getattr__(name: str):
-    """``UploadPlugin`` and ``IgnoreCtrlC`` (see :func:`_plugin_classes`)."""
-    if name in ("UploadPlugin", "IgnoreCtrlC"):
-        globals().update(_plugin_classes())
-        return globals()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def _plugin(name: str, *args):
-    """A new plugin of the class ``name`` of :func:`_plugin_classes`."""
-    cls = globals().get(name) or __getattr__(name)
-    return cls(*args)
-
-
-def run_uploaded(index: int, where: str, sample: dict, seed: int) -> dict:
+def run_uploaded(index: int, where: str, sample: dict, seed: int,
+                 fixed: dict | None = None) -> dict:
     """On a worker: :func:`cosim.sweep.run_one` of the uploaded scenario ``where``
     (``KEY/NAME`` under the worker's directory of bundles)."""
     from distributed import get_worker
 
     path = Path(get_worker().local_directory) / UPLOADED / where
-    return run_one(index, str(path), sample, seed)
+    return run_one(index, str(path), sample, seed, fixed)
 
 
 def _retried(dask_scheduler, keys: list[str]) -> int:
@@ -257,6 +277,8 @@ def start_client(args: argparse.Namespace):
     thread each; returns (client, cluster or None)."""
     from distributed import Client, LocalCluster
 
+    from cosim.sweep_plugins import IgnoreCtrlC
+
     if args.scheduler is not None:
         try:
             return Client(args.scheduler, timeout="10s"), None
@@ -268,14 +290,16 @@ def start_client(args: argparse.Namespace):
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=":0", silence_logs=logging.ERROR)
     client = Client(cluster)
-    client.register_plugin(_plugin("IgnoreCtrlC"))
+    client.register_plugin(IgnoreCtrlC())
     return client, cluster
 
 
 def upload(client, packed: dict[str, Bundle]) -> str:
     """Register the worker plugin that writes the ``packed`` bundles on every worker,
-    present and future (:func:`_plugin_classes`); returns its name."""
-    plugin = _plugin("UploadPlugin", list(packed.values()))
+    present and future (:class:`cosim.sweep_plugins.UploadPlugin`); returns its name."""
+    from cosim.sweep_plugins import UploadPlugin
+
+    plugin = UploadPlugin(list(packed.values()), UPLOADED)
     client.register_plugin(plugin)
     return plugin.name
 
@@ -292,11 +316,12 @@ def targets(runs: list[tuple[str, str, dict]], packed: dict[str, Bundle] | None
 
 
 def submit(client, args: argparse.Namespace, runs: list[tuple[str, str, dict]], task,
-           where: list[str]) -> dict:
-    """Submit the runs as one graph of ``task`` on the scenarios ``where`` (:func:`targets`);
-    returns {future: run index}."""
+           where: list[str], fixed: dict) -> dict:
+    """Submit the runs as one graph of ``task`` on the scenarios ``where`` (:func:`targets`)
+    with the settings ``fixed``; returns {future: run index}."""
     futures = client.map(task, range(len(runs)), where, [sample for _, _, sample in runs],
-                         [args.seed] * len(runs), pure=False, retries=args.retries)
+                         [args.seed] * len(runs), [fixed] * len(runs), pure=False,
+                         retries=args.retries)
     return {future: i for i, future in enumerate(futures)}
 
 
@@ -346,10 +371,12 @@ def report(summary: dict, local: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    varied, runs, units = plan(args)
+    varied, runs, units, fixed = plan(args)
     packed = bundles(runs) if args.upload else None
     say(f"sweep: {len(runs)} run(s) of {len(args.scenarios)} scenario(s), varying "
-        f"{', '.join(varied) or 'nothing'}" + (", uploading them" if packed else ""))
+        f"{', '.join(varied) or 'nothing'}"
+        + (f", setting {', '.join(f'{k}={v}' for k, v in fixed.items())}" if fixed else "")
+        + (", uploading them" if packed else ""))
     client, cluster = start_client(args)
     retried = None
     workers = None
@@ -365,7 +392,7 @@ def run(args: argparse.Namespace) -> int:
         if runs:
             client.run(_warm_up, where[0], packed is not None)
         started = time.perf_counter()
-        futures = submit(client, args, runs, task, where)
+        futures = submit(client, args, runs, task, where, fixed)
         rows, interrupted = collect(client, futures, runs)
         if not interrupted:
             try:
@@ -380,7 +407,7 @@ def run(args: argparse.Namespace) -> int:
         client.close()
         if cluster is not None:
             cluster.close()
-    summary = summarize(rows, len(runs), workers, wall, retried, interrupted)
+    summary = summarize(rows, len(runs), workers, wall, retried, interrupted, fixed)
     for path in write_outputs(rows, varied, summary, args.out, units):
         say(f"wrote {path}")
     if args.junit is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from controllers.laws import (
     EXTENSION_GAINS,
+    STALE_ENCODER_COUNTS,
     Controller,
     Extension,
     FinalController,
@@ -12,7 +13,8 @@ from controllers.laws import (
     LinearController,
 )
 from controllers.schedules import INVERSE_GAINS
-from models.params import ParameterSet, parse, read_package_data
+from models.params import ParameterSet, load_builtin, parse, read_package_data
+from models.sensors import radians_per_count
 
 STRATEGIES = ("linear", "gain_scheduling", "final")
 TARGETS = ("linear", "simplified", "nonlinear", "gimbal")
@@ -101,7 +103,15 @@ def make_controller(axis: str, strategy: str, target: str = "nonlinear",
     # final: gain scheduling is kept on the outer gimbal only (Sect. 4.4.1 / 4.4.2)
     return FinalController(period, gains["kP"], gains["kD"], gains["kN"], gains["kFF"],
                            gains["ff_corner_hz"], inverse_gain if axis == "outer" else None,
-                           Extension.of(gains))
+                           Extension.of(gains), stale_step(axis))
+
+
+def stale_step(axis: str) -> float:
+    """The final controller's stale-measurement threshold for ``axis`` (rad): the set
+    point's motion in one sample beyond which a repeated reading of the gimbal's encoder
+    (models/data/<axis>.toml ``sensors.encoder_counts``) is a frozen sensor."""
+    counts = int(load_builtin(axis).value("sensors.encoder_counts"))
+    return STALE_ENCODER_COUNTS * radians_per_count(counts)
 
 
 __all__ = ["EXTENSION_GAINS", "STRATEGIES", "TARGETS", "TUNING_FOR_TARGET", "Controller",

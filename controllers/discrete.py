@@ -49,7 +49,7 @@ class DiscreteFilter:
         Numerator and denominator in powers of ``z^-1``, ``a[0] = 1``, same length.
     """
 
-    __slots__ = ("a", "b", "state")
+    __slots__ = ("_zi", "a", "b", "state")
 
     def __init__(self, b: Sequence[float], a: Sequence[float]):
         if len(b) != len(a) or not a or a[0] != 1.0:
@@ -57,6 +57,10 @@ class DiscreteFilter:
         self.b = [float(v) for v in b]
         self.a = [float(v) for v in a]
         self.state = [0.0] * (len(a) - 1)
+        # the steady state per unit input, computed here: a reset in a real-time step
+        # (a controller's first sample) is then a multiplication, not a linear solve
+        self._zi = (signal.lfilter_zi(self.b, self.a).tolist()
+                    if self.state and abs(sum(self.a)) > 1e-12 else [0.0] * len(self.state))
 
     @property
     def dc_gain(self) -> float:
@@ -66,11 +70,7 @@ class DiscreteFilter:
     def reset(self, x0: float = 0.0) -> None:
         """Put the filter in steady state for a constant input ``x0`` (bumpless start: a
         high-pass, e.g. the feed-forward (4.16a), then starts at zero output)."""
-        if not self.state:
-            return
-        zi = signal.lfilter_zi(self.b, self.a) if abs(sum(self.a)) > 1e-12 else \
-            np.zeros(len(self.state))
-        self.state = (zi * x0).tolist()
+        self.state = [z * x0 for z in self._zi]
 
     def __call__(self, x: float) -> float:
         b, a, z = self.b, self.a, self.state

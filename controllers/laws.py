@@ -64,14 +64,30 @@ class Controller(ABC):
         """Start in steady state at ``setpoint``/``measured`` (rad), output zero error."""
 
     @abstractmethod
-    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
+    def _law(self, setpoint: float, error: float, setpoint_rate: float,
+             setpoint_acceleration: float) -> float:
         """Unclamped output (V) for this sample."""
 
-    def update(self, setpoint: float, measured: float, setpoint_rate: float = 0.0) -> float:
-        """One sample: set point and measured position (rad) and the set point's rate
-        (rad/s; only the final controller's extension uses it) in, voltage (V) out."""
-        u = clamp_voltage(self._law(setpoint, setpoint - measured, setpoint_rate))
+    def update(self, setpoint: float, measured: float, setpoint_rate: float = 0.0,
+               setpoint_acceleration: float = 0.0) -> float:
+        """One sample: set point and measured position (rad), the set point's rate (rad/s)
+        and acceleration (rad/s^2) in (only the final controller's extension reads those
+        two), voltage (V) out."""
+        u = clamp_voltage(self._law(setpoint, setpoint - measured, setpoint_rate,
+                                    setpoint_acceleration))
         self.last_output = u
+        return u
+
+    def first_output(self, setpoint: float, measured: float, setpoint_rate: float = 0.0,
+                     setpoint_acceleration: float = 0.0) -> float:
+        """The voltage (V) of the first sample for these inputs (as :meth:`update` after
+        :meth:`reset` on them), leaving the controller's state as it was: what a
+        controller FMU outputs in initialisation mode, so that a host that propagates
+        values there applies the first sample's command from the start."""
+        state = self.get_state()
+        self.reset(setpoint, measured)
+        u = self.update(setpoint, measured, setpoint_rate, setpoint_acceleration)
+        self.set_state(state)
         return u
 
     @abstractmethod
@@ -125,7 +141,8 @@ class LinearController(Controller):
         self.filter.reset(setpoint - measured)
         self.last_output = 0.0
 
-    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
+    def _law(self, setpoint: float, error: float, setpoint_rate: float,
+             setpoint_acceleration: float) -> float:
         return self.filter(error)
 
 
@@ -149,14 +166,15 @@ class GainSchedulingController(Controller):
         self.pd.reset(setpoint - measured)
         self.last_output = 0.0
 
-    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
+    def _law(self, setpoint: float, error: float, setpoint_rate: float,
+             setpoint_acceleration: float) -> float:
         c = self.pd(error)
         return c * self.inverse_gain(c)
 
 
 #: the final controller's extension gains (an addition to the thesis, docs/tuning.md):
 #: with all of them zero (the thesis tables) it is the thesis's (4.16)-(4.25)
-EXTENSION_GAINS = ("kI", "kV", "kA", "uC")
+EXTENSION_GAINS = ("kI", "kV", "kA", "uC", "tF")
 #: the integral term's bound (V), its anti-windup: well above the few tenths of a volt
 #: of friction and load torque it has to hold, well below the drive's limit
 INTEGRAL_LIMIT = 1.0
@@ -164,29 +182,49 @@ INTEGRAL_LIMIT = 1.0
 EXTENSION_DESCRIPTIONS = {
     "kI": f"Integral gain on the position error, the integral bounded to +-{INTEGRAL_LIMIT:g} V",
     "kV": "Feed-forward of the set point's rate",
-    "kA": "Feed-forward of the set point's acceleration (the difference of its rate)",
+    "kA": "Feed-forward of the set point's acceleration (with its rate's steps, from rest "
+          "at the start, as pulses of one sample)",
     "uC": "Friction and dead-zone feed-forward: this voltage in the direction the set "
           "point moves",
+    "tF": "Time constant of the input filter the feed-forward inverts: the feed-forward "
+          "plus this times its rate of change",
 }
 #: the set-point rate (rad/s) at which the friction feed-forward reaches uC: a hundredth
 #: of the flare's rates (0.1-0.2 rad/s), so the term is a sign that does not chatter
 #: when the set point stops
 FRICTION_RATE_SCALE = 0.002
+#: the extension's stale-measurement guard: a measured position that repeats exactly while
+#: the set point moved by more than this many counts of the gimbal's encoder in one sample
+#: is a frozen sensor, not a gimbal that stands (the flare moves tens of counts a sample)
+STALE_ENCODER_COUNTS = 4
+#: the longest the guard holds the feedback (samples, 0.5 s at T = 10 ms): a gimbal that
+#: really stands still that long gets its feedback back
+STALE_HOLD_LIMIT = 50
 
 
 @dataclass(frozen=True)
 class Extension:
     """The final controller's extension (an addition to the thesis, docs/tuning.md):
-    integral action and a feed-forward of the set point's rate, acceleration and friction,
+    integral action and a feed-forward of the plant's inverse along the set point's path,
 
-        u += I + kV w_sp + kA a_sp + uC sat(w_sp / FRICTION_RATE_SCALE),
-        I[k] = clip(I[k-1] + kI T e[k], +-INTEGRAL_LIMIT),  a_sp[k] = (w_sp[k] - w_sp[k-1]) / T,
+        u += I + f[k] + tF (f[k] - f[k-1]) / T,
+        f = kV w_sp + kA a_sp + uC sat(w_sp / FRICTION_RATE_SCALE),
+        I[k] = clip(I[k-1] + kI T e[k], +-INTEGRAL_LIMIT),
+        a_sp[k] = alpha[k] + s[k] / T,
+        s[k] = w_sp[k] - w_sp[k-1] - T (alpha[k] + alpha[k-1]) / 2,
 
-    with ``w_sp`` the set point's rate (the flare FMU's ``inner_rate``/``outer_rate``,
-    the exact derivative of (2.9)/(2.10)) and ``w_sp[-1] = 0``: the gimbal starts at rest,
-    so the flare's initial rate arrives as an acceleration pulse on the first sample.
-    ``uC`` is the voltage that holds the motor above the dead zone (3.14) while the set
-    point moves.
+    with ``w_sp`` and ``alpha`` the set point's rate and acceleration (the flare FMU's
+    ``inner_rate``/``inner_acceleration``, the exact derivatives of (2.9)/(2.10), which it
+    gives ``lead`` ahead: the path where the voltage will act) and ``w_sp[-1] = alpha[-1] =
+    0``. ``s`` is the step of the rate that its acceleration does not explain (0 on the
+    smooth path, to the trapezoid rule's error): the flare's initial rate, since the gimbal
+    starts at rest, and the stops where the set point reaches an end of its travel or its
+    duration arrive as acceleration pulses of one sample. Without the acceleration input
+    (``alpha = 0``) ``a_sp`` is the rate's backward difference. ``uC`` is the voltage that
+    holds the motor above the dead zone (3.14) while the set point moves; ``f`` is then the
+    motor's inverse (``kA = R J / K``, ``kV = K + R B / K``) and ``tF`` inverts the input
+    filter in front of it ((3.13), (3.24): ``1 / (2 pi f_c)``), so a pulse of ``f`` becomes a
+    pulse and its opposite a sample later (``f[-1] = 0``).
 
     Attributes
     ----------
@@ -198,12 +236,15 @@ class Extension:
         Acceleration feed-forward (V.s^2/rad).
     uC : float
         Friction and dead-zone feed-forward (V).
+    tF : float
+        Time constant of the input filter the feed-forward inverts (s).
     """
 
     kI: float = 0.0  # noqa: N815 (the names of the gain tables)
     kV: float = 0.0  # noqa: N815
     kA: float = 0.0  # noqa: N815
     uC: float = 0.0  # noqa: N815
+    tF: float = 0.0  # noqa: N815
 
     @classmethod
     def of(cls, gains: Mapping[str, float]) -> Extension:
@@ -229,8 +270,14 @@ class FinalController(Controller):
 
     def __init__(self, period: float, kP: float, kD: float, kN: float, kFF: float,
                  ff_corner_hz: float, inverse_gain: Callable[[float], float] | None,
-                 extension: Extension = Extension()):
+                 extension: Extension = Extension(), stale_step: float = 0.0):
         super().__init__(period)
+        self.stale_step = stale_step
+        self.previous_setpoint = 0.0
+        self.previous_measured = 0.0
+        self.fresh_error = 0.0
+        self.repeats = 0
+        self.holding = False
         self.kP, self.kD, self.kN, self.kFF = kP, kD, kN, kFF
         self.ff_corner_hz = ff_corner_hz
         self.continuous_pd = pd_continuous(kP, kD, kN)
@@ -241,15 +288,22 @@ class FinalController(Controller):
         self.extension = extension
         self.integral = 0.0
         self.previous_rate = 0.0
+        self.previous_acceleration = 0.0
+        self.previous_feed_forward = 0.0
 
     def filters(self) -> list[DiscreteFilter]:
         return [self.pd, self.ff]
 
     def extra_state(self) -> list[float]:
-        return [self.integral, self.previous_rate]
+        return [self.integral, self.previous_rate, self.previous_acceleration,
+                self.previous_feed_forward, self.previous_setpoint, self.previous_measured,
+                self.fresh_error, float(self.repeats)]
 
     def set_extra_state(self, values: list[float]) -> None:
-        self.integral, self.previous_rate = values
+        (self.integral, self.previous_rate, self.previous_acceleration,
+         self.previous_feed_forward, self.previous_setpoint, self.previous_measured,
+         self.fresh_error, repeats) = values
+        self.repeats = int(repeats)
 
     def reset(self, setpoint: float, measured: float) -> None:
         self.pd.reset(setpoint - measured)
@@ -257,17 +311,56 @@ class FinalController(Controller):
         self.last_output = 0.0
         self.integral = 0.0
         self.previous_rate = 0.0  # the gimbal at rest
+        self.previous_acceleration = 0.0
+        self.previous_feed_forward = 0.0
+        self.previous_setpoint = setpoint
+        self.previous_measured = measured
+        self.fresh_error = setpoint - measured
+        self.repeats = 0
 
-    def _law(self, setpoint: float, error: float, setpoint_rate: float) -> float:
+    def update(self, setpoint: float, measured: float, setpoint_rate: float = 0.0,
+               setpoint_acceleration: float = 0.0) -> float:
+        """One sample (as :meth:`Controller.update`), with the extension's stale-measurement
+        guard: while the measured position repeats exactly although the set point moved by
+        more than ``stale_step`` (rad) since the last sample, for at most
+        :data:`STALE_HOLD_LIMIT` samples, the feedback works on the last fresh error and the
+        integral holds, so that a frozen encoder does not wind the loop up into an end stop
+        (the feed-forward goes on along the path)."""
+        error = setpoint - measured
+        if self.extension.active and self.stale_step > 0.0:
+            moved = abs(setpoint - self.previous_setpoint) > self.stale_step
+            self.repeats = self.repeats + 1 if (measured == self.previous_measured and moved) \
+                else 0
+            self.holding = 0 < self.repeats <= STALE_HOLD_LIMIT
+            if self.holding:
+                error = self.fresh_error
+            else:
+                self.fresh_error = error
+            self.previous_setpoint = setpoint
+            self.previous_measured = measured
+        u = clamp_voltage(self._law(setpoint, error, setpoint_rate, setpoint_acceleration))
+        self.holding = False
+        self.last_output = u
+        return u
+
+    def _law(self, setpoint: float, error: float, setpoint_rate: float,
+             setpoint_acceleration: float) -> float:
         c = self.ff(setpoint) + self.pd(error)
         u = c * self.inverse_gain(c) if self.inverse_gain is not None else c
         x = self.extension
         if not x.active:
             return u
         T = self.period
-        self.integral = min(INTEGRAL_LIMIT, max(-INTEGRAL_LIMIT,
-                                                self.integral + x.kI * T * error))
-        acceleration = (setpoint_rate - self.previous_rate) / T
+        if not self.holding:
+            self.integral = min(INTEGRAL_LIMIT, max(-INTEGRAL_LIMIT,
+                                                    self.integral + x.kI * T * error))
+        step = setpoint_rate - self.previous_rate - \
+            0.5 * T * (setpoint_acceleration + self.previous_acceleration)
+        acceleration = setpoint_acceleration + step / T
         self.previous_rate = setpoint_rate
+        self.previous_acceleration = setpoint_acceleration
         friction = min(1.0, max(-1.0, setpoint_rate / FRICTION_RATE_SCALE))
-        return u + self.integral + x.kV * setpoint_rate + x.kA * acceleration + x.uC * friction
+        f = x.kV * setpoint_rate + x.kA * acceleration + x.uC * friction
+        change = f - self.previous_feed_forward
+        self.previous_feed_forward = f
+        return u + self.integral + f + x.tF * change / T

@@ -22,7 +22,7 @@ TUNED_SECTION = "{strategy}.tuned"
 #: unit of each gain (V, rad, s)
 GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF": "V/rad",
               "ff_corner_hz": "Hz", "kI": "V/(rad.s)", "kV": "V.s/rad", "kA": "V.s2/rad",
-              "uC": "V"}
+              "uC": "V", "tF": "s"}
 #: the gains of the thesis's structure of each strategy (Tables 4.1-4.10): positive
 THESIS_GAINS = {"linear": ("gain",), "gain_scheduling": ("kP", "kD", "kN"),
                 "final": ("kP", "kD", "kN", "kFF", "ff_corner_hz")}
@@ -36,6 +36,10 @@ STRATEGY_GAINS = {s: THESIS_GAINS[s] + OPTIONAL_GAINS[s] for s in THESIS_GAINS}
 SHIPPED_TUNINGS = {axis: Path(__file__).parent / "data" / "tuned" / f"{axis}.toml"
                    for axis in ("inner", "outer")}
 PROVENANCE = ("plant_parameters", "setpoint", "objective", "date", "seed")
+#: the set point's preview a tuning is made for by default (s): one sample period
+#: (controllers/data/*.toml sample.period), the extra delay of a Jacobi host; the demo's
+#: FlareSetpoint runs with it (scenarios/flare_final_mil.toml, tests/test_tuning.py)
+PREVIEW_LEAD = 0.01
 
 
 class TuningFileError(ValueError):
@@ -123,7 +127,7 @@ def tuning_toml(axis: str, strategy: str, gains: Mapping[str, float],
     source : str
         The source recorded on each gain.
     """
-    lines = ["# Controller gains tuned by `gimbal tune` (controllers/tuning.py), in the format "
+    lines = ["# Controller gains tuned by `gimbal tune` (analysis/tuning.py), in the format "
              "of controllers/data/<axis>.toml.",
              f"axis = {_toml_value(axis)}", f"strategy = {_toml_value(strategy)}"]
     lines += [f"{k} = {_toml_value(str(provenance[k]))}" for k in PROVENANCE]

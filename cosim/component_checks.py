@@ -19,6 +19,13 @@ from cosim.problems import Problems
 PLANT_VARIABLES = {"initial_position", "travel.lower", "travel.upper", "parameter_file"}
 
 
+def is_model_parameter(name: str) -> bool:
+    """Whether a plant FMU's parameter is one of its model's (``motor.J``,
+    ``effects.torque_bias.torque``...): those have dotted names (fmus/catalog.py), the FMU's
+    own (``initial_position``, ``max_step``...) have none."""
+    return "." in name
+
+
 @cache
 def catalog_role(model_name: str) -> tuple[str, str, str] | None:
     """``("plant", axis, kind)`` or ``("controller", axis, strategy)`` for an FMU of the set
@@ -62,8 +69,46 @@ def check_values(problems: Problems, key: str, model_name: str,
     if parameters.get("tuning_file") and "tuning_file" in variables:
         _check_tuning_file(problems, where_set["tuning_file"], model_name,
                            parameters["tuning_file"])
-    if PLANT_VARIABLES <= set(variables) and PLANT_VARIABLES & set(parameters):
+    if PLANT_VARIABLES <= set(variables) and (
+            (PLANT_VARIABLES | set(BUILD_PARAMETERS)) & set(parameters)
+            or any(is_model_parameter(n) for n in parameters)):
         _check_plant(problems, key, model_name, variables, parameters, where_set)
+
+
+def resolve_tuning(problems: Problems, model_name: str, parameters: dict[str, Any],
+                   where_set: dict[str, str]) -> None:
+    """A controller given both ``tuning`` (a thesis table) and a ``tuning_file``: the file's
+    gains replace the table's, so one of the two would be ignored. The command line wins
+    over the scenario file: a ``--set`` or a sweep's ``--vary`` of one drops the other from
+    the scenario (removed from ``parameters``); given at the same level (both in the file,
+    or both by ``--set``) they are refused, naming both.
+
+    Parameters
+    ----------
+    problems : Problems
+    model_name : str
+        The FMU's model name (only the set's controllers are resolved).
+    parameters : dict
+        The parameter values of the scenario and ``--set``; changed in place.
+    where_set : dict
+        Variable -> the key that set it (``--set x.y`` for the command line).
+    """
+    if "tuning" not in parameters or not parameters.get("tuning_file"):
+        return
+    role = catalog_role(model_name)
+    if role is None or role[0] != "controller":
+        return
+    # a --set (``--set x.y``) and a sweep's sample of --vary (``sample x.y``, cosim/sweep.py)
+    # are the command line's
+    by_command = {name: where_set[name].startswith(("--", "sample "))
+                  for name in ("tuning", "tuning_file")}
+    if by_command["tuning"] != by_command["tuning_file"]:
+        del parameters["tuning_file" if by_command["tuning"] else "tuning"]
+        return
+    problems.add(f"{where_set['tuning']}, {where_set['tuning_file']}",
+                 f"both a tuning ({parameters['tuning']!r}) and a tuning_file are given; the "
+                 "file's gains replace the table's, so the tuning would be ignored: give one "
+                 "(a --set of either wins over the scenario file's other)")
 
 
 def _check_tuning(problems: Problems, where: str, model_name: str, tuning: str) -> None:
@@ -105,6 +150,7 @@ def _check_plant(problems: Problems, key: str, model_name: str,
     axis = role[1] if role is not None and role[0] == "plant" else None
     from_file: dict[str, float] = {}
     path = parameters.get("parameter_file", "")
+    params = None
     if path:
         where = where_set["parameter_file"]
         try:
@@ -117,6 +163,9 @@ def _check_plant(problems: Problems, key: str, model_name: str,
         for name in ("travel.lower", "travel.upper"):
             if name in params:
                 from_file[name] = float(params.value(name))
+    if role is not None and role[0] == "plant" and \
+            not _check_model(problems, role, params, variables, parameters, where_set):
+        return
 
     def effective(name: str) -> float:
         start = float(variables[name].start)
@@ -135,16 +184,64 @@ def _check_plant(problems: Problems, key: str, model_name: str,
                      f"{upper:g}] rad (expected a position within it)")
 
 
+#: a plant FMU's own parameters that its model is built with (fmus/plant.py)
+BUILD_PARAMETERS = ("max_step", "encoder_counts")
+
+
+def _check_model(problems: Problems, role: tuple[str, str, str], params,
+                 variables: dict[str, VariableInfo], parameters: dict[str, Any],
+                 where_set: dict[str, str]) -> bool:
+    """Build the plant's model as the FMU will (its parameter file, or the thesis's, with the
+    model parameters set on top, :func:`models.effects.with_host_values`; its ``max_step``
+    and encoder), so that a value no gimbal can have (``motor.J = -1``) or a parameter the
+    model lacks is refused at load, naming the key or ``--set`` that gave it. Returns
+    whether the model was built."""
+    from models import make_plant
+    from models.effects import with_host_values
+    from models.params import load_builtin
+    from models.sensors import Encoder
+
+    _, axis, kind = role
+    values = {n: v for n, v in parameters.items() if is_model_parameter(n)}
+    path = parameters.get("parameter_file", "")
+    built = {n: parameters[n] for n in BUILD_PARAMETERS if n in parameters}
+    if not values and not path and not built:
+        return True  # the thesis model as built and tested
+    base = params if params is not None else load_builtin(axis)
+    model = path or "the built-in (thesis) parameters"
+    max_step = float(built.get("max_step", variables["max_step"].start))
+    counts = int(built.get("encoder_counts", variables["encoder_counts"].start))
+    try:
+        make_plant(axis, kind, with_host_values(base, values, "the scenario", model), max_step)
+        if counts:
+            Encoder(counts)
+    except ValueError as exc:  # ParameterFileError is one
+        text = str(exc).removeprefix(f"{base.origin}: ")
+        culprits = [n for n in (*values, *built) if n in text]
+        if "encoder counts" in text and "encoder_counts" in built:
+            culprits.append("encoder_counts")
+        culprits = culprits or (["parameter_file"] if path else [*values, *built])
+        problems.add(", ".join(where_set[n] for n in culprits),
+                     f"refused by the {kind} model of the {axis} gimbal"
+                     + ("" if model in text else f" ({model})") + f": {text}")
+        return False
+    return True
+
+
 #: the final controllers' input that only their extension reads (controllers.laws.Extension)
 RATE_INPUT = "setpoint_rate"
+#: the final controllers' input that may stay unconnected whatever the gains: without it the
+#: extension's acceleration is the difference of the rate (controllers.laws.Extension)
+ACCELERATION_INPUT = "setpoint_acceleration"
 
 
 def unfed_input_problem(model_name: str, input_name: str,
                         parameters: dict[str, Any]) -> str | None:
     """Why an input left unconnected (at its start value) is a problem, or None when it
-    may stay so: a final controller's ``setpoint_rate`` may, unless its gains feed the set
-    point's rate forward (a tuning file's or parameters' kV, kA or uC above zero), which
-    would silently lose that feed-forward at 0 rad/s.
+    may stay so: a final controller's ``setpoint_acceleration`` may, and its
+    ``setpoint_rate`` unless its gains feed the set point's rate forward (a tuning file's or
+    parameters' kV, kA or uC above zero), which would silently lose that feed-forward at
+    0 rad/s.
 
     Parameters
     ----------
@@ -158,6 +255,8 @@ def unfed_input_problem(model_name: str, input_name: str,
     generic = (f"input {input_name!r} is not connected (connect it, or give it a value under "
                "'start')")
     role = catalog_role(model_name)
+    if role is not None and role[0] == "controller" and input_name == ACCELERATION_INPUT:
+        return None
     if input_name != RATE_INPUT or role is None or role[0] != "controller":
         return generic
     from controllers.laws import Extension

@@ -3,17 +3,12 @@ its model description (and, for the set's own FMUs, against what they accept).""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from cosim.component_checks import check_values
-from cosim.fmu_files import (
-    VariableInfo,
-    fmu_directories,
-    is_path_reference,
-    read_variables,
-    resolve_fmu,
-)
+from cosim.component_checks import check_values, resolve_tuning
+from cosim.fmu_files import VariableInfo, not_found, read_variables, resolve_fmu
 from cosim.model import Component
 from cosim.problems import Problems, a, check_keys, number, suggest, type_problem
 from cosim.tuning_inline import inline_tuning_file
@@ -22,7 +17,8 @@ COMPONENT_KEYS = {"fmu", "parameters", "start", "step"}
 
 
 def load_component(problems: Problems, name: str, table: Any, base: Path,
-                   step: float | None, overrides: dict[str, Any]) -> Component | None:
+                   step: float | None, overrides: dict[str, Any],
+                   labels: Mapping[str, str] | None = None) -> Component | None:
     """Read one component table; None (after adding the problems) when its FMU is unusable.
 
     Parameters
@@ -38,6 +34,9 @@ def load_component(problems: Problems, name: str, table: Any, base: Path,
         The scenario's base step (s); None when it is invalid.
     overrides : dict
         ``--set`` values for this component, variable -> value.
+    labels : mapping, optional
+        How messages name an override ``<name>.<variable>`` (default ``--set
+        <name>.<variable>``; ``gimbal sweep`` names its ``--vary`` values so).
     """
     key = f"components.{name}"
     if not isinstance(table, dict):
@@ -50,10 +49,7 @@ def load_component(problems: Problems, name: str, table: Any, base: Path,
         return None
     path = resolve_fmu(reference, base)
     if path is None:
-        where = "relative to the scenario file" if is_path_reference(reference) else \
-            f"in {', '.join(map(str, fmu_directories()))} (run `python build.py` to build " \
-            "the FMUs)"
-        problems.add(f"{key}.fmu", f"FMU {reference!r} not found {where}")
+        problems.add(f"{key}.fmu", not_found(reference))
         return None
     try:
         md, variables, feedthrough = read_variables(path)
@@ -87,7 +83,7 @@ def load_component(problems: Problems, name: str, table: Any, base: Path,
                 where_set[var_name] = where
     for var_name, value in overrides.items():
         var = variables.get(var_name)
-        where = f"--set {name}.{var_name}"
+        where = (labels or {}).get(f"{name}.{var_name}", f"--set {name}.{var_name}")
         if var is None:
             problems.add(where, f"{md.modelName} has no variable {var_name!r}"
                          + suggest(var_name, variables, None))
@@ -99,6 +95,7 @@ def load_component(problems: Problems, name: str, table: Any, base: Path,
             section = "parameters" if var.causality == "parameter" else "start"
             values[section][var_name] = resolve_path(var, value, Path.cwd())
             where_set[var_name] = where
+    resolve_tuning(problems, md.modelName, values["parameters"], where_set)
     check_values(problems, key, md.modelName, variables, values["parameters"], where_set)
     if is_standalone_c(md):
         values["parameters"] = for_c_fmu(problems, md.modelName, variables,

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.metrics import ACCURACY_GOAL, moving_rms
 from cosim.criteria import BOUNDS, EVENT, RECOVERY, Criterion
 from cosim.hardware_swap import HARDWARE_COMPONENT
 from cosim.master import RunResult
 from hardware.link import device_events_in
+from measures.accuracy import ACCURACY_GOAL, moving_rms
 
 
 def device_events_seen(result: RunResult) -> set[str]:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 from cosim.errors import RunStoppedError, StepFailedError
 from cosim.events import Event, FaultSpec, FiredEvent
+from cosim.master import StepPlan
 from cosim.model import Scenario
 from cosim.runlog import LogRecord
 from cosim.signal_faults import FAULT_KINDS, ActiveFault
@@ -96,7 +97,7 @@ class EventEngine:
     first, rest : list of str
         The components of the master's two groups, in order (cosim.master.step_groups).
     first_plan, rest_plan : list of tuple
-        Their step plans (cosim.master.Instance.plan).
+        Their step plans (cosim.master.StepPlan.row).
     step_group : callable
         cosim.master's ``_step_group(plan, out, n, t, sequential=True)``.
     set_value : callable
@@ -150,8 +151,8 @@ class EventEngine:
                 else:
                     measured.add(cond.gimbal)
                     self._armed.append((event, None))
-        from analysis.metrics import MovingRms
         from cosim.report import mrms_window
+        from measures.accuracy import MovingRms
 
         #: gimbal -> (set-point slot, position slot, MovingRms, current mRMS)
         self._gimbals = {g: [self._value_slot(sp, fault_slots), self._value_slot(pos, fault_slots),
@@ -168,7 +169,10 @@ class EventEngine:
                        for name in first}
         # nan faults: connection index -> (target component, input)
         self._targets = {i: (conns[i].target, conns[i].input) for i in fault_slots}
-        self._rest_ratio = {p[0].name: p[1] for p in rest_plan}
+        self._rest_ratio = {p.instance.name: p.ratio for p in map(StepPlan._make, rest_plan)}
+        #: each member of the first group: (its plan's row alone, its name, its step ratio)
+        self._first_members = [([row], plan.instance.name, plan.ratio)
+                               for row, plan in ((r, StepPlan._make(r)) for r in first_plan)]
 
     def _value_slot(self, ref, fault_slots: dict[int, int]) -> int:
         """The buffer slot holding the value of ``ref`` at each point after the row."""
@@ -196,12 +200,11 @@ class EventEngine:
 
     def step_first(self, n: int, t: float) -> None:
         """The master's first group at point ``n``, one member at a time."""
-        for entry in self.first_plan:
-            self.step_group([entry], self.out, n, t)
-            name = entry[0].name
+        for member, name, ratio in self._first_members:
+            self.step_group(member, self.out, n, t)
             for i, source, target in self._after[name]:
                 self._evaluate(i, source, target)
-            if not n % entry[1]:
+            if not n % ratio:
                 self._refused_nan(name, t)
 
     def after_row(self, n: int, t: float) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,6 +74,29 @@ def resolve_fmu(reference: str, base: Path) -> Path | None:
         if path.is_file():
             return path
     return None
+
+
+def not_found(reference: str) -> str:
+    """Why the FMU a scenario's ``fmu = ...`` names was not found, and what to do: an FMU
+    of the set that is not built yet gets the build command; any other name gets the close
+    names among the set's FMUs and those in :func:`fmu_directories` (a misspelling is not
+    cured by building)."""
+    if is_path_reference(reference):
+        return f"FMU {reference!r} not found relative to the scenario file"
+    from fmus.catalog import entries
+
+    folders = fmu_directories()
+    where = ", ".join(map(str, folders))
+    catalog = set(entries())
+    if reference in catalog:
+        return (f"FMU {reference!r} not found in {where}: it is one of the set's FMUs, not "
+                "built yet (run `python build.py` to build the FMUs)")
+    present = {p.stem for folder in folders if folder.is_dir() for p in folder.glob("*.fmu")}
+    close = difflib.get_close_matches(reference, sorted(catalog | present), n=1)
+    return (f"FMU {reference!r} not found in {where}"
+            + (f"; did you mean {close[0]!r}?" if close else
+               " (expected the name of an FMU there, docs/fmus.md lists the set's, or a "
+               "path to a .fmu file)"))
 
 
 def read_variables(path: Path):

@@ -17,7 +17,9 @@ That is the Gauss-Seidel order (``algorithm="gauss-seidel"``, the default). With
 ``algorithm="jacobi"`` every component, the controllers too, takes its inputs from the
 outputs at t_n, taken before any of them steps, after the row at t_n is written: what
 libcosim and Ecos do (docs/scenarios.md). A controller's voltage then acts one step later
-than in Gauss-Seidel (one sample of delay).
+than in Gauss-Seidel (one sample of delay); the master tells the controllers so (their
+``delayed_host`` parameter, cosim/model.py ``values_for_host``) and, as libcosim and Ecos,
+passes values on in initialisation, so that the first sample's command acts from the start.
 
 A component with step m h steps at every m-th point with step m h and holds its outputs in
 between (multi-rate). Each FMU is instantiated once per run and terminated and freed
@@ -43,6 +45,7 @@ from collections.abc import Callable
 from ctypes import c_double, c_uint, sizeof
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -184,6 +187,35 @@ class Interrupt:
                 signal.signal(signum, previous)
 
 
+class StepPlan(NamedTuple):
+    """What :func:`_step_group` needs to step one instance, looked up once per run
+    (:meth:`Instance.plan`). The per-step loop takes each as a plain tuple in this field
+    order (:meth:`row`): CPython unpacks and indexes an exact tuple on a fast path that a
+    named tuple misses (as fast as the positional tuple before: bench/events.py,
+    docs/performance.md)."""
+
+    instance: Instance
+    ratio: int  # its step ratio: stepped at the points n with n % ratio == 0
+    h: float  # its macro step, ratio times the scenario's (s)
+    timer: list[float] | None  # its step times are appended here (s), or None
+    sources: tuple[tuple[int, int], ...]  # (input slot, index in the shared output buffer)
+    in_val: Any  # the ctypes array of its connected inputs
+    set_real: Callable  # fmi2SetReal
+    set_args: tuple | None  # its arguments (None: no connected inputs)
+    do_step: Callable  # fmi2DoStep
+    component: Any  # the FMU instance (fmi2Component)
+    get_real: Callable  # fmi2GetReal
+    get_args: tuple | None  # its arguments (None: no outputs read)
+
+    def row(self) -> tuple:
+        """The plan as the plain tuple :func:`_step_group` steps."""
+        return tuple(self)
+
+
+#: positions in a :meth:`StepPlan.row` of what the copy of the inputs reads
+_RATIO, _SOURCES, _IN_VAL = (StepPlan._fields.index(f) for f in ("ratio", "sources", "in_val"))
+
+
 class Instance:
     """One instantiated FMU with pre-built value-reference and value arrays for its
     connected inputs and read outputs.
@@ -273,17 +305,14 @@ class Instance:
         if self._n_out:
             self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_val)
 
-    def plan(self, ratio: int, h: float, timer: list[float] | None) -> tuple:
-        """What :func:`_step_group` needs to step this instance, looked up once per run:
-        (instance, step ratio, its step ``ratio * h``, timer or None, its inputs' copies from
-        the shared buffer, the input array, fmi2SetReal and its arguments (None: no inputs),
-        fmi2DoStep, the FMU instance, fmi2GetReal and its arguments (None: no outputs
-        read))."""
+    def plan(self, ratio: int, h: float, timer: list[float] | None) -> StepPlan:
+        """What :func:`_step_group` needs to step this instance with step ratio ``ratio``
+        on the scenario's step ``h`` (s), its step times appended to ``timer`` (or None)."""
         c = self.fmu.component
         set_args = (c, self._in_vr, self._n_in, self._in_val) if self._n_in else None
         get_args = (c, self._out_vr, self._n_out, self._out_val) if self._n_out else None
-        return (self, ratio, ratio * h, timer, tuple(self.sources), self._in_val,
-                self._set_real, set_args, self._do_step, c, self._get_real, get_args)
+        return StepPlan(self, ratio, ratio * h, timer, tuple(self.sources), self._in_val,
+                        self._set_real, set_args, self._do_step, c, self._get_real, get_args)
 
     def set_start_values(self, values: dict) -> None:
         comp = self.component
@@ -399,7 +428,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
     engine = None
     with Interrupt() as interrupt:
         try:
-            instances = _instantiate(scenario, names, workdir, log)
+            instances = _instantiate(scenario, names, workdir, log, algorithm == "jacobi")
             faulted = _faulted(scenario)
             out, slot, fault_slots = _wire(scenario, instances, index, faulted)
             record, constants = _recorders(scenario, out, slot, fault_slots)
@@ -407,7 +436,7 @@ def run(scenario: Scenario, progress: Progress | None = None,
             time_slot = int(record[0])
             t0, h, steps = scenario.start_time, scenario.step, scenario.steps
             plans = [[instances[index[m]].plan(scenario.components[m].step_ratio, h,
-                                               timers.get(index[m])) for m in group]
+                                               timers.get(index[m])).row() for m in group]
                      for group in (feed, others)]
             feed_plan, other_plan = plans
             if scenario.events:  # else the lean loop, as fast as before events existed
@@ -492,8 +521,8 @@ def _reason(log: list[LogRecord], component: str | None, instance: Instance | No
     return f" — {chosen.splitlines()[0]}" if chosen else ""
 
 
-def _instantiate(scenario: Scenario, names: list[str], workdir: Path, log: list[LogRecord]
-                 ) -> list[Instance]:
+def _instantiate(scenario: Scenario, names: list[str], workdir: Path, log: list[LogRecord],
+                 jacobi: bool = False) -> list[Instance]:
     from fmpy import extract
 
     instances = []
@@ -511,9 +540,41 @@ def _instantiate(scenario: Scenario, names: list[str], workdir: Path, log: list[
                                                         stopTime=scenario.stop_time))
         _call(inst, inst.fmu.enterInitializationMode)
         inst.initialized = True
-        _call(inst, lambda i=inst, c=comp: i.set_start_values({**c.parameters, **c.start}))
+        _call(inst, lambda i=inst, c=comp: i.set_start_values(c.values_for_host(jacobi)))
+    _propagate_initial_values(scenario, instances)
+    for inst in instances:
         _call(inst, inst.fmu.exitInitializationMode)
     return instances
+
+
+def _propagate_initial_values(scenario: Scenario, instances: list[Instance]) -> None:
+    """In initialisation mode, the connected outputs to the inputs they feed, as libcosim
+    and Ecos do before the first step: as many passes as there are components, or until
+    nothing changes. A controller then outputs its first sample's command (fmus/
+    controller.py), which a Jacobi step applies from the start. An output that is not yet
+    a finite number (the hardware FMU's before it connects) is not passed on."""
+    by_name = {inst.name: inst for inst in instances}
+    links = []
+    for c in scenario.connections:
+        source, target = by_name[c.source], by_name[c.target]
+        out_var = source.component.variables[c.output]
+        in_var = target.component.variables[c.input]
+        if out_var.type == in_var.type == "Real":
+            links.append((source, out_var.value_reference, target, in_var.value_reference))
+    passed: dict[tuple[str, int], float] = {}
+    for _ in range(len(instances)):
+        changed = False
+        for source, out_vr, target, in_vr in links:
+            value: list[float] = []
+            _call(source, lambda s=source, r=out_vr, v=value: v.extend(s.fmu.getReal([r])))
+            key = (target.name, in_vr)
+            if not np.isfinite(value[0]) or passed.get(key) == value[0]:
+                continue
+            passed[key] = value[0]
+            _call(target, lambda t=target, r=in_vr, x=value[0]: t.fmu.setReal([r], [x]))
+            changed = True
+        if not changed:
+            break
 
 
 def _call(inst: Instance, function) -> None:
@@ -622,8 +683,8 @@ def _recorders(scenario: Scenario, buffer, slot: dict, fault_slots: dict | None 
 
 def _step_group(plan: list[tuple], out, n: int, t: float,
                 sequential: bool = True) -> None:
-    """Step the members of ``plan`` (:meth:`Instance.plan`, in order) that are due at point
-    ``n`` from ``t`` over their macro step; ``out`` is the shared output buffer.
+    """Step the members of ``plan`` (:meth:`StepPlan.row` of each, in order) that are due at
+    point ``n`` from ``t`` over their macro step; ``out`` is the shared output buffer.
 
     ``sequential`` (the direct-feedthrough group, in dependency order): each member reads
     its inputs just before its step, so it sees what the members before it computed for
@@ -633,13 +694,13 @@ def _step_group(plan: list[tuple], out, n: int, t: float,
     """
     if not sequential:
         for entry in plan:
-            if not n % entry[1]:
-                in_val = entry[5]
-                for k, j in entry[4]:
+            if not n % entry[_RATIO]:
+                in_val = entry[_IN_VAL]
+                for k, j in entry[_SOURCES]:
                     in_val[k] = out[j]
     clock = time.perf_counter
     for (inst, ratio, h, timer, sources, in_val, set_real, set_args, do_step, c, get_real,
-         get_args) in plan:
+         get_args) in plan:  # StepPlan's fields
         if n % ratio:
             continue
         t_start = clock() if timer is not None else 0.0

@@ -8,6 +8,7 @@ from typing import Any
 
 from cosim.criteria import Criterion
 from cosim.fmu_files import VariableInfo
+from fmus.variables import DELAYED_HOST
 
 #: ``(component, variable)``: one variable of one component
 Reference = tuple[str, str]
@@ -51,6 +52,17 @@ class Component:
     def variables_of(self, causality: str) -> list[VariableInfo]:
         """The variables of ``causality`` (input, output, parameter...), in declared order."""
         return [v for v in self.variables.values() if v.causality == causality]
+
+    def values_for_host(self, jacobi: bool) -> dict[str, Any]:
+        """The values set before initialisation: the parameters and input start values, and
+        for a Jacobi host (each output acts a step after the doStep that computed it) the
+        FMU's ``DELAYED_HOST`` parameter true where it declares one and the scenario does
+        not set it: a controller then takes the sample it computed in initialisation, which
+        the host applies over the first step, as its first (fmus/controller.py)."""
+        values = {**self.parameters, **self.start}
+        if jacobi and DELAYED_HOST in self.variables and DELAYED_HOST not in values:
+            values[DELAYED_HOST] = True
+        return values
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,15 @@
 """What a run records: ``scenario.record`` (results.csv), ``[log]`` (log.csv in the
-measured-data format, analysis/measured.py), and whether the recording fits in memory."""
+measured-data format, measures/measured_csv.py), and whether the recording fits in memory."""
 
 from __future__ import annotations
 
 import os
 from typing import Any
 
-from analysis.measured import COLUMNS
 from cosim.model import Component, Reference
 from cosim.problems import Problems
 from cosim.wiring import BrokenReferenceError, reference
+from measures.measured_csv import COLUMNS
 
 LOG_COLUMNS = COLUMNS[1:]  # the measured-data CSV's columns after time
 BYTES_PER_VALUE = 8  # float64

@@ -6,12 +6,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from analysis.measured import write_measured
-from analysis.metrics import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms, rms
 from cosim.criterion_values import (
     criterion_value,
     device_events_seen,
@@ -24,6 +23,8 @@ from cosim.master import RunResult
 from cosim.recording_formats import write_formats
 from hardware.link import COUNTERS, counter_output, device_events_in
 from hardware.realtime import summarize
+from measures.accuracy import ACCURACY_GOAL, MRMS_SAMPLE_TIME, MRMS_WINDOW, moving_rms, rms
+from measures.measured_csv import write_measured
 
 #: the columns of DIR/events.csv
 EVENT_COLUMNS = ("time", "event", "what")
@@ -194,7 +195,7 @@ def write_events(rows: list[FiredEvent], path: Path) -> None:
 
 
 def write_measured_log(result: RunResult, path: Path) -> None:
-    """The scenario's [log] columns as a measured-data CSV (analysis/measured.py), uniform
+    """The scenario's [log] columns as a measured-data CSV (measures/measured_csv.py), uniform
     sampling at the scenario step."""
     columns = {"time": result.column("time")}
     columns.update({name: result.column(".".join(ref))
@@ -231,36 +232,104 @@ def write_outputs(result: RunResult, out: Path, formats: tuple[str, ...] = ()
     return metrics, paths
 
 
-def plot_gimbals(result: RunResult, out: Path) -> list[Path]:
-    """One PNG per gimbal: set point and position, error, and mRMS over time."""
+#: which panel of a gimbal's figure draws a criterion on each gimbal metric
+CRITERION_PANELS = {"max_mrms": "mrms", "rms_error": "mrms", "max_abs_error": "error"}
+THESIS_GOAL_LABEL = (f"thesis goal (Sect. 2.4.2): max mRMS < {ACCURACY_GOAL * 1e3:.2f} mrad")
+
+
+@dataclass(frozen=True)
+class LimitLine:
+    """A horizontal line of a gimbal's figure: a criterion's limit or the thesis goal.
+
+    Attributes
+    ----------
+    panel : {"error", "mrms"}
+        The panel it is drawn on (an ``max_abs_error`` limit at plus and minus ``value``).
+    value : float
+        The limit (rad).
+    label : str
+        Its legend entry: the criterion as the scenario writes it, in mrad, and whether the
+        run meets it.
+    kind : {"criterion", "thesis_goal"}
+    """
+
+    panel: str
+    value: float
+    label: str
+    kind: str
+
+
+def limit_lines(result: RunResult, gimbal: str, metrics: dict | None = None
+                ) -> list[LimitLine]:
+    """The lines ``gimbal``'s figure draws: each of the scenario's criteria on that gimbal
+    (on the panel of its metric, labelled with the criterion, the run's value and whether
+    it passes), and the thesis goal on the mRMS panel, labelled as the thesis's."""
+    metrics = gimbal_metrics(result) if metrics is None else metrics
+    lines = []
+    for c in result.scenario.criteria:
+        head, _, name = c.metric.partition(".")
+        if name != gimbal or head not in CRITERION_PANELS:
+            continue
+        value = metrics.get(gimbal, {}).get(head) if result.completed else None
+        verdict = "not evaluated" if value is None else \
+            f"{'passed' if c.evaluate(value) else 'FAILED'} with {value * 1e3:.2f} mrad"
+        lines.append(LimitLine(CRITERION_PANELS[head], c.limit,
+                               f"criterion {c.text} ({c.limit * 1e3:.2f} mrad): {verdict}",
+                               "criterion"))
+    lines.append(LimitLine("mrms", ACCURACY_GOAL, THESIS_GOAL_LABEL, "thesis_goal"))
+    return lines
+
+
+LINE_STYLES = {"criterion": {"color": "tab:red", "ls": "--", "lw": 1.2},
+               "thesis_goal": {"color": "tab:gray", "ls": ":", "lw": 1.2}}
+
+
+def gimbal_figure(result: RunResult, name: str, metrics: dict | None = None):
+    """One gimbal's figure: set point and position, error, and mRMS over time, with the
+    lines of :func:`limit_lines` (a matplotlib Figure; the caller saves and closes it)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    paths = []
     t = result.column("time")
     window = mrms_window(result.scenario.step)
-    for name, (sp, pos) in result.scenario.gimbals.items():
-        setpoint, position = result.column(".".join(sp)), result.column(".".join(pos))
-        error = setpoint - position
-        fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-        axes[0].plot(t, setpoint, "k--", label=f"set point ({'.'.join(sp)})")
-        axes[0].plot(t, position, label=f"position ({'.'.join(pos)})")
-        axes[0].set_ylabel("rad")
-        axes[0].legend(fontsize=8)
-        axes[1].plot(t, error * 1e3)
-        axes[1].set_ylabel("error (mrad)")
-        axes[2].plot(t[1:], moving_rms(error[1:], window) * 1e3)
-        axes[2].axhline(ACCURACY_GOAL * 1e3, color="r", ls=":", label="goal 2.00 mrad")
-        axes[2].set_ylabel("mRMS (mrad)")
-        axes[2].set_xlabel("time (s)")
-        axes[2].legend(fontsize=8)
-        for ax in axes:
-            ax.grid(alpha=0.3)
-        status = "" if result.completed else f" - STOPPED: {result.error}"
-        fig.suptitle(f"{result.scenario.name}: {name} gimbal{status}", fontsize=10)
-        fig.tight_layout()
+    sp, pos = result.scenario.gimbals[name]
+    setpoint, position = result.column(".".join(sp)), result.column(".".join(pos))
+    error = setpoint - position
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    axes[0].plot(t, setpoint, "k--", label=f"set point ({'.'.join(sp)})")
+    axes[0].plot(t, position, label=f"position ({'.'.join(pos)})")
+    axes[0].set_ylabel("rad")
+    axes[1].plot(t, error * 1e3, label="set point - position")
+    axes[1].set_ylabel("error (mrad)")
+    axes[2].plot(t[1:], moving_rms(error[1:], window) * 1e3,
+                 label=f"moving RMS (4.3), {window}-sample window")
+    axes[2].set_ylabel("mRMS (mrad)")
+    axes[2].set_xlabel("time (s)")
+    panels = {"error": axes[1], "mrms": axes[2]}
+    for line in limit_lines(result, name, metrics):
+        ax, style = panels[line.panel], LINE_STYLES[line.kind]
+        ax.axhline(line.value * 1e3, label=line.label, **style)
+        if line.panel == "error":  # |error| < limit: both signs
+            ax.axhline(-line.value * 1e3, **style)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    status = "" if result.completed else f" - STOPPED: {result.error}"
+    fig.suptitle(f"{result.scenario.name}: {name} gimbal{status}", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_gimbals(result: RunResult, out: Path) -> list[Path]:
+    """One PNG per gimbal (:func:`gimbal_figure`), ``<gimbal>.png`` in ``out``."""
+    import matplotlib.pyplot as plt
+
+    paths = []
+    metrics = gimbal_metrics(result)
+    for name in result.scenario.gimbals:
+        fig = gimbal_figure(result, name, metrics)
         path = out / f"{name}.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)

@@ -83,10 +83,20 @@ def _read(path: Path) -> dict:
         raise ScenarioError([f"{path}: not valid TOML ({exc})"]) from None
 
 
+def _required(problems: Problems, head: dict, key: str, expected: str,
+              positive: bool = False) -> float | None:
+    """``scenario.<key>``, a number the scenario must give."""
+    if key not in head:
+        problems.add(f"scenario.{key}", f"missing key (expected {expected})")
+        return None
+    return number(problems, f"scenario.{key}", head[key], positive=positive)
+
+
 def _times(problems: Problems, head: dict) -> tuple[float | None, float | None, float | None]:
     start = number(problems, "scenario.start_time", head.get("start_time", 0.0))
-    stop = number(problems, "scenario.stop_time", head.get("stop_time"))
-    step = number(problems, "scenario.step", head.get("step"), positive=True)
+    stop = _required(problems, head, "stop_time", "the end time in s, a finite number")
+    step = _required(problems, head, "step", "the base step in s, a positive number",
+                     positive=True)
     if None not in (start, stop, step):
         steps = (stop - start) / step
         if stop <= start:
@@ -100,7 +110,8 @@ def _times(problems: Problems, head: dict) -> tuple[float | None, float | None, 
 def load_scenario(path: str | Path, overrides: list[str] | None = None,
                   hardware: str | None = None,
                   hardware_parameters: dict[str, Any] | None = None,
-                  settings: Mapping[str, Mapping[str, Any]] | None = None) -> Scenario:
+                  settings: Mapping[str, Mapping[str, Any]] | None = None,
+                  labels: Mapping[str, str] | None = None) -> Scenario:
     """Read and validate a scenario file; raises :class:`ScenarioError` with every problem.
 
     Parameters
@@ -117,6 +128,9 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
     settings : mapping, optional
         ``{component: {variable: value}}``: settings applied like ``overrides``, for callers
         that hold the values rather than ``--set`` text (they win over ``overrides``).
+    labels : mapping, optional
+        How messages name a setting ``component.variable`` (default ``--set
+        component.variable``), e.g. ``--vary ...`` for a sweep's.
     """
     path = Path(path)
     by_component, bad = group_overrides(overrides or [])
@@ -148,7 +162,7 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None,
         comps_raw = {}
     for name, table in comps_raw.items():
         comp = load_component(problems, name, table, path.parent, step,
-                              {} if name in replaced else by_component.get(name, {}))
+                              {} if name in replaced else by_component.get(name, {}), labels)
         if comp is None:
             broken.add(name)
         else:

@@ -168,8 +168,9 @@ def _values(comp: Component) -> dict[str, Any]:
     """The component's explicitly set values: parameters, then input start values, a
     controller's ``tuning_file`` (a path on this machine) replaced by the gains it holds
     (cosim/tuning_inline.py)."""
+    # the hosts of an SSP archive (libcosim, Ecos) are Jacobi masters
     return inline_tuning_file(comp.model_name, comp.variables,
-                              {**comp.parameters, **comp.start})
+                              comp.values_for_host(jacobi=True))
 
 
 def _fmu_sources(scenario: Scenario) -> dict[str, tuple[Path, str]]:

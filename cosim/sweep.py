@@ -1,12 +1,13 @@
 """Parameter sweeps and Monte Carlo runs of scenarios (``gimbal sweep``, docs/sweep.md).
 
 The plain-Python core, independent of Dask: parse ``--vary``, draw the samples (a Latin
-hypercube for ranges, the full grid for lists), read a calibration report's intervals, run
-one sample (the ``gimbal run`` code path: :func:`cosim.scenario.load_scenario` with the
-sample as settings, :func:`cosim.master.run`, :func:`cosim.report.evaluate`) and turn the
-rows into ``sweep.csv``, ``summary.json`` and ``sweep.png``, and pack a scenario with the
-files it reads into a :class:`Bundle`, for workers that cannot read them by path.
-:mod:`cli.sweep` distributes :func:`run_one` on Dask (and uploads the bundles).
+hypercube for ranges, the full grid for lists), run one sample (the ``gimbal run`` code
+path: :func:`cosim.scenario.load_scenario` with the sample as settings,
+:func:`cosim.master.run`, :func:`cosim.report.evaluate`) and turn the rows into
+``sweep.csv``, ``summary.json`` and ``sweep.png``, and pack a scenario with the files it
+reads into a :class:`Bundle`, for workers that cannot read them by path. :mod:`cli.sweep`
+distributes :func:`run_one` on Dask (and uploads the bundles); :mod:`cosim.sweep_inputs`
+checks its settings, a calibration's report and every value first.
 """
 
 from __future__ import annotations
@@ -28,8 +29,6 @@ import numpy as np
 #: rad, the thesis's accuracy goal for max mRMS (Sect. 2.4.2 / Ch. 4): the line drawn in
 #: sweep.png when the scenario has no ``max_mrms.<gimbal>`` criterion of its own
 ACCURACY_GOAL = 2e-3
-#: the component whose parameters ``--from-calibration`` varies
-PLANT_COMPONENT = "plant"
 #: the status of a run that completed (others: the master's stop status, or what failed)
 COMPLETED = "completed"
 QUANTILES = (5, 50, 95)  # %, of max mRMS in summary.json
@@ -130,48 +129,6 @@ def parse_vary(spec: str) -> Variation:
     return Variation(comp, var, "list", values)
 
 
-def from_calibration(path: str | Path, component: str = PLANT_COMPONENT) -> list[Variation]:
-    """Uniform variations over a calibration report's ``parameter_intervals``.
-
-    Parameters
-    ----------
-    path : path
-        A ``gimbal calibrate`` report.json; its ``parameter_intervals`` maps a plant
-        parameter (``motor.J``...) to ``[low, high]`` in the parameter's unit.
-    component : str
-        The scenario component whose parameters of the same names are varied.
-
-    Raises
-    ------
-    ValueError
-        The file cannot be read or has no usable ``parameter_intervals``.
-    """
-    try:
-        report = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"--from-calibration {path}: cannot read a JSON report ({exc})") \
-            from None
-    intervals = report.get("parameter_intervals") if isinstance(report, dict) else None
-    if not isinstance(intervals, dict) or not intervals:
-        raise ValueError(f"--from-calibration {path}: no parameter_intervals (expected the "
-                         "report.json of gimbal calibrate)")
-    out = []
-    for name, bounds in intervals.items():
-        try:
-            low, high = (float(b) for b in bounds)
-        except (TypeError, ValueError):
-            raise ValueError(f"--from-calibration {path}: parameter_intervals.{name} is not "
-                             "[low, high]") from None
-        if not (math.isfinite(low) and math.isfinite(high) and low <= high):
-            raise ValueError(f"--from-calibration {path}: parameter_intervals.{name} = "
-                             f"[{low:g}, {high:g}] is not an interval")
-        if low == high:
-            out.append(Variation(component, name, "list", (low,)))
-        else:
-            out.append(Variation(component, name, "uniform", (low, high)))
-    return out
-
-
 def design(variations: list[Variation], samples: int, seed: int) -> list[dict[str, Any]]:
     """The samples: every point of the grid of the lists, each with the same ``samples``
     Latin hypercube points of the ranges (so tunings are compared on the same plants).
@@ -230,38 +187,6 @@ def settings_of(sample: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def check_names(scenario_path: str | Path, names: list[str]
-                ) -> tuple[list[str], dict[str, str | None]]:
-    """Problems with the varied names in one scenario (a missing component or variable),
-    checked before any run, and the units the FMUs declare for them.
-
-    Returns
-    -------
-    (list of str, dict)
-        The problems, and ``{"comp.var": unit or None}`` of the names found.
-
-    Raises
-    ------
-    cosim.errors.ScenarioError
-        The scenario itself does not load.
-    """
-    from cosim.scenario import load_scenario
-
-    scenario = load_scenario(scenario_path)
-    problems = []
-    units: dict[str, str | None] = {}
-    for name in names:
-        comp, _, var = name.partition(".")
-        if comp not in scenario.components:
-            problems.append(f"{scenario_path}: --vary {name}: no component {comp!r} (has "
-                            f"{', '.join(scenario.components)})")
-        elif var not in scenario.components[comp].variables:
-            problems.append(f"{scenario_path}: --vary {name}: {comp} has no variable {var!r}")
-        else:
-            units[name] = scenario.components[comp].variables[var].unit
-    return problems, units
-
-
 def empty_row(index: int, scenario: str, sample: dict[str, Any],
               status: str | None = None) -> dict[str, Any]:
     """A row of :func:`run_one` before the run (no result, not passed)."""
@@ -272,7 +197,8 @@ def empty_row(index: int, scenario: str, sample: dict[str, Any],
     return row
 
 
-def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -> dict:
+def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int,
+            fixed: dict[str, Any] | None = None) -> dict:
     """Run one sample: the ``gimbal run`` code path with the sample as ``--set`` settings.
 
     Never raises for a bad value or an FMU error: the row's ``status`` says what happened.
@@ -288,6 +214,9 @@ def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -
     seed : int
         The sweep's seed; NumPy's global generator is seeded with ``seed + index`` before
         the run, so a component drawing from it gives the same numbers on any worker.
+    fixed : dict, optional
+        ``{"comp.var": value}`` set in every run (``--set``, a calibration's
+        ``parameter_file``); the sample's names are never among them.
 
     Returns
     -------
@@ -304,9 +233,12 @@ def run_one(index: int, scenario_path: str, sample: dict[str, Any], seed: int) -
     row = empty_row(index, str(scenario_path), sample)
     np.random.seed((seed + index) % 2**32)  # noqa: NPY002 - the global one, for FMUs
     try:
-        scenario = load_scenario(scenario_path, settings=settings_of(sample))
-    except ScenarioError as exc:
-        row["status"] = "bad input: " + "; ".join(exc.problems)
+        scenario = load_scenario(scenario_path,
+                                 settings=settings_of({**(fixed or {}), **sample}),
+                                 labels={name: f"sample {name}" for name in sample})
+    except ScenarioError as exc:  # the row names the scenario: not where this worker has it
+        row["status"] = "bad input: " + "; ".join(
+            p.removeprefix(f"{scenario_path}: ") for p in exc.problems)
         return row
     except Exception as exc:
         row["status"] = f"error: {type(exc).__name__}: {exc}"
@@ -462,9 +394,11 @@ def write_csv(rows: list[dict], varied: list[str], path: Path) -> None:
 
 
 def summarize(rows: list[dict], planned: int, workers: int | None, wall_time_s: float,
-              retried: int | None, interrupted: bool = False) -> dict:
-    """summary.json: counts, pass rate, wall time (s) and per gimbal the 5/50/95 %
-    quantiles of max mRMS (rad, over the runs that have a value)."""
+              retried: int | None, interrupted: bool = False,
+              settings: dict[str, Any] | None = None) -> dict:
+    """summary.json: counts, pass rate, wall time (s), per gimbal the 5/50/95 % quantiles
+    of max mRMS (rad, over the runs that have a value), and the ``settings`` every run had
+    (``{"comp.var": value}``: ``--set``, a calibration's parameter file)."""
     passed = sum(r["passed"] for r in rows)
     _, gimbals = columns(rows, [])
     quantiles = {}
@@ -484,6 +418,7 @@ def summarize(rows: list[dict], planned: int, workers: int | None, wall_time_s: 
         "retried": retried,
         "interrupted": interrupted,
         "max_mrms_quantiles_rad": quantiles,
+        "settings": dict(settings or {}),
     }
 
 

@@ -19,6 +19,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variabili
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from fmus.errors import FmuError
 from fmus.variables import DISPLAY_UNITS, TYPE_DEFINITIONS, FmuSpec, Variable
 
 AUTHOR = "Gimbal HILS FMU set"
@@ -26,9 +27,18 @@ AUTHOR = "Gimbal HILS FMU set"
 MODEL_VERSION = "0.12"
 TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 CONVERT = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+#: the capability flags of every FMU's model description (pythonfmu's builder options; an
+#: FMU's spec may add its own: :meth:`fmus.variables.FmuSpec.options`)
+OPTIONS = {
+    "needsExecutionTool": False,
+    "canGetAndSetFMUstate": True,
+    "canSerializeFMUstate": True,
+    "canHandleVariableCommunicationStepSize": True,
+    "canBeInstantiatedOnlyOncePerProcess": False,
+}
 
 
-class ModelError(Exception):
+class ModelError(FmuError):
     """A failure inside the wrapped model that the FMU reports as an error."""
 
 
@@ -50,7 +60,8 @@ class DeclaredSlave(Fmi2Slave):
         self.author = AUTHOR
         self.version = MODEL_VERSION
         # outputs read NaN only until the model exists; in initialisation mode reading an
-        # output builds it from the values set so far (outputs are initial unknowns)
+        # output builds it from the values set so far (outputs are initial unknowns), and
+        # setting an input there recomputes them
         self.values: dict[str, Any] = {v.name: (v.start if v.causality != "output" else
                                                 float("nan")) for v in spec.variables}
         #: variables the host set (a parameter set to its start value still acts)
@@ -87,6 +98,10 @@ class DeclaredSlave(Fmi2Slave):
             if var.causality == "parameter":
                 self._stale = True
             self.on_set(name)
+            if is_input and self._initializing and self.model is not None and not self._stale:
+                # in initialisation mode the outputs follow the inputs set there (a
+                # controller's first sample, fmus/controller.py)
+                self.refresh_outputs()
 
         kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
                       variability=getattr(Fmi2Variability, var.variability),
@@ -235,7 +250,8 @@ def pin_script_globals(namespace: dict) -> None:
 # uses must be defined. Units without a clean base-unit form are declared by name only.
 BASE_UNITS = {
     "s": {"s": 1}, "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "A": {"A": 1},
+    "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "A": {"A": 1},
     "Hz": {"s": -1}, "1/s": {"s": -1}, "ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
     "H": {"kg": 1, "m": 2, "s": -2, "A": -2}, "kg.m2": {"kg": 1, "m": 2},
     "N.m": {"kg": 1, "m": 2, "s": -2}, "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},

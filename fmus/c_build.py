@@ -40,6 +40,7 @@ from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
 from fmus.catalog import RUNTIME, Entry, entries
+from fmus.errors import FmuError
 from fmus.variables import FmuSpec
 from models.params import ParameterSet, load_builtin
 
@@ -62,7 +63,7 @@ GUID_NAMESPACE = uuid.UUID("6f1c2a4e-0b1d-4c55-9a57-6d8e1f0c2b14")
 STAMP = ".sources.sha256"
 
 
-class CBuildError(Exception):
+class CBuildError(FmuError):
     """A C FMU that cannot be built: the message says which and why (build.py turns it into
     its BuildError)."""
 
@@ -246,8 +247,14 @@ STRATEGY_CODES = {"linear": 1, "gain_scheduling": 2, "final": 3}
 
 
 def _controller_config(entry: Entry) -> str:
-    from controllers import TARGETS, load_controller_params, make_controller, tuned_values
-    from controllers.laws import FRICTION_RATE_SCALE, INTEGRAL_LIMIT
+    from controllers import (
+        TARGETS,
+        load_controller_params,
+        make_controller,
+        stale_step,
+        tuned_values,
+    )
+    from controllers.laws import FRICTION_RATE_SCALE, INTEGRAL_LIMIT, STALE_HOLD_LIMIT
     from controllers.tuning_file import THESIS_GAINS
     from models.drive import VOLTAGE_LIMIT
 
@@ -275,6 +282,10 @@ def _controller_config(entry: Entry) -> str:
         "/* V, controllers/laws.py */",
         f"#define CONTROLLER_FRICTION_RATE_SCALE {c_double(FRICTION_RATE_SCALE)} "
         "/* rad/s, controllers/laws.py */",
+        f"#define CONTROLLER_STALE_STEP {c_double(stale_step(axis))} "
+        "/* rad, controllers.stale_step */",
+        f"#define CONTROLLER_STALE_HOLD_LIMIT {STALE_HOLD_LIMIT} "
+        "/* samples, controllers/laws.py */",
         f"#define CONTROLLER_PI {c_double(math.pi)}",
         "", "/* the gains: the thesis's, then the extension's (index into the gains) */",
         f"#define CONTROLLER_N_GAINS {len(gains)}",
@@ -328,7 +339,7 @@ def _plant_config(entry: Entry) -> str:
     missing = [n for n in names if n not in fields]
     if missing:
         raise CBuildError(f"{entry.name}: the C plants have no parameter {', '.join(missing)} "
-                          "(fmus/c_plant_params.py FIELDS)")
+                          "(models/compiled.py FIELDS)")
     effects = list(EFFECTS)
 
     def effect_of(name: str) -> int:
@@ -410,7 +421,7 @@ def model_description(e: Entry) -> Element:
     capabilities and source files."""
     import tempfile
 
-    from build import OPTIONS
+    from fmus.base import OPTIONS
     from fmus.catalog import entry_slave_base
 
     name = e.name

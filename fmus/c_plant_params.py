@@ -1,7 +1,8 @@
 """Parameters of the C plants (fmus/c/plants/) from the parameter files.
 
-One table, :data:`FIELDS`, maps each parameter-file key the plants read to its field of
-the C ``PlantParams`` (fmus/c/plants/plant.h). From it and the TOML files
+One table, :data:`FIELDS` (models/compiled.py, the binding that fills it at run time), maps
+each parameter-file key the plants read to its field of the C ``PlantParams``
+(fmus/c/plants/plant.h). From it and the TOML files
 (``models/data/<axis>.toml``, read through :mod:`models.params`) :func:`generate` writes
 
 * ``plant_params_data.h``: the built-in parameters of each axis as C initialisers (the
@@ -9,107 +10,55 @@ the C ``PlantParams`` (fmus/c/plants/plant.h). From it and the TOML files
   value with its parameter-file key in a comment, and the event search's constants of
   models/integrator.py, and
 * ``plant_params.c``: ``plant_params_set`` (a parameter by its key, what an FMU's
-  fmi2SetReal of a model parameter needs) and ``plant_params_thesis``.
+  fmi2SetReal of a model parameter needs), ``plant_params_offset`` (where a scalar
+  parameter is, for a binding that writes many parameter sets at once) and
+  ``plant_params_thesis``.
 
-:func:`fill` fills a ``PlantParams`` from any :class:`~models.params.ParameterSet` at run
-time through ``plant_params_set`` (tests/test_c_plants.py tests calibrated files with it).
+:func:`fill` (models/compiled.py) fills a ``PlantParams`` from any
+:class:`~models.params.ParameterSet` at run time through ``plant_params_set``.
 
 ``python -m fmus.c_plant_params DIR`` writes the two files into DIR.
 """
 
 from __future__ import annotations
 
-import ctypes
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 from models import integrator
+from models.compiled import (  # the key -> field table lives with the binding that fills it
+    AXIS_CODES,
+    EDGES,
+    FIELDS,
+    KIND_CODES,
+    LOAD_MODEL_CODES,
+    MAX_STEP_KEY,
+    Field,
+    fill,
+)
 from models.effects import EFFECTS
 from models.params import ParameterSet, load_builtin
 from models.plant import DEFAULT_MAX_STEP, Plant
 
 #: the C sources of the plants
 SOURCE_DIR = Path(__file__).parent / "c" / "plants"
-#: hand-written C files of the plants (the generated plant_params.c comes on top)
+#: hand-written C files of the plants (the generated plant_params.c comes on top): what a C
+#: FMU and any other C host of the plants compile
 SOURCES = ("plant_common.c", "plant_filtered.c", "plant_nonlinear.c", "plant_load.c",
            "plant_friction.c")
-AXIS_CODES = {"inner": 0, "outer": 1}      # PLANT_AXIS_*
-LOAD_MODEL_CODES = {"thesis": 0, "coulomb": 1}  # PLANT_LOAD_*
-KIND_CODES = {"linear": 0, "simplified": 1, "nonlinear": 2}  # PLANT_LINEAR, ...
-
-
-@dataclass(frozen=True)
-class Field:
-    """A parameter-file key and where it goes in ``PlantParams``.
-
-    ``shape``: "scalar", "array" (a list, with its count in ``n_<field>``), "poly" (a
-    coefficient list with its domain, a ``PlantPoly``). ``effect``: the PLANT_EFFECT_*
-    bit a key of an effect switches on.
-    """
-
-    key: str
-    field: str
-    shape: str = "scalar"
-    capacity: int = 0
-    effect: str = ""
-
-
-EDGES = 16  # PLANT_MAX_EDGES of plant.h
-FIELDS: tuple[Field, ...] = (
-    Field("drive.voltage_limit", "voltage_limit"),
-    Field("input.filter_hz", "filter_hz"),
-    Field("input.dead_zone", "dead_zone"),
-    Field("travel.lower", "lower"),
-    Field("travel.upper", "upper"),
-    *(Field(f"motor.{m}", m) for m in ("R", "L", "K", "J", "B")),
-    Field("limit_stop.stiffness", "stop_stiffness"),
-    Field("limit_stop.damping", "stop_damping"),
-    Field("nonlinear.t0.positive_voltage", "t0_positive"),
-    Field("nonlinear.t0.negative_voltage", "t0_negative"),
-    Field("nonlinear.t0.zero_voltage_rate_edges", "t0_edges", "array", EDGES),
-    Field("nonlinear.t0.zero_voltage_values", "t0_values", "array", EDGES + 1),
-    Field("nonlinear.t1.positive", "t1_positive", "poly", 8),
-    Field("nonlinear.t1.negative", "t1_negative", "poly", 8),
-    Field("nonlinear.rate_threshold", "rate_threshold"),
-    Field("nonlinear.hold_torque", "hold_torque"),
-    Field("nonlinear.t1", "outer_t1"),
-    Field("nonlinear.t3", "outer_t3"),
-    Field("nonlinear.t7", "outer_t7"),
-    Field("nonlinear.schedule.rising_voltage_rate", "rising_rate"),
-    Field("nonlinear.schedule.rising_row", "rising_row", "array", 4),
-    Field("nonlinear.schedule.falling_voltage_rate", "falling_rate"),
-    Field("nonlinear.schedule.falling_row", "falling_row", "array", 4),
-    Field("nonlinear.bands.upper_edges", "band_edges", "array", EDGES - 1),
-    Field("nonlinear.bands.rows", "band_rows", "array", 4 * EDGES),
-    Field("simplified.gain_positive", "gain_positive", "poly", 8),
-    Field("simplified.gain_negative", "gain_negative", "poly", 8),
-    Field("simplified.lowpass_hz", "simplified_lowpass_hz"),
-    Field("linear.gain", "linear_gain"),
-    Field("linear.lowpass_hz", "linear_lowpass_hz"),
-    Field("friction.coulomb", "coulomb"),
-    Field("effects.harness_spring.stiffness", "spring_stiffness", effect="HARNESS_SPRING"),
-    Field("effects.harness_spring.rest_position", "spring_rest", effect="HARNESS_SPRING"),
-    Field("effects.torque_bias.torque", "bias_torque", effect="TORQUE_BIAS"),
-    Field("effects.stribeck_friction.torque", "stribeck_torque", effect="STRIBECK_FRICTION"),
-    Field("effects.stribeck_friction.velocity", "stribeck_velocity",
-          effect="STRIBECK_FRICTION"),
-    Field("effects.input_delay.delay", "input_delay", effect="INPUT_DELAY"),
-    Field("effects.current_offset.offset", "current_offset", effect="CURRENT_OFFSET"),
-    *(Field(f"effects.cogging.{k}", f"cogging_{k}", effect="COGGING")
-      for k in ("amplitude", "cycles", "phase")),
-    *(Field(f"effects.vibration.{k}", f"vibration_{k}", effect="VIBRATION")
-      for k in ("amplitude", "frequency", "phase")),
-)
-#: the FMU's max_step (not in a parameter file): its default is the Python plants'
-MAX_STEP_KEY = "max_step"
+#: the C files of the compiled plant library (models/compiled.py): the plants and the calls
+#: for a binding (plant_run.c)
+LIBRARY_SOURCES = (*SOURCES, "plant_run.c")
+__all__ = ["AXIS_CODES", "EDGES", "FIELDS", "KIND_CODES", "LIBRARY_SOURCES", "LOAD_MODEL_CODES",
+           "MAX_STEP_KEY", "SOURCES", "SOURCE_DIR", "Field", "fill", "generate", "header_text",
+           "setter_text"]
 
 
 def _check_table() -> None:
     keys = {f"effects.{e}.{k}" for e, spec in EFFECTS.items() for k in spec}
     have = {f.key for f in FIELDS if f.key.startswith("effects.")}
     if keys != have:
-        raise RuntimeError(f"fmus/c_plant_params.py FIELDS lacks the effect keys "
+        raise RuntimeError(f"models/compiled.py FIELDS lacks the effect keys "
                            f"{sorted(keys - have)} (models/effects.py has them)")
 
 
@@ -211,7 +160,8 @@ def header_text(baked: ParameterSet | None = None) -> str:
 def setter_text() -> str:
     """``plant_params.c``: plant_params_set and plant_params_thesis."""
     _check_table()
-    out = ["/* Generated by fmus/c_plant_params.py: do not edit. */", "#include <string.h>", "",
+    out = ["/* Generated by fmus/c_plant_params.py: do not edit. */", "#include <stddef.h>",
+           "#include <string.h>", "",
            '#include "plant_params_data.h"', "",
            "static int set_scalar(double *field, const double *v, int n)",
            "{", "    if (n != 1) return -2;", "    *field = v[0];", "    return 0;", "}", "",
@@ -237,6 +187,14 @@ def setter_text() -> str:
             out.append(f'    if (!strcmp(key, "{f.key}.domain")) {{ if (n != 2) return -2; '
                        f"p->{f.field}.low = v[0]; p->{f.field}.high = v[1]; return 0; }}")
         out.append(f'    if (!strcmp(key, "{f.key}")) return {body};')
+    out += ["    return -1;", "}", "",
+            "long plant_params_offset(const char *key)", "{",
+            f'    if (!strcmp(key, "{MAX_STEP_KEY}")) '
+            "return (long)offsetof(PlantParams, max_step);"]
+    for f in FIELDS:
+        if f.shape == "scalar":
+            out.append(f'    if (!strcmp(key, "{f.key}")) return (long)offsetof(PlantParams, '
+                       f"{f.field});")
     out += ["    return -1;", "}", "",
             "const PlantParams *plant_params_thesis(int axis)", "{",
             "    return axis == PLANT_AXIS_INNER ? &PLANT_PARAMS_INNER :",
@@ -269,28 +227,6 @@ def generate(out_dir: Path, baked: ParameterSet | None = None) -> list[Path]:
         path.write_text(text)
         written.append(path)
     return written
-
-
-def fill(lib: ctypes.CDLL, buffer, params: ParameterSet, max_step: float = DEFAULT_MAX_STEP
-         ) -> None:
-    """Fill the zeroed ``PlantParams`` at ``buffer`` from ``params`` through the library's
-    plant_params_set (every key of :data:`FIELDS` the file has, polynomial domains too)."""
-    lib.plant_params_set_meta(buffer, AXIS_CODES[params.meta["axis"]],
-                              LOAD_MODEL_CODES[params.meta.get("load_torque", "thesis")])
-
-    def put(key: str, values: list[float]) -> None:
-        array = (ctypes.c_double * len(values))(*values)
-        rc = lib.plant_params_set(buffer, key.encode(), array, len(values))
-        if rc != 0:
-            raise ValueError(f"{params.origin}: plant_params_set({key!r}) failed ({rc})")
-
-    put(MAX_STEP_KEY, [float(max_step)])
-    for f in FIELDS:
-        if f.key in params:
-            p = params[f.key]
-            put(f.key, _flatten(p.value))
-            if f.shape == "poly":
-                put(f"{f.key}.domain", list(p.domain))
 
 
 if __name__ == "__main__":

@@ -15,7 +15,14 @@ from fmus.controller import ControllerSlave
 from fmus.excitation import StepTestSlave
 from fmus.plant import PlantSlave, base_parameter_set
 from fmus.setpoint import SetpointSlave
-from fmus.variables import FmuSpec, Variable, parameter, real_input, real_output
+from fmus.variables import (
+    DELAYED_HOST,
+    FmuSpec,
+    Variable,
+    parameter,
+    real_input,
+    real_output,
+)
 from hardware import link_defaults
 from hardware.approach import setting_fields
 from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
@@ -157,7 +164,8 @@ def controller_entry(axis: str, strategy: str) -> Entry:
         real_input("position", "rad", "Measured position theta_m"),
         real_output("voltage", "V", "Commanded voltage u_i, clamped to +-24 V: computed in "
                     "doStep from the inputs at the step's start and held over the step (no "
-                    "direct feedthrough)", discrete=True, limits=DRIVE_RANGE),
+                    "direct feedthrough); in initialisation mode the first sample's command "
+                    "for the inputs set there", discrete=True, limits=DRIVE_RANGE),
     ]
     variables.append(parameter(
         "tuning", "nonlinear", "", "Which thesis table the gains come from: linear, "
@@ -182,10 +190,22 @@ def controller_entry(axis: str, strategy: str) -> Entry:
             "setpoint_rate", "rad/s", "Rate of the set point d theta_sp/dt (the flare set "
             "point's inner_rate/outer_rate), read by the extension's feed-forward only; "
             "0 and unused with the thesis gains"))
+        variables.append(real_input(
+            "setpoint_acceleration", "rad/s2", "Acceleration of the set point d2 theta_sp/dt2 "
+            "(the flare set point's inner_acceleration/outer_acceleration), read by the "
+            "extension's acceleration feed-forward kA only, beside the steps of "
+            "setpoint_rate; 0 (unconnected): the difference of setpoint_rate alone"))
         for gain in extension:
             variables.append(parameter(gain, 0.0, GAIN_UNITS[gain], EXTENSION_DESCRIPTIONS[gain]
                                        + " (an addition to the thesis, controllers.laws."
                                        "Extension; 0: the thesis structure)", tunable=True))
+    variables.append(parameter(
+        DELAYED_HOST, False, "", "The host applies each output a step after the doStep that "
+        "computed it, and the output of initialisation (the first sample's command) over the "
+        "first step: a Jacobi host (libcosim, Ecos, gimbal run --algorithm jacobi, which set "
+        "it). true: the sample computed in initialisation is the first, and each doStep "
+        "computes the next; false: the first doStep computes the first sample (the project "
+        "master's Gauss-Seidel order, the rig)"))
     period = params.value("sample.period")
     spec = FmuSpec(controller_name(axis, strategy),
                    f"Flare motion simulator: {axis} gimbal {STRATEGY_EQUATIONS[(axis, strategy)]}"
@@ -205,10 +225,18 @@ def setpoint_entry() -> Entry:
                     limits=travel["inner"]),
         real_output("outer", "rad", "Outer gimbal set point (2.10), clipped to the travel",
                     limits=travel["outer"]),
-        real_output("inner_rate", "rad/s", "Rate of the inner set point: the exact derivative "
-                    "of (2.9), 0 where it holds (for the final controller's feed-forward)"),
-        real_output("outer_rate", "rad/s", "Rate of the outer set point: the exact derivative "
-                    "of (2.10), 0 where it holds (for the final controller's feed-forward)"),
+        real_output("inner_rate", "rad/s", "Rate of the inner set point lead ahead: the exact "
+                    "derivative of (2.9), 0 where it holds (for the final controller's "
+                    "feed-forward)"),
+        real_output("outer_rate", "rad/s", "Rate of the outer set point lead ahead: the exact "
+                    "derivative of (2.10), 0 where it holds (for the final controller's "
+                    "feed-forward)"),
+        real_output("inner_acceleration", "rad/s2", "Acceleration of the inner set point lead "
+                    "ahead: the second derivative of (2.9), 0 where it holds (for the final "
+                    "controller's feed-forward)"),
+        real_output("outer_acceleration", "rad/s2", "Acceleration of the outer set point lead "
+                    "ahead: the second derivative of (2.10), 0 where it holds (for the final "
+                    "controller's feed-forward)"),
         parameter("physical", False, "", "false: the thesis polynomials (2.9)/(2.10); true: "
                   "simulate the flare (2.1)-(2.6) for the ejection below and fit them"),
         parameter("height", ej["height"], "m", flare["ejection.height"].source),
@@ -217,6 +245,11 @@ def setpoint_entry() -> Entry:
         parameter("duration", ej["duration"], "s", "Flare duration; the set point holds after it "
                   "(" + flare["ejection.duration"].source + ")"),
         parameter("drag", True, "", "Air drag (2.2) in the physical flare model"),
+        parameter("lead", 0.0, "s", "Preview: the rates and accelerations are those of the set "
+                  "points this long ahead, where the voltage computed from them will act (the "
+                  "final controller's feed-forward along the path ahead, an addition to the "
+                  "thesis: docs/tuning.md); the set points themselves are those of now. 0: "
+                  "no preview"),
     )
     spec = FmuSpec("FlareSetpoint", "Flare motion simulator: flare set points of both gimbals "
                    f"(Ch. 2). {RUNTIME}", variables, feedthrough=False, **thesis_experiment())
@@ -299,6 +332,11 @@ def hardware_entry() -> Entry:
         parameter("realtime", True, "", "The rig runs in real time: each step waits and "
                   "takes a SAMPLE sample_lead before its end (false: a lockstep device, whose "
                   "SETPOINT reply is the state a step later)"),
+        parameter("send_offset", link_defaults.SEND_OFFSET, "s", "Real time: how long after "
+                  "a step's scheduled start the SETPOINT is sent, on the rig's own schedule, so "
+                  "that each voltage acts for exactly one period however late (up to this) the "
+                  "host starts the step; below period - sample_lead, leaving the SETPOINT's "
+                  "round trip"),
         parameter("sample_lead", link_defaults.SAMPLE_LEAD, "s", "How long before the end of "
                   "a step the real-time SAMPLE is taken: it must cover the SAMPLE's round trip "
                   "(its p99.9 on the rig's link, docs/performance.md) and the controllers; 0: no "

@@ -9,6 +9,11 @@ from typing import Any
 from controllers import TARGETS, make_controller
 from controllers.tuning_file import read_tuning_file
 from fmus.base import DeclaredSlave
+from fmus.variables import DELAYED_HOST
+
+#: the inputs a controller's law reads, in the order of controllers.Controller.update (the
+#: linear and gain-scheduling FMUs have the first two only: the others read as 0)
+INPUTS = ("setpoint", "position", "setpoint_rate", "setpoint_acceleration")
 
 
 class ControllerSlave(DeclaredSlave):
@@ -16,8 +21,13 @@ class ControllerSlave(DeclaredSlave):
     tunable gain names) are set by the catalog. One sample per communication step (the
     step must equal the sample period): doStep computes the voltage from the inputs at the
     start of the step and holds it over the step; setting the inputs alone does not change
-    it (no direct feedthrough). Before the first step the output is the 0 V held before the
-    first sample."""
+    it (no direct feedthrough). Before the first step (initialisation) the output is the
+    first sample's command for the inputs set so far
+    (:meth:`controllers.Controller.first_output`): a host that propagates values in
+    initialisation (libcosim, Ecos, the project's master) applies it from the start. The
+    first doStep computes that sample from its own inputs; told that the host applies each
+    output a step late (``delayed_host``, a Jacobi host), it takes that sample as done and
+    computes the second."""
 
     AXIS = ""
     STRATEGY = ""
@@ -58,14 +68,21 @@ class ControllerSlave(DeclaredSlave):
             # may still be their start values, before the master propagated outputs)
             self.model.reset(self.values["setpoint"], self.values["position"])
             self._started = True
+            if self.values[DELAYED_HOST]:
+                # the first sample is the one the host applied from initialisation (its
+                # inputs are those of initialisation): this step computes the second
+                self.model.update(*self._inputs())
         if self._retune:
             # new gains, same filter states: the law changes from this sample on
             state = self.model.get_state()
             self.model = self._build()
             self.model.set_state(state)
             self._retune = False
-        self.model.update(self.values["setpoint"], self.values["position"],
-                          self.values.get("setpoint_rate", 0.0))
+        self.model.update(*self._inputs())
+
+    def _inputs(self) -> tuple[float, ...]:
+        v = self.values
+        return tuple(v.get(name, 0.0) for name in INPUTS)
 
     def extra_state(self) -> dict[str, Any]:
         return {"started": self._started}
@@ -74,4 +91,6 @@ class ControllerSlave(DeclaredSlave):
         self._started = state["started"]
 
     def outputs(self) -> dict[str, Any]:
+        if not self._started:
+            return {"voltage": self.model.first_output(*self._inputs())}
         return {"voltage": self.model.last_output}

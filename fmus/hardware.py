@@ -29,6 +29,7 @@ from hardware.link import (
     LinkFailure,
     counter_output,
 )
+from hardware.link_defaults import ANCHOR_SLACK
 from models.sensors import counts_to_amps, counts_to_radians
 
 CHANNELS = ("inner", "outer")
@@ -39,6 +40,26 @@ LINK_DROPOUT = "link_dropout"
 #: interpreter (``gimbal run --monitor``, monitor/feed.py) appends ``f(columns, row)``, called
 #: with each sample of the move as it comes (hardware/approach.py ``on_sample``)
 APPROACH_OBSERVERS: list = []
+
+
+def _sleep_until(wall: float) -> None:
+    """Sleep until ``time.perf_counter()`` reaches ``wall`` (s); at once when past it."""
+    remaining = wall - time.perf_counter()
+    if remaining > 0:
+        time.sleep(remaining)
+
+
+def _schedule_problem(v) -> str | None:
+    """Why the real-time schedule of the parameter values ``v`` cannot work, or None: the
+    SETPOINT's ``send_offset`` must leave room before the SAMPLE ``sample_lead`` before the
+    step's end."""
+    if not (v["realtime"] and v["sample_lead"] > 0):
+        return None
+    room = v["period"] - v["sample_lead"]
+    if 0.0 <= v["send_offset"] < room:
+        return None
+    return (f"send_offset {v['send_offset']:g} s: expected >= 0 and below period - "
+            f"sample_lead ({room:g} s)")
 
 
 def _approach_sample(columns: tuple[str, ...], row: tuple[float, ...]) -> None:
@@ -63,6 +84,9 @@ class HardwareSlave(DeclaredSlave):
         after it). Its trace goes to ``approach.file``; its duration and final errors are
         outputs. Any failure or refusal disables the drives and closes the port."""
         v = self.values
+        problem = _schedule_problem(v)
+        if problem is not None:  # before the port is opened and anything moves
+            raise RuntimeError(f"{self.SPEC.name}: {problem} (nothing was moved)")
         targets = {ch: v[f"{ch}.approach_target"] for ch in CHANNELS if v[f"{ch}.approach"]}
         soft = {ch: (v[f"{ch}.soft_lower"], v[f"{ch}.soft_upper"]) for ch in CHANNELS}
         try:
@@ -115,21 +139,29 @@ class HardwareSlave(DeclaredSlave):
     def advance(self, current_time: float, step_size: float) -> None:
         """Apply the voltages now; return the gimbals' state at the end of the step.
 
-        Real time passes on the rig: with ``realtime`` the step sends the set-points at
-        once, waits until ``sample_lead`` before the step's end and then takes a SAMPLE,
+        Real time passes on the rig: with ``realtime`` the step sends the set-points
+        ``send_offset`` after its scheduled start on the rig's own schedule (each voltage
+        then acts for one period), waits until ``sample_lead`` before the step's end and
+        then takes a SAMPLE,
         so the controller at the next point sees a measurement ``sample_lead`` old (one
         exchange per step would hand it one a whole step old: a period of delay in every
         loop, which the thesis's inner gimbal gains do not tolerate). With
         ``sample_lead = 0`` the SETPOINT reply is the output (short steps: at 1 kHz a step
         of delay is 1 ms). Against a lockstep device the SETPOINT reply already is the
         state a period later."""
-        if self._anchor is None:  # the rig's absolute schedule starts with the first step
-            self._anchor = time.perf_counter() - current_time
-        period = self.values["period"]
+        v = self.values
+        # the rig's absolute schedule, from the first step: a step that starts more than
+        # ANCHOR_SLACK earlier moves it (a first step held up by one-off costs would delay
+        # every later exchange); a late step never moves it
+        start = time.perf_counter() - current_time
+        if self._anchor is None or start < self._anchor - ANCHOR_SLACK:
+            self._anchor = start
+        period = v["period"]
         if abs(step_size - period) > 1e-9 * period:
             raise LinkError(LinkFailure.PROTOCOL, f"communication step {step_size:g} s "
                             f"differs from the configured period {period:g} s")
-        if self.values[LINK_DROPOUT]:
+        scheduled = v["realtime"] and v["sample_lead"] > 0  # checked in create
+        if v[LINK_DROPOUT]:
             # the link is down: nothing is sent and the outputs hold. The k-th dropped step
             # ends no earlier than k periods after the dropout began on the wall clock, so
             # that the device's watchdog sees the whole silence also when the master is
@@ -138,21 +170,19 @@ class HardwareSlave(DeclaredSlave):
             if self._dropout is None:
                 self._dropout = [now, 0]
             self._dropout[1] += 1
-            remaining = self._dropout[0] + self._dropout[1] * step_size - now
-            if remaining > 0:
-                time.sleep(remaining)
+            _sleep_until(self._dropout[0] + self._dropout[1] * step_size)
             return
         self._dropout = None
         try:
-            self.telemetry = self.link.exchange(self.values["inner.voltage"],
-                                                self.values["outer.voltage"])
-            if self.values["realtime"] and self.values["sample_lead"] > 0:
-                # on an absolute schedule, not relative to this call: a step that starts
-                # late still samples on time
-                wake = self._anchor + current_time + step_size - self.values["sample_lead"]
-                remaining = wake - time.perf_counter()
-                if remaining > 0:
-                    time.sleep(remaining)
+            if scheduled:
+                # the SETPOINT and the SAMPLE on the rig's absolute schedule, not relative to
+                # this call: the device applies a voltage when it arrives, so voltages sent
+                # a period apart act for a period each, and a step that starts late still
+                # samples on time
+                _sleep_until(self._anchor + current_time + v["send_offset"])
+            self.telemetry = self.link.exchange(v["inner.voltage"], v["outer.voltage"])
+            if scheduled:
+                _sleep_until(self._anchor + current_time + step_size - v["sample_lead"])
                 self.telemetry = self.link.sample()
         except LinkError:
             self.link.disable(best_effort=True)

@@ -1,14 +1,21 @@
 """Plant FMUs: one per gimbal and model, all with the same interface (voltage in;
-position, rate, current and applied voltage out) so that they swap in a scenario."""
+position, rate, current and applied voltage out) so that they swap in a scenario.
+
+The plant is the compiled one (models/compiled.py: the C plants of fmus/c/plants, which
+the C FMUs and the calibration's fitting simulator run too); an FMU carries the library
+for each platform it has binaries for (fmus/plant_library.py) and loads its own.
+"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
+from urllib.parse import unquote, urlparse
 
 from fmus.base import DeclaredSlave, ModelError
-from models import make_plant
-from models.effects import EFFECTS, with_effects
+from models.compiled import CompiledPlant, CompiledPlantError, fmu_library
+from models.effects import with_host_values
 from models.params import ParameterFileError, ParameterSet, load_builtin, load_for_axis
 from models.sensors import Encoder
 
@@ -17,9 +24,10 @@ OPTIONAL_PREFIXES = ("effects.", "friction.")
 
 
 class PlantSlave(DeclaredSlave):
-    """Wraps a :class:`models.Plant`. Class attributes ``AXIS`` and ``KIND`` (and, for a
-    calibrated plant, ``BAKED_PARAMETERS``: the TOML text of its parameter file) are set by
-    the catalog."""
+    """Wraps the compiled plant (:class:`models.compiled.CompiledPlant`, with the interface
+    of :class:`models.Plant`). Class attributes ``AXIS`` and ``KIND`` (and, for a calibrated
+    plant, ``BAKED_PARAMETERS``: the TOML text of its parameter file) are set by the
+    catalog."""
 
     AXIS = ""
     KIND = ""
@@ -27,6 +35,23 @@ class PlantSlave(DeclaredSlave):
     #: scalar model parameters exposed as FMU parameters (dotted names)
     MODEL_PARAMETERS: tuple[str, ...] = ()
     encoder: Encoder | None = None
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        # the voltage input, set every step: a finite value only needs storing (the base
+        # class's setter also records the name and calls on_set, for parameters); others
+        # go to that setter, which refuses and logs them
+        var = next(v for v in self.vars.values() if v.name == "voltage")
+        checked, values = var.setter, self.values
+
+        def set_voltage(value):
+            value = float(value)
+            if math.isfinite(value):
+                values["voltage"] = value
+            else:
+                checked(value)
+
+        var.setter = set_voltage
 
     def base_parameters(self) -> ParameterSet:
         """The parameter set before the FMU's own parameter values are applied."""
@@ -64,25 +89,14 @@ class PlantSlave(DeclaredSlave):
         params = self.base_parameters()
         changed = {name: self.values[name] for name in self.MODEL_PARAMETERS
                    if name in self.explicitly_set}
-        effects: dict[str, dict[str, float]] = {}
-        for name in [n for n in changed if n.startswith("effects.") and n not in params]:
-            effect = name.split(".")[1]
-            effects[effect] = {key: self.values[f"effects.{effect}.{key}"]
-                               for key in EFFECTS[effect]}
-        if effects:
-            params = with_effects(params, effects, f"FMU parameter of {self.SPEC.name}")
-        unknown = sorted(n for n in changed if n not in params)
-        if unknown:
-            raise ModelError(
-                f"{', '.join(unknown)}: not a parameter of the model of "
-                f"{self.values['parameter_file'] or 'the built-in (thesis) parameters'}; "
-                "set only the parameters that model has (friction.coulomb belongs to a "
-                "parameter file with load_torque = \"coulomb\")")
-        changed = {n: v for n, v in changed.items() if not n.startswith("effects.")
-                   or n not in {f"effects.{e}.{k}" for e in effects for k in EFFECTS[e]}}
-        if changed:
-            params = params.with_values(changed, f"FMU parameter of {self.SPEC.name}")
-        plant = make_plant(self.AXIS, self.KIND, params, self.values["max_step"])
+        params = with_host_values(params, changed, f"FMU parameter of {self.SPEC.name}",
+                                  self.values["parameter_file"]
+                                  or "the built-in (thesis) parameters")
+        try:
+            library = fmu_library(resources_path(self.resources))
+        except CompiledPlantError as exc:  # not a platform the library is built for
+            raise ModelError(str(exc)) from None
+        plant = CompiledPlant(params, self.KIND, self.values["max_step"], library)
         plant.reset(self.values["initial_position"])
         counts = self.values["encoder_counts"]
         self.encoder = Encoder(counts) if counts else None
@@ -91,12 +105,38 @@ class PlantSlave(DeclaredSlave):
     def advance(self, current_time: float, step_size: float) -> None:
         self.model.step(self.values["voltage"], step_size)
 
-    def outputs(self) -> dict[str, Any]:
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        # the base class's do_step, advance and refresh_outputs in one, the compiled plant's
+        # step called directly: this runs every step, and the plant FMUs' speed is
+        # benchmarked against the pythonfmu floor (bench/cosim.py); anything but a plain
+        # step (no model, a failure) takes the base class's path
         plant = self.model
-        position = plant.position if self.encoder is None else \
-            self.encoder.quantize(plant.position)
-        return {"position": position, "rate": plant.rate, "current": plant.current,
-                "applied_voltage": plant.applied_voltage}
+        if plant is None or self.failed is not None:
+            return super().do_step(current_time, step_size)
+        values = self.values
+        if plant.step_code(values["voltage"], step_size):
+            return self._fail(f"ValueError: {plant.error()}")
+        # (a slice: unpacking the ctypes array itself ends in an IndexError, which costs more)
+        position, values["rate"], values["current"], values["applied_voltage"] = plant.out[:]
+        values["position"] = position if self.encoder is None else \
+            self.encoder.quantize(position)
+        return True
+
+    def outputs(self) -> dict[str, Any]:
+        position, rate, current, applied = self.model.outputs
+        if self.encoder is not None:
+            position = self.encoder.quantize(position)
+        return {"position": position, "rate": rate, "current": current,
+                "applied_voltage": applied}
+
+
+
+def resources_path(resources: str | None) -> str | None:
+    """The FMU's resources folder as a path (a host may pass the fmuResourceLocation URI,
+    ``file:///...``)."""
+    if resources and resources.startswith("file:"):
+        return unquote(urlparse(resources).path)
+    return resources
 
 
 def base_parameter_set(axis: str, baked: str | None) -> ParameterSet:

@@ -3,6 +3,7 @@ the physical flare model for any ejection."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from fmus.base import DeclaredSlave
@@ -11,7 +12,8 @@ from models.flare import FlareSetpoint
 
 class SetpointSlave(DeclaredSlave):
     """Wraps :class:`models.flare.FlareSetpoint`. Outputs after a step ending at t are the
-    set points at t (they are functions of time, no state)."""
+    set points at t and their rates and accelerations at t + ``lead`` (the preview: they
+    are functions of time, no state)."""
 
     def create(self):
         v = self.values
@@ -21,6 +23,8 @@ class SetpointSlave(DeclaredSlave):
                                                     drag=v["drag"])
         else:
             generator = FlareSetpoint(duration=v["duration"])
+        if not 0.0 <= v["lead"] < math.inf:
+            raise ValueError(f"lead must be a finite number of seconds >= 0, got {v['lead']!r}")
         self._time = self._start_time
         return _Stateless(generator)
 
@@ -33,10 +37,14 @@ class SetpointSlave(DeclaredSlave):
         self._time = current_time + step_size
 
     def outputs(self) -> dict[str, Any]:
-        inner, outer = self.model.generator(self._time)
-        inner_rate, outer_rate = self.model.generator.rate(self._time)
+        generator = self.model.generator
+        inner, outer = generator(self._time)
+        ahead = self._time + self.values["lead"]
+        inner_rate, outer_rate = generator.rate(ahead)
+        inner_acceleration, outer_acceleration = generator.acceleration(ahead)
         return {"inner": inner, "outer": outer, "inner_rate": inner_rate,
-                "outer_rate": outer_rate}
+                "outer_rate": outer_rate, "inner_acceleration": inner_acceleration,
+                "outer_acceleration": outer_acceleration}
 
     def extra_state(self) -> dict[str, Any]:
         return {"time": getattr(self, "_time", self._start_time)}

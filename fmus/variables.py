@@ -88,6 +88,12 @@ class TypeDefinition:
 
 
 #: display units: (base unit, factor): value in the display unit = factor * value in it
+#: the Boolean parameter that tells a sampled FMU (the controllers) that its host applies
+#: each output a communication step after the doStep that computed it, and the output of
+#: initialisation mode over the first step: a Jacobi host (libcosim, Ecos, the project's
+#: master with --algorithm jacobi, which set it: cosim/model.py values_for_host)
+DELAYED_HOST = "delayed_host"
+
 DISPLAY_UNITS = {"mrad": ("rad", 1000.0), "mrad/s": ("rad/s", 1000.0)}
 
 #: the declared types of the set (a variable names one in ``declared_type``)

@@ -1,5 +1,6 @@
 """The move to the start: before a hardware run's t = 0, each gimbal is brought to the
-scenario's initial set point, at rest, with the drives at 0 V (docs/hardware.md, Approach).
+scenario's initial set point, at rest, held there by what its load needs (0 V without one;
+docs/hardware.md, Approach).
 
 A real rig rests wherever it was left (the virtual gimbal powers up mid-travel), while a
 scenario starts its plants at rest where its set point starts: the thesis flare set point
@@ -10,24 +11,31 @@ The approach is a bounded position servo on the measured position, one per gimba
 
 - a reference ``r`` leaves the start position towards the target at no more than
   ``rate_limit`` (the rate limit);
-- the voltage is a PID on ``e = r - theta`` with the measured rate as the derivative,
-  ``u = kP e + kI sum(e) T - kD omega``, clamped to ``voltage_limit`` (``models.drive.clamp``,
-  the integral clamped to it too: no wind-up), and folded back to
-  ``voltage_limit * current_limit / |i|`` while the measured current ``i`` exceeds
-  ``current_limit`` (the current cap);
-- inside half the tolerance of the target, once the reference is there, the drive gets 0 V
-  (the hold band), so the gimbal comes to rest unpowered, as a model-in-the-loop plant
-  starts;
+- the voltage is a PID on ``e = r - theta``, ``u = kP e + kI sum(e) T - kD dtheta/dt``, with
+  the derivative taken from successive positions (see :data:`GAINS`), clamped to
+  ``voltage_limit`` (``models.drive.clamp``, the integral clamped to it too: no wind-up),
+  and folded back to ``voltage_limit * current_limit / |i|`` while the measured current
+  ``i`` exceeds ``current_limit`` (the current cap);
+- the integral is cleared when the error changes sign, up to the first change of sign once
+  the reference is at the target (the arrival: what was built to break away and to follow
+  the reference would carry the gimbal past it); from then on it is kept, since it is what
+  holds the gimbal against a steady load (a harness spring, an imbalance);
+- inside half the tolerance of the target, once the reference is there, the drive holds
+  the integral alone (the hold band: no P and D, which would act on every encoder count),
+  so the gimbal comes to rest held by what the load needs, 0 V without one;
 - it is done when every gimbal has stayed within ``tolerance`` of its target, with a rate
-  below :data:`REST_RATE`, for ``settle_time``; a last SETPOINT of 0 V then gives the state
-  the scenario starts from.
+  below :data:`REST_RATE`, for ``settle_time``; a last SETPOINT of each servo's command
+  (the hold voltage that kept it there) then gives the state the scenario starts from. It
+  is not 0 V: a gimbal a load pulls would be let go before the scenario's controllers
+  take over, when the other FMUs have left initialisation (docs/hardware.md).
 
 It refuses, drives off (the caller disables them), when a gimbal cannot get there: no
 motion of ``stuck_distance`` for ``stuck_time`` outside the tolerance with the voltage at
-its cap (stuck), more
-than ``timeout`` in all, a target outside the soft limits, or any device fault (a limit
-switch, over-current: the link raises). A gimbal already within the tolerance and at rest at
-the first sample is not moved at all (no SETPOINT beyond the first).
+its cap (stuck), more than ``timeout`` in all (the refusal says per gimbal what kept it:
+never there, or there but pulled back or carried past, or not at rest), a target outside
+the soft limits, or any device fault (a limit switch, over-current: the link raises). A
+gimbal already within the tolerance and at rest at the first sample is not moved at all
+(no SETPOINT beyond the first).
 
 :class:`ApproachSettings` holds the defaults, once; the hardware FMU's ``approach.*``
 parameters (fmus/catalog.py) and a scenario's ``[hardware.approach]`` table
@@ -44,6 +52,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from hardware import protocol as p
+from hardware.errors import HardwareError
 from models import drive
 from models.sensors import Encoder
 
@@ -51,16 +60,15 @@ from models.sensors import Encoder
 #: one encoder count, 47.9 µrad, in one 10 ms sample is 4.8 mrad/s times its gain beta = 0.1)
 REST_RATE = 0.005
 
-#: the servo's gains per gimbal: kP (V/rad), kI (V/(rad.s)), kD (V.s/rad). Chosen on the
-#: thesis's non-linear models (3.11)-(3.29) at the 10 ms period, in the virtual gimbal: the
-#: dead zones (3.14)/(3.25) (0.22 V, 0.14 V) overcome by the integral, which is cleared when
-#: the error changes sign; moves to an end of the travel (where the flare set point starts)
-#: overshoot it by about 1 mrad, well inside the limit switches' 5 mrad; mid-travel the
-#: reconstructed inner model's load torque (3.18)/(3.19) makes it overshoot a few mrad and
-#: take some seconds (tests/test_approach.py).
+#: the servo's gains per gimbal: kP (V/rad), kI (V/(rad.s)), kD (V.s/rad), for a
+#: well-damped linear loop on the thesis's motor parameters (Sect. 3.3.1, 3.4.1) with their
+#: input filters (3.13)/(3.24) at the 10 ms period, checked in the virtual gimbal on the
+#: non-linear models (3.11)-(3.29) with and without steady loads. The derivative is the
+#: difference of successive positions: the device's alpha-beta rate lags too much to damp
+#: the loop (figures and reasons: docs/hardware.md, Approach).
 GAINS: Mapping[str, tuple[float, float, float]] = {
-    "inner": (40.0, 20.0, 2.0),
-    "outer": (80.0, 150.0, 6.0),
+    "inner": (40.0, 80.0, 4.0),
+    "outer": (80.0, 150.0, 12.0),
 }
 
 
@@ -144,7 +152,7 @@ def setting_fields() -> tuple:
     return fields(ApproachSettings)
 
 
-class ApproachError(Exception):
+class ApproachError(HardwareError):
     """The move to the start is refused: the gimbals cannot get there (the message says
     why). The caller turns the drives off."""
 
@@ -206,32 +214,39 @@ class _Servo:
 
     def __init__(self, axis: str, target: float, start: float, settings: ApproachSettings,
                  period: float):
-        self.axis, self.target, self.reference = axis, target, start
+        self.axis, self.target, self.start, self.reference = axis, target, start, start
         self.kp, self.ki, self.kd = GAINS[axis]
         self.s, self.period = settings, period
         self.integral = 0.0       # V
         self.last_error = 0.0     # rad
+        self.last_position = start  # rad, the previous sample's (the derivative's)
+        self.holding = False      # past the arrival's change of sign: the integral is kept
         self.voltage = 0.0        # V, the last command
         self.limit = settings.voltage_limit  # V, the cap of the last command
         self.last_motion = start  # rad, where it was when it last moved
         self.still_for = 0.0      # s without motion outside the tolerance
         self.there_for = 0.0      # s within the tolerance at rest
+        self.reached_at: float | None = None  # s, when it first came within the tolerance
+        self.clock = 0.0          # s since the first sample
 
-    def command(self, position: float, rate: float, current: float) -> float:
+    def command(self, position: float, current: float) -> float:
         s, h = self.s, self.period
         step = s.rate_limit * h
         self.reference += max(-step, min(step, self.target - self.reference))
-        if abs(self.target - position) <= 0.5 * s.tolerance and self.reference == self.target:
-            self.integral = 0.0
-            self.voltage = 0.0    # the hold band: at rest unpowered
-            return 0.0
         limit = s.voltage_limit
         if abs(current) > s.current_limit:
             limit *= s.current_limit / abs(current)
         self.limit = limit
+        rate = (position - self.last_position) / h
+        self.last_position = position
+        arrived = self.reference == self.target
         e = self.reference - position
-        if e * self.last_error < 0.0:
+        if arrived and abs(e) <= 0.5 * s.tolerance:
+            self.voltage = drive.clamp(self.integral, limit)  # the hold band
+            return self.voltage
+        if e * self.last_error < 0.0 and not self.holding:
             self.integral = 0.0   # crossed: what was built to break away would overshoot
+            self.holding = arrived
         self.last_error = e
         self.integral = drive.clamp(self.integral + self.ki * e * h, limit)
         self.voltage = drive.clamp(self.kp * e + self.integral - self.kd * rate, limit)
@@ -240,7 +255,10 @@ class _Servo:
     def observe(self, position: float, rate: float) -> None:
         """Update the settle and stuck clocks with a new sample; raise when stuck."""
         s, h = self.s, self.period
+        self.clock += h
         there = abs(self.target - position) <= s.tolerance
+        if there and self.reached_at is None:
+            self.reached_at = self.clock
         self.there_for = self.there_for + h if there and abs(rate) <= REST_RATE else 0.0
         saturated = abs(self.voltage) >= 0.999 * self.limit
         if there or abs(position - self.last_motion) >= s.stuck_distance:
@@ -255,6 +273,23 @@ class _Servo:
                 f"{s.stuck_distance * 1e3:g} mrad of motion in {s.stuck_time:g} s with "
                 f"{self.voltage:+.2f} V, {abs(self.target - position) * 1e3:.2f} mrad from "
                 f"its start position {self.target:.5f} rad")
+
+    def shortfall(self, position: float, rate: float) -> str:
+        """What kept this gimbal from settling, for the refusal when time runs out."""
+        s = self.s
+        away = self.target - position
+        tolerance = f"{s.tolerance * 1e3:g} mrad"
+        if abs(away) <= s.tolerance:
+            if self.there_for > 0.0:
+                return f"{self.axis} there"
+            return (f"{self.axis} within {tolerance}, but not at rest for {s.settle_time:g} s "
+                    f"(moving at {abs(rate) * 1e3:.1f} mrad/s)")
+        if self.reached_at is None:
+            return f"{self.axis} {abs(away) * 1e3:.2f} mrad away, never within {tolerance}"
+        how = "pulled back" if away * (self.target - self.start) > 0 else "carried past"
+        return (f"{self.axis} reached it at {self.reached_at:.1f} s, but did not stay within "
+                f"{tolerance}: {how} by {abs(away) * 1e3:.2f} mrad, with {self.voltage:+.2f} V "
+                "at the end")
 
 
 def plan_problems(targets: Mapping[str, float],
@@ -349,14 +384,12 @@ def approach(link, first: p.Telemetry, targets: Mapping[str, float],
     settle = round(settings.settle_time / period)
     anchor = clock()
     for k in range(1, steps + 1):
-        voltages = {a: servos[a].command(*state(telemetry, a)) for a in axes}
-        if all(sv.there_for >= settle * period - 1e-9 for sv in servos.values()):
-            voltages = dict.fromkeys(axes, 0.0)
-            for sv in servos.values():
-                sv.voltage = 0.0
-            done = True
-        else:
-            done = False
+        voltages = {}
+        for a in axes:
+            position, _, current = state(telemetry, a)
+            voltages[a] = servos[a].command(position, current)
+        # settled: this last SETPOINT holds each gimbal with what held it for settle_time
+        done = all(sv.there_for >= settle * period - 1e-9 for sv in servos.values())
         if realtime:
             remaining = anchor + k * period - clock()
             if remaining > 0:
@@ -368,7 +401,6 @@ def approach(link, first: p.Telemetry, targets: Mapping[str, float],
         for a in axes:
             position, rate, _ = state(telemetry, a)
             servos[a].observe(position, rate)
-    far = ", ".join(f"{a} {abs(targets[a] - state(telemetry, a)[0]) * 1e3:.2f} mrad"
-                    for a in axes)
-    raise ApproachError(f"the gimbals did not reach their start positions within "
-                        f"{settings.timeout:g} s ({far} away)")
+    why = "; ".join(servos[a].shortfall(*state(telemetry, a)[:2]) for a in axes)
+    raise ApproachError(f"the gimbals did not settle at their start positions within "
+                        f"{settings.timeout:g} s: {why}")

@@ -11,9 +11,11 @@ any monotonic clock in seconds, passed in, so the tests drive it with a fake clo
 Two clocks:
 
 ``realtime``
-    The firmware's control loop: the physics advances on the absolute schedule
-    ``t_k = t_boot + k * period`` (one plant step of ``period`` per tick, the drive
-    voltages held), whatever the PC does.
+    The firmware's control loop: a control tick on the absolute schedule
+    ``t_k = t_boot + k * period`` whatever the PC does (the plants integrated up to it with
+    the drive voltages held, the sensors read, the rate filter run, the protections
+    checked); a SETPOINT or SAMPLE integrates the plants up to its arrival and reads the
+    sensors there, the rate being the filter's estimate of the last tick.
 ``lockstep``
     Each new SETPOINT steps the physics exactly one period before its TELEMETRY; time
     stands still in between (the device clock is the simulated time). The watchdog still
@@ -286,47 +288,49 @@ class VirtualGimbal:
                                             f"was {lag:.3f} s behind its schedule)")
 
     def _tick(self, t_us: int) -> None:
-        """One control period: step both plants with the drive voltages, then sample.
-
-        In realtime mode the plants are integrated up to the tick's wall time (the time
-        since the last sample, which a set-point may have taken in between)."""
+        """One control tick at device time ``t_us``: the plants integrated up to it (in
+        realtime mode, from wherever a set-point's sample left them) or stepped one period
+        (lockstep), then the sample with the rate filter and the protections. The tick
+        keeps its fixed schedule whatever the PC does: the rate filter is a filter of that
+        period only (models.sensors.AlphaBetaFilter)."""
         if self.realtime:
-            self._sample_at(self._anchor_wall + self._k * self.period, t_us)
+            self._integrate_to(self._anchor_wall + self._k * self.period)
         else:
-            self._step_and_sample(self.period, None, t_us)
+            self._step(self.period)
+        self._sample(t_us, tick=True)
 
-    def _sample_at(self, wall: float, t_us: int) -> None:
-        """Realtime: integrate the plants to wall time ``wall`` with the drive voltages
-        held, sample, check the protections."""
+    def _integrate_to(self, wall: float) -> None:
+        """Realtime: integrate the plants up to wall time ``wall`` with the drive voltages
+        held."""
         dt = wall - self._physics_wall
-        if dt <= 0.0:
-            return
-        self._physics_wall = wall
-        self._step_and_sample(dt, dt, t_us)
+        if dt > 0.0:
+            self._physics_wall = wall
+            self._step(dt)
 
-    def _step_and_sample(self, dt: float, since_sample: float | None, t_us: int) -> None:
-        """Step both plants by ``dt`` (s) with the drive voltages held, sample them
-        (``since_sample``: seconds since the previous sample, None: the period), and check
-        the protections on that sample, taken at device time ``t_us`` (µs)."""
+    def _step(self, dt: float) -> None:
+        """Step both plants by ``dt`` (s) with the drive voltages held."""
         voltages = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
         for axis, g in self.gimbals.items():
             g.step(voltages[axis], dt)
-        for g in self.gimbals.values():
-            g.sample(since_sample)
-        self.ticks += 1
-        self.sample_us = t_us
-        self._check_sample(t_us)
 
-    def _sample_on_setpoint(self, now: float) -> None:
-        """Realtime: a set-point is the control interrupt. The plants are integrated to its
-        arrival and sampled there, so the reply carries a fresh measurement and the new
-        voltage acts from now on (a sample up to a period old, and a voltage waiting for
-        the next tick, would add a period of delay to every loop). The free-running tick
-        restarts 1.5 periods later: it only runs when set-points stop coming."""
-        self._sample_at(now, self.device_us(now))
-        self._anchor_wall = now + 0.5 * self.period
-        self._anchor_us = self.device_us(now) + self.period_us // 2
-        self._k = 0
+    def _sample(self, t_us: int, tick: bool) -> None:
+        """Read the sensors at device time ``t_us``; on a tick also run the rate filter and
+        check the protections (over-current "longer than one period" counts ticks)."""
+        for g in self.gimbals.values():
+            g.sample(tick)
+        self.sample_us = t_us
+        if tick:
+            self.ticks += 1
+            self._check_sample(t_us)
+
+    def _sample_on_arrival(self, now: float) -> None:
+        """Realtime: a SETPOINT or SAMPLE reads the sensors at its arrival, the plants
+        integrated up to it, so that its reply carries a fresh measurement and a new voltage
+        acts from then on (a sample up to a period old, and a voltage waiting for the next
+        tick, would add a period of delay to every loop). The rate in the reply is the
+        filter's estimate of the last tick."""
+        self._integrate_to(now)
+        self._sample(self.device_us(now), tick=False)
 
     def _drive_voltage(self, g: VirtualAxis) -> float:
         """What the drive of ``g`` outputs now (V): its set-point through the drive state
@@ -541,7 +545,7 @@ class VirtualGimbal:
             return
         self._last_setpoint_wall = now
         if self.realtime:
-            self._sample_on_setpoint(now)
+            self._sample_on_arrival(now)
         inner, outer = p.SETPOINT.unpack(frame.payload)
         for g, voltage in ((self.gimbals["inner"], inner), (self.gimbals["outer"], outer)):
             limit = min(self.voltage_limit, g.voltage_limit)
@@ -561,7 +565,7 @@ class VirtualGimbal:
         self._last_setpoint_seq = frame.seq
         self._dropped = False
         if self.realtime:
-            self._sample_on_setpoint(now)
+            self._sample_on_arrival(now)
         applied = {axis: self._drive_voltage(g) for axis, g in self.gimbals.items()}
         self._send_telemetry(frame, prior, applied, 0, now)
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from hardware import link_defaults
+from hardware.errors import HardwareError
 from hardware.faults import EXCHANGE_FAULTS, FAULT_KEYS, RESET_AT, FaultKind, FaultPlan
 from models import AXES
 from models.effects import Effects, with_effects
@@ -40,7 +41,7 @@ SENSOR_PARAMETERS = ("sensors.encoder_counts", "sensors.current_lsb",
 SHARED_PARAMETERS = ("sensors.encoder_counts", "sensors.current_lsb")
 
 
-class DeviceConfigError(ValueError):
+class DeviceConfigError(HardwareError, ValueError):
     """Device settings that cannot be used.
 
     Parameters

@@ -31,6 +31,7 @@ from typing import TextIO
 
 from hardware.device import VirtualGimbal
 from hardware.device_config import DeviceConfig
+from hardware.errors import HardwareError
 from hardware.realtime import raise_priority
 
 LISTEN_MODES = ("pty", "tcp")
@@ -40,7 +41,7 @@ READ_SIZE = 4096
 EIO_BACKOFF = 0.1
 
 
-class EmulatorLinkError(RuntimeError):
+class EmulatorLinkError(HardwareError, RuntimeError):
     """The emulator's side of the link (its pseudo-terminal or TCP port) could not be
     opened, e.g. the TCP port is taken. (The PC's failures are :class:`hardware.link.LinkError`.)"""
 

@@ -14,6 +14,7 @@ from enum import StrEnum
 
 from hardware import link_defaults
 from hardware import protocol as p
+from hardware.errors import HardwareError
 
 
 class LinkFailure(StrEnum):
@@ -56,7 +57,7 @@ def device_events_in(text: str) -> set[str]:
     return {m.lower() for m in _DEVICE_MENTION.findall(text)} & set(DEVICE_EVENT_NAMES)
 
 
-class LinkError(Exception):
+class LinkError(HardwareError):
     """The link cannot go on.
 
     Parameters

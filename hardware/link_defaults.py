@@ -17,6 +17,14 @@ PERIOD = 0.01
 #: how long before the end of a real-time step the hardware FMU takes its SAMPLE (s): it
 #: must cover the SAMPLE's round trip and the controllers (docs/performance.md)
 SAMPLE_LEAD = 0.004
+#: how long after a real-time step's scheduled start the hardware FMU sends its SETPOINT
+#: (s): on the rig's own schedule, so that each voltage acts for exactly one period however
+#: late (up to this) the host starts the step; it must leave the SETPOINT's round trip before
+#: the SAMPLE (docs/performance.md)
+SEND_OFFSET = 0.0005
+#: a step that starts this much earlier (s) than the rig's schedule moves the schedule (a
+#: first step held up by one-off costs); less is the host's jitter, which leaves it
+ANCHOR_SLACK = 0.001
 #: device watchdog (s): the drives go off when set-points stop for this long
 WATCHDOG = 0.1
 #: reply timeout against a lockstep device (an unpaced run, --no-pace): such a device keeps

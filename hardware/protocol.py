@@ -18,6 +18,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import ClassVar
 
+from hardware.errors import HardwareError
+
 PROTOCOL_VERSION = 1
 DELIMITER = 0x00
 HEADER = struct.Struct("<BBHH")  # type, flags, seq, ack
@@ -102,7 +104,7 @@ class Frame:
     payload: bytes
 
 
-class DecodeError(ValueError):
+class DecodeError(HardwareError, ValueError):
     """A frame that cannot be decoded; ``reason`` is one of REASONS."""
 
     REASONS: ClassVar[tuple[str, ...]] = ("cobs", "short", "crc", "long")

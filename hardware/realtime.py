@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from hardware.errors import HardwareError
+
 SPIN = 0.0005  # s: sleep until this close to the deadline, then spin (sleep overshoots)
 #: overrun budget. An overrun later than this many periods is late; one earlier is jitter,
 #: counted and reported only (the next set-point goes out less than half a period late)
@@ -72,7 +74,7 @@ def summarize(values: list[float]) -> dict:
             "max_s": float(np.max(a)), "count": len(values)}
 
 
-class PacingError(Exception):
+class PacingError(HardwareError):
     """Too many overruns: the run is stopped (safely: the master terminates every FMU)."""
 
 

@@ -1,8 +1,10 @@
 """One gimbal of the virtual device: its plant, encoder, current sensor and the alpha-beta
 rate filter of the microprocessor, and the latest sample of them.
 
-The plant is ``models.make_plant(axis, "nonlinear", params)``; the encoder and the current
-sensor are those of its parameter file (models/sensors.py).
+The plant is the compiled non-linear plant of its parameter file
+(``models.compiled.CompiledPlant``, held to ``models.make_plant(axis, "nonlinear", params)``
+by tests/test_c_plants.py); the encoder and the current sensor are those of its parameter
+file (models/sensors.py).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import random
 
 from hardware import protocol as p
 from hardware.device_config import GimbalConfig
-from models import AXES, drive, make_plant
+from models import AXES, drive
+from models.compiled import CompiledPlant
 from models.params import ParameterSet
 from models.sensors import AlphaBetaFilter, sensors_of
 
@@ -43,12 +46,15 @@ class VirtualAxis:
                  settings: GimbalConfig | None = None, seed: int = 0):
         self.axis = axis
         self.index = GIMBAL_INDEX[axis]
-        self.plant = make_plant(axis, "nonlinear", params)
+        # the compiled plant (models/compiled.py), the physics every plant FMU runs: the
+        # device integrates between arrivals in its reply path, where the Python reference
+        # near a stick-slip transition takes milliseconds (docs/performance.md)
+        self.plant = CompiledPlant(params, "nonlinear")
         self.plant.reset(position)
         self.encoder, self.sensor = sensors_of(params)
-        self.lower, self.upper = self.plant.lower, self.plant.upper
+        self.lower, self.upper = params.value("travel.lower"), params.value("travel.upper")
         self.margin = params.value("sensors.limit_switch_margin")
-        self.voltage_limit = self.plant.voltage_limit  # V, the drive's own range
+        self.voltage_limit = params.value("drive.voltage_limit")  # V, the drive's own range
         self.filter = AlphaBetaFilter(params.value("sensors.rate_filter_alpha"),
                                       params.value("sensors.rate_filter_beta"), period)
         self.filter.reset(self.encoder.quantize(position))
@@ -78,16 +84,18 @@ class VirtualAxis:
         """Advance the plant by ``period`` (s) with ``voltage`` (V) held."""
         self.plant.step(voltage, period)
 
-    def sample(self, dt: float | None = None) -> None:
-        """Read the encoder and the current sensor; update the rate filter (``dt``: seconds
-        since the previous sample, default the period)."""
+    def sample(self, tick: bool = True) -> None:
+        """Read the encoder and the current sensor; on a control tick (``tick``) also
+        update the rate filter, which runs on the tick's fixed period only (between ticks
+        :attr:`rate` is the estimate of the last one)."""
         position, current = self.plant.position, self.plant.current
         if self.position_noise:
             position += self.rng.gauss(0.0, self.position_noise)
         if self.current_noise:
             current += self.rng.gauss(0.0, self.current_noise)
         self.counts = self.encoder.counts(position)
-        self.rate = self.filter.update(self.encoder.position(self.counts), dt)
+        if tick:
+            self.rate = self.filter.update(self.encoder.position(self.counts))
         self.current_counts = self.sensor.counts(current)
 
     def switch_pressed(self) -> bool:

@@ -152,3 +152,46 @@ def with_effects(params: ParameterSet, effects: dict[str, dict[str, float]], sou
             pname = f"effects.{name}.{key}"
             added[pname] = Parameter(pname, float(value), unit, f"{source} ({meaning})")
     return params.with_parameters(added)
+
+
+def with_host_values(params: ParameterSet, values: dict[str, float], source: str,
+                     model: str) -> ParameterSet:
+    """``params`` with the model parameters a host sets on top of them (a plant FMU's
+    parameters, a scenario's values): each replaces the set's value, and a parameter of an
+    effect the set lacks adds that effect (its other parameters 0, as the FMU's start
+    values are).
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The parameter file's (or the built-in thesis) parameters.
+    values : dict
+        Dotted parameter name -> value (in the parameter's unit).
+    source : str
+        Recorded as the source of every value set.
+    model : str
+        What ``params`` are, for the message (a path, "the built-in (thesis) parameters").
+
+    Raises
+    ------
+    ParameterFileError
+        A name the model of ``params`` does not have.
+    """
+    effects: dict[str, dict[str, float]] = {}
+    for name in values:
+        if name.startswith("effects.") and name not in params:
+            effect = name.split(".")[1]
+            if effect in EFFECTS:
+                effects[effect] = {key: values.get(f"effects.{effect}.{key}", 0.0)
+                                   for key in EFFECTS[effect]}
+    if effects:
+        params = with_effects(params, effects, source)
+    unknown = sorted(n for n in values if n not in params)
+    if unknown:
+        raise ParameterFileError(
+            f"{', '.join(unknown)}: not a parameter of the model of {model}; set only the "
+            "parameters that model has (friction.coulomb belongs to a parameter file with "
+            "load_torque = \"coulomb\")")
+    added = {f"effects.{e}.{k}" for e in effects for k in EFFECTS[e]}
+    rest = {n: v for n, v in values.items() if n not in added}
+    return params.with_values(rest, source) if rest else params

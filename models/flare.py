@@ -33,7 +33,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 from scipy.integrate import solve_ivp
 
-from analysis.metrics import rms_error
+from measures.accuracy import rms_error
 from models.functions import horner
 from models.params import ParameterSet, load_builtin
 
@@ -722,8 +722,9 @@ class FlareSetpoint:
     evaluated by Horner's rule on Python floats.
     """
 
-    __slots__ = ("_duration", "_final", "_inner", "_inner_rate", "_inner_travel", "_outer",
-                 "_outer_rate", "_outer_travel")
+    __slots__ = ("_duration", "_final", "_inner", "_inner_acceleration", "_inner_rate",
+                 "_inner_travel", "_outer", "_outer_acceleration", "_outer_rate",
+                 "_outer_travel")
 
     def __init__(self, inner_coefficients: Sequence[float] | None = None,
                  outer_coefficients: Sequence[float] | None = None,
@@ -748,6 +749,8 @@ class FlareSetpoint:
         self._final = self._clipped(self._duration)
         self._inner_rate = _derivative(self._inner)
         self._outer_rate = _derivative(self._outer)
+        self._inner_acceleration = _derivative(self._inner_rate)
+        self._outer_acceleration = _derivative(self._outer_rate)
 
     @classmethod
     def from_ejection(cls, height: float | None = None, angle_deg: float | None = None,
@@ -876,6 +879,30 @@ class FlareSetpoint:
             return 0.0, 0.0
         return (_rate_within(self._inner, self._inner_rate, self._inner_travel, t),
                 _rate_within(self._outer, self._outer_rate, self._outer_travel, t))
+
+    def acceleration(self, t: float) -> tuple[float, float]:
+        """Accelerations of the set points at time ``t`` (rad/s^2): the second derivative
+        of each polynomial where the set point moves (:meth:`rate` is not 0), else 0.
+
+        The rate's jumps (from rest to the flare's rate at ``t = 0``, to 0 where the set
+        point reaches an end of the travel and at ``duration``) are not in it: they are
+        steps of :meth:`rate`, which a sampled feed-forward sees as such
+        (controllers.laws.Extension).
+
+        Parameters
+        ----------
+        t : float
+            Time since ejection (s).
+
+        Returns
+        -------
+        inner, outer : float
+            Set-point accelerations (rad/s^2).
+        """
+        inner_rate, outer_rate = self.rate(t)
+        t = float(t)
+        return (horner(self._inner_acceleration, t) if inner_rate != 0.0 else 0.0,
+                horner(self._outer_acceleration, t) if outer_rate != 0.0 else 0.0)
 
     def __repr__(self) -> str:
         return (f"FlareSetpoint(inner_coefficients={list(self._inner)}, "

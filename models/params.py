@@ -21,13 +21,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from models.errors import ModelsError
 from models.functions import EdgeHeldPolynomial
 
 REQUIRED_KEYS = ("value", "unit", "source")
 OPTIONAL_KEYS = ("reconstructed", "domain")
 
 
-class ParameterFileError(ValueError):
+class ParameterFileError(ModelsError, ValueError):
     """A parameter file that cannot be used; the message names the file and key."""
 
 

@@ -103,8 +103,15 @@ class CurrentSensor:
 
 
 class AlphaBetaFilter:
-    """Rate from sampled positions (Sect. 2.2): predict x += T v, correct with the residual,
-    x += alpha r, v += beta r / T."""
+    """Rate from sampled positions (Sect. 2.2), run on the microprocessor's fixed control
+    tick: each update predicts x += T v, then corrects with the residual r: x += alpha r,
+    v += beta r / T, always with the tick's period T.
+
+    The gains are those of a filter sampled every T; fed at irregular times with the actual
+    time since the last update instead, it is not the same filter and can diverge (a
+    sample 0.2 ms after another makes beta / dt 50 times larger). A device therefore feeds
+    it only on its tick and reads the rate estimate in between
+    (tests/test_device.py, tests/test_sensors.py)."""
 
     def __init__(self, alpha: float, beta: float, period: float):
         if not (0 < alpha <= 1 and 0 <= beta < 2 and period > 0):
@@ -117,14 +124,13 @@ class AlphaBetaFilter:
     def reset(self, position: float) -> None:
         self.x, self.v = position, 0.0
 
-    def update(self, measured: float, dt: float | None = None) -> float:
-        """Feed one measured position (rad), ``dt`` seconds after the previous one (default:
-        the period); returns the rate estimate (rad/s)."""
-        dt = self.period if dt is None else dt
-        predicted = self.x + dt * self.v
+    def update(self, measured: float) -> float:
+        """One tick: feed the position measured at it (rad); returns the rate estimate
+        (rad/s)."""
+        predicted = self.x + self.period * self.v
         residual = measured - predicted
         self.x = predicted + self.alpha * residual
-        self.v += self.beta * residual / dt
+        self.v += self.beta * residual / self.period
         return self.v
 
 

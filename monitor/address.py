@@ -7,11 +7,13 @@ import ipaddress
 import socket
 from dataclasses import dataclass
 
+from monitor.errors import MonitorError
+
 #: the host a bare PORT binds: this machine only
 DEFAULT_HOST = "127.0.0.1"
 
 
-class AddressError(ValueError):
+class AddressError(MonitorError):
     """A malformed ``[HOST:]PORT`` or one that cannot be listened on (the message says
     which and what was expected)."""
 

@@ -9,7 +9,8 @@ import itertools
 import json
 from pathlib import Path
 
-from analysis.metrics import ACCURACY_GOAL
+from measures.accuracy import ACCURACY_GOAL
+from monitor.errors import MonitorError
 
 #: each kind by the files that mark it, in the order they are tried
 KINDS = {
@@ -22,7 +23,7 @@ KINDS = {
 MAX_SWEEP_ROWS = 50_000
 
 
-class FolderError(ValueError):
+class FolderError(MonitorError):
     """The folder holds none of the results ``gimbal view`` shows, or they cannot be read."""
 
 

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.metrics import ACCURACY_GOAL
 from cosim.hardware_swap import HARDWARE_COMPONENT
 from hardware import protocol as p
 from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
+from measures.accuracy import ACCURACY_GOAL
 
 #: the pacer's values the run hands on before each recorded row (monitor/feed.py)
 PACER_COLUMNS = ("pacer.overruns", "pacer.late_overruns", "pacer.max_overruns",
@@ -55,7 +55,7 @@ def fault_name(code: float) -> str | None:
 
 def mrms_tail(e: np.ndarray, start: int, window: int) -> np.ndarray:
     """The moving RMS (4.3) of ``e`` at samples ``start`` .. ``len(e) - 1``, equal to
-    ``analysis.metrics.moving_rms(e, window)[start:]`` but computed on the last windows only."""
+    ``measures.accuracy.moving_rms(e, window)[start:]`` but computed on the last windows only."""
     lo = max(0, start - window + 1)
     seg = e[lo:]
     sums = np.convolve(seg * seg, np.ones(window))[: seg.size]

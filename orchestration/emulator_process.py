@@ -14,15 +14,78 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from orchestration.errors import OrchestrationError
+
 STARTUP_TIMEOUT = 30.0  # s: interpreter, numpy and the plants
 STOP_TIMEOUT = 10.0
 
 
-class EmulatorError(RuntimeError):
+class EmulatorError(OrchestrationError, RuntimeError):
     """The emulator did not start (its log says why)."""
 
 
-class EmulatorProcess:
+class DeviceProcess:
+    """A device (the virtual gimbal, the firmware: orchestration/firmware_process.py) in a
+    child process that prints where to reach it as its first line; a context manager that
+    starts it (:meth:`start`, in the subclass) and stops it.
+
+    Attributes
+    ----------
+    url : str
+        The device path or URL to give ``--hardware``.
+    process : subprocess.Popen or None
+        The child.
+    """
+
+    process: subprocess.Popen | None = None
+    url = ""
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def start(self) -> str:
+        raise NotImplementedError
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def first_line(self, timeout: float) -> str | None:
+        """The child's first line of standard output, stripped; None when it ends or says
+        nothing within ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        fd = self.process.stdout.fileno()
+        buffer = b""
+        while b"\n" not in buffer:
+            remaining = deadline - time.monotonic()
+            if self.process.poll() is not None or remaining <= 0:
+                return None
+            readable, _, _ = select.select([fd], [], [], min(remaining, 0.5))
+            if readable:
+                buffer += self.process.stdout.read(1)
+        return buffer.decode(errors="replace").strip()
+
+    def stop(self) -> int | None:
+        """SIGTERM (the device disables its drives and ends), then SIGKILL if needed; the
+        exit code."""
+        if self.process is None:
+            return None
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(STOP_TIMEOUT)
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+        return self.process.returncode
+
+
+class EmulatorProcess(DeviceProcess):
     """A running ``gimbal emulate --config CONFIG [ARGS]``; use as a context manager.
 
     Parameters
@@ -46,13 +109,6 @@ class EmulatorProcess:
         self.process: subprocess.Popen | None = None
         self.url = ""
 
-    def __enter__(self) -> EmulatorProcess:
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
     def start(self) -> str:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.log_path, "wb") as stderr:
@@ -60,39 +116,12 @@ class EmulatorProcess:
                 [sys.executable, "-m", "cli.emulate", "--config", str(self.config), *self.args],
                 stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=stderr, bufsize=0,
                 cwd=Path(__file__).resolve().parents[1])
-        try:
-            self.url = self._first_line()
-        except EmulatorError:
+        line = self.first_line(STARTUP_TIMEOUT)
+        if line is None:
+            why = "exited" if self.process.poll() is not None else \
+                f"printed no device path within {STARTUP_TIMEOUT:g} s"
             self.stop()
-            raise
+            log = self.log_path.read_text(errors="replace").strip()
+            raise EmulatorError(f"gimbal emulate --config {self.config} {why}: {log}")
+        self.url = line
         return self.url
-
-    def _first_line(self) -> str:
-        deadline = time.monotonic() + STARTUP_TIMEOUT
-        fd = self.process.stdout.fileno()
-        buffer = b""
-        while b"\n" not in buffer:
-            remaining = deadline - time.monotonic()
-            if self.process.poll() is not None or remaining <= 0:
-                why = "exited" if self.process.poll() is not None else \
-                    f"printed no device path within {STARTUP_TIMEOUT:g} s"
-                log = self.log_path.read_text(errors="replace").strip()
-                raise EmulatorError(f"gimbal emulate --config {self.config} {why}: {log}")
-            readable, _, _ = select.select([fd], [], [], min(remaining, 0.5))
-            if readable:
-                buffer += self.process.stdout.read(1)
-        return buffer.decode().strip()
-
-    def stop(self) -> int | None:
-        """SIGTERM (the device disables its drives and ends), then SIGKILL if needed."""
-        if self.process is None:
-            return None
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(STOP_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(STOP_TIMEOUT)
-        self.process.stdout.close()
-        return self.process.returncode

@@ -9,7 +9,7 @@
 3. Rerun every step test model-in-the-loop, with the thesis plant and with the calibrated
    one (the plant FMU loading ``calibrated.toml``), and compare each with the device.
 4. Tune each gimbal's final controller on its calibrated model, as ``gimbal tune
-   --plant-parameters calibrated.toml`` would (controllers/tuning.py, docs/tuning.md).
+   --plant-parameters calibrated.toml`` would (analysis/tuning.py, docs/tuning.md).
 5. Power the rig up again at the flare scenario's start, run the flare scenario against it,
    then model-in-the-loop with the thesis plants and with both calibrated plants, and
    compare; then once more on the rig and with the calibrated plants, the controllers
@@ -28,19 +28,21 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.metrics import fit_percent, rms
+from analysis.tuning import DEFAULT_BUDGET, Budget, Problem, tune
 from analysis.tuning_report import REPORT_MD, TUNING_TOML, infeasible_cases, result_json
 from analysis.tuning_report import write_outputs as write_tuning_outputs
+from analysis.tuning_setup import PlantFileError, plant_parameters, provenance
 from calibration.report import PARAMETER_FILE
 from calibration.session import calibrate_files
-from controllers.tuning import DEFAULT_BUDGET, Budget, Problem, tune
-from controllers.tuning_setup import PlantFileError, plant_parameters, provenance
+from controllers.tuning_file import PREVIEW_LEAD
 from cosim.master import run as run_scenario
 from cosim.report import write_outputs
 from cosim.scenario import load_scenario
 from hardware.link_defaults import LOCKSTEP
+from measures.accuracy import fit_percent, rms
 from models.params import load_builtin
 from orchestration.emulator_process import EmulatorProcess
+from orchestration.errors import OrchestrationError
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "orchestration" / "rig" / "device.toml"
@@ -72,7 +74,7 @@ TUNING_TABLE = {"thesis_tuning": {"rig": "rig", "model": "calibrated"},
                 "tuned": {"rig": "rig_tuned", "model": "calibrated_tuned"}}
 
 
-class LoopError(RuntimeError):
+class LoopError(OrchestrationError, RuntimeError):
     """A stage of the loop failed (the message says which and why)."""
 
 
@@ -240,10 +242,12 @@ def tune_on_calibrated(settings: LoopSettings, calibrated: Mapping[str, Path], o
             params, plant_text, intervals = plant_parameters(path, axis)
         except PlantFileError as exc:
             raise LoopError(f"tuning the {axis} gimbal: {exc}") from None
-        problem = Problem(axis, params, TUNED_STRATEGY, intervals=intervals)
+        problem = Problem(axis, params, TUNED_STRATEGY, intervals=intervals,
+                          lead=PREVIEW_LEAD)
         result = tune(problem, seed=TUNING_SEED, budget=settings.tuning_budget, progress=say)
         write_tuning_outputs(result, problem, out / axis,
-                             provenance(plant_text, intervals, TUNING_SEED),
+                             provenance(plant_text, intervals, TUNING_SEED,
+                                        lead=PREVIEW_LEAD),
                              settings.tuning_budget)
         tunings[axis] = Tuned((out / axis / TUNING_TOML).resolve(), result_json(result))
         say(f"{axis} tuning on the calibrated model: max mRMS {1e3 * result.max_mrms:.3f} mrad "

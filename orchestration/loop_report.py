@@ -115,7 +115,11 @@ def _log_axis_with_every_bar(ax, values) -> None:
         ax.bar_label(container, fmt="%.0f", fontsize=6, padding=1)
 
 
-def loop_figure(summary: dict, out: Path) -> None:
+def loop_plot(summary: dict):
+    """loop.png's figure (matplotlib; the caller saves and closes it). The legends sit
+    outside the panels, where no bar or bar label can be (the models' colours once above the
+    panels, the tunings' below their panel): inside, one covered the labels of the tallest
+    bars."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -125,7 +129,7 @@ def loop_figure(summary: dict, out: Path) -> None:
     tuning = summary.get("tuning", {})
     extra = [1.4] + ([1.6] if tuning else [])
     fig, panels = plt.subplots(1, len(axes_names) + len(extra),
-                               figsize=(6 * len(axes_names) + 4 * len(extra), 4.8),
+                               figsize=(6 * len(axes_names) + 4 * len(extra), 5.4),
                                gridspec_kw={"width_ratios": [3] * len(axes_names) + extra})
     for ax, axis in zip(panels, axes_names, strict=False):
         runs = [r for r in summary["runs"] if r["role"] != "flare" and r["axis"] == axis]
@@ -144,7 +148,6 @@ def loop_figure(summary: dict, out: Path) -> None:
         _log_axis_with_every_bar(ax, shown)
         ax.set_ylabel("position RMS, model - device (µrad)")
         ax.set_title(f"{axis} gimbal step tests (* held out of the calibration)")
-        ax.legend(loc="upper right", fontsize=8)
     if tuning:
         _tuning_panel(panels[-1], tuning)
     flare = panels[len(axes_names)]
@@ -157,7 +160,17 @@ def loop_figure(summary: dict, out: Path) -> None:
     flare.set_title("flare scenario")
     fig.suptitle("model-versus-device error before (thesis model) and after (calibrated)"
                  + ("; flare max mRMS, thesis tuning vs tuned" if tuning else ""))
-    fig.tight_layout()
+    handles, names = panels[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="upper center", bbox_to_anchor=(0.5, 0.93), ncol=2,
+               fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.88))
+    return fig
+
+
+def loop_figure(summary: dict, out: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig = loop_plot(summary)
     fig.savefig(out / "loop.png", dpi=110)
     plt.close(fig)
 
@@ -179,15 +192,14 @@ def _tuning_panel(ax, tuning: dict) -> None:
         shown += values
     ax.set_xticks(x, list(tuning))
     ax.set_yscale("log")
-    # room above the bars for the legend
-    ax.set_ylim(min(shown) / 2, max(shown) * 10)
+    ax.set_ylim(min(shown) / 2, max(shown) * 3)
     ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
     ax.yaxis.set_minor_formatter(NullFormatter())
     for container in ax.containers:
         ax.bar_label(container, fmt="%.2f", fontsize=6, padding=1)
     ax.set_ylabel("flare max mRMS (4.3) (mrad)")
     ax.set_title("tuned on the calibrated models")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2)
 
 
 def write_loop_files(summary: dict, settings, out: Path) -> None:

@@ -1,4 +1,5 @@
-"""Shared fixtures: the FMUs are built once per session (only when their sources changed)."""
+"""Shared fixtures: the compiled plant (build/plant/) and the FMUs are built once per
+session (only when their sources changed)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,25 @@ settings.load_profile("repeatable")
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_plant() -> Path:
+    """build/plant/ with the compiled plant of every platform (models/compiled.py loads it;
+    the plant FMUs carry it), built if older than its sources, under the lock of
+    :func:`fmu_dir` (pytest-xdist workers start together)."""
+    from fmus import build
+
+    build.DEFAULT_OUT.parent.mkdir(parents=True, exist_ok=True)
+    with (build.DEFAULT_OUT.parent / ".fmus.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            build.plant_libraries()
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    from models.compiled import BUILD_DIR
+
+    return BUILD_DIR
+
+
 @pytest.fixture(scope="session")
 def fmu_dir() -> Path:
     """build/fmus with every FMU of the catalog, built if stale.
@@ -26,7 +46,7 @@ def fmu_dir() -> Path:
     second wait while the first builds, and then find the FMUs up to date (without it one
     worker would read an FMU that the other is rewriting)."""
     sys.path.insert(0, str(ROOT))
-    import build
+    from fmus import build
 
     build.DEFAULT_OUT.mkdir(parents=True, exist_ok=True)
     with (build.DEFAULT_OUT.parent / ".fmus.lock").open("w") as lock:
@@ -43,7 +63,7 @@ def c_fmu_dir() -> Path:
     """build/fmus-c with every C FMU whose C sources exist, built if stale (under the lock of
     :func:`fmu_dir`, for the same reason)."""
     sys.path.insert(0, str(ROOT))
-    import build
+    from fmus import build
 
     build.DEFAULT_C_OUT.mkdir(parents=True, exist_ok=True)
     with (build.DEFAULT_OUT.parent / ".fmus.lock").open("w") as lock:
@@ -53,3 +73,21 @@ def c_fmu_dir() -> Path:
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
     return build.DEFAULT_C_OUT
+
+
+@pytest.fixture(scope="session")
+def firmware_dir() -> Path:
+    """build/firmware with every port of the gimbal firmware, built if stale (the ARM ports
+    need arm-none-eabi-gcc: make firmware installs it; its absence fails loudly), under the
+    lock of :func:`fmu_dir` (two workers must not rewrite one ELF)."""
+    sys.path.insert(0, str(ROOT))
+    from firmware import build
+
+    build.BUILD.mkdir(parents=True, exist_ok=True)
+    with (build.BUILD.parent / ".fmus.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            build.build(progress=lambda text: None)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return build.BUILD

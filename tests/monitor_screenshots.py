@@ -78,7 +78,8 @@ def folders(work: Path) -> dict[str, Path]:
                     "--workers", "2", "--seed", "0"], cwd=ROOT, check=False)
     write_report(calibrated("outer", "cogging", 1), made["calibration"], "tests")
     subprocess.run([sys.executable, "-m", "cli.main", "tune", "--axis", "inner", "--out",
-                    str(made["tuning"]), "--generations", "3", "--rounds", "0", "--seed", "0"],
+                    str(made["tuning"]), "--generations", "3", "--rounds", "0",
+                    "--polish-sweeps", "0", "--seed", "0"],
                    cwd=ROOT, check=True)
     return made
 

@@ -38,7 +38,7 @@ NAME = {"inner": "InnerCalibratedPlant", "outer": "OuterCalibratedPlant"}
 def build_main(argv: list[str]) -> int:
     """build.py's command line, in this process."""
     sys.path.insert(0, str(ROOT))
-    import build
+    from fmus import build
 
     return build.main(argv)
 

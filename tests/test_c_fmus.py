@@ -72,14 +72,20 @@ def free(*drivers: FmuDriver) -> None:
         d.fmu.freeInstance()
 
 
-def run_pair(fmu_dir, c_fmu_dir, name, inputs, parameters=None, h=STEP, changes=None):
+def run_pair(fmu_dir, c_fmu_dir, name, inputs, parameters=None, h=STEP, changes=None,
+             initial=None):
     """Both FMUs driven call by call: ``inputs[k]`` (name -> value) set before step k,
     ``changes[k]`` (tunable parameters) too; the outputs after initialisation and every
-    step, per FMU."""
+    step, per FMU. With ``initial`` (inputs), the outputs are read in initialisation mode
+    (which builds the model), those inputs set there and the outputs read again."""
     py, c = pair(fmu_dir, c_fmu_dir, name, **(parameters or {}))
     try:
         trajectories = [[], []]
         for k, d in enumerate((py, c)):
+            if initial is not None:
+                trajectories[k].append(outputs(d))
+                d.set(**initial)
+                trajectories[k].append(outputs(d))
             d.fmu.exitInitializationMode()
             trajectories[k].append(outputs(d))
         for step, values in enumerate(inputs):
@@ -184,7 +190,9 @@ def flare_inputs(steps: int = 250) -> list[dict[str, float]]:
 
     flare = FlareSetpoint()
     return [{"inner": flare(k * STEP)[0], "outer": flare(k * STEP)[1],
-             "inner_rate": flare.rate(k * STEP)[0], "outer_rate": flare.rate(k * STEP)[1]}
+             "inner_rate": flare.rate(k * STEP)[0], "outer_rate": flare.rate(k * STEP)[1],
+             "inner_acceleration": flare.acceleration(k * STEP)[0],
+             "outer_acceleration": flare.acceleration(k * STEP)[1]}
             for k in range(steps)]
 
 
@@ -195,10 +203,10 @@ def test_flare_setpoint_matches(fmu_dir, c_fmu_dir):
 
 @RANDOM
 @given(duration=st.floats(0.05, 4.0), h=st.sampled_from([0.001, 0.01, 0.0137, 0.1]),
-       steps=st.integers(1, 60))
-def test_flare_setpoint_matches_on_random_runs(fmu_dir, c_fmu_dir, duration, h, steps):
+       steps=st.integers(1, 60), lead=st.sampled_from([0.0, 0.004, 0.01, 0.0333, 0.5]))
+def test_flare_setpoint_matches_on_random_runs(fmu_dir, c_fmu_dir, duration, h, steps, lead):
     py, c = run_pair(fmu_dir, c_fmu_dir, "FlareSetpoint", [{}] * steps,
-                     {"duration": duration}, h=h)
+                     {"duration": duration, "lead": lead}, h=h)
     assert_equivalent("FlareSetpoint random", py, c)
 
 
@@ -228,6 +236,7 @@ def controller_inputs(name: str, steps: int = 250, lag: int = 5) -> list[dict[st
         values = {"setpoint": flare[k + lag][axis], "position": flare[k][axis]}
         if "Final" in name:
             values["setpoint_rate"] = flare[k + lag][f"{axis}_rate"]
+            values["setpoint_acceleration"] = flare[k + lag][f"{axis}_acceleration"]
         out.append(values)
     return out
 
@@ -250,7 +259,7 @@ def test_linear_controller_design_gain_matches(fmu_dir, c_fmu_dir):
 def test_final_controller_with_the_extension_matches(fmu_dir, c_fmu_dir):
     for name in ("InnerFinalController", "OuterFinalController"):
         py, c = run_pair(fmu_dir, c_fmu_dir, name, controller_inputs(name),
-                         {"kI": 20.0, "kV": 3.0, "kA": 0.05, "uC": 0.3})
+                         {"kI": 20.0, "kV": 3.0, "kA": 0.05, "uC": 0.3, "tF": 0.008})
         assert_equivalent(f"{name} extension", py, c)
 
 
@@ -262,7 +271,8 @@ def _gain_strategy(name: str):
     if "Final" in name:
         gains |= {"kFF": st.floats(0.0, 300.0), "ff_corner_hz": st.floats(1.0, 80.0),
                   "kI": st.floats(0.0, 50.0), "kV": st.floats(0.0, 5.0),
-                  "kA": st.floats(0.0, 0.1), "uC": st.floats(0.0, 1.0)}
+                  "kA": st.floats(0.0, 0.1), "uC": st.floats(0.0, 1.0),
+                  "tF": st.floats(0.0, 0.05)}
     return st.fixed_dictionaries({}, optional=gains)
 
 
@@ -277,12 +287,22 @@ def test_controller_matches_on_random_inputs(fmu_dir, c_fmu_dir, name):
         sample = st.fixed_dictionaries({
             "setpoint": st.floats(axis_start - 0.3, axis_start + 0.3),
             "position": st.floats(axis_start - 0.3, axis_start + 0.3),
-            **({"setpoint_rate": st.floats(-0.5, 0.5)} if "Final" in name else {})})
+            **({"setpoint_rate": st.floats(-0.5, 0.5),
+                "setpoint_acceleration": st.floats(-5.0, 5.0)} if "Final" in name else {})})
         inputs = data.draw(st.lists(sample, min_size=steps, max_size=steps), label="inputs")
+        # a frozen sensor: readings repeated exactly (the final controller's stale guard)
+        frozen = data.draw(st.lists(st.booleans(), min_size=steps, max_size=steps),
+                           label="frozen")
+        for k in range(1, steps):
+            if frozen[k]:
+                inputs[k]["position"] = inputs[k - 1]["position"]
         parameters = data.draw(_gain_strategy(name), label="gains")
         changes = data.draw(st.dictionaries(st.integers(0, steps - 1), _gain_strategy(name),
                                             max_size=2), label="retunes")
-        py, c = run_pair(fmu_dir, c_fmu_dir, name, inputs, parameters, changes=changes)
+        # the inputs in initialisation mode too: the first sample's command there
+        initial = data.draw(sample, label="initial inputs")
+        py, c = run_pair(fmu_dir, c_fmu_dir, name, inputs, parameters, changes=changes,
+                         initial=initial)
         assert_equivalent(f"{name} random", py, c)
 
     check()
@@ -710,7 +730,7 @@ def test_c_sources_are_c99_without_warnings(tmp_path, unzipped):
 
 
 def test_build_without_gcc_is_a_clear_error(monkeypatch, tmp_path, capsys):
-    import build
+    from fmus import build
 
     monkeypatch.setenv("PATH", str(tmp_path))  # no gcc on it
     assert build.main(["--kind", "c", "--c-out", str(tmp_path / "out")]) == 2

@@ -1,12 +1,15 @@
-"""The C plants (fmus/c/plants/) equal the Python plants (models/, the reference) to
+"""The C plants (fmus/c/plants/), stepped through the binding the plant FMUs and the
+calibration use (models/compiled.py), equal the Python plants (models/, the reference) to
 1e-9 (rad, rad/s, A, V) on the thesis step tests at 10 ms and 1 ms steps, in the flare
 closed loop with the Python final controller, on random voltage sequences (sticking,
 breaking away, hitting the end stops), through state save/restore, and with calibrated
 parameter files (the base model's stick-slip Coulomb friction, every effect), which reach
-the C side through plant_params_set at run time."""
+the C side through plant_params_set at run time. The C FMUs' built-in thesis parameters
+(generated tables) are what the binding fills from the TOML files."""
 
 from __future__ import annotations
 
+import ctypes
 import tomllib
 from pathlib import Path
 
@@ -21,10 +24,10 @@ from controllers import make_controller
 from controllers.excitation import StepTest
 from fmus import c_plant_params
 from fmus.catalog import STEP_TEST
-from models import AXES, PLANT_KINDS, load_builtin, make_plant
+from models import AXES, PLANT_KINDS, compiled, load_builtin, make_plant
+from models.compiled import CompiledPlant
 from models.effects import with_effects
 from models.flare import FlareSetpoint
-from tests.c_plant_adapter import CPlant, build_library, load_library
 from tests.test_friction import COULOMB, base_model
 
 TOL = 1e-9
@@ -35,7 +38,8 @@ MIDDLE = {"inner": 4.97, "outer": 1.9675}  # rad
 
 @pytest.fixture(scope="session")
 def lib():
-    return load_library(build_library())
+    """The compiled plant library (build/plant/, built by the session's conftest)."""
+    return compiled.load()
 
 
 def outputs(plant) -> np.ndarray:
@@ -67,7 +71,7 @@ def run_both(py, c, voltages, dt, start) -> float:
 def pair(lib, axis, kind, params=None, max_step=None):
     kw = {} if max_step is None else {"max_step": max_step}
     py = make_plant(axis, kind, params, **kw)
-    return py, CPlant(lib, axis, kind, params, **kw)
+    return py, CompiledPlant(params or load_builtin(axis), kind, **kw)
 
 
 def scenario_step_test(axis: str) -> tuple[StepTest, float]:
@@ -93,7 +97,9 @@ def test_step_tests_equal_python(lib, axis, kind, dt):
 
 
 def test_thesis_parameters_come_from_the_toml_files(lib):
-    """The generated header's values are the parameter files' (one fact in one place)."""
+    """The generated header's values are the parameter files' (one fact in one place), and
+    the generated tables the C FMUs start from (plant_params_thesis) are byte for byte what
+    the binding fills from the TOML files."""
     text = c_plant_params.header_text()
     for axis in AXES:
         params = load_builtin(axis)
@@ -101,6 +107,11 @@ def test_thesis_parameters_come_from_the_toml_files(lib):
             if f.key in params and f.shape == "scalar":
                 assert f"= {c_plant_params._c(params.value(f.key))},  /* {f.key} */" in text
     assert "PLANT_PARAMS_INNER" in text and "PLANT_PARAMS_OUTER" in text
+    size = lib.plant_params_sizeof()
+    for axis in AXES:
+        generated = ctypes.string_at(lib.plant_params_thesis(c_plant_params.AXIS_CODES[axis]),
+                                     size)
+        assert generated == compiled.parameters(load_builtin(axis), lib=lib).raw, axis
 
 
 def closed_loop(plant, axis, duration):
@@ -243,7 +254,7 @@ def test_state_round_trip(lib, axis, kind):
 
 
 def test_c_plant_refuses_what_python_refuses(lib):
-    c = CPlant(lib, "inner", "nonlinear")
+    c = CompiledPlant(load_builtin("inner"), "nonlinear")
     with pytest.raises(ValueError, match="outside the travel"):
         c.reset(1.0)
     with pytest.raises(ValueError, match="NaN"):
@@ -251,8 +262,8 @@ def test_c_plant_refuses_what_python_refuses(lib):
     with pytest.raises(ValueError, match="positive"):
         c.step(1.0, 0.0)
     with pytest.raises(ValueError, match="torque balance"):
-        CPlant(lib, "inner", "linear",
-               with_effects(load_builtin("inner"), EFFECT_SETS["stribeck"], "test"))
+        CompiledPlant(with_effects(load_builtin("inner"), EFFECT_SETS["stribeck"], "test"),
+                      "linear")
 
 
 def test_encoder_quantisation_equals_python(lib):

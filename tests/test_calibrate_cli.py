@@ -298,10 +298,10 @@ def test_run_beyond_the_travel(capsys, tmp_path, out, good, side):
     close = write(tmp_path / "close.csv", Run("unused", run.time, run.voltage, position,
                                               run.rate, run.current))
     problem = only(refused(capsys, out, "--axis", "outer", str(good), str(close), str(bad)))
-    assert problem.startswith(f"{bad}: ")
-    assert mentions_line(problem, line_of(10))                    # the worst sample
-    assert not mentions_line(problem, line_of(5)) and not mentions_line(problem, line_of(25))
-    assert f"{worst:.6g}" in problem
+    # the first sample outside, where to look first (issue 25), then the farthest
+    assert problem.startswith(f"{bad}: line {line_of(5)}: position {slightly:.6g} rad ")
+    assert f"3 samples are; the farthest, {worst:.6g} rad, at line {line_of(10)})" in problem
+    assert not mentions_line(problem, line_of(25))
     assert "[1.855, 2.08]" in problem and "travel" in problem
 
 

@@ -1,13 +1,13 @@
 """The calibration on the virtual gimbal's data with an undeclared effect in it.
 
-Every dataset is recorded from the virtual gimbal (hardware/device.py: models.NonlinearPlant
-behind the protocol, encoder and current-sensor rounding, seeded sensor noise), never from
-the fitting code's own simulator (calibration/simulate.py, a separate implementation). The
-rig's outer gimbal differs from the thesis model (orchestration/rig/outer_gimbal.toml); the
-calibration starts from the thesis file and is told neither the values nor the effect.
-The virtual gimbal shares the plant code of models/ (stick-slip friction included): the
-calibration on data of a simulator that shares nothing with the project is
-tests/test_calibration_independent.py.
+Every dataset is recorded from the virtual gimbal (hardware/device.py: models.NonlinearPlant,
+the Python reference, behind the protocol, encoder and current-sensor rounding, seeded
+sensor noise); the fit steps the compiled plant (calibration/simulate.py, the C code the
+tests hold to that reference). The rig's outer gimbal differs from the thesis model
+(orchestration/rig/outer_gimbal.toml); the calibration starts from the thesis file and is
+told neither the values nor the effect. The virtual gimbal has the project's plant
+equations (stick-slip friction included): the calibration on data of a simulator that
+shares nothing with the project is tests/test_calibration_independent.py.
 """
 
 from __future__ import annotations
@@ -23,13 +23,14 @@ from calibration.base import base_parameters
 from calibration.data import Run, split_runs
 from calibration.fit import Problem, Sigma
 from calibration.pipeline import calibrate, travel_of
-from calibration.replay import pooled_fit, replay_all
+from calibration.replay import pooled_fit
 from calibration.report import Models
 from calibration.rig import record_virtual_step_tests, step_tests
-from calibration.simulate import RunBatch
+from calibration.simulate import RunBatch, simulate
 from calibration.variables import base_variables
 from hardware.device import DeviceConfig, GimbalConfig
 from models.effects import with_effects
+from models.nonlinear import NonlinearPlant
 from models.params import load, load_builtin
 from orchestration.loop import AMPLITUDES, ROOT
 
@@ -248,22 +249,43 @@ def simulator_errors(runs, params, effects) -> tuple[float, float]:
     return float(np.sqrt(np.mean(e_pos ** 2))), float(np.sqrt(np.mean(e_cur[0][settled] ** 2)))
 
 
+def reference_run(params, run: Run) -> Run:
+    """``run`` with the outputs of models.NonlinearPlant, the Python reference, on its
+    voltages from its first position."""
+    plant = NonlinearPlant(params)
+    plant.reset(float(run.position[0]))
+    position, current = [plant.position], [plant.current]
+    for k in range(1, run.samples):
+        plant.step(float(run.voltage[k - 1]), float(run.time[k] - run.time[k - 1]))
+        position.append(plant.position)
+        current.append(plant.current)
+    return Run(run.name, run.time, run.voltage, np.array(position), run.rate,
+               np.array(current))
+
+
 def test_fitting_simulator_matches_the_plant_and_the_virtual_gimbal():
     """Every effect at once, simulated with the true values by the fitting simulator.
 
-    It agrees with models.NonlinearPlant (exact outputs) to a fraction of the noise of the
-    rig's sensors (20 µrad, 5 mA; the simulator drops the armature inductance), and with
-    the noise-free device's measurements to their rounding (encoder 47.9 µrad per count,
-    13.8 µrad RMS; current 2 mA per count, 0.58 mA RMS).
+    Its positions are the Python reference plant's (models.NonlinearPlant) to 1e-9 rad: it
+    steps the compiled plant, which is the reference's code in C. Its current, read
+    quasi-statically from the states (calibration/simulate.py), is the plant's armature
+    current to a fraction of the noise of the rig's current sensor (5 mA). With the
+    noise-free device's measurements it agrees to their rounding (encoder 47.9 µrad per
+    count, 13.8 µrad RMS; current 2 mA per count, 0.58 mA RMS).
     """
     config = DeviceConfig(clock="lockstep", outer=GimbalConfig(parameter_file=RIG["outer"],
                                                                effects=EFFECTS))
     runs = record_virtual_step_tests(config, "outer",
                                      step_tests((0.4, -0.6, 0.8), ON["outer"], OFF))
     params = with_effects(load(RIG["outer"]), EFFECTS, "test")
-    exact = [Run(r.name, r.time, r.voltage, p.position, r.rate, p.current)
-             for r, p in zip(runs, replay_all(params, runs), strict=True)]
+    exact = [reference_run(params, r) for r in runs]
+    travel = travel_of(params)
+    batch = RunBatch(exact)
+    coefficients = {k: np.array([v]) for k, v in
+                    simulator_coefficients(params, EFFECTS, travel.middle).items()}
+    simulated = simulate(batch, travel, coefficients)[0][0]
+    assert np.max(np.abs(simulated - batch.position)[batch.mask]) < 1e-9
     position, current = simulator_errors(exact, params, EFFECTS)
-    assert position < 10e-6 and current < 1.0e-3
+    assert position < 1e-9 and current < 1.0e-3
     position, current = simulator_errors(runs, params, EFFECTS)
     assert position < 35e-6 and current < 1.2e-3

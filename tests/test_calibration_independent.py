@@ -3,7 +3,7 @@
 rate, 1 mA current steps, sensor noise, parameters drawn within +-20 % of the thesis's),
 calibrated from the thesis model exactly as ``gimbal calibrate`` does.
 
-Each case must be judged right by tests/independent_rig/confusion.py's rule (the one the
+Each case must be judged right by tools/confusion.py's rule (the one the
 confusion matrix of docs/calibration_confusion.md counts): the effect named right (``null``
 for none, ``null`` with structure left for an effect outside the candidate list), its main
 parameter within 15 %, the held-out error lowered. The full catalogue (every effect at three
@@ -18,13 +18,14 @@ from __future__ import annotations
 import json
 import math
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cli.main import main
 from tests.independent_rig.cases import case_named, write_case
-from tests.independent_rig.confusion import run_case
+from tools.confusion import calibrate_case, judge
 
 CASES = [
     # every candidate at its middle size on the outer gimbal, and on the inner for the
@@ -39,9 +40,20 @@ CASES = [
 ]
 
 
+#: what the calibration found on these cases when its fitting simulator was numba (the
+#: file says how it was made: bench/calibration.py --record, which reads CASES from here)
+NUMBA = Path(__file__).parent / "data" / "calibration_numba.json"
+#: the issue's equivalence: each parameter within this share of its 95 % interval's width
+EQUIVALENCE = 0.01
+
+
 @cache
+def calibrated(name: str) -> tuple[dict, float]:
+    return calibrate_case(case_named(name))
+
+
 def outcome(name: str):
-    return run_case(case_named(name))
+    return judge(case_named(name), *calibrated(name))
 
 
 @pytest.mark.slow
@@ -49,6 +61,43 @@ def outcome(name: str):
 def test_the_calibration_is_right_on_the_independent_rig(name):
     result = outcome(name)
     assert result.passed, f"{name}: {result.why} (reported {result.reported})"
+
+
+def numba_result(name: str) -> dict:
+    return json.loads(NUMBA.read_text())["cases"][name]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", CASES)
+def test_the_compiled_plant_names_the_effects_the_numba_simulator_named(name):
+    """The fitting simulator is the C plant now; the calibration names what it named with
+    its own numba simulator (recorded from git history): the same effects, the same choice
+    of the written model, the same fitted parameters."""
+    want, (got, _) = numba_result(name), calibrated(name)
+    assert sorted(got["effects"]) == sorted(want["effects"])
+    assert got["kept_start"] == want["kept_start"]
+    assert set(got["parameters"]) == set(want["parameters"])
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 24's goal not met: the compiled plant (the "
+                   "models/ reference) moves some fitted values, mostly the electrical "
+                   "ones, by more than 1 % of their intervals' widths from the numba "
+                   "approximation's (docs/performance.md, Calibration)")
+def test_each_parameter_is_within_one_percent_of_its_interval_of_the_numba_result():
+    """The issue's equivalence: every fitted parameter of every case within 1 % of the
+    width of its 95 % interval (the recorded one) of what the numba simulator gave."""
+    beyond = []
+    for name in CASES:
+        want, (got, _) = numba_result(name), calibrated(name)
+        for key, value in want["parameters"].items():
+            interval = want["parameter_intervals"].get(key)
+            if interval is None:  # the starting model was kept: nothing of it was fitted
+                continue
+            share = abs(got["parameters"][key] - value) / (interval[1] - interval[0])
+            if share > EQUIVALENCE:
+                beyond.append((name, key, round(100 * share, 2)))
+    assert not beyond, beyond
 
 
 @pytest.mark.slow
@@ -95,10 +144,20 @@ def test_thesis_plants_calibrate_to_the_starting_model(axis, fmu_dir, tmp_path, 
         files.append(str(out / "log.csv"))
     capsys.readouterr()
     report_dir = tmp_path / "calibration"
-    assert main(["calibrate", "--axis", axis, "--out", str(report_dir), "--quiet",
-                 "--no-plots", *files]) == 0
-    summary = capsys.readouterr().out
+    assert main(["calibrate", "--axis", axis, "--out", str(report_dir), "--no-plots",
+                 *files]) == 0
+    captured = capsys.readouterr()
+    summary = captured.out
     report = json.loads((report_dir / "report.json").read_text())
+    # two residual figures, of two models, each named: the fitted model's in the progress,
+    # the written one's (the starting model, which replays its own runs) in the summary
+    progress = next(line for line in captured.err.splitlines() if "residual of" in line)
+    fitted = report["structure"]["fitted"]
+    assert f"residual of {fitted['model']} on the validation runs: {fitted['ratio']:.1f} x" \
+        in progress and fitted["model"].startswith("the fitted base model")
+    assert report["structure"]["model"] == "calibrated.toml (the starting model, kept)"
+    assert report["structure"]["message"] in summary
+    assert "calibrated.toml (the starting model, kept) is 0.0 x" in summary
     assert report["kept_start"] and report["effect"] is None
     assert report["position_rms_after"] <= report["position_rms_start"]
     assert report["position_rms_after"] < 1e-9  # the thesis plant replays itself

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from calibration.data import read_run, write_run
+from calibration.figures import candidate_rows
 from calibration.replay import replay
 from calibration.report import write_report
 from cli.main import main
@@ -79,6 +80,39 @@ def test_report_files_a_person_reads(cogging_report):
 
 
 @pytest.mark.slow
+def test_candidates_figure_shows_the_tests_and_the_choice(cogging_report):
+    """candidates.png draws, per tried candidate, the acceptance tests as the calibration
+    judged them (not the first-order score test, which a rejected candidate can top) and
+    why the accepted one won."""
+    out, report = cogging_report
+    cal = calibrated("outer", "cogging", 1)
+    rows = candidate_rows(cal, report["kept_start"])
+    trials = [t for trials in cal.rounds for t in trials]
+    assert len(rows) == len(trials) == len(report["candidates"])
+    accepted = [r for r in rows if r.accepted]
+    assert len(accepted) == 1 and accepted[0].label.startswith("cogging (round 1)\nscore test ")
+    assert accepted[0].label.endswith("\nACCEPTED")
+    assert accepted[0].verdict.startswith("ACCEPTED, chosen: ")
+    assert all(accepted[0].passed.values())
+    for row, t, entry in zip(rows, trials, report["candidates"], strict=True):
+        if t.fit is None:  # not tried (a second round's score test): nothing judged
+            assert set(row.passed.values()) == {None} and row.verdict == t.reasons[0]
+            continue
+        assert row.values["bic"] == t.bic_drop
+        assert row.values["validation"] == pytest.approx(100 * t.validation_gain)
+        assert row.values["footprint"] == t.footprint
+        if not t.significant:  # the failed tests are the reasons given
+            assert row.verdict == "; ".join(t.reasons) == "; ".join(entry["reasons"])
+            # a numeric test drawn failed, or one the panels do not draw
+            assert False in row.passed.values() or any(
+                word in r for r in t.reasons for word in ("switched it off", "sign", "varies"))
+        else:
+            assert entry["choice"] == t.choice and t.choice in row.verdict
+    # the figure's labels are these rows'
+    assert (out / "candidates.png").read_bytes().startswith(PNG)
+
+
+@pytest.mark.slow
 def test_calibrated_file_switches_the_effect_on_in_a_plant_fmu_and_a_scenario(
         fmu_dir, cogging_report, tmp_path):
     """The thesis plant FMU with parameter_file = calibrated.toml runs the calibrated model:
@@ -102,7 +136,7 @@ def test_build_bakes_the_calibrated_file_into_a_plant_fmu(fmu_dir, cogging_repor
                                                          capsys):
     out, _ = cogging_report
     sys.path.insert(0, str(ROOT))
-    import build
+    from fmus import build
 
     fmus, c_fmus = tmp_path / "fmus", tmp_path / "fmus-c"
     assert build.main(["--calibrated", str(out / "calibrated.toml"), "--out", str(fmus),
@@ -156,7 +190,7 @@ def test_gimbal_loop_end_to_end(fmu_dir, tmp_path):
     on a small budget (tests/test_loop_tuning.py checks that stage's figures)."""
     out = tmp_path / "loop"
     assert main(["loop", "--out", str(out), "--quiet", "--tune-generations", "2",
-                 "--tune-rounds", "0"]) == 0
+                 "--tune-rounds", "0", "--tune-polish-sweeps", "0"]) == 0
     summary = json.loads((out / "loop.json").read_text())
     truth = {"inner": ("torque_bias", "torque", 0.0015),
              "outer": ("stribeck_friction", "torque", 0.003)}

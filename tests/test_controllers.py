@@ -897,3 +897,155 @@ def test_discrete_filter_runs_the_difference_equation():
     filt = DiscreteFilter([370.0, -288.0], [1.0, -0.6])
     out = [filt(x) for x in (1.0, 0.0, 0.0)]
     np.testing.assert_allclose(out, [370.0, -66.0, -39.6], rtol=1e-12)
+
+
+# -- the extension of the final controller (docs/tuning.md) -----------------------------
+
+def _extension_part(axis: str, gains: dict, inputs: list[tuple[float, ...]]) -> np.ndarray:
+    """What the extension adds to the final controller's output: the same controller with
+    and without it, on the same inputs (set point, measured, rate, acceleration)."""
+    with_it = make_controller(axis, "final", "gimbal", values=gains)
+    without = make_controller(axis, "final", "gimbal")
+    for c in (with_it, without):
+        c.reset(inputs[0][0], inputs[0][1])
+    return np.array([with_it.update(*x) - without.update(*x) for x in inputs])
+
+
+def test_the_extensions_feed_forward_is_the_plant_inverse_along_the_path():
+    """On a quadratic path leaving rest (rate w0 + alpha t from t = 0, the gimbal at rest
+    before), with the exact acceleration given: kA sees the rate's step from rest as a
+    pulse w0 / T (plus half of alpha, the trapezoid rule) on the first sample and then
+    alpha itself; tF adds its time constant times the feed-forward's difference (the input
+    filter's inverse), so the first sample's pulse is followed by its opposite. Written out
+    by hand, the measured position on the set point (no error: no integral)."""
+    T, w0, alpha = 0.01, 0.175, -0.0278
+    kV, kA, uC, tF = 0.05, 0.2, 0.22, 0.008
+    path = [(4.805 + w0 * k * T + 0.5 * alpha * (k * T) ** 2, w0 + alpha * k * T)
+            for k in range(6)]
+    inputs = [(p, p, w, alpha) for p, w in path]
+    got = _extension_part("inner", {"kV": kV, "kA": kA, "uC": uC, "tF": tF}, inputs)
+    f = [kV * w + kA * (w0 / T + alpha / 2 if k == 0 else alpha) + uC
+         for k, (_, w) in enumerate(path)]
+    want = [f[k] + tF * (f[k] - (f[k - 1] if k else 0.0)) / T for k in range(6)]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert got[0] > 3.5 and got[1] < 0.0  # the pulse and its opposite
+
+
+def test_without_the_acceleration_input_the_kick_is_the_rates_difference():
+    """The acceleration input unconnected (0): a_sp is the backward difference of the
+    rate, as before the input existed (scenarios that do not connect it run as they did)."""
+    T = 0.01
+    rates = [0.175, 0.1747, 0.1744, 0.0, 0.0]
+    inputs = [(4.9, 4.9, w, 0.0) for w in rates]
+    got = _extension_part("inner", {"kA": 0.2}, inputs)
+    previous = [0.0, *rates[:-1]]
+    np.testing.assert_allclose(got, [0.2 * (w - p) / T for w, p in zip(rates, previous,
+                                                                        strict=True)],
+                               rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("axis", ["inner", "outer"])
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_first_output_is_the_first_sample_and_leaves_the_state(axis, strategy):
+    """first_output (what a controller FMU outputs in initialisation) is update after reset
+    on the same inputs, and the controller goes on as if it had not been called."""
+    gains = {"kI": 5.0, "kV": 0.1, "kA": 0.2, "uC": 0.2, "tF": 0.005} \
+        if strategy == "final" else None
+    inputs = [(START[axis] + 0.002 * k, START[axis] + 0.001 * k, 0.2, 0.01) for k in range(8)]
+    probe = make_controller(axis, strategy, "gimbal", values=gains)
+    fresh = make_controller(axis, strategy, "gimbal", values=gains)
+    for c in (probe, fresh):
+        c.reset(*inputs[0][:2])
+    first = probe.first_output(*inputs[0])
+    fresh.reset(*inputs[0][:2])
+    assert first == fresh.update(*inputs[0])
+    probe.reset(*inputs[0][:2])
+    for x in inputs[1:4]:  # mid-run too: the state is put back
+        probe.update(*x)
+    state = probe.get_state()
+    probe.first_output(*inputs[5])
+    assert probe.get_state() == state
+
+
+# -- the extension's stale-measurement guard -----------------------------------------------
+GUARDED = {"kI": 5.0, "kV": 0.2, "kA": 0.02, "uC": 0.03}
+
+
+def _ramp_run(axis: str, frozen: range, steps: int = 120, slope: float = 0.12,
+              values: dict | None = None) -> tuple[list[float], object]:
+    """The final controller of ``axis`` on a set point ramping at ``slope`` (rad/s) while
+    the measured position follows it 1 mrad behind, except over the samples ``frozen``,
+    where it repeats the reading of the sample before; the voltages (V) and the
+    controller."""
+    from controllers.laws import FinalController
+
+    ctrl = make_controller(axis, "final", "nonlinear", GUARDED if values is None else values)
+    assert isinstance(ctrl, FinalController)
+    start, T = 4.805 if axis == "inner" else 2.08, ctrl.period
+    ctrl.reset(start, start)
+    out, reading = [], start
+    for k in range(steps):
+        sp = start + slope * k * T
+        if k not in frozen:
+            reading = sp - 1e-3
+        out.append(ctrl.update(sp, reading, slope, 0.0))
+    return out, ctrl
+
+
+@pytest.mark.parametrize("axis", ["inner", "outer"])
+def test_a_frozen_reading_holds_the_feedback_on_the_last_fresh_error(axis):
+    """A reading that repeats exactly while the set point ramps (tens of encoder counts a
+    sample) holds the error at its last fresh value: the voltage is the one of a gimbal
+    still tracking 1 mrad behind, where without the guard the growing error winds the
+    loop up; the integral holds meanwhile."""
+    frozen = range(60, 90)
+    held, ctrl = _ramp_run(axis, frozen)
+    tracking, _ = _ramp_run(axis, range(0))
+    # the held loop is the tracking one but for the integral, which holds: the tracking
+    # loop's adds kI T e each sample
+    step = GUARDED["kI"] * ctrl.period * 1e-3
+    for k in frozen:
+        assert held[k] - tracking[k] == pytest.approx(-step * (k - 59), abs=1e-9)
+    unguarded = make_controller(axis, "final", "nonlinear", GUARDED)
+    unguarded.stale_step = 0.0  # the guard off: the error grows to 30 samples of the ramp
+    start = 4.805 if axis == "inner" else 2.08
+    unguarded.reset(start, start)
+    reading, wound = start, []
+    for k in range(90):
+        sp = start + 0.12 * k * unguarded.period
+        if k not in frozen:
+            reading = sp - 1e-3
+        wound.append(unguarded.update(sp, reading, 0.12, 0.0))
+    assert wound[89] - tracking[89] > 0.2  # volts more than the tracking loop's
+    assert ctrl.repeats == 0  # the reading moved again after the freeze
+
+
+def test_the_guard_gives_the_feedback_back_after_its_hold_limit():
+    from controllers.laws import STALE_HOLD_LIMIT
+
+    frozen = range(10, 10 + STALE_HOLD_LIMIT + 20)
+    held, ctrl = _ramp_run("inner", frozen, steps=10 + STALE_HOLD_LIMIT + 20)
+    tracking, _ = _ramp_run("inner", range(0), steps=10 + STALE_HOLD_LIMIT + 20)
+    k = 10 + STALE_HOLD_LIMIT
+    step = GUARDED["kI"] * ctrl.period * 1e-3  # the tracking loop's integral goes on
+    assert held[k - 1] - tracking[k - 1] == pytest.approx(-step * STALE_HOLD_LIMIT, abs=1e-9)
+    assert held[k + 5] - tracking[k + 5] > 0.1  # then the real (frozen) error acts
+
+
+def test_a_standing_reading_under_a_standing_set_point_is_no_freeze():
+    """A gimbal at rest under a set point that does not move repeats its reading: the
+    feedback acts on it (the guard needs the set point to move)."""
+    held, ctrl = _ramp_run("inner", range(5, 40), steps=40, slope=0.0)
+    ctrl2 = make_controller("inner", "final", "nonlinear", GUARDED)
+    ctrl2.stale_step = 0.0
+    ctrl2.reset(4.805, 4.805)
+    expected = [ctrl2.update(4.805, 4.805 - 1e-3, 0.0, 0.0) for _ in range(40)]
+    assert held == expected and ctrl.repeats == 0
+
+
+def test_the_thesis_structure_has_no_guard():
+    """Without the extension (the thesis tables) a frozen reading acts as it reads."""
+    held, ctrl = _ramp_run("inner", range(20, 40), steps=40, values={})
+    assert ctrl.repeats == 0 and not ctrl.extension.active
+    tracking, _ = _ramp_run("inner", range(0), steps=40, values={})
+    assert held[39] - tracking[39] > 0.1

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import random
 import select
 import signal
 import struct
@@ -644,57 +645,119 @@ def test_fault_stale_ack_answers_the_previous_request():
 
 # -- realtime clock ------------------------------------------------------------------------
 
-def reference_segments(axis: str, segments: list[tuple[float, float]]
+class RealtimeReference:
+    """A plant, encoder, current sensor and rate filter of our own, driven as the realtime
+    device drives its gimbal: the plant stepped between the moments the sensors are read,
+    the rate filter fed on the control ticks only (models.sensors.AlphaBetaFilter)."""
+
+    def __init__(self, axis: str, period: float = 0.01):
+        params = load_builtin(axis)
+        self.plant = make_plant(axis, "nonlinear", params)
+        start = 0.5 * (self.plant.lower + self.plant.upper)
+        self.plant.reset(start)
+        self.encoder, self.sensor = sensors_of(params)
+        self.filter = AlphaBetaFilter(params.value("sensors.rate_filter_alpha"),
+                                      params.value("sensors.rate_filter_beta"), period)
+        self.filter.reset(self.encoder.quantize(start))
+        self.rate = 0.0
+
+    def run(self, voltage: float, duration: float, tick: bool) -> tuple[int, float, int]:
+        """Step ``duration`` (s) at ``voltage`` (V), then read the sensors (and on a ``tick``
+        run the filter); counts, f32 rate and current counts."""
+        if duration > 0.0:
+            self.plant.step(voltage, duration)
+        if tick:
+            self.rate = self.filter.update(self.encoder.quantize(self.plant.position))
+        return (self.encoder.counts(self.plant.position), f32(self.rate),
+                self.sensor.counts(self.plant.current))
+
+
+def reference_segments(axis: str, segments: list[tuple[float, float, bool]]
                        ) -> tuple[int, float, int]:
-    """Counts, f32 rate and current counts after (voltage, duration) segments, each ending
-    with a sample (the realtime device's integration between its samples)."""
-    params = load_builtin(axis)
-    plant = make_plant(axis, "nonlinear", params)
-    start = 0.5 * (plant.lower + plant.upper)
-    plant.reset(start)
-    encoder, sensor = sensors_of(params)
-    rate_filter = AlphaBetaFilter(params.value("sensors.rate_filter_alpha"),
-                                  params.value("sensors.rate_filter_beta"), 0.01)
-    rate_filter.reset(encoder.quantize(start))
-    rate = 0.0
-    for voltage, duration in segments:
-        plant.step(voltage, duration)
-        rate = rate_filter.update(encoder.quantize(plant.position), duration)
-    f32 = struct.unpack("<f", struct.pack("<f", rate))[0]
-    return encoder.counts(plant.position), f32, sensor.counts(plant.current)
+    """Counts, f32 rate and current counts after (voltage, duration, tick) segments, each
+    ending where the realtime device reads its sensors (a tick, or a request's arrival)."""
+    reference = RealtimeReference(axis)
+    for voltage, duration, tick in segments:
+        out = reference.run(voltage, duration, tick)
+    return out
 
 
-def test_realtime_setpoint_samples_at_its_arrival_and_the_tick_free_runs_without_them():
+def test_realtime_setpoint_samples_at_its_arrival_and_the_tick_keeps_its_schedule():
     """A set-point integrates the plants to its arrival, samples there and applies the new
-    voltage from then on; without set-points the device ticks every period, the first tick
-    1.5 periods after the last set-point."""
+    voltage from then on; the control tick (rate filter, protections) stays on its fixed
+    schedule every period since boot, whatever the set-points do."""
     t0 = 1000.0
     pc = ready(DeviceConfig(clock="realtime", period=0.01), now=t0, boot=t0)
     device = pc.device
     t = pc.setpoint(1.0, -1.0, now=t0 + 0.005)
     assert t.device_time_us == 5_000
     ticks = device.ticks
-    assert device.next_deadline() == pytest.approx(t0 + 0.02)
-    pc.advance(t0 + 0.0199)
+    assert device.next_deadline() == pytest.approx(t0 + 0.01)
+    pc.advance(t0 + 0.0099)
     assert device.ticks == ticks
-    pc.advance(t0 + 0.0451)   # ticks at t0 + 0.02, 0.03, 0.04
-    assert device.ticks == ticks + 3 and device.sample_us == 40_000
+    pc.advance(t0 + 0.0451)   # ticks at t0 + 0.01, 0.02, 0.03, 0.04
+    assert device.ticks == ticks + 4 and device.sample_us == 40_000
     t = pc.setpoint(0.0, 0.0, now=t0 + 0.0475)
     assert t.device_time_us == 47_500
-    segments = [(0.0, 0.005), (1.0, 0.015), (1.0, 0.01), (1.0, 0.01), (1.0, 0.0075)]
+    segments = [(0.0, 0.005, False), (1.0, 0.005, True), (1.0, 0.01, True), (1.0, 0.01, True),
+                (1.0, 0.01, True), (1.0, 0.0075, False)]
     assert samples(t)[0] == reference_segments("inner", segments)
-    assert samples(t)[1] == reference_segments("outer", [(-v, d) for v, d in segments])
+    assert samples(t)[1] == reference_segments("outer", [(-v, d, k) for v, d, k in segments])
 
 
-def test_realtime_new_period_keeps_the_free_running_schedule_on_the_last_tick():
+def test_realtime_new_period_keeps_the_schedule_on_the_last_tick():
     t0 = 0.0
     pc = ready(DeviceConfig(clock="realtime", period=0.01), now=t0)
-    pc.setpoint(0.5, 0.5, now=t0 + 0.001)   # next free tick at t0 + 0.016
-    pc.advance(t0 + 0.0265)  # ticks at 0.016, 0.026
-    assert pc.device.sample_us == 26_000
+    pc.setpoint(0.5, 0.5, now=t0 + 0.001)   # the ticks stay at t0 + 0.01, 0.02, ...
+    pc.advance(t0 + 0.0265)
+    assert pc.device.sample_us == 20_000
     assert pc.ack(MT.DISABLE)[0] == p.ErrorCode.OK
     assert pc.ack(MT.CONFIGURE, configuration(period_us=20_000))[0] == p.ErrorCode.OK
-    assert pc.device.next_deadline() == pytest.approx(t0 + 0.046)
+    assert pc.device.next_deadline() == pytest.approx(t0 + 0.04)
+
+
+def rate_run(offsets: list[tuple[float, float]], voltage: float = 1.0):
+    """The realtime device driven at ``voltage`` (V) on both gimbals with one SETPOINT per
+    10 ms period at ``offset`` seconds into it and a SAMPLE ``lag`` seconds after it, for
+    each (offset, lag) of ``offsets``; the inner gimbal's rate in every reply, its true rate
+    then, and the rate of the reference filter fed on the ticks only."""
+    period = 0.01
+    pc = ready(DeviceConfig(clock="realtime", period=period), now=0.0)
+    reference = RealtimeReference("inner", period)
+    reported, true, expected = [], [], []
+    last, applied, tick = 0.0, 0.0, period   # the reference's time, voltage, next tick
+    for k, (offset, lag) in enumerate(offsets):
+        for t, is_setpoint in ((k * period + offset, True), (k * period + offset + lag, False)):
+            while tick <= t:
+                reference.run(applied, tick - last, True)
+                last, tick = tick, tick + period
+            expected.append(reference.run(applied, t - last, False)[1])
+            last = t
+            reply = pc.setpoint(voltage, voltage, now=t) if is_setpoint else pc.sample(now=t)
+            applied = voltage
+            reported.append(reply.inner.rate)
+            true.append(pc.device.gimbals["inner"].plant.rate)
+    return reported, true, expected
+
+
+def test_rate_filter_runs_on_the_fixed_tick_with_a_sample_just_after_the_setpoint():
+    """The regression of issue 20: the alpha-beta filter fed at every SETPOINT and SAMPLE
+    with the actual time between them diverged (to -4e20 rad/s) with a SAMPLE 0.2 ms after
+    each SETPOINT. On the fixed tick it follows the gimbal to its end stop and settles
+    there, and every reply carries the estimate of the tick-fed filter."""
+    reported, true, expected = rate_run([(0.003, 0.0002)] * 150)
+    assert max(map(abs, reported)) <= 1.2 * max(map(abs, true))
+    assert reported == expected
+    assert abs(true[-1]) < 1e-3 and abs(reported[-1]) < 1e-3   # at rest on the end stop
+
+
+def test_rate_filter_runs_on_the_fixed_tick_at_random_request_times():
+    rng = random.Random(20)
+    offsets = [(rng.uniform(0.0, 0.0049), rng.uniform(0.0001, 0.0049)) for _ in range(150)]
+    reported, true, expected = rate_run(offsets)
+    assert max(map(abs, reported)) <= 1.2 * max(map(abs, true))
+    assert reported == expected
+    assert abs(reported[-1]) < 1e-3
 
 
 def test_realtime_skips_ticks_when_far_behind_and_stays_on_the_schedule():
@@ -857,7 +920,7 @@ def test_gimbal_cli_registers_emulate():
 
     assert "cli.emulate" in cli_main.SUBCOMMANDS
     args = cli_main.build_parser().parse_args(["emulate", "--clock", "lockstep"])
-    assert args.clock == "lockstep" and args.listen == "pty"
+    assert args.clock == "lockstep" and args.listen is None  # run() takes pty for None
 
 
 # -- the emulator process ------------------------------------------------------------------
@@ -1001,6 +1064,7 @@ def test_sample_in_realtime_integrates_to_its_arrival_and_does_not_feed_the_watc
     pc.setpoint(1.0, 1.0, now=0.001)
     t = pc.sample(now=0.006)
     assert t.device_time_us == 6_000
-    assert samples(t)[0] == reference_segments("inner", [(0.0, 0.001), (1.0, 0.005)])
+    assert samples(t)[0] == reference_segments("inner", [(0.0, 0.001, False),
+                                                         (1.0, 0.005, False)])
     pc.advance(0.0215)  # 20 ms after the set-point, not after the sample
     assert pc.device.status & p.Status.WATCHDOG

@@ -171,8 +171,8 @@ delay = 0.01
 """))
     device = VirtualGimbal(config)
     inner, outer = device.gimbals["inner"].plant, device.gimbals["outer"].plant
-    assert inner.effects.values == {"torque_bias": {"torque": 0.002}}
-    assert outer.input_delay == 0.01
+    assert Effects.of(inner.params).values == {"torque_bias": {"torque": 0.002}}
+    assert Effects.of(outer.params).input_delay == 0.01
     # the bias drives the idle inner gimbal up; the thesis gimbal stays put
     plain = VirtualGimbal(DeviceConfig()).gimbals["inner"].plant
     start = inner.position

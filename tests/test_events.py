@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.metrics import moving_rms
 from cli.main import main
 from cosim.events import FiredEvent
 from cosim.master import run
 from cosim.scenario import ScenarioError, load_scenario
+from measures.accuracy import moving_rms
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED = ROOT / "controllers" / "data" / "tuned"
@@ -192,7 +192,7 @@ def test_stuck_holds_the_value_of_the_faults_start_while_the_plant_moves(fmu_dir
     during = (t >= 1.0 - 1e-9) & (t < 1.3 - 1e-9)
     assert during.sum() == 30
     assert np.all(u[during] == x[t == 1.0][0])
-    assert np.ptp(x[during]) > 0.05  # the gimbal moves (it runs away, without feedback)
+    assert np.ptp(x[during]) > 0.03  # the gimbal moves (open loop along the path: the guard)
     assert np.array_equal(u[~during], x[~during])
     assert [f.start for f in result.faults] == [1.0] and result.faults[0].end == 1.3
 
@@ -266,7 +266,7 @@ def test_faults_act_alike_on_pythonfmu_and_c_fmus(fmu_dir, c_fmu_dir, tmp_path):
     assert result.completed, result.error
     t, x, u = columns(result, "time", "inner_plant.position", "inner_controller.position")
     during = (t >= 1.0 - 1e-9) & (t < 1.3 - 1e-9)
-    assert np.all(u[during] == x[t == 1.0][0]) and np.ptp(x[during]) > 0.05
+    assert np.all(u[during] == x[t == 1.0][0]) and np.ptp(x[during]) > 0.03
     assert np.array_equal(u[~during], x[~during])
 
 
@@ -316,16 +316,16 @@ def test_when_with_for_fires_where_the_recorded_condition_has_held_that_long(fmu
 
 
 def test_a_stop_on_the_mrms_ends_the_run_there_and_fails_it(fmu_dir, tmp_path, capsys):
-    """stop when max_mrms.inner > 2.5 mrad: the run ends at the first point where the mRMS
+    """stop when max_mrms.inner > 1.2 mrad: the run ends at the first point where the mRMS
     (4.3) of the recorded rows exceeds it, with the reason; exit code 1; events.csv."""
-    events = "[[events]]\nwhen = 'max_mrms.inner > 2.5e-3'\nstop = 'inner gimbal lost it'\n"
+    events = "[[events]]\nwhen = 'max_mrms.inner > 1.2e-3'\nstop = 'inner gimbal lost it'\n"
     path = write(tmp_path, events)
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 1
     with (out / "results.csv").open() as f:
         rows = np.array([[float(v) for v in r] for r in list(csv.reader(f))[1:]])
     mrms = moving_rms(rows[1:, 1] - rows[1:, 2], 50)
-    assert mrms[-1] > 2.5e-3 and np.all(mrms[:-1] <= 2.5e-3)
+    assert mrms[-1] > 1.2e-3 and np.all(mrms[:-1] <= 1.2e-3)
     with (out / "events.csv").open() as f:
         events_csv = list(csv.reader(f))
     t_stop = rows[-1, 0]

@@ -552,3 +552,26 @@ def test_setpoint_from_another_ejection_differs_from_the_thesis_one():
     np.testing.assert_allclose(inner, np.clip(inner_true, *INNER_TRAVEL), atol=2e-3)
     np.testing.assert_allclose(outer, np.clip(outer_true, *OUTER_TRAVEL), atol=2e-3)
     assert low.duration == 2.0
+
+
+def test_setpoint_acceleration_is_the_rates_derivative_where_it_moves():
+    """The second derivative against a central difference of the rate (an independent
+    check), on the cubic outer and the quadratic inner polynomial; 0 where the set point
+    holds (before ejection, once the inner one is clipped, after the duration)."""
+    setpoint = flare.FlareSetpoint()
+    h = 1e-5
+    for t in (0.1, 0.7, 1.5, 2.2, 2.45):
+        central = [(a - b) / (2 * h) for a, b in zip(setpoint.rate(t + h), setpoint.rate(t - h),
+                                                     strict=True)]
+        got = setpoint.acceleration(t)
+        assert got[1] == pytest.approx(central[1], abs=1e-8)
+        if t < 2.3:
+            assert got[0] == pytest.approx(central[0], abs=1e-8)
+            assert got[0] == pytest.approx(2 * INNER[0], rel=1e-15)
+        else:
+            assert got[0] == 0.0  # clipped at the end of the travel
+    assert setpoint.acceleration(-0.01) == (0.0, 0.0)
+    assert setpoint.acceleration(DURATION) == (0.0, 0.0)
+    # at 0 the inner set point leaves its origin; the outer one rises out of its upper end
+    # (clipped, held) until the cubic turns down
+    assert setpoint.acceleration(0.0) == (pytest.approx(2 * INNER[0], rel=1e-15), 0.0)

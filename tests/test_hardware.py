@@ -23,11 +23,12 @@ from cosim.report import evaluate
 from cosim.scenario import load_scenario
 from hardware.link import GimbalLink, LinkError, LinkFailure
 from hardware.link_defaults import LOCKSTEP
-from hardware.realtime import Pacer
+from hardware.realtime import OVERRUN_PERIODS, OVERRUN_SHARE, Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
 from orchestration.emulator_process import EmulatorProcess
 from orchestration.loop import SOFT_LIMITS
+from tests.cpu_hog import MachineState, assert_kept_real_time_or_stopped_safely
 
 ROOT = Path(__file__).resolve().parents[1]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
@@ -118,21 +119,30 @@ def test_swap_equivalence_lockstep(fmu_dir, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_real_time_run_holds_the_thesis_criterion(fmu_dir, tmp_path):
-    """flare_final_mil paced in real time at 100 Hz against the realtime virtual gimbal:
-    the outer gimbal stays below 2.00 mrad. (Overruns are measured, not asserted: speed is
-    a benchmark's business, bench/realtime.py and docs/performance.md.)"""
+def test_real_time_run_keeps_the_overrun_budget_and_the_thesis_criterion(fmu_dir, tmp_path):
+    """flare_final_mil paced in real time at 100 Hz against the realtime virtual gimbal,
+    with the overrun budget of ``gimbal run`` (hardware/realtime.py: at most 2 % of the 250
+    steps, 5, more than half a period late, none 5 periods late; one more stops the run):
+    it completes and the outer gimbal stays below 2.00 mrad. The bound holds with a core
+    free for the run (make test runs the real-time tests alone; a step takes a few ms of its
+    10 ms; the overruns measured under a CPU hog are in docs/performance.md); on a machine
+    loaded beyond that (the share of a core measured just before the run) the run may
+    instead have stopped safely on the budget, and nothing else (tests/cpu_hog.py)."""
     with emulator(tmp_path, clock="realtime") as device:
         # a shared test machine may stall a process for tens of ms: generous link and
         # watchdog timeouts here (the fault tests check those paths)
         scenario = hil(device.path, realtime=True, watchdog=0.5, timeout=0.2)
-        result = run(scenario, pacer=Pacer(scenario.step, max_overruns=250),
-                     timed=("hardware",))
-    assert result.completed, result.error
+        machine = MachineState.now()
+        result = run(scenario, pacer=Pacer(scenario.step), timed=("hardware",))
     metrics = evaluate(result)
+    if not assert_kept_real_time_or_stopped_safely(metrics, machine, str(result.error)):
+        return
     assert metrics["criteria"][0]["pass"], metrics["max_mrms"]
-    assert metrics["timing"]["lateness"]["median_s"] is not None
-    assert metrics["timing"]["steps"] == 250
+    timing = metrics["timing"]
+    assert timing["steps"] == 250
+    assert timing["max_overruns"] == int(OVERRUN_SHARE * 250) == 5
+    assert timing["late_overruns"] <= timing["max_overruns"]
+    assert timing["overrun_worst_s"] < OVERRUN_PERIODS * scenario.step
 
 
 def run_cli(tmp_path: Path, device: Emulator, *args: str, scenario: Path = FLARE):
@@ -142,6 +152,16 @@ def run_cli(tmp_path: Path, device: Emulator, *args: str, scenario: Path = FLARE
     metrics = json.loads((out / "metrics.json").read_text())
     rows = (out / "results.csv").read_text().splitlines()
     return code, metrics, rows
+
+
+def assert_completed(code: int, metrics: dict) -> None:
+    """The run completed, and its exit code says whether its criteria passed (the demo's
+    inner criterion, 2.0 mrad, is not met on the rig with the shipped tuning: the
+    documented run in tests/test_approach.py checks it, docs/tuning.md)."""
+    assert metrics["status"] == "completed", metrics["error"]
+    assert code == (0 if metrics["passed"] else 1), (code, metrics["criteria"])
+    assert [c["pass"] for c in metrics["criteria"]
+            if c["criterion"].startswith("max_mrms.outer")] == [True]
 
 
 def assert_failed_safely(code, metrics, rows, device: Emulator, words: str, steps: int = 0):
@@ -164,7 +184,7 @@ def test_a_few_corrupted_frames_are_survived(fmu_dir, tmp_path, capsys, fault, e
     the lost reply is retransmitted, the run completes and says what it met."""
     with emulator(tmp_path, extra=f"[faults]\n{fault}") as device:
         code, metrics, rows = run_cli(tmp_path, device)
-    assert code == 0 and metrics["status"] == "completed"
+    assert_completed(code, metrics)
     assert len(rows) == 252
     out = capsys.readouterr().out
     link = next(line for line in out.splitlines() if "link:" in line)

@@ -340,3 +340,33 @@ def test_wrong_step_size_is_an_error_in_ecos(demo_ssp_only):
     _rows, ok = ecos_ssp(demo_ssp_only, [("inner_controller", "voltage")], 5, 0.005,
                         "flare_final_mil")
     assert not ok
+
+
+@pytest.mark.slow
+def test_libcosim_applies_the_first_sample_as_closed_loops_delayed_timing(demo):
+    """What libcosim does with the controllers' outputs in initialisation, against
+    analysis/closed_loop.py's delayed timing directly (not through the project's master):
+    the first sample's command over the first two steps, each later one a step late."""
+    from analysis.closed_loop import simulate_closed_loop
+    from controllers import make_controller
+    from controllers.tuning_file import SHIPPED_TUNINGS, read_tuning_file
+    from models import make_plant
+    from models.flare import FlareSetpoint
+
+    ssp, _, refs, scenario = demo
+    got, ok = libcosim_ssp(ssp, refs, scenario.steps)
+    assert ok
+    flare = FlareSetpoint()
+    lead = float(scenario.components["setpoint"].parameters.get("lead", 0.0))
+    for index, axis in enumerate(("inner", "outer")):
+        # the demo's tuning files (inlined as gains in the C FMUs' export)
+        gains = read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
+        direct = simulate_closed_loop(
+            make_plant(axis, "nonlinear"), make_controller(axis, "final", "gimbal",
+                                                           values=gains),
+            lambda t, i=index: flare(t)[i], scenario.stop_time, delay_samples=1, lead=lead,
+            setpoint_rate=lambda t, i=index: flare.rate(t)[i],
+            setpoint_acceleration=lambda t, i=index: flare.acceleration(t)[i])
+        assert np.max(np.abs(got[:, index] - direct.position[1:])) < 1e-9, axis
+    # the first command acted over the first step (0 V would have left it at rest)
+    assert got[0, 0] - 4.805 > 1e-4

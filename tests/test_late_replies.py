@@ -33,11 +33,19 @@ from hardware.realtime import (
     PacingError,
 )
 from tests.cpu_hog import (
+    MachineState,
     assert_kept_real_time_or_stopped_safely,
-    free_core_share,
     one_core_busy,
 )
-from tests.test_hardware import FLARE, ROOT, WIDE, assert_failed_safely, emulator, run_cli
+from tests.test_hardware import (
+    FLARE,
+    ROOT,
+    WIDE,
+    assert_completed,
+    assert_failed_safely,
+    emulator,
+    run_cli,
+)
 
 WIRE = 1e-5  # s of fake time each read of the simulated port costs
 LATE = 5     # the exchange whose reply is held back
@@ -271,7 +279,7 @@ SLOW = ("--set", "hardware.timeout=0.2", "--set", "hardware.watchdog=2.0")
 def test_end_to_end_a_late_reply_completes_the_run(fmu_dir, tmp_path, capsys):
     with emulator(tmp_path, extra="[faults]\ndelay_reply = [[40, 240.0]]") as device:
         code, metrics, rows = run_cli(tmp_path, device, *SLOW)
-    assert code == 0 and metrics["status"] == "completed"
+    assert_completed(code, metrics)
     assert len(rows) == 252
     counted = link_counts(capsys.readouterr().out)
     assert counted[2] >= 1 and counted[3] >= 1 and counted[4] >= 1, counted
@@ -382,13 +390,13 @@ def test_the_documented_run_completes_with_one_core_kept_busy(fmu_dir, tmp_path)
     the load."""
     out = tmp_path / "out"
     with one_core_busy(), realtime_emulator(tmp_path) as device:
-        share = free_core_share()
+        machine = MachineState.now()
         run = gimbal("run", str(FLARE), "--hardware", device.url, "--out", str(out),
                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         # 2.5 s of scenario; the rest is start-up on a loaded machine: generous
         output = run.communicate(timeout=300)[0]
     metrics = json.loads((out / "metrics.json").read_text())
-    if not assert_kept_real_time_or_stopped_safely(metrics, share, output):
+    if not assert_kept_real_time_or_stopped_safely(metrics, machine, output):
         return  # loaded beyond the hog: stopped safely, as it must (see tests/cpu_hog.py)
     timing = metrics["timing"]
     assert timing["steps"] == 250

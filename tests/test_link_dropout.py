@@ -79,10 +79,10 @@ def test_a_signal_fault_and_a_condition_follow_the_hardware_swap(fmu_dir, tmp_pa
     """The encoder-freeze scenario against a lockstep device: the fault's connection
     becomes hardware.inner.position -> inner_controller.position, the condition on
     inner_plant.position reads hardware.inner.position; the recorded input is held from
-    1.2 s at the device's position of 1.2 s while the device's gimbal moves, as in the
-    model-in-the-loop run, until the gimbal reaches its limit switch: the device cuts the
-    drives (LIMIT_SWITCH) and the run stops there (docs/scenarios.md, the acceptance
-    suite)."""
+    1.2 s to 1.5 s at the device's position of 1.2 s while the device's gimbal moves on
+    along the path, as in the model-in-the-loop run. The controller's stale-measurement
+    guard keeps it off the end stop: the device never trips LIMIT_SWITCH and the run
+    ends at its stop time (docs/scenarios.md, the acceptance suite)."""
     import numpy as np
 
     from cosim.master import run
@@ -95,13 +95,15 @@ def test_a_signal_fault_and_a_condition_follow_the_hardware_swap(fmu_dir, tmp_pa
                         .replace("../../controllers", str(ROOT / "controllers")))
     with emulator(tmp_path) as device:
         result = run(hil(device.path, scenario))
-    assert result.failed_component == "hardware", result.error
-    assert "device fault LIMIT_SWITCH" in result.error and 1.2 < result.failed_at < 1.5
+    assert result.failed_component is None and result.error is None, result.error
     t, x, u = (result.column(c) for c in ("time", "hardware.inner.position",
                                           "inner_controller.position"))
-    during = t >= 1.2 - 1e-9
-    assert during.sum() >= 10 and np.all(u[during] == x[t == 1.2][0])
-    assert np.ptp(x[during]) > 0.05 and np.array_equal(u[~during], x[~during])
+    assert t[-1] == pytest.approx(2.5)
+    held = (t >= 1.2 - 1e-9) & (t < 1.5 - 1e-9)
+    assert held.sum() == 30 and np.all(u[held] == x[np.isclose(t, 1.2)][0])
+    assert np.ptp(x[held]) > 0.01  # the gimbal moved on while its input was held
+    assert np.array_equal(u[~held], x[~held])
+    assert x.max() < 5.135  # the travel's end (Sect. 2.4.2): no limit switch
     far = [e for e in result.events if e.event == "far"]
     assert far[0].time == t[np.argmax(x > 4.9)]
 

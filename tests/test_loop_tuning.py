@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from controllers.tuning import Budget
+from analysis.tuning import Budget
 from controllers.tuning_file import read_tuning_file
 from models.params import load_builtin
 from orchestration.loop import (
@@ -25,7 +25,7 @@ from orchestration.loop import (
 )
 
 #: a few dozen closed-loop simulations per gimbal: the stage's plumbing, not a tuning
-TINY = Budget(popsize=2, maxiter=2, rounds=0, local_evaluations=10)
+TINY = Budget(popsize=2, maxiter=2, rounds=0, local_evaluations=10, polish_sweeps=0)
 
 
 @pytest.mark.slow

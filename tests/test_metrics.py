@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis.metrics import (
+from measures.accuracy import (
     ACCURACY_GOAL,
     MRMS_SAMPLE_TIME,
     MRMS_WINDOW,

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.metrics import moving_rms
 from cli.main import main
+from measures.accuracy import moving_rms
 from monitor.address import AddressError, listen, parse, warning
 from monitor.feed import Monitor
 from monitor.ring import Ring
@@ -386,7 +386,9 @@ def test_api_status_reports_running_with_a_growing_time_then_metrics(fmu_dir, tm
         assert status["overruns"] == metrics["timing"]["overruns"]
         assert status["time"] == pytest.approx(6.0)
         run.send_signal(signal.SIGINT)  # Ctrl-C ends the linger; the code is the run's
-        assert run.wait(timeout=60) == 0
+        # past the flare's 2.5 s the inner set point rests on the travel's end (5.135 rad)
+        # and its criterion may fail: the exit code is the criteria's
+        assert run.wait(timeout=60) == (0 if metrics["passed"] else 1)
     finally:
         if run.poll() is None:
             run.kill()

@@ -145,7 +145,8 @@ def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alo
     first, second = open_page(browser, url), open_page(browser, url)
     for page in (first, second):
         wait(page, "window.monitor.points > 0")
-    assert status(url)["state"] == "running", "the browsers came too late to watch"
+    state = status(url)
+    assert state["state"] == "running", f"the browsers came too late to watch: {state}"
     first.reload()
     wait(first, "window.monitor.points > 0")
     drawn = first.evaluate("window.monitor.points")
@@ -165,15 +166,18 @@ def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alo
         time.sleep(0.5)
     run.send_signal(signal.SIGINT)  # ends the linger; the exit code stays the run's
     rest = run.communicate(timeout=120)[0]
-    assert run.returncode == 0, rest
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["status"] == "completed"
+    assert metrics["status"] == "completed", rest
+    # the exit code is the criteria's (past the flare's 2.5 s the inner set point rests on
+    # the travel's end and its criterion may fail), as the unpaced run's below
+    expected = 0 if metrics["passed"] else 1
+    assert run.returncode == expected, rest
     assert metrics["steps_completed"] == round(INTERACTIVE_S / 0.01)
     # paced: the loop took the scenario's time (a loop the page held up would take longer;
     # the loaded machine's overruns are each at most a few periods, caught up after)
     assert metrics["wall_time_s"] < INTERACTIVE_S + 1.0
     plain = tmp_path / "plain"
-    assert main(["run", str(tmp_path / "long.toml"), "--out", str(plain)]) == 0
+    assert main(["run", str(tmp_path / "long.toml"), "--out", str(plain)]) == expected
     assert (plain / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
 
 

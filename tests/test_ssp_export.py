@@ -50,9 +50,10 @@ def test_archive_holds_the_ssd_the_fmus_and_one_parameter_set(demo_ssp):
         name = Path(fmu).name
         assert files[fmu] == (ROOT / "build" / "fmus" / name).read_bytes()
     ssvs = [n for n in files if n.endswith(".ssv")]
+    # every component the scenario gives values: the set point its preview `lead`
     assert sorted(ssvs) == sorted(f"resources/flare_final_mil.{c}.ssv" for c in
-                                  ("inner_controller", "outer_controller", "inner_plant",
-                                   "outer_plant"))
+                                  ("setpoint", "inner_controller", "outer_controller",
+                                   "inner_plant", "outer_plant"))
     for name in ssvs:
         root = etree.fromstring(files[name])
         assert root.tag == f"{{{NS['ssv']}}}ParameterSet"
@@ -110,11 +111,17 @@ def test_fmpy_reads_the_archive(demo_ssp):
     assert values.name == "flare_final_mil"
     # the tuning file, a path on this machine, travels as the gains it holds
     shipped = read_tuning_file(SHIPPED_TUNINGS["inner"], "inner", "final")
-    assert {p.name: float(p.value) for p in values.parameters} == shipped
+    gains = {p.name: float(p.value) for p in values.parameters if p.type == "Real"}
+    assert gains == shipped
+    # an SSP host is a Jacobi host: the controller takes its initialisation sample first
+    assert [(p.name, p.type, p.value) for p in values.parameters if p.type != "Real"] == \
+        [("delayed_host", "Boolean", "true")]
     (binding,) = by_name["outer_plant"].parameterBindings
     assert [(p.name, float(p.value)) for p in binding.parameterValues[0].parameters] == \
         [("initial_position", 2.08)]
-    assert not by_name["setpoint"].parameterBindings
+    (binding,) = by_name["setpoint"].parameterBindings
+    assert [(p.name, float(p.value)) for p in binding.parameterValues[0].parameters] == \
+        [("lead", 0.01)]
 
 
 def test_set_values_go_into_the_parameter_set(fmu_dir, tmp_path):

@@ -20,7 +20,7 @@ import pytest
 import cli.sweep
 from cli.main import main
 from cosim.scenario import load_scenario
-from cosim.sweep import bundle, design, from_calibration, parse_vary, run_one, toml_text
+from cosim.sweep import bundle, design, parse_vary, run_one, toml_text
 
 DEMO = "scenarios/thesis/outer_final_nonlinear.toml"  # 2.5 s, one gimbal
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,28 +70,23 @@ def test_grid_times_hypercube():
     assert [r["a.x"] for r in runs[:4]] == [r["a.x"] for r in runs[4:8]]  # same plants
 
 
-def test_from_calibration(tmp_path):
-    path = tmp_path / "report.json"
-    path.write_text(json.dumps({"parameter_intervals": {"motor.J": [0.01, 0.02]}}))
-    (v,) = from_calibration(path)
-    assert (v.name, v.values) == ("plant.motor.J", (0.01, 0.02))
-    path.write_text("{}")
-    with pytest.raises(ValueError, match="parameter_intervals"):
-        from_calibration(path)
-
-
 def test_bad_value_is_a_row(fmu_dir):
     row = run_one(7, DEMO, {"plant.motor.J": -1.0}, seed=0)
     assert row["run"] == 7 and not row["passed"]
-    assert "motor.J" in row["status"] and not row["status"].startswith("completed")
+    # named as the sample's, without the path (the row has the scenario as given)
+    assert row["status"].startswith("bad input: sample plant.motor.J: refused by the "
+                                    "nonlinear model of the outer gimbal")
     row = run_one(8, DEMO, {"plant.motor.J": "abc"}, seed=0)
     assert row["status"].startswith("bad input")
 
 
 def _sweep(tmp_path, name, *extra, scenario=DEMO):
+    """4 runs; the normal's lowest Latin hypercube stratum (below its 25 % point, 0.0098 -
+    0.674 x 0.02) draws a negative motor.B, which the loader refuses in its run (a bad input
+    row: the check before the sweep sees only the mean)."""
     out = tmp_path / name
     code = main(["sweep", str(scenario), "--out", str(out), "--vary", "plant.motor.J=0.012:0.025",
-                 "--vary", "plant.motor.B=0.0098,-1", "--samples", "2", "--seed", "5",
+                 "--vary", "plant.motor.B=normal:0.0098:0.02", "--samples", "4", "--seed", "5",
                  *extra])
     return code, out
 
@@ -114,15 +109,19 @@ def test_bad_vary_is_exit_2_before_any_run(tmp_path, capsys, bad):
 def test_same_rows_with_1_and_2_workers_and_a_failing_sample_is_a_row(fmu_dir, tmp_path):
     code1, one = _sweep(tmp_path, "one", "--workers", "1")
     code2, two = _sweep(tmp_path, "two", "--workers", "2")
-    assert code1 == code2 == 1  # motor.B = -1 fails
+    assert code1 == code2 == 1  # a negative motor.B fails
     assert (one / "sweep.csv").read_text() == (two / "sweep.csv").read_text()
     rows = _rows(one)
     assert [r["run"] for r in rows] == ["0", "1", "2", "3"]
-    good, bad = rows[:2], rows[2:]
+    good = [r for r in rows if float(r["plant.motor.B"]) >= 0]
+    bad = [r for r in rows if float(r["plant.motor.B"]) < 0]
+    assert good and bad
     assert all(r["status"] == "completed" and r["max_mrms.outer"] for r in good)
-    assert all(r["passed"] == "false" and "motor.B" in r["status"] for r in bad)
+    assert all(r["passed"] == "false" and r["status"].startswith("bad input: ") and
+               "motor.B" in r["status"] for r in bad)
     summary = json.loads((two / "summary.json").read_text())
-    assert (summary["runs"], summary["passed"], summary["failed"]) == (4, 2, 2)
+    assert (summary["runs"], summary["passed"], summary["failed"]) == \
+        (4, len(good), len(bad))
     assert summary["workers"] == 2 and summary["retried"] == 0
     assert set(summary["max_mrms_quantiles_rad"]["outer"]) == {"p5", "p50", "p95"}
     assert (two / "sweep.png").stat().st_size > 0
@@ -223,7 +222,7 @@ def test_upload_to_a_worker_elsewhere_gives_the_rows_by_path(fmu_dir, tmp_path, 
                                 scenario=scenario)
     assert not own.exists()
     assert code == 1
-    assert _rows(by_path)[0]["status"] == "completed"
+    assert any(r["status"] == "completed" for r in _rows(by_path))
     assert (uploaded / "sweep.csv").read_text() == (by_path / "sweep.csv").read_text()
 
 

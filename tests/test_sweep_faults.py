@@ -77,7 +77,7 @@ def test_a_failed_attempt_is_retried_and_counted(fmu_dir, tmp_path, monkeypatch,
     assert marker.exists()  # an attempt did fail
     monkeypatch.undo()
     _, clean = _sweep(tmp_path, "clean", "--workers", "1")
-    assert code == 1  # motor.B = -1 fails, as in the clean sweep
+    assert code == 1  # a negative motor.B drawn fails, as in the clean sweep
     # the run was run again (on the restarted worker: uploaded, with the files again)
     assert _rows(failing) == _rows(clean)
     summary = json.loads((failing / "summary.json").read_text())
@@ -100,7 +100,8 @@ def test_a_run_whose_worker_dies_too_often_is_a_row(fmu_dir, tmp_path, fail_once
     killed = [r for r in rows if "KilledWorker" in r["status"]]
     assert len(killed) == 1 and killed[0]["passed"] == "false"
     assert killed[0]["status"].startswith("error: KilledWorker")
-    assert sum(r["status"] == "completed" for r in rows) == 1  # the other good sample
+    good = [r for r in rows if float(r["plant.motor.B"]) >= 0 and r not in killed]
+    assert good and all(r["status"] == "completed" for r in good)  # the other good samples
 
 
 def _read(fd: int, proc: subprocess.Popen, pattern: bytes | None = None) -> bytes:

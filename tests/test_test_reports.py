@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.metrics import ACCURACY_GOAL, moving_rms
 from cli.main import main
 from cosim.criteria import CRITERION_FORMS, parse_criterion
 from cosim.criterion_values import criterion_value, device_events_seen, expected_stop
@@ -21,6 +20,7 @@ from cosim.master import RunResult, run
 from cosim.report import evaluate
 from cosim.runlog import LogRecord
 from cosim.scenario import load_scenario
+from measures.accuracy import ACCURACY_GOAL, moving_rms
 from tests.test_events import LOOP, fault, write
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -300,10 +300,11 @@ def test_gimbal_test_checks_every_file_first_and_runs_nothing_on_bad_input(fmu_d
 @pytest.mark.slow
 def test_the_acceptance_suite_model_in_the_loop(fmu_dir, tmp_path, capsys):
     """gimbal test scenarios/acceptance: one testsuite per scenario; the link dropout is
-    skipped without --hardware; the noise and the kP step pass; the encoder freeze fails
-    both its inner criteria: the controller, blind for 0.3 s, drives the gimbal into its end
-    stop, and the inner gimbal's mRMS is never below the 2.00 mrad goal in this project's
-    models (docs/results.md), so there is no recovery to measure (docs/scenarios.md)."""
+    skipped without --hardware; the noise and the kP step pass; in the encoder freeze the
+    final controller's stale-measurement guard keeps the gimbal off its end stop (without
+    it the gimbal ran into the stop 0.2 s into the freeze), but the mRMS is back below the
+    2.00 mrad goal only 0.56 s after the freeze ends, over the 0.5 s asked
+    (docs/scenarios.md)."""
     report = tmp_path / "a.xml"
     code = main(["test", str(ACCEPTANCE), "--out", str(tmp_path / "out"), "--junit",
                  str(report)])
@@ -316,16 +317,16 @@ def test_the_acceptance_suite_model_in_the_loop(fmu_dir, tmp_path, capsys):
     freeze = {c.get("name"): c.find("failure") for c in suites["acceptance_encoder_freeze"]
               .findall("testcase")}
     assert freeze["max_mrms.outer < 2.0e-3"] is None
-    assert freeze["max(inner_plant.position) < 5.135"] is not None
+    assert freeze["max(inner_plant.position) < 5.135"] is None
     assert freeze["recovery.inner < 0.5"] is not None
     assert code == 1
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the encoder-freeze scenario fails: the inner "
-                   "controller without position feedback for 0.3 s drives the gimbal into "
-                   "its end stop, and the inner gimbal never meets the 2.00 mrad goal "
-                   "(issue 23)")
+@pytest.mark.xfail(strict=True, reason="the encoder-freeze scenario's recovery.inner is "
+                   "0.56 s, over its 0.5 s: the guard holds the gimbal off the end stop, "
+                   "but 0.3 s of open loop along the path leave it 3.6 mrad ahead "
+                   "(docs/tuning.md, the stale-measurement guard)")
 def test_the_acceptance_suite_passes(fmu_dir, tmp_path):
     assert main(["test", str(ACCEPTANCE), "--out", str(tmp_path / "out")]) == 0
 
@@ -366,7 +367,7 @@ def test_every_declared_example_loads(fmu_dir, tmp_path):
 
     text = DEMO.read_text().replace("../controllers", str(ROOT / "controllers"))
     criteria = ", ".join(f"'{f.example}'" for f in CRITERION_FORMS)
-    text = text.replace('criteria = ["max_mrms.outer < 2.0e-3", "max_mrms.inner < 3.5e-3"]',
+    text = text.replace('criteria = ["max_mrms.outer < 2.0e-3", "max_mrms.inner < 2.0e-3"]',
                         f"criteria = [{criteria}]")
     assert criteria in text
     events = []

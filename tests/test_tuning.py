@@ -1,4 +1,4 @@
-"""gimbal tune (controllers/tuning.py): reproducible, better than the thesis tuning, robust
+"""gimbal tune (analysis/tuning.py): reproducible, better than the thesis tuning, robust
 to plant offsets; tuning files and the controller FMUs' ``tuning_file``.
 
 The tuning tests use a short budget (a few seconds on one core); the claims about the
@@ -9,12 +9,27 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
+import numpy as np
 import pytest
 
+from analysis.tuning import (
+    TIMINGS,
+    Budget,
+    CaseResult,
+    PlantCase,
+    Problem,
+    TuningResult,
+    current_limit,
+    late_steps,
+    objective,
+    plant_cases,
+    tune,
+)
 from controllers import make_controller
-from controllers.tuning import TIMINGS, Budget, PlantCase, Problem, plant_cases, tune
 from controllers.tuning_file import (
+    PREVIEW_LEAD,
     SHIPPED_TUNINGS,
     STRATEGY_GAINS,
     TuningFileError,
@@ -23,7 +38,7 @@ from controllers.tuning_file import (
 )
 from models.params import load_builtin
 
-SHORT = Budget(popsize=3, maxiter=2, rounds=1, local_evaluations=10)
+SHORT = Budget(popsize=3, maxiter=2, rounds=1, local_evaluations=10, polish_sweeps=0)
 PROVENANCE = {"plant_parameters": "test", "setpoint": "thesis", "objective": "test",
               "date": "today", "seed": "0"}
 GAINS = {"kP": 50.0, "kD": 1.0, "kN": 40.0, "kFF": 200.0, "ff_corner_hz": 20.0}
@@ -37,7 +52,7 @@ def _write(tmp_path, axis="inner", strategy="final", gains=GAINS, name="tuning.t
 
 # -- tuning files ---------------------------------------------------------------------------
 def test_a_tuning_file_round_trips(tmp_path):
-    extended = {**GAINS, "kI": 2.0, "kV": 0.1, "kA": 0.2, "uC": 0.25}
+    extended = {**GAINS, "kI": 2.0, "kV": 0.1, "kA": 0.2, "uC": 0.25, "tF": 0.008}
     assert read_tuning_file(_write(tmp_path, gains=extended), "inner", "final") == extended
 
 
@@ -45,7 +60,7 @@ def test_a_tuning_file_without_the_extension_is_the_thesis_structure(tmp_path):
     """A tuning file of the thesis's five gains (as gimbal tune wrote before the extension)
     reads with the extension's gains zero."""
     gains = read_tuning_file(_write(tmp_path), "inner", "final")
-    assert gains == {**GAINS, "kI": 0.0, "kV": 0.0, "kA": 0.0, "uC": 0.0}
+    assert gains == {**GAINS, "kI": 0.0, "kV": 0.0, "kA": 0.0, "uC": 0.0, "tF": 0.0}
     assert not make_controller("inner", "final", "gimbal", values=gains).extension.active
 
 
@@ -108,7 +123,7 @@ def test_calibration_intervals_replace_the_ten_percent():
 
 def test_going_beyond_the_travel_costs_more_the_further_it_goes():
     """Graded, so that the search can find its way back to the feasible gains."""
-    from controllers.tuning import CaseResult
+    from analysis.tuning import CaseResult
 
     costs = [CaseResult("nominal", "nominal", 1e-3, 1.0, beyond).cost
              for beyond in (0.0, 0.5e-4, 2e-4, 5e-4)]
@@ -118,14 +133,142 @@ def test_going_beyond_the_travel_costs_more_the_further_it_goes():
     assert CaseResult("nominal", "nominal", 1e-3, 1.0, 2e-4).hit_stop
 
 
-def test_the_delayed_timing_is_one_sample_late():
-    """With one extra sample the voltage sequence is the nominal one shifted by a sample on
-    a plant that does not move (the controller's output depends on the set point only)."""
+def test_the_delayed_timing_is_what_a_jacobi_host_does():
+    """One extra sample: the plant gets the first sample's command over the first step
+    (the controller FMU outputs it in initialisation, the hosts apply it from the start;
+    tests/test_first_sample.py, tests/test_hosts.py), and then each command a step after
+    the sample that computed it, the controller told so (``delayed_host``): its first step
+    computes its second sample. Replayed by hand on the run's own measurements."""
+    problem = Problem("inner", load_builtin("inner"), lead=0.01)
+    gains = {**GAINS, "kA": 0.2, "uC": 0.2, "kI": 5.0}
+    delayed = problem.run(gains, TIMINGS[1])
+    controller = make_controller("inner", "final", "gimbal", values=gains)
+    controller.reset(problem.setpoint(0.0), delayed.position[0])
+
+    def sample(k):
+        t = k * 0.01
+        return controller.update(problem.setpoint(t), delayed.position[k],
+                                 problem.setpoint_rate(t + 0.01),
+                                 problem.setpoint_acceleration(t + 0.01))
+
+    want = [sample(0), sample(0)] + [sample(k - 1) for k in range(2, 40)]
+    np.testing.assert_allclose(delayed.voltage[:40], want, rtol=0, atol=1e-12)
+    assert abs(delayed.voltage[0]) > 1.0 and delayed.voltage[1] != delayed.voltage[0]
+
+
+def test_the_objective_puts_the_worst_case_first_and_lets_the_others_improve():
+    """Lexicographic in effect: a lower worst case wins; at the same worst case (a case held
+    at a floor) a better nominal case or mean still lowers the objective."""
+    def cases(nominal, other, worst):
+        return [CaseResult("nominal", "nominal", nominal, 1.0, 0.0),
+                CaseResult("delayed", "nominal", other, 1.0, 0.0),
+                CaseResult("jitter", "J+ B+ friction+", worst, 1.0, 0.0)]
+
+    held = objective(cases(1.0e-3, 1.5e-3, 3.0e-3))
+    assert objective(cases(0.8e-3, 1.5e-3, 3.0e-3)) < held  # the nominal case improves
+    assert objective(cases(1.0e-3, 1.2e-3, 3.0e-3)) < held  # another case improves
+    assert objective(cases(1.0e-3, 1.5e-3, 2.9e-3)) < held  # the worst improves
+    # the worst case comes first: 0.1 mrad off it outweighs 0.5 mrad more elsewhere
+    assert objective(cases(1.5e-3, 2.0e-3, 2.9e-3)) < held
+
+
+def test_reaching_the_overcurrent_threshold_is_infeasible_and_graded():
+    """The OVERCURRENT threshold of the drive and of the virtual gimbal, from the parameter
+    files (drive.current_sensor_limit, 4.095 A, Sect. 2.2); a lower one in a plant file
+    counts."""
+    params = load_builtin("inner")
+    assert current_limit(params) == params.value("drive.current_sensor_limit") == 4.095
+    lower = params.with_values({"drive.current_sensor_limit": 3.0}, "test")
+    assert current_limit(lower) == 3.0
+    below, at, beyond = (CaseResult("nominal", "nominal", 1e-3, 1.0, 0.0, i, 4.095)
+                         for i in (4.0, 4.095, 4.5))
+    assert below.feasible and not below.overcurrent
+    assert at.overcurrent and not at.feasible and not beyond.feasible
+    assert below.cost == 1e-3 < at.cost < beyond.cost
+
+
+def test_the_jitter_case_is_late_steps_within_the_overrun_budget():
+    """Seeded: the same draw every time; stalls whose late steps (later than half a period)
+    use up the overrun budget of hardware/realtime.py, none 5 periods late, each step at
+    least the previous one's lateness minus a period (the run catches up)."""
+    from hardware.realtime import OVERRUN_JITTER_PERIODS, OVERRUN_PERIODS, OVERRUN_SHARE
+
+    steps, period = 250, 0.01
+    late = late_steps(steps, period, seed=0)
+    assert np.array_equal(late, late_steps(steps, period, seed=0))
+    assert not np.array_equal(late, late_steps(steps, period, seed=1))
+    counted = int(np.sum(late > OVERRUN_JITTER_PERIODS * period))
+    assert 1 <= counted <= int(OVERRUN_SHARE * steps)
+    assert np.max(late) < OVERRUN_PERIODS * period
+    assert np.all(late[1:] >= late[:-1] - period - 1e-15) and np.all(late >= 0.0)
+    problem = Problem("inner", load_builtin("inner"))
+    jitter = next(t for t in TIMINGS if t.jitter_seed is not None)
+    assert jitter.sample_lead == TIMINGS[2].sample_lead > 0.0  # the rig's timing
+    stalled = problem.run(GAINS, jitter).position
+    on_time = problem.run(GAINS, TIMINGS[2]).position
+    first = int(np.argmax(late > 0.0))
+    np.testing.assert_allclose(stalled[:first + 1], on_time[:first + 1], rtol=0, atol=1e-12)
+    assert np.max(np.abs(stalled - on_time)) > 1e-5  # rad: the stall moved the gimbal
+
+
+def test_every_case_of_the_jitter_timing_writes_to_tuning_json():
+    """The late steps' peak current is a plain float, so tuning.json takes every case (a
+    numpy figure there stopped `make tune` of the outer gimbal after its search)."""
+    from analysis.tuning_report import result_json
+
     problem = Problem("outer", load_builtin("outer"))
-    nominal = problem.run(GAINS, TIMINGS[0])
-    delayed = problem.run(GAINS, TIMINGS[1])
-    assert delayed.voltage[0] == 0.0
-    assert delayed.voltage[1] == pytest.approx(nominal.voltage[0])
+    gains = read_tuning_file(SHIPPED_TUNINGS["outer"], "outer", "final")
+    cases = [problem.case(gains, timing, "nominal") for timing in TIMINGS]
+    case = cases[3]
+    assert case.timing == "jitter"
+    assert type(case.peak_current) is float and type(case.overcurrent) is bool
+    result = TuningResult("outer", "final", dict(gains), dict(gains), cases, cases, [],
+                          1.0, 1, 0)
+    assert json.loads(json.dumps(result_json(result)))["cases"][3]["peak_current"] == \
+        case.peak_current
+
+
+def test_a_gain_on_a_bound_of_the_search_is_reported():
+    problem = Problem("outer", load_builtin("outer"))
+    gains = {**GAINS, "kI": 1e4, "kV": 0.5, "kA": 1e-3, "uC": 0.2, "tF": 0.01}
+    assert problem.at_bounds(gains) == {"kI": "upper", "kA": "lower"}
+
+
+def test_the_tuner_returns_the_best_gains_it_evaluated_over_every_case(monkeypatch):
+    """Issue 25, item 5: the local search of a round minimises over the active cases only
+    and may end where a case outside them is far worse; the result is the best gains
+    evaluated over every case, not the last ones. An analytic stand-in for the closed loop
+    (the cost depends on log10 kP only) makes the local search cross into a case it does
+    not see: corner B, flat up to kP = 100 and steep beyond."""
+    problem = Problem("outer", load_builtin("outer"))
+    everything: list[float] = []
+
+    def case(gains, timing, plant):
+        problem.evaluations += 1
+        x = math.log10(gains["kP"])
+        mrms = {"J+ B+ friction+": 1.5e-3 + 6e-3 * (x - 2.5) ** 2,  # A
+                "J+ B+ friction-": 2.5e-3,  # C
+                "J- B- friction-": 1e-3 + 1.0 * max(0.0, x - 2.0) ** 2}.get(  # B
+                    plant, 1e-3 + 1e-3 * (x - 2.0) ** 2)
+        return CaseResult(timing.name, plant, mrms, 1.0, 0.0)
+
+    evaluate = problem.evaluate
+
+    def recorded(gains, cases=None):
+        results = evaluate(gains, cases)
+        if cases is None:
+            everything.append(objective(results))
+        return results
+
+    monkeypatch.setattr(problem, "case", case)
+    monkeypatch.setattr(problem, "evaluate", recorded)
+    budget = Budget(popsize=2, maxiter=3, rounds=1, local_evaluations=60, workers=1,
+                    polish_sweeps=0)
+    result = tune(problem, seed=0, budget=budget)
+    returned = objective(result.cases)
+    assert len(everything) >= 3  # the start of the round, its local search's end, baseline
+    assert returned == min(everything[:-1])  # the last one is the thesis tuning's
+    assert max(c.max_mrms for c in result.cases) < 5e-3  # not corner B's 10 mrad
 
 
 @pytest.mark.slow
@@ -143,18 +286,36 @@ def test_tuning_is_reproducible_with_a_seed():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("axis", ["inner", "outer"])
-def test_a_short_tuning_beats_the_thesis_tuning_on_the_objective(axis):
-    """A few seconds of search already lower the worst case; the nominal-plant figure is
-    the shipped tuning's claim (below)."""
-    result = tune(Problem(axis, load_builtin(axis)), seed=0, budget=SHORT)
-    assert result.max_mrms_worst < result.baseline_max_mrms_worst
+@pytest.mark.parametrize(("axis", "polish_sweeps"), [("inner", 0), ("outer", 1)])
+def test_a_short_tuning_beats_the_thesis_tuning_on_the_objective(axis, polish_sweeps):
+    """A short search already lowers the objective over all 36 cases (the worst case
+    first); the nominal-plant figure is the shipped tuning's claim (below). The outer
+    gimbal's search over the nominal plant's four timings and one local round does not
+    (4.1 against the thesis's 3.4 mrad, seed 0): the compass search over every case is
+    what brings it under, in one sweep."""
+    budget = dataclasses.replace(SHORT, polish_sweeps=polish_sweeps)
+    result = tune(Problem(axis, load_builtin(axis)), seed=0, budget=budget)
+    assert objective(result.cases) < objective(result.baseline_cases)
 
 
 # -- the shipped tunings --------------------------------------------------------------------
+def test_the_shipped_tunings_are_made_for_the_demos_preview():
+    """One preview: the demo's set point runs with PREVIEW_LEAD, which the shipped tunings
+    record in their provenance (the figures of docs/tuning.md are for it)."""
+    import tomllib
+
+    from tests.test_cli_bad_input import FLARE
+
+    scenario = tomllib.loads(FLARE.read_text())
+    assert scenario["components"]["setpoint"]["parameters"]["lead"] == PREVIEW_LEAD
+    for axis in ("inner", "outer"):
+        text = tomllib.loads(SHIPPED_TUNINGS[axis].read_text())["setpoint"]
+        assert text.endswith(f"lead {PREVIEW_LEAD:g} s"), text
+
+
 @pytest.mark.parametrize("axis", ["inner", "outer"])
 def test_the_shipped_tuning_beats_the_thesis_tuning(axis):
-    problem = Problem(axis, load_builtin(axis))
+    problem = Problem(axis, load_builtin(axis), lead=PREVIEW_LEAD)
     gains = read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
     for timing in TIMINGS[:2]:
         tuned = problem.run(gains, timing).max_mrms
@@ -163,36 +324,27 @@ def test_the_shipped_tuning_beats_the_thesis_tuning(axis):
 
 
 OFFSETS = [(1.05, 0.95, 1.05), (0.95, 1.05, 0.95), (1.08, 1.08, 0.92)]
-INNER_SHORT = ("the inner gimbal does not reach the thesis's goal with the shipped tuning, "
-               "final structure and extension: about 3 mrad (docs/tuning.md)")
 
 
 def _offset_max_mrms(axis: str, offset: tuple[float, float, float]) -> list[float]:
     """Max mRMS (rad) of the shipped tuning on a plant with J, B and the friction torques
-    scaled by ``offset``, under the master's timing and one extra sample."""
+    scaled by ``offset``, under every timing of the tuning, with the demo's preview."""
     params = load_builtin(axis)
     j, b, friction = offset
     case = PlantCase("offset", {"motor.J": params.value("motor.J") * j,
                                 "motor.B": params.value("motor.B") * b}, friction)
-    problem = Problem(axis, params)
+    problem = Problem(axis, params, lead=PREVIEW_LEAD)
     problem._plants["offset"] = case.plant(params)
     gains = read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
-    return [problem.run(gains, timing, "offset").max_mrms for timing in TIMINGS[:2]]
+    return [problem.run(gains, timing, "offset").max_mrms for timing in TIMINGS]
 
 
-@pytest.mark.parametrize("axis", [
-    pytest.param("inner", marks=pytest.mark.xfail(reason=INNER_SHORT, strict=True)), "outer"])
+@pytest.mark.parametrize("axis", ["inner", "outer"])
 @pytest.mark.parametrize("offset", OFFSETS)
 def test_a_plant_offset_within_the_variations_still_meets_2_5_mrad(axis, offset):
-    """J, B and the friction torques offset within the +-10 % the tuning covered."""
+    """J, B and the friction torques offset within the +-10 % the tuning covered, under
+    every timing of the tuning."""
     assert max(_offset_max_mrms(axis, offset)) < 2.5e-3
-
-
-@pytest.mark.parametrize("offset", OFFSETS)
-def test_an_inner_plant_offset_stays_within_the_tuned_worst_case(offset):
-    """What the inner tuning does give: an offset plant within the corners stays near the
-    tuning's worst case over them (3.14 mrad, docs/tuning.md)."""
-    assert max(_offset_max_mrms("inner", offset)) < 3.5e-3
 
 
 # -- the controller FMUs' tuning_file -------------------------------------------------------
@@ -326,9 +478,10 @@ def test_gimbal_tune_refuses_another_gimbals_parameter_file(tmp_path, capsys):
 def test_gimbal_tune_writes_its_files(tmp_path, capsys):
     from tests.test_cli_bad_input import gimbal
 
-    code, out, _ = gimbal(capsys, "tune", "--axis", "outer", "--out", tmp_path, "--seed", "1",
-                          "--generations", "1", "--rounds", "1")
+    code, out, err = gimbal(capsys, "tune", "--axis", "outer", "--out", tmp_path, "--seed", "1",
+                          "--generations", "1", "--rounds", "1", "--polish-sweeps", "1")
     assert code == 0, out
+    assert "polish sweep 1/1: objective over all 36 cases" in err
     data = json.loads((tmp_path / "tuning.json").read_text())
     for key in ("axis", "strategy", "gains", "max_mrms", "max_mrms_delayed", "max_mrms_worst",
                 "baseline_max_mrms", "seconds"):
@@ -340,13 +493,12 @@ def test_gimbal_tune_writes_its_files(tmp_path, capsys):
 
 
 # -- the shipped tunings in the co-simulation -------------------------------------------------
-@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.slow
 def test_gimbal_run_with_the_shipped_tunings(fmu_dir, tmp_path, capsys, algorithm):
     """The demo scenario with the shipped tuning files, under the project master's order and
-    a Jacobi host's: the outer gimbal meets the thesis goal (2.00 mrad, Sect. 2.4.2); the
-    inner, which the thesis structure does not bring below it (docs/tuning.md), beats the
-    thesis rig tuning (12.1 mrad Gauss-Seidel, 76.3 mrad Jacobi): 5.8 and 5.0 mrad."""
+    a Jacobi host's: both gimbals meet the thesis goal (2.00 mrad, Sect. 2.4.2; the thesis
+    rig tuning gives the inner gimbal 12.1 mrad Gauss-Seidel, 76.3 mrad Jacobi)."""
     from tests.test_cli_bad_input import FLARE, gimbal
 
     code, out, _ = gimbal(capsys, "run", FLARE, "--out", tmp_path, "--algorithm", algorithm,
@@ -355,4 +507,27 @@ def test_gimbal_run_with_the_shipped_tunings(fmu_dir, tmp_path, capsys, algorith
     assert code == 0, out
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["max_mrms"]["outer"] < 2.0e-3
-    assert metrics["max_mrms"]["inner"] < 6.0e-3
+    assert metrics["max_mrms"]["inner"] < 2.0e-3
+
+
+def test_the_compass_search_reaches_a_kinked_minimum_to_its_last_step():
+    """On a non-smooth cost the compass search reaches the minimum to its smallest step,
+    each sweep's trials judged only by their values, all of a sweep given at once."""
+    import numpy as np
+
+    from analysis.tuning import POLISH_STEP, compass_polish
+
+    def f(x):
+        return abs(x[0] - 0.7) + 2.0 * abs(x[1] + 0.4)
+
+    calls = []
+
+    def costs(points):
+        calls.append(len(points))
+        return [f(p) for p in points]
+
+    x, value, evaluated = compass_polish(costs, np.zeros(2), f(np.zeros(2)),
+                                         [(-2.0, 2.0), (-2.0, 2.0)], sweeps=80)
+    assert value < f(np.zeros(2)) and value == f(x)
+    assert abs(x[0] - 0.7) < 2 * POLISH_STEP[1] and abs(x[1] + 0.4) < 2 * POLISH_STEP[1]
+    assert evaluated == sum(calls) and all(n == 4 for n in calls)

@@ -5,7 +5,8 @@
  * and their status layer fmus/shim/status_shim.c):
  *   - values live per value reference, initialised to the start values; outputs read NaN
  *     until the model exists; in initialisation mode reading an output builds the model
- *     from the values set so far (outputs are initial unknowns);
+ *     from the values set so far (outputs are initial unknowns), and setting an input
+ *     there recomputes them;
  *   - the model is built at fmi2ExitInitializationMode (again if a parameter changed since);
  *     a model that cannot be built logs "initialisation failed: <reason>" and the call
  *     returns fmi2Error; every later fmi2DoStep fails with that reason;
@@ -444,6 +445,11 @@ static void after_set(Instance *c, fmi2ValueReference vr)
     c->set[vr] = fmi2True;
     if (MODEL_VARIABLES[vr].causality == CAUSALITY_PARAMETER) c->stale = 1;
     if (c->built && MODEL.on_set != NULL) MODEL.on_set(c->model, &c->values, vr);
+    /* in initialisation mode the outputs follow the inputs set there (a controller's
+     * first sample, controller.c), as the pythonfmu FMUs' (fmus/base.py) */
+    if (c->built && !c->stale && c->mode == MODE_INITIALIZATION &&
+        MODEL_VARIABLES[vr].causality == CAUSALITY_INPUT)
+        MODEL.outputs(c->model, &c->values);
 }
 
 #define SET_CHECKS(call, TYPE)                                                             \

@@ -1,7 +1,12 @@
 /*
  * controller.c - the six controller FMUs (Ch. 4), as controllers/laws.py and
  * fmus/controller.py ControllerSlave: one sample per communication step (T = 10 ms),
- * computed in doStep from the inputs at the step's start and held over the step.
+ * computed in doStep from the inputs at the step's start and held over the step; before
+ * the first step (initialisation) the output is the first sample's command for the inputs
+ * set so far (controllers.Controller.first_output), which a host that propagates values in
+ * initialisation applies from the start; with delayed_host (a Jacobi host, which applies
+ * each output a step late) the first doStep takes that sample as the first and computes the
+ * second.
  *
  *   linear           (4.2) inner P, (4.5)-(4.7) outer lead-lag: u = C(s) theta_e
  *   gain_scheduling  (4.10)/(4.14): c = C_PD theta_e, u = c g_inv(c), g_inv (4.8)-(4.9)
@@ -9,8 +14,9 @@
  *   final            (4.16)-(4.20) inner, (4.21)-(4.25) outer: c = C_FF theta_sp +
  *                    C_PD theta_e, u = c (inner) or c r_inv(c) (outer), plus the extension
  *                    (controllers.laws.Extension, an addition to the thesis): integral
- *                    action and feed-forward of the set point's rate, acceleration and
- *                    friction
+ *                    action and feed-forward of the set point's rate, acceleration (with
+ *                    the rate's steps as pulses of one sample) and friction, through the
+ *                    inverse of the input filter (tF)
  *
  * with C_PD = kP + kD s / (s/kN + 1) (4.10a), C_FF = kFF s / (s + 2 pi f_c) (4.16a), the
  * output clamped to the drive's +-voltage limit (Sect. 2.2). The continuous forms are
@@ -43,7 +49,10 @@ typedef struct {
     double gains[CONTROLLER_N_GAINS]; /* in use, in the order of CONTROLLER_GAIN_VRS */
     Filter main;                      /* linear: C(s); otherwise C_PD */
     Filter ff;                        /* final: C_FF */
-    double last_output, integral, previous_rate;
+    double last_output, integral, previous_rate, previous_acceleration, previous_feed_forward;
+    /* final: the stale-measurement guard (controllers.laws.FinalController.update) */
+    double previous_setpoint, previous_measured, fresh_error;
+    int repeats, holding;
     int started; /* the first sample reset the filters */
     int retune;  /* a gain was set during the run */
 } Controller;
@@ -287,15 +296,30 @@ static void reset(Controller *m, double setpoint, double measured)
     m->last_output = 0.0;
     m->integral = 0.0;
     m->previous_rate = 0.0; /* the gimbal at rest */
+    m->previous_acceleration = 0.0;
+    m->previous_feed_forward = 0.0;
+    m->previous_setpoint = setpoint;
+    m->previous_measured = measured;
+    m->fresh_error = setpoint - measured;
+    m->repeats = 0;
 }
 
-static double law(Controller *m, double setpoint, double error, double setpoint_rate)
+#if CONTROLLER_STRATEGY == STRATEGY_FINAL
+static int extension_active(const Controller *m)
+{
+    const double *g = m->gains;
+    return g[GAIN_KV] != 0.0 || g[GAIN_KA] != 0.0 || g[GAIN_UC] != 0.0 || g[GAIN_KI] != 0.0;
+}
+#endif
+
+static double law(Controller *m, double setpoint, double error, double setpoint_rate,
+                  double setpoint_acceleration)
 {
 #if CONTROLLER_STRATEGY == STRATEGY_LINEAR
-    (void)setpoint, (void)setpoint_rate;
+    (void)setpoint, (void)setpoint_rate, (void)setpoint_acceleration;
     return filter_call(&m->main, error);
 #elif CONTROLLER_STRATEGY == STRATEGY_GAIN_SCHEDULING
-    (void)setpoint, (void)setpoint_rate;
+    (void)setpoint, (void)setpoint_rate, (void)setpoint_acceleration;
     double c = filter_call(&m->main, error);
     return c * inverse_gain(c);
 #else
@@ -309,15 +333,23 @@ static double law(Controller *m, double setpoint, double error, double setpoint_
     double u = c;
 #endif
     /* the extension: inactive (the thesis law) with all its gains zero */
-    if (!(g[GAIN_KV] != 0.0 || g[GAIN_KA] != 0.0 || g[GAIN_UC] != 0.0 || g[GAIN_KI] != 0.0))
-        return u;
-    m->integral = min2(CONTROLLER_INTEGRAL_LIMIT,
-                       max2(-CONTROLLER_INTEGRAL_LIMIT, m->integral + g[GAIN_KI] * T * error));
-    double acceleration = (setpoint_rate - m->previous_rate) / T;
+    if (!extension_active(m)) return u;
+    if (!m->holding)
+        m->integral = min2(CONTROLLER_INTEGRAL_LIMIT,
+                           max2(-CONTROLLER_INTEGRAL_LIMIT,
+                                m->integral + g[GAIN_KI] * T * error));
+    /* the rate's step its acceleration does not explain (trapezoid rule): a pulse */
+    double jump = setpoint_rate - m->previous_rate -
+                  0.5 * T * (setpoint_acceleration + m->previous_acceleration);
+    double acceleration = setpoint_acceleration + jump / T;
     m->previous_rate = setpoint_rate;
+    m->previous_acceleration = setpoint_acceleration;
     double friction = min2(1.0, max2(-1.0, setpoint_rate / CONTROLLER_FRICTION_RATE_SCALE));
-    return u + m->integral + g[GAIN_KV] * setpoint_rate + g[GAIN_KA] * acceleration +
-           g[GAIN_UC] * friction;
+    /* the motor's inverse along the path, and the input filter's (tF) in front of it */
+    double f = g[GAIN_KV] * setpoint_rate + g[GAIN_KA] * acceleration + g[GAIN_UC] * friction;
+    double change = f - m->previous_feed_forward;
+    m->previous_feed_forward = f;
+    return u + m->integral + f + g[GAIN_TF] * change / T;
 #endif
 }
 
@@ -353,26 +385,69 @@ static int create(void *model, const Values *v, char *err, size_t n)
     memset(&m->main, 0, sizeof m->main);
     memset(&m->ff, 0, sizeof m->ff);
     discretise(m);
-    m->last_output = m->integral = m->previous_rate = 0.0;
+    m->last_output = m->integral = m->previous_rate = m->previous_acceleration = 0.0;
+    m->previous_feed_forward = 0.0;
+    m->previous_setpoint = m->previous_measured = m->fresh_error = 0.0;
+    m->repeats = m->holding = 0;
     m->started = 0;
     return 0;
+}
+
+/* the inputs of the law: set point, measured position, its rate and acceleration (0 for
+ * the controllers that do not have them) */
+typedef struct {
+    double setpoint, measured, rate, acceleration;
+} Inputs;
+
+static Inputs inputs(const Values *v)
+{
+    Inputs in = {v->r[VR_SETPOINT], v->r[VR_POSITION], 0.0, 0.0};
+#ifdef VR_SETPOINT_RATE
+    in.rate = v->r[VR_SETPOINT_RATE];
+#endif
+#ifdef VR_SETPOINT_ACCELERATION
+    in.acceleration = v->r[VR_SETPOINT_ACCELERATION];
+#endif
+    return in;
+}
+
+/* One sample; on the final controller with its extension, the stale-measurement guard:
+ * a reading that repeats exactly while the set point moved by more than
+ * CONTROLLER_STALE_STEP is a frozen sensor, and for at most CONTROLLER_STALE_HOLD_LIMIT
+ * samples the feedback works on the last fresh error with the integral held. */
+static double sample(Controller *m, const Inputs *in)
+{
+    double error = in->setpoint - in->measured;
+#if CONTROLLER_STRATEGY == STRATEGY_FINAL
+    if (extension_active(m) && CONTROLLER_STALE_STEP > 0.0) {
+        int moved = fabs(in->setpoint - m->previous_setpoint) > CONTROLLER_STALE_STEP;
+        m->repeats = (in->measured == m->previous_measured && moved) ? m->repeats + 1 : 0;
+        m->holding = m->repeats > 0 && m->repeats <= CONTROLLER_STALE_HOLD_LIMIT;
+        if (m->holding)
+            error = m->fresh_error;
+        else
+            m->fresh_error = error;
+        m->previous_setpoint = in->setpoint;
+        m->previous_measured = in->measured;
+    }
+#endif
+    double u = clamp_voltage(law(m, in->setpoint, error, in->rate, in->acceleration));
+    m->holding = 0;
+    return u;
 }
 
 static int step(void *model, const Values *v, double t, double h, char *err, size_t n)
 {
     Controller *m = model;
-    double setpoint = v->r[VR_SETPOINT], measured = v->r[VR_POSITION];
-#ifdef VR_SETPOINT_RATE
-    double setpoint_rate = v->r[VR_SETPOINT_RATE];
-#else
-    double setpoint_rate = 0.0;
-#endif
+    const Inputs in = inputs(v);
     (void)t, (void)h;
     if (!m->started) {
         /* bumpless start on the first sample's inputs (the inputs at initialisation may
          * still be their start values, before the master propagated outputs) */
-        reset(m, setpoint, measured);
+        reset(m, in.setpoint, in.measured);
         m->started = 1;
+        /* a Jacobi host applied the first sample from initialisation: compute the second */
+        if (v->b[VR_DELAYED_HOST]) m->last_output = sample(m, &in);
     }
     if (m->retune) {
         /* new gains, same filter states: the law changes from this sample on */
@@ -380,13 +455,21 @@ static int step(void *model, const Values *v, double t, double h, char *err, siz
         discretise(m);
         m->retune = 0;
     }
-    m->last_output = clamp_voltage(law(m, setpoint, setpoint - measured, setpoint_rate));
+    m->last_output = sample(m, &in);
     return 0;
 }
 
 static void outputs(const void *model, Values *v)
 {
     const Controller *m = model;
+    if (!m->started) {
+        /* the first sample's command for the inputs so far, the state left as it is */
+        Controller first = *m;
+        const Inputs in = inputs(v);
+        reset(&first, in.setpoint, in.measured);
+        v->r[VR_VOLTAGE] = sample(&first, &in);
+        return;
+    }
     v->r[VR_VOLTAGE] = m->last_output;
 }
 

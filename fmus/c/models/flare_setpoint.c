@@ -2,8 +2,9 @@
  * flare_setpoint.c - FlareSetpoint: the set points of both gimbals from the thesis
  * polynomials (2.9) (inner) and (2.10) (outer), as models/flare.py FlareSetpoint and
  * fmus/setpoint.py SetpointSlave: each polynomial evaluated at min(max(t, 0), duration) and
- * clipped to its gimbal's travel; the rates are the exact derivatives, 0 where the set
- * point holds. Outputs after a step ending at t are the set points at t.
+ * clipped to its gimbal's travel; the rates and accelerations are the exact first and second
+ * derivatives, 0 where the set point holds. Outputs after a step ending at t are the set
+ * points at t and their rates and accelerations at t + lead (the preview).
  *
  * The coefficients (flare.toml [polynomials]) and the travels (inner.toml, outer.toml
  * [travel]) are generated into model_config.h. The physical flare (physical = true: the
@@ -19,9 +20,10 @@
 #define OUTER_N FLARE_POLYNOMIALS_OUTER_N
 
 typedef struct {
-    double duration;
+    double duration, lead;
     double final_inner, final_outer; /* the set points held from duration on */
     double inner_rate[INNER_N], outer_rate[OUTER_N]; /* derivatives, highest power first */
+    double inner_acceleration[INNER_N], outer_acceleration[OUTER_N]; /* second ones */
     double time; /* of the last communication point */
 } Setpoint;
 
@@ -71,9 +73,15 @@ static int create(void *model, const Values *v, char *err, size_t n)
     if (!(0.0 < m->duration && m->duration < INFINITY))
         return model_error(err, n, "duration must be finite and > 0 s, got %.17g",
                            m->duration);
+    m->lead = v->r[VR_LEAD];
+    if (!(0.0 <= m->lead && m->lead < INFINITY))
+        return model_error(err, n, "lead must be a finite number of seconds >= 0, got %.17g",
+                           m->lead);
     clipped(m->duration, &m->final_inner, &m->final_outer);
     derivative(FLARE_POLYNOMIALS_INNER, INNER_N, m->inner_rate);
     derivative(FLARE_POLYNOMIALS_OUTER, OUTER_N, m->outer_rate);
+    derivative(m->inner_rate, n_rate(INNER_N), m->inner_acceleration);
+    derivative(m->outer_rate, n_rate(OUTER_N), m->outer_acceleration);
     m->time = v->start_time;
     return 0;
 }
@@ -101,7 +109,7 @@ static int step(void *model, const Values *v, double t, double h, char *err, siz
 static void outputs(const void *model, Values *v)
 {
     const Setpoint *m = model;
-    double t = m->time, inner, outer;
+    double t = m->time, ahead = m->time + m->lead, inner, outer;
     if (t >= m->duration) {
         inner = m->final_inner;
         outer = m->final_outer;
@@ -110,14 +118,20 @@ static void outputs(const void *model, Values *v)
     }
     v->r[VR_INNER] = inner;
     v->r[VR_OUTER] = outer;
-    if (0.0 <= t && t < m->duration) {
+    v->r[VR_INNER_RATE] = v->r[VR_OUTER_RATE] = 0.0;
+    v->r[VR_INNER_ACCELERATION] = v->r[VR_OUTER_ACCELERATION] = 0.0;
+    if (0.0 <= ahead && ahead < m->duration) {
         v->r[VR_INNER_RATE] = rate_within(FLARE_POLYNOMIALS_INNER, INNER_N, m->inner_rate,
-                                          INNER_TRAVEL_LOWER, INNER_TRAVEL_UPPER, t);
+                                          INNER_TRAVEL_LOWER, INNER_TRAVEL_UPPER, ahead);
         v->r[VR_OUTER_RATE] = rate_within(FLARE_POLYNOMIALS_OUTER, OUTER_N, m->outer_rate,
-                                          OUTER_TRAVEL_LOWER, OUTER_TRAVEL_UPPER, t);
-    } else {
-        v->r[VR_INNER_RATE] = 0.0;
-        v->r[VR_OUTER_RATE] = 0.0;
+                                          OUTER_TRAVEL_LOWER, OUTER_TRAVEL_UPPER, ahead);
+        /* the second derivative where the set point moves (models/flare.py acceleration) */
+        if (v->r[VR_INNER_RATE] != 0.0)
+            v->r[VR_INNER_ACCELERATION] =
+                horner(m->inner_acceleration, n_rate(n_rate(INNER_N)), ahead);
+        if (v->r[VR_OUTER_RATE] != 0.0)
+            v->r[VR_OUTER_ACCELERATION] =
+                horner(m->outer_acceleration, n_rate(n_rate(OUTER_N)), ahead);
     }
 }
 

@@ -155,12 +155,33 @@ int plant_state_size(const Plant *plant);
 int plant_get_state(const Plant *plant, double *out, int capacity); /* returns size or -1 */
 int plant_set_state(Plant *plant, const double *state, int size);
 
+/* For hosts that call the plants across a language binding (plant_run.c; the ctypes
+ * binding models/compiled.py): plant_step, then the outputs position, rate, current and
+ * applied voltage into out[0..3]; returns plant_step's code. */
+int plant_step_outputs(Plant *plant, double *out, double voltage, double dt);
+/* Whole sampled runs: each of n_sets parameter sets on each of n_runs runs (trajectory
+ * t = set * n_runs + run), in the Plant `work`. Run r starts at rest at start[r]; the
+ * voltage voltage[r * n_samples + k] is held from sample k to k + 1 (dt s). Trajectory t
+ * writes PLANT_RUN_OUTPUTS values per sample into out[(t * n_samples + k) * 4 + i]:
+ * position, rate, u_f (the input filter's output) and the voltage reaching the filter just
+ * before the sample (the command of row k - 1, or of the row the input_delay effect holds
+ * then); status[t] is 0, or plant_init's, plant_reset's or plant_step's code (its outputs
+ * NaN, the reason in work's plant_error). Returns the number of failed trajectories. */
+#define PLANT_RUN_OUTPUTS 4
+int plant_run_sets(Plant *work, int kind, const PlantParams *sets, int n_sets, int n_runs,
+                   int n_samples, double dt, const double *voltage, const double *start,
+                   double *out, int *status);
+
 /* Sensors (models/sensors.py): encoder quantisation, as the plant FMU's encoder_counts. */
 double plant_encoder_quantize(double position, int counts_per_rev);
 
 /* Generated (fmus/c_plant_params.py): set a parameter by its parameter-file key; 0 ok,
  * -1 unknown key, -2 wrong number of values. Setting an effect's key switches it on. */
 int plant_params_set(PlantParams *params, const char *key, const double *values, int n);
+/* Generated: the byte offset in PlantParams of the double a scalar key sets (max_step too),
+ * for a host that writes many parameter sets at once; -1 for another key. It does not
+ * switch an effect on (plant_params_set of one of its keys does). */
+long plant_params_offset(const char *key);
 /* PlantParams is plain data: plant_params_sizeof() for a host that allocates it. */
 size_t plant_params_sizeof(void);
 void plant_params_set_meta(PlantParams *params, int axis, int load_model);

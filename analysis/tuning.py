@@ -49,9 +49,10 @@ from analysis.closed_loop import (
     beyond_travel,
     simulate_closed_loop,
 )
-from controllers import make_controller
+from controllers import load_controller_params, make_controller
 from controllers.tuning_file import STRATEGY_GAINS
 from hardware.link_defaults import SAMPLE_LEAD
+from hardware.realtime import OVERRUN_JITTER_PERIODS, OVERRUN_PERIODS, OVERRUN_SHARE
 from models.drive import VOLTAGE_LIMIT
 from models.flare import FlareSetpoint
 from models.nonlinear import COULOMB_KEY, NonlinearPlant, load_torque_of
@@ -62,6 +63,13 @@ from models.params import ParameterSet
 INFEASIBLE = 1.0
 #: cost per radian of excess beyond the travel (rad/rad): 0.1 mrad costs 10 mrad
 STOP_WEIGHT = 100.0
+#: cost per ampere beyond the OVERCURRENT threshold, on top of INFEASIBLE (rad/A): graded,
+#: as the end stop's, so that the search finds its way back below it
+CURRENT_WEIGHT = 1.0
+#: weight of the nominal case and of the mean over every case beside the worst case in the
+#: objective (:func:`objective`): ties on the worst case are broken by them, and a worst
+#: case held at a floor does not stop the others improving
+TIE_WEIGHT = 0.1
 #: relative variation of J, B and the friction torques without calibration intervals
 DEFAULT_VARIATION = 0.10
 #: search bounds of each gain (its units: controllers.tuning_file.GAIN_UNITS), wide around
@@ -69,9 +77,12 @@ DEFAULT_VARIATION = 0.10
 GAIN_BOUNDS = {"gain": (0.5, 500.0), "kP": (1.0, 2000.0), "kD": (0.01, 50.0),
                "kN": (1.0, 300.0), "kFF": (1.0, 5000.0), "ff_corner_hz": (0.5, 100.0),
                # the extension (controllers.laws.Extension), around the inner gimbal's
-               # physics: R J / K = 0.2 V.s2/rad, K = 0.026 V.s/rad, dead zone 0.22 V
-               "kI": (0.1, 1000.0), "kV": (1e-3, 10.0), "kA": (1e-3, 3.0),
-               "uC": (0.03, 1.0)}
+               # physics: R J / K = 0.2 V.s2/rad, K = 0.026 V.s/rad, dead zone 0.22 V,
+               # input filter 8 ms; kI and kV widened where earlier tunings ended on a bound
+               "kI": (0.1, 1e4), "kV": (1e-5, 10.0), "kA": (1e-3, 3.0),
+               "uC": (0.03, 1.0), "tF": (1e-4, 0.1)}
+#: how close (log10) to a bound a gain counts as on it (:meth:`Problem.at_bounds`): 1 %
+BOUND_MARGIN = math.log10(1.01)
 #: the thesis tuning the result is compared with and the search starts from: the rig's
 #: (Tables 4.3-4.10), which the demo scenario uses
 BASELINE_TUNING = "gimbal"
@@ -89,18 +100,58 @@ class Timing:
     ----------
     name : str
     delay_samples : int
-        Extra samples between the controller's output and the plant.
+        Extra samples between the controller's output and the plant (the first sample's
+        command acts until its output arrives: analysis.closed_loop).
     sample_lead : float
         How long before the sample instant the position is measured (s).
+    jitter_seed : int, optional
+        Late steps drawn with this seed as the real-time overrun budget allows
+        (:func:`late_steps`); None: every step on time.
     """
 
     name: str
     delay_samples: int = 0
     sample_lead: float = 0.0
+    jitter_seed: int | None = None
 
 
 TIMINGS = (Timing("nominal"), Timing("delayed", delay_samples=1),
-           Timing("sample_lead", sample_lead=SAMPLE_LEAD))
+           Timing("sample_lead", sample_lead=SAMPLE_LEAD),
+           Timing("jitter", sample_lead=SAMPLE_LEAD, jitter_seed=0))
+
+
+def late_steps(steps: int, period: float, seed: int) -> np.ndarray:
+    """How late (s) each of ``steps`` real-time steps starts: stalls at random steps, as
+    many as the overrun budget of hardware/realtime.py allows, and every other step on time.
+
+    A stall of x seconds at step k makes steps k, k+1, ... start x, x - T, ... late (a
+    late step delays the next: the run catches up at once); each of them later than
+    ``OVERRUN_JITTER_PERIODS`` T counts against the budget of ``OVERRUN_SHARE`` of the
+    steps, and no stall reaches ``OVERRUN_PERIODS`` T.
+
+    Parameters
+    ----------
+    steps : int
+    period : float
+        T (s).
+    seed : int
+        Seed of the draw (numpy's default generator).
+    """
+    rng = np.random.default_rng(seed)
+    late = np.zeros(steps)
+    budget = int(OVERRUN_SHARE * steps)
+    jitter = OVERRUN_JITTER_PERIODS * period
+    while budget > 0:
+        spent = int(rng.integers(1, budget + 1))  # late steps of this stall
+        stall = min(jitter + period * (spent - 1 + rng.uniform(1e-3, 1.0)),
+                    OVERRUN_PERIODS * period * (1 - 1e-9))
+        k = int(rng.integers(steps))
+        for i in range(k, steps):
+            if stall - (i - k) * period <= 0.0:
+                break
+            late[i] = max(late[i], stall - (i - k) * period)
+        budget -= spent
+    return late
 
 
 class ScaledLoadTorque:
@@ -212,6 +263,10 @@ class CaseResult:
         Largest commanded |voltage| (V).
     beyond : float
         How far the gimbal went beyond its travel (rad, ``analysis.closed_loop.beyond_travel``).
+    peak_current : float
+        Largest |current| (A) at the samples.
+    current_limit : float
+        The OVERCURRENT threshold it must stay below (A; :attr:`Problem.current_limit`).
     """
 
     timing: str
@@ -219,6 +274,8 @@ class CaseResult:
     max_mrms: float
     max_voltage: float
     beyond: float
+    peak_current: float = 0.0
+    current_limit: float = math.inf
 
     @property
     def hit_stop(self) -> bool:
@@ -226,16 +283,25 @@ class CaseResult:
         return self.beyond > STOP_TOLERANCE
 
     @property
+    def overcurrent(self) -> bool:
+        """The current reached the OVERCURRENT threshold."""
+        return self.peak_current >= self.current_limit
+
+    @property
     def feasible(self) -> bool:
-        """Below the drive's limit and clear of the end stops."""
-        return self.max_voltage < VOLTAGE_LIMIT and not self.hit_stop
+        """Below the drive's voltage limit and the OVERCURRENT threshold, clear of the end
+        stops."""
+        return self.max_voltage < VOLTAGE_LIMIT and not self.hit_stop and \
+            not self.overcurrent
 
     @property
     def cost(self) -> float:
         """Max mRMS (rad) with the penalties of an infeasible run (module notes)."""
         m = self.max_mrms if math.isfinite(self.max_mrms) else INFEASIBLE
         saturated = INFEASIBLE if self.max_voltage >= VOLTAGE_LIMIT else 0.0
-        return m + saturated + STOP_WEIGHT * self.beyond
+        current = INFEASIBLE + CURRENT_WEIGHT * (self.peak_current - self.current_limit) \
+            if self.overcurrent else 0.0
+        return m + saturated + current + STOP_WEIGHT * self.beyond
 
 
 class Problem:
@@ -251,24 +317,36 @@ class Problem:
         The set point; by default the thesis's (2.9)/(2.10).
     intervals : mapping, optional
         A calibration's ``parameter_intervals``.
+    lead : float
+        The set point's preview (s): the flare FMU's ``lead``, with which the controller
+        will run (the rate and acceleration it feeds forward are ``lead`` ahead).
     """
 
     def __init__(self, axis: str, params: ParameterSet, strategy: str = "final",
                  flare: FlareSetpoint | None = None,
-                 intervals: Mapping[str, Sequence[float]] | None = None):
+                 intervals: Mapping[str, Sequence[float]] | None = None,
+                 lead: float = 0.0):
         if strategy not in STRATEGY_GAINS:
             raise ValueError(f"unknown strategy {strategy!r}; expected one of "
                              f"{', '.join(STRATEGY_GAINS)}")
         self.axis, self.params, self.strategy = axis, params, strategy
         self.flare = flare or FlareSetpoint()
+        self.lead = float(lead)
         index = ("inner", "outer").index(axis)
         self.setpoint: Callable[[float], float] = lambda t: self.flare(t)[index]
         self.setpoint_rate: Callable[[float], float] = lambda t: self.flare.rate(t)[index]
+        self.setpoint_acceleration: Callable[[float], float] = \
+            lambda t: self.flare.acceleration(t)[index]
         self.duration = self.flare.duration
         self.gain_names = STRATEGY_GAINS[strategy]
         self.plant_cases = plant_cases(params, intervals)
         self._plants = {c.name: c.plant(params) for c in self.plant_cases}
         self.travel = (params.value("travel.lower"), params.value("travel.upper"))
+        self.current_limit = current_limit(params)
+        self.period = load_controller_params(axis).value("sample.period")
+        steps = round(self.duration / self.period)
+        self._late = {t.name: late_steps(steps, self.period, t.jitter_seed)
+                      for t in TIMINGS if t.jitter_seed is not None}
         self.evaluations = 0
 
     def baseline_gains(self) -> dict[str, float]:
@@ -291,7 +369,8 @@ class Problem:
         value = self.params.value
         R, J, K, B = (value(f"motor.{k}") for k in ("R", "J", "K", "B"))
         extension = {"kA": R * J / K, "kV": K + R * B / K, "uC": value("input.dead_zone"),
-                     "kI": 0.1 * gains["kP"]}
+                     "kI": 0.1 * gains["kP"],
+                     "tF": 1.0 / (2.0 * math.pi * value("input.filter_hz"))}
         return {**gains, **extension}
 
     def run(self, gains: Mapping[str, float], timing: Timing = TIMINGS[0],
@@ -302,7 +381,9 @@ class Problem:
         return simulate_closed_loop(self._plants[plant], controller, self.setpoint,
                                     self.duration, delay_samples=timing.delay_samples,
                                     sample_lead=timing.sample_lead,
-                                    setpoint_rate=self.setpoint_rate)
+                                    setpoint_rate=self.setpoint_rate,
+                                    setpoint_acceleration=self.setpoint_acceleration,
+                                    lead=self.lead, late=self._late.get(timing.name))
 
     def case(self, gains: Mapping[str, float], timing: Timing, plant: str) -> CaseResult:
         """Simulate one (timing, plant) case."""
@@ -311,7 +392,8 @@ class Problem:
         mrms = run.max_mrms
         return CaseResult(timing.name, plant, mrms if math.isfinite(mrms) else math.inf,
                           float(np.max(np.abs(run.voltage))),
-                          beyond_travel(run.position, self.travel))
+                          beyond_travel(run.position, self.travel), run.peak_current,
+                          self.current_limit)
 
     def all_cases(self) -> list[tuple[Timing, str]]:
         """Every (timing, plant) pair of the worst case."""
@@ -328,6 +410,18 @@ class Problem:
 
     def gains_of(self, x: Sequence[float]) -> dict[str, float]:
         return {g: float(10.0 ** v) for g, v in zip(self.gain_names, x, strict=True)}
+
+    def at_bounds(self, gains: Mapping[str, float]) -> dict[str, str]:
+        """The gains within :data:`BOUND_MARGIN` (in log10) of a bound of the search,
+        each with the side (``lower``, ``upper``)."""
+        out = {}
+        for g, (low, high) in zip(self.gain_names, self.bounds(), strict=True):
+            x = math.log10(gains[g]) if gains[g] > 0 else low
+            if x - low < BOUND_MARGIN:
+                out[g] = "lower"
+            elif high - x < BOUND_MARGIN:
+                out[g] = "upper"
+        return out
 
     def x_of(self, gains: Mapping[str, float]) -> np.ndarray:
         lows, highs = zip(*self.bounds(), strict=True)
@@ -350,6 +444,9 @@ class Budget:
         Active-set rounds (corners added, Nelder-Mead after each).
     local_evaluations : int
         Nelder-Mead's objective evaluations per round.
+    polish_sweeps : int
+        Sweeps of the final compass search over every case (:func:`compass_polish`; 0:
+        none).
     workers : int
         Processes that evaluate a generation of the differential evolution (forked, so
         only where ``fork`` exists; 1: in this process). The result does not depend on it:
@@ -361,6 +458,7 @@ class Budget:
     rounds: int = 5
     local_evaluations: int = 150
     workers: int = 2
+    polish_sweeps: int = 8
 
 
 #: the default budget (docs/tuning.md; its time per axis: bench/tune.py, docs/performance.md)
@@ -385,6 +483,9 @@ class TuningResult:
     evaluations : int
         Closed-loop simulations run.
     seed : int
+    at_bounds : dict
+        Gain -> ``lower`` or ``upper``: the gains that ended on a bound of the search
+        (:meth:`Problem.at_bounds`).
     """
 
     axis: str
@@ -397,6 +498,7 @@ class TuningResult:
     seconds: float
     evaluations: int
     seed: int
+    at_bounds: dict[str, str] = field(default_factory=dict)
 
     @staticmethod
     def _pick(cases: list[CaseResult], timing: str, plant: str = "nominal") -> float:
@@ -436,8 +538,28 @@ class TuningResult:
         return max(c.max_mrms for c in self.baseline_cases)
 
 
-def _worst(results: Sequence[CaseResult]) -> float:
-    return max(r.cost for r in results)
+def objective(results: Sequence[CaseResult]) -> float:
+    """What the search minimises (rad): the worst case's cost, plus :data:`TIE_WEIGHT`
+    times the nominal case's (the nominal plant in the project master's timing, when among
+    ``results``) and the mean over ``results``. The worst case comes first; the other
+    terms break its ties and let every case improve while one is held at a floor."""
+    costs = [r.cost for r in results]
+    nominal = [r.cost for r in results if r.timing == TIMINGS[0].name and r.plant == "nominal"]
+    return max(costs) + TIE_WEIGHT * (sum(nominal) + sum(costs) / len(costs))
+
+
+def current_limit(params: ParameterSet) -> float:
+    """The OVERCURRENT threshold a tuning must keep below (A): the drive's current sensor
+    range ``drive.current_sensor_limit`` of the plant's parameter file and of the gimbal's
+    built-in one (the virtual gimbal's, hardware/device.py), whichever is lower."""
+    from models.params import load_builtin
+
+    key = "drive.current_sensor_limit"
+    axis = params.meta.get("axis")
+    limits = [params.value(key)] if key in params else []
+    if axis in ("inner", "outer"):
+        limits.append(load_builtin(axis).value(key))
+    return float(min(limits)) if limits else math.inf
 
 
 #: the objective a forked worker of the differential evolution evaluates (set before the
@@ -475,6 +597,67 @@ class _Generations:
             self.pool.join()
 
 
+#: the compass search's first and last step (log10 of a gain: x2 and x1.05)
+POLISH_STEP = (math.log10(2.0), math.log10(1.05))
+
+
+def compass_polish(costs: Callable[[list[np.ndarray]], list[float]], x0: np.ndarray,
+                   f0: float, bounds: Sequence[tuple[float, float]], sweeps: int,
+                   step: tuple[float, float] = POLISH_STEP,
+                   report: Callable[[int, float, float], None] | None = None
+                   ) -> tuple[np.ndarray, float, int]:
+    """A compass (coordinate pattern) search from ``x0``: each sweep tries every gain one
+    step up and down (log10), moves to the best trial that lowers the cost, and halves the
+    step when none does. A worst-case objective is a maximum over cases, with kinks where
+    the worst case changes; the search only compares values, and takes what a local search
+    over the active cases left (it too stops where two cases tie and only a joint move of
+    several gains helps). One sweep's trials are independent, so ``costs`` may evaluate them in
+    parallel; the result does not depend on how.
+
+    Parameters
+    ----------
+    costs : callable
+        The costs of a list of points (log10 gains).
+    x0, f0 : ndarray, float
+        The start and its cost.
+    bounds : sequence of (low, high)
+        The search bounds (log10).
+    sweeps : int
+        Sweeps at most.
+    step : (float, float)
+        First and smallest step (log10); the search ends below the smallest.
+    report : callable, optional
+        Called after each sweep with its number, the cost so far and the step.
+
+    Returns
+    -------
+    (ndarray, float, int)
+        The best point, its cost, and the number of points evaluated.
+    """
+    x, f, h, evaluated = np.asarray(x0, dtype=float), f0, step[0], 0
+    lows, highs = (np.array(b) for b in zip(*bounds, strict=True))
+    for sweep in range(1, sweeps + 1):
+        if h < step[1]:
+            break
+        trials = []
+        for i in range(len(x)):
+            for sign in (1.0, -1.0):
+                t = x.copy()
+                t[i] = min(highs[i], max(lows[i], t[i] + sign * h))
+                if t[i] != x[i]:
+                    trials.append(t)
+        values = costs(trials)
+        evaluated += len(trials)
+        k = int(np.argmin(values))
+        if values[k] < f:
+            x, f = trials[k], float(values[k])
+        else:
+            h /= 2.0
+        if report is not None:
+            report(sweep, f, h)
+    return x, f, evaluated
+
+
 def tune(problem: Problem, seed: int = 0, budget: Budget = DEFAULT_BUDGET,
          progress: Callable[[str], None] | None = None) -> TuningResult:
     """Tune ``problem``'s controller: the gains minimising the worst-case max mRMS.
@@ -499,13 +682,13 @@ def tune(problem: Problem, seed: int = 0, budget: Budget = DEFAULT_BUDGET,
     active = [(t, "nominal") for t in TIMINGS]
 
     def cost(x: np.ndarray) -> float:
-        return _worst(problem.evaluate(problem.gains_of(x), active))
+        return objective(problem.evaluate(problem.gains_of(x), active))
 
     generation = [0]
 
     def report(intermediate_result) -> None:
         generation[0] += 1
-        say(f"  generation {generation[0]:3d}/{budget.maxiter}: worst max mRMS "
+        say(f"  generation {generation[0]:3d}/{budget.maxiter}: objective "
             f"{intermediate_result.fun * 1e3:9.3f} mrad ({time.perf_counter() - start:5.1f} s)")
 
     say(f"{problem.axis} gimbal, {problem.strategy} controller: differential evolution over "
@@ -522,8 +705,12 @@ def tune(problem: Problem, seed: int = 0, budget: Budget = DEFAULT_BUDGET,
     if generations.pool is not None:  # simulations run in the workers
         problem.evaluations += generations.evaluations * len(active)
     x = de.x
+    results = problem.evaluate(problem.gains_of(x))
+    # the best gains evaluated over every case: a local search over the active cases may
+    # worsen one outside them, and its result is then not kept
+    best = (objective(results), x, results)
+    timing = {t.name: t for t in TIMINGS}
     for round_ in range(1, budget.rounds + 1):
-        results = problem.evaluate(problem.gains_of(x))
         keys = [(r.timing, r.plant) for r in results]
         names = {(t.name, p) for t, p in active}
         ranked = sorted(zip(results, keys, strict=True), key=lambda rk: -rk[0].cost)
@@ -531,26 +718,55 @@ def tune(problem: Problem, seed: int = 0, budget: Budget = DEFAULT_BUDGET,
         worst_active = max(r.cost for r, k in ranked if k in names)
         say(f"  round {round_}: worst over all {len(results)} cases {worst_all * 1e3:.3f} mrad "
             f"({ranked[0][1][0]}, {ranked[0][1][1]}); over the {len(active)} searched "
-            f"{worst_active * 1e3:.3f} mrad")
+            f"{worst_active * 1e3:.3f} mrad; objective {objective(results) * 1e3:.3f} mrad")
         if worst_all <= worst_active:
             break
-        timing = {t.name: t for t in TIMINGS}
         active += [(timing[k[0]], k[1]) for r, k in ranked[:2] if k not in names]
         local = optimize.minimize(cost, x, method="Nelder-Mead", bounds=problem.bounds(),
                                   options={"maxfev": budget.local_evaluations,
                                            "xatol": 1e-3, "fatol": 1e-6})
-        if local.fun <= cost(x):
+        if local.fun < cost(x):
             x = local.x
+            results = problem.evaluate(problem.gains_of(x))
+            if objective(results) < best[0]:
+                best = (objective(results), x, results)
+    if budget.polish_sweeps:
+        # the last word over every case: a compass search from the best so far
+        every = problem.all_cases()
+
+        def cost_all(x: np.ndarray) -> float:
+            return objective(problem.evaluate(problem.gains_of(x), every))
+
+        pool = _Generations(cost_all, budget.workers)
+        try:
+            polished, f, n = compass_polish(
+                lambda xs: pool(cost_all, xs), best[1], best[0], problem.bounds(),
+                budget.polish_sweeps,
+                report=lambda k, f, h: say(
+                    f"  polish sweep {k}/{budget.polish_sweeps}: objective over all "
+                    f"{len(every)} cases {f * 1e3:.3f} mrad, step x{10 ** h:.3f} "
+                    f"({time.perf_counter() - start:5.1f} s)"))
+        finally:
+            pool.close()
+        if pool.pool is not None:
+            problem.evaluations += n * len(every)
+        say(f"  polish: objective over all {len(every)} cases {best[0] * 1e3:.3f} -> "
+            f"{f * 1e3:.3f} mrad ({n} points)")
+        if f < best[0]:
+            best = (f, polished, problem.evaluate(problem.gains_of(polished)))
+    _, x, cases = best
     gains = problem.gains_of(x)
-    cases = problem.evaluate(gains)
     baseline_cases = problem.evaluate(baseline)
     seconds = time.perf_counter() - start
     result = TuningResult(problem.axis, problem.strategy, gains, baseline, cases,
                           baseline_cases, [(t.name, p) for t, p in active], seconds,
-                          problem.evaluations - first, seed)
+                          problem.evaluations - first, seed, problem.at_bounds(gains))
     say(f"  done in {seconds:.1f} s ({result.evaluations} simulations): max mRMS "
         f"{result.max_mrms * 1e3:.3f} mrad nominal, {result.max_mrms_delayed * 1e3:.3f} "
         f"delayed, {result.max_mrms_worst * 1e3:.3f} worst (thesis tuning "
         f"{result.baseline_max_mrms * 1e3:.3f} / {result.baseline_max_mrms_delayed * 1e3:.3f}"
         f" / {result.baseline_max_mrms_worst * 1e3:.3f})")
+    if result.at_bounds:
+        say("  at a bound of the search: " + ", ".join(
+            f"{g} = {gains[g]:.4g} ({side})" for g, side in result.at_bounds.items()))
     return result

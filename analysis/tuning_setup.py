@@ -9,7 +9,7 @@ import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from controllers.tuning import TIMINGS
+from analysis.tuning import TIMINGS
 from models.drive import VOLTAGE_LIMIT
 from models.params import ParameterFileError, ParameterSet, load_builtin, load_for_axis
 
@@ -17,8 +17,10 @@ from models.params import ParameterFileError, ParameterSet, load_builtin, load_f
 THESIS_SETPOINT = "thesis (2.9)/(2.10)"
 #: the figure of the objective, for the tuning file's provenance
 OBJECTIVE = ("worst-case max mRMS (4.3) on the flare set point over the timings {timings} "
-             "and the plant corners of J, B and the friction torques ({variation}); "
-             "infeasible: |u| reaching {limit:g} V or an end stop touched")
+             "and the plant corners of J, B and the friction torques ({variation}), ties "
+             "broken by the nominal case and the mean over the cases; infeasible: |u| "
+             "reaching {limit:g} V, the current its OVERCURRENT threshold or an end stop "
+             "touched")
 
 
 class PlantFileError(ValueError):
@@ -75,7 +77,7 @@ def plant_parameters(path: str | Path | None, axis: str
 
 
 def provenance(plant_text: str, intervals: Mapping[str, Sequence[float]] | None, seed: int,
-               setpoint_text: str = THESIS_SETPOINT) -> dict[str, str]:
+               setpoint_text: str = THESIS_SETPOINT, lead: float = 0.0) -> dict[str, str]:
     """The provenance of a tuning file (``controllers.tuning_file.PROVENANCE``).
 
     Parameters
@@ -88,10 +90,12 @@ def provenance(plant_text: str, intervals: Mapping[str, Sequence[float]] | None,
         Seed of the differential evolution.
     setpoint_text : str
         The set point's description.
+    lead : float
+        The set point's preview the tuning was made for (s).
     """
     variation = "the calibration's 95 % parameter_intervals" if intervals else "+-10 %"
     objective = OBJECTIVE.format(timings=", ".join(t.name for t in TIMINGS),
                                  variation=variation, limit=VOLTAGE_LIMIT)
     return {"plant_parameters": plant_text, "objective": objective,
             "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "seed": str(seed), "setpoint": setpoint_text}
+            "seed": str(seed), "setpoint": f"{setpoint_text}, lead {lead:g} s"}
