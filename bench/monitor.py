@@ -1,8 +1,8 @@
-"""Does the live view slow a paced hardware run? One paced ``gimbal run --hardware`` against
-``gimbal emulate`` with ``--monitor`` and a browser (Debian's chromium via playwright)
-watching it, and one without, side by side, repeated and interleaved: the overruns and the
-link's round-trip p99 of each, and whether the monitored runs lie within the unmonitored
-runs' run-to-run spread.
+"""Does the live view slow a paced hardware run? Paced ``gimbal run --hardware`` runs against
+``gimbal emulate`` of three kinds, repeated and interleaved: without the monitor, with
+``--monitor`` and nobody watching, and with a browser (Debian's chromium via playwright)
+watching the page. The overruns and the link's round-trip p99 of each, and whether the
+monitored runs lie within the unmonitored runs' run-to-run spread.
 
     .venv/bin/python bench/monitor.py [--repeats 3] [--seconds 20]
 
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -49,21 +50,26 @@ def scenario_file(kind: str, seconds: float, work: Path) -> Path:
     return path
 
 
-def one_run(work: Path, scenario: Path, browser, tag: str, link: list[str],
+#: the kinds of run compared: no monitor, the monitor's server with nobody watching, and the
+#: server with a browser watching the page
+KINDS = ("off", "server", "browser")
+
+
+def one_run(work: Path, scenario: Path, kind: str, browser, tag: str, link: list[str],
             start: tuple[str, ...]) -> dict:
-    """One paced hardware run; with a browser watching it when ``browser`` is given."""
+    """One paced hardware run of ``kind`` (:data:`KINDS`)."""
     config = work / "device.toml"
     config.write_text("")
     out = work / tag
     with EmulatorProcess(config, work / f"{tag}.device.log", start) as device:
         args = [sys.executable, "-m", "cli.main", "run", str(scenario), "--hardware",
                 device.url, "--max-overruns", "100000", "--out", str(out), *link]
-        if browser is not None:
+        if kind != "off":
             args += ["--monitor", "0", "--linger", "0"]
         run = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         page = None
-        if browser is not None:
+        if kind == "browser":
             page = open_page(browser, url_of(run, r"monitor: (http://\S+/)"))
         output = run.communicate(timeout=900)[0]
         watched = page.evaluate("window.monitor.updates") if page is not None else None
@@ -73,7 +79,7 @@ def one_run(work: Path, scenario: Path, browser, tag: str, link: list[str],
     timing = metrics.get("timing", {})
     if metrics["status"] != "completed":
         raise SystemExit(f"{tag}: the run stopped: {metrics['error']}\n{output[-2000:]}")
-    return {"tag": tag, "monitor": browser is not None, "overruns": timing["overruns"],
+    return {"tag": tag, "kind": kind, "overruns": timing["overruns"],
             "late_overruns": timing["late_overruns"],
             "round_trip_p99_ms": timing["round_trip"]["p99_s"] * 1e3,
             "lateness_p99_ms": timing["lateness"]["p99_s"] * 1e3,
@@ -98,41 +104,49 @@ def main(argv: list[str] | None = None) -> int:
                              "machine would trip the default 0.1 s in both kinds of run)")
     parser.add_argument("--timeout", type=float, default=0.5,
                         help="the link's reply timeout (s, default 0.5, for the same reason)")
+    parser.add_argument("--browser-niceness", type=int, default=0,
+                        help="the browser's niceness (default 0, as the bench's own; the runs "
+                             "and the virtual gimbal raise their own priority, "
+                             "hardware/realtime.py)")
     args = parser.parse_args(argv)
+    # the browser inherits the bench's niceness; the runs and devices set their own
+    os.setpriority(os.PRIO_PROCESS, 0, args.browser_niceness)
     link = [f"--set=hardware.watchdog={args.watchdog}", f"--set=hardware.timeout={args.timeout}"]
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_monitor_") as tmp, chromium() as browser:
         work = Path(tmp)
         scenario = scenario_file(args.scenario, args.seconds, work)
         for k in range(args.repeats):
-            for watched in (False, True):  # interleaved: the machine's load drifts
-                tag = f"{'on' if watched else 'off'}{k}"
+            for kind in KINDS:  # interleaved: the machine's load drifts
+                tag = f"{kind}{k}"
                 started = time.monotonic()
-                rows.append(one_run(work, scenario, browser if watched else None, tag, link,
+                rows.append(one_run(work, scenario, kind, browser, tag, link,
                                     START[args.scenario]))
                 print(f"  {tag}: {rows[-1]} ({time.monotonic() - started:.0f} s)", flush=True)
     print(f"\npaced hardware runs ({args.scenario}) of {args.seconds:g} s "
-          f"({args.seconds * 100:.0f} steps) "
-          "against gimbal emulate, with and without the monitor and a browser; "
-          f"{' '.join(link)}")
-    print(f"{'':>24}{'min':>10}{'median':>10}{'max':>10}")
+          f"({args.seconds * 100:.0f} steps) against gimbal emulate: no monitor (off), the "
+          f"monitor's server alone (server), the server and a browser (browser); "
+          f"{' '.join(link)}; the browser at niceness {args.browser_niceness}")
+    print(f"{'':>28}{'min':>10}{'median':>10}{'max':>10}")
     verdict = []
     for key in ("overruns", "late_overruns", "round_trip_p99_ms", "lateness_p99_ms",
                 "step_p99_ms"):
         figures = {}
-        for watched in (False, True):
-            lo, mid, hi = spread([r[key] for r in rows if r["monitor"] == watched])
-            figures[watched] = (lo, mid, hi)
-            label = f"{key} {'on' if watched else 'off'}"
-            print(f"{label:>24}{lo:>10.3f}{mid:>10.3f}{hi:>10.3f}")
+        for kind in KINDS:
+            figures[kind] = spread([r[key] for r in rows if r["kind"] == kind])
+            label = f"{key} {kind}"
+            print(f"{label:>28}" + "".join(f"{v:>10.3f}" for v in figures[kind]))
         if key in ("overruns", "round_trip_p99_ms"):
-            off, on = figures[False], figures[True]
-            # the monitored median within the unmonitored runs' range (overlapping ranges
-            # alone are not agreement: with three runs a kind they nearly always overlap)
-            agree = off[0] <= on[1] <= off[2]
-            verdict.append(f"{key}: {'agree' if agree else 'DIFFER'} (median on {on[1]:.3f}, "
-                           f"off {off[0]:.3f}..{off[2]:.3f})")
-    updates = [r["page_updates"] for r in rows if r["monitor"]]
+            off = figures["off"]
+            for kind in KINDS[1:]:
+                # the monitored median within the unmonitored runs' range (overlapping
+                # ranges alone are not agreement: with three runs a kind they nearly always
+                # overlap)
+                on = figures[kind]
+                agree = off[0] <= on[1] <= off[2]
+                verdict.append(f"{key} {kind}: {'agree' if agree else 'DIFFER'} (median "
+                               f"{on[1]:.3f}, off {off[0]:.3f}..{off[2]:.3f})")
+    updates = [r["page_updates"] for r in rows if r["kind"] == "browser"]
     print(f"page updates per run: {updates} (about {statistics.median(updates) / args.seconds:.1f}"
           " a second of run)")
     for line in verdict:

@@ -32,7 +32,7 @@ OVERRUN_PERIODS = 5.0
 
 #: niceness a real-time process asks for (the virtual gimbal stands in for a microprocessor
 #: that nothing else runs on; the PC side of a paced run keeps the rig's schedule)
-REALTIME_NICENESS = -10
+REALTIME_NICENESS = -20
 
 
 def raise_priority(niceness: int = REALTIME_NICENESS) -> str:

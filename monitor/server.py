@@ -36,8 +36,9 @@ from monitor.state import RunState, json_safe
 
 #: how often the pump drains the rings (s): 50 Hz, five times the page's 10 updates a second
 PUMP_PERIOD_S = 0.02
-#: how often /api/stream sends a page what is new (s): 20 a second
-STREAM_PERIOD_S = 0.05
+#: how often /api/stream sends a page what is new (s): 12.5 a second, above the page's floor
+#: of 10 (each message costs the browser a redraw, on the run's machine as a rule)
+STREAM_PERIOD_S = 0.08
 #: the states after which nothing changes
 ENDED = ("finished", "failed")
 STATIC = Path(__file__).parent / "static"

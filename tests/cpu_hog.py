@@ -85,9 +85,9 @@ def assert_kept_real_time_or_stopped_safely(metrics: dict, machine: MachineState
     at least :data:`FREE_CORE_SHARE`, measured beside the hog, and less than
     :data:`STOLEN_LIMIT` of steal time during it) the run must have completed; on a machine
     loaded beyond the hog, or whose hypervisor took its CPUs meanwhile, it may instead have
-    stopped safely on the overrun budget, or on the link's reply timeout of a stalled
-    process (the drives off, its rows kept) — never otherwise. Returns whether it
-    completed."""
+    stopped safely on the overrun budget, or on the link's reply timeout or the device's
+    watchdog after a stalled process (the drives off, its rows kept) — never otherwise.
+    Returns whether it completed."""
     if metrics["status"] == "completed":
         return True
     assert not machine.was_free(), (
@@ -97,6 +97,8 @@ def assert_kept_real_time_or_stopped_safely(metrics: dict, machine: MachineState
     if "real-time overrun" in error:
         assert metrics["failed_component"] is None, said
     else:
-        assert "no reply to" in error and "drives off" in error, said
+        # the PC stalled past the reply timeout, or past the device's watchdog first
+        assert ("no reply to" in error or "device fault WATCHDOG" in error) \
+            and "drives off" in error, said
         assert metrics["failed_component"] == "hardware", said
     return False

@@ -19,9 +19,9 @@ reply timeout and the device watchdog are generous here (0.2 s and 0.5 s, as in
 tests/test_hardware.py's real-time run; the defaults' failure paths are the fault tests').
 The posix build's runs keep the default overrun budget (hardware/realtime.py; the
 emulated boards' runs count their overruns instead, ``EMULATED``) because the device
-processes are favoured as a rig's own microprocessor would be (niceness -10 for the posix
+processes are favoured as a rig's own microprocessor would be (niceness -20 for the posix
 build, as for the virtual gimbal; QEMU at the lowest real-time priority, since its UART
-hands each byte between two of its threads) and the run asks for niceness -10; a SETPOINT
+hands each byte between two of its threads) and the run asks for niceness -20; a SETPOINT
 and SAMPLE step takes a few ms of its 10 ms (docs/performance.md, "The gimbal firmware").
 """
 

@@ -211,7 +211,7 @@ function apply(d) {
   return ended;
 }
 
-// the server pushes a message every 50 ms (20 a second) while the run runs; after a lost
+// the server pushes a message every 80 ms (12.5 a second) while the run runs; after a lost
 // connection the page asks again from where it is
 function connect() {
   const source = new EventSource(`/api/stream?rows=${next.rows}&approach=${next.approach}` +
