@@ -189,23 +189,36 @@ def build_floor(folder: Path) -> Path:
 
 # -- the ceiling: pass-through C FMUs with the demo's interfaces --------------------------
 
-#: (FMU name, its Real variables as (name, causality, start), sampled): the shapes of the
-#: demo's components (FlareSetpoint: 4 outputs; the controllers: 3 inputs, 1 output held over
-#: the 10 ms step, a fixed communication step; the non-linear plants: 1 input, 4 outputs),
-#: with their variable names, so that the demo's connections and record apply unchanged
-PASS_THROUGH_SHAPES = (
-    ("PassSetpoint", [("inner", "output", 4.805), ("inner_rate", "output", 0.0),
-                      ("outer", "output", 2.08), ("outer_rate", "output", 0.0)], False),
-    ("PassController", [("setpoint", "input", 0.0), ("setpoint_rate", "input", 0.0),
-                        ("position", "input", 0.0), ("voltage", "output", 0.0)], True),
-    ("PassPlant", [("voltage", "input", 0.0), ("position", "output", 0.0),
-                   ("rate", "output", 0.0), ("current", "output", 0.0),
-                   ("applied_voltage", "output", 0.0)], False),
-)
 #: the component of the demo -> the pass-through FMU standing in for it
 PASS_THROUGH_FOR = {"setpoint": "PassSetpoint", "inner_controller": "PassController",
                     "outer_controller": "PassController", "inner_plant": "PassPlant",
                     "outer_plant": "PassPlant"}
+
+
+def pass_through_shapes(demo) -> list[tuple[str, list[tuple[str, str, float]], bool]]:
+    """(FMU name, its Real variables as (name, causality, start), sampled) of each
+    pass-through FMU: the variables that the demo's connections and record use on the
+    components it stands in for, with the causality and start of the demo's own FMUs, so
+    that the demo's connections and record apply unchanged. A sampled one (the controllers:
+    discrete outputs) steps first and holds its output over the step."""
+    used: dict[str, set[str]] = {name: set() for name in demo.components}
+    for c in demo.connections:
+        used[c.source].add(c.output)
+        used[c.target].add(c.input)
+    for component, variable in demo.record:
+        used[component].add(variable)
+    shapes: dict[str, tuple[dict, bool]] = {}
+    for component, names in used.items():
+        info = demo.components[component].variables
+        fmu = PASS_THROUGH_FOR[component]
+        variables, sampled = shapes.setdefault(fmu, ({}, False))
+        for name in sorted(names):
+            v = info[name]
+            variables.setdefault(name, (v.causality, float(v.start or 0.0)))
+            sampled = sampled or (v.causality == "output" and v.variability == "discrete")
+        shapes[fmu] = (variables, sampled)
+    return [(fmu, [(n, c, start) for n, (c, start) in variables.items()], sampled)
+            for fmu, (variables, sampled) in shapes.items()]
 
 
 def _variability(causality: str, sampled: bool) -> str:
@@ -254,13 +267,15 @@ def _pass_through_table(name: str, variables, guid: str, fixed_step: float) -> s
         "const Variable MODEL_VARIABLES[] = {", rows, "};", ""])
 
 
-def build_pass_through_c(folder: Path, step: float) -> Path:
-    """The pass-through C FMUs in ``folder``: the project's FMI layer (fmus/c/fmi2_layer.c,
-    model.h) with bench/c/pass_through.c, compiled with the C FMUs' gcc line
-    (fmus/c_build.py compile_binary); returns ``folder``."""
+def build_pass_through_c(folder: Path, demo) -> Path:
+    """The pass-through C FMUs of ``demo``'s shapes (:func:`pass_through_shapes`) in
+    ``folder``: the project's FMI layer (fmus/c/fmi2_layer.c, model.h) with
+    bench/c/pass_through.c, compiled with the C FMUs' gcc line (fmus/c_build.py
+    compile_binary); returns ``folder``."""
+    step = demo.step
     from fmus.c_build import C_DIR, FMI_HEADERS, LAYER, compile_binary, fmi_header_dir
 
-    for name, variables, sampled in PASS_THROUGH_SHAPES:
+    for name, variables, sampled in pass_through_shapes(demo):
         sources = folder / name / "sources"
         sources.mkdir(parents=True)
         for source in LAYER:
@@ -477,7 +492,7 @@ def main() -> None:
         (tmp / "pass_plant").mkdir()
         at_floor = load_scenario(plants_at_floor(tmp / "pass_plant", demo))
         ceiling = load_scenario(ceiling_scenario(
-            build_pass_through_c(tmp / "c", demo.step), demo))
+            build_pass_through_c(tmp / "c", demo), demo))
         ssp = export_ssp(demo_c, tmp / "ssp").path
         ceiling_ssp = export_ssp(ceiling, tmp / "ssp").path
         check = run(demo_c)

@@ -79,7 +79,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         old = baseline_master(args.baseline, tmp)
-        ceiling = load_scenario(ceiling_scenario(build_pass_through_c(tmp / "c", demo_c.step),
+        ceiling = load_scenario(ceiling_scenario(build_pass_through_c(tmp / "c", demo_c),
                                                  demo_c))
         eventful = with_events(demo_c)
         variants = {
