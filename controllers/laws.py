@@ -200,6 +200,11 @@ STALE_ENCODER_COUNTS = 4
 #: the longest the guard holds the feedback (samples, 0.5 s at T = 10 ms): a gimbal that
 #: really stands still that long gets its feedback back
 STALE_HOLD_LIMIT = 50
+#: what the guard holds: the mean of the fresh errors over about this many samples (an
+#: exponential average, 0.1 s at T = 10 ms), not the last one, which may be a peak of the
+#: limit cycle around the dead zone (3.14): held for the whole freeze, a peak drives the
+#: gimbal ahead of its path (docs/tuning.md, the stale-measurement guard)
+STALE_ERROR_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -323,9 +328,10 @@ class FinalController(Controller):
         """One sample (as :meth:`Controller.update`), with the extension's stale-measurement
         guard: while the measured position repeats exactly although the set point moved by
         more than ``stale_step`` (rad) since the last sample, for at most
-        :data:`STALE_HOLD_LIMIT` samples, the feedback works on the last fresh error and the
-        integral holds, so that a frozen encoder does not wind the loop up into an end stop
-        (the feed-forward goes on along the path)."""
+        :data:`STALE_HOLD_LIMIT` samples, the feedback works on the mean of the fresh errors
+        (an exponential average over :data:`STALE_ERROR_SAMPLES`) and the integral holds,
+        so that a frozen encoder does not wind the loop up into an end stop (the
+        feed-forward goes on along the path)."""
         error = setpoint - measured
         if self.extension.active and self.stale_step > 0.0:
             moved = abs(setpoint - self.previous_setpoint) > self.stale_step
@@ -335,7 +341,7 @@ class FinalController(Controller):
             if self.holding:
                 error = self.fresh_error
             else:
-                self.fresh_error = error
+                self.fresh_error += (error - self.fresh_error) / STALE_ERROR_SAMPLES
             self.previous_setpoint = setpoint
             self.previous_measured = measured
         u = clamp_voltage(self._law(setpoint, error, setpoint_rate, setpoint_acceleration))

@@ -254,7 +254,12 @@ def _controller_config(entry: Entry) -> str:
         stale_step,
         tuned_values,
     )
-    from controllers.laws import FRICTION_RATE_SCALE, INTEGRAL_LIMIT, STALE_HOLD_LIMIT
+    from controllers.laws import (
+        FRICTION_RATE_SCALE,
+        INTEGRAL_LIMIT,
+        STALE_ERROR_SAMPLES,
+        STALE_HOLD_LIMIT,
+    )
     from controllers.tuning_file import THESIS_GAINS
     from models.drive import VOLTAGE_LIMIT
 
@@ -285,6 +290,8 @@ def _controller_config(entry: Entry) -> str:
         f"#define CONTROLLER_STALE_STEP {c_double(stale_step(axis))} "
         "/* rad, controllers.stale_step */",
         f"#define CONTROLLER_STALE_HOLD_LIMIT {STALE_HOLD_LIMIT} "
+        "/* samples, controllers/laws.py */",
+        f"#define CONTROLLER_STALE_ERROR_SAMPLES {c_double(float(STALE_ERROR_SAMPLES))} "
         "/* samples, controllers/laws.py */",
         f"#define CONTROLLER_PI {c_double(math.pi)}",
         "", "/* the gains: the thesis's, then the extension's (index into the gains) */",

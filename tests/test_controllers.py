@@ -982,7 +982,7 @@ def _ramp_run(axis: str, frozen: range, steps: int = 120, slope: float = 0.12,
     ctrl = make_controller(axis, "final", "nonlinear", GUARDED if values is None else values)
     assert isinstance(ctrl, FinalController)
     start, T = 4.805 if axis == "inner" else 2.08, ctrl.period
-    ctrl.reset(start, start)
+    ctrl.reset(start, start - 1e-3)  # already tracking 1 mrad behind: the guard's mean too
     out, reading = [], start
     for k in range(steps):
         sp = start + slope * k * T
@@ -993,9 +993,9 @@ def _ramp_run(axis: str, frozen: range, steps: int = 120, slope: float = 0.12,
 
 
 @pytest.mark.parametrize("axis", ["inner", "outer"])
-def test_a_frozen_reading_holds_the_feedback_on_the_last_fresh_error(axis):
+def test_a_frozen_reading_holds_the_feedback_on_the_mean_fresh_error(axis):
     """A reading that repeats exactly while the set point ramps (tens of encoder counts a
-    sample) holds the error at its last fresh value: the voltage is the one of a gimbal
+    sample) holds the error at its mean fresh value: the voltage is the one of a gimbal
     still tracking 1 mrad behind, where without the guard the growing error winds the
     loop up; the integral holds meanwhile."""
     frozen = range(60, 90)
@@ -1032,13 +1032,39 @@ def test_the_guard_gives_the_feedback_back_after_its_hold_limit():
     assert held[k + 5] - tracking[k + 5] > 0.1  # then the real (frozen) error acts
 
 
+def test_the_guard_holds_the_mean_error_of_a_limit_cycle_not_its_last_peak():
+    """Readings that swing +-0.5 mrad about 1 mrad behind (a limit cycle around the dead
+    zone), then freeze on a swing's peak: the guard holds about the mean, 1 mrad, where
+    holding the last fresh error would hold the peak (1.5 mrad) for the whole freeze."""
+    from controllers.laws import STALE_ERROR_SAMPLES, FinalController
+
+    ctrl = make_controller("inner", "final", "nonlinear", GUARDED)
+    assert isinstance(ctrl, FinalController)
+    start, T = 4.805, ctrl.period
+    ctrl.reset(start, start - 1e-3)
+    reading = start
+    for k in range(80):
+        sp = start + 0.12 * k * T
+        if k < 60:
+            reading = sp - 1e-3 - (0.5e-3 if k % 2 else -0.5e-3)
+            last = sp - reading
+        ctrl.update(sp, reading, 0.12, 0.0)
+        if k >= 60:
+            assert ctrl.repeats == k - 59  # the freeze is seen
+    assert last == pytest.approx(1.5e-3, abs=1e-12)  # it froze on a peak
+    # an exponential average over N samples of a +-0.5 mrad square wave: within
+    # 0.5 / (2 N - 1) mrad of its mean
+    assert ctrl.fresh_error == pytest.approx(1e-3, abs=0.5e-3 / (2 * STALE_ERROR_SAMPLES - 1)
+                                             * 1.01)
+
+
 def test_a_standing_reading_under_a_standing_set_point_is_no_freeze():
     """A gimbal at rest under a set point that does not move repeats its reading: the
     feedback acts on it (the guard needs the set point to move)."""
     held, ctrl = _ramp_run("inner", range(5, 40), steps=40, slope=0.0)
     ctrl2 = make_controller("inner", "final", "nonlinear", GUARDED)
     ctrl2.stale_step = 0.0
-    ctrl2.reset(4.805, 4.805)
+    ctrl2.reset(4.805, 4.805 - 1e-3)  # as _ramp_run
     expected = [ctrl2.update(4.805, 4.805 - 1e-3, 0.0, 0.0) for _ in range(40)]
     assert held == expected and ctrl.repeats == 0
 

@@ -6,6 +6,7 @@ message), and the generated reference of docs/scenarios.md."""
 from __future__ import annotations
 
 import csv
+import json
 import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
@@ -299,12 +300,12 @@ def test_gimbal_test_checks_every_file_first_and_runs_nothing_on_bad_input(fmu_d
 
 @pytest.mark.slow
 def test_the_acceptance_suite_model_in_the_loop(fmu_dir, tmp_path, capsys):
-    """gimbal test scenarios/acceptance: one testsuite per scenario; the link dropout is
-    skipped without --hardware; the noise and the kP step pass; in the encoder freeze the
-    final controller's stale-measurement guard keeps the gimbal off its end stop (without
-    it the gimbal ran into the stop 0.2 s into the freeze), but the mRMS is back below the
-    2.00 mrad goal only 0.56 s after the freeze ends, over the 0.5 s asked
-    (docs/scenarios.md)."""
+    """gimbal test scenarios/acceptance --junit: one testsuite per scenario; the link
+    dropout is skipped without --hardware; the noise, the kP step and the encoder freeze
+    pass, exit code 0. In the freeze the final controller's stale-measurement guard keeps
+    the gimbal off its end stop (without it the gimbal ran into the stop 0.2 s into the
+    freeze) and, holding the mean fresh error, within the goal: recovery.inner is 0 s
+    (holding the last fresh error, a peak of the limit cycle, it was 0.56 s)."""
     report = tmp_path / "a.xml"
     code = main(["test", str(ACCEPTANCE), "--out", str(tmp_path / "out"), "--junit",
                  str(report)])
@@ -312,23 +313,16 @@ def test_the_acceptance_suite_model_in_the_loop(fmu_dir, tmp_path, capsys):
     assert sorted(suites) == ["acceptance_encoder_freeze", "acceptance_link_dropout",
                               "acceptance_outer_kp_step", "acceptance_position_noise"]
     assert suites["acceptance_link_dropout"].get("skipped") == "1"
-    for name in ("acceptance_outer_kp_step", "acceptance_position_noise"):
-        assert suites[name].get("failures") == "0" and suites[name].get("tests") == "2"
-    freeze = {c.get("name"): c.find("failure") for c in suites["acceptance_encoder_freeze"]
-              .findall("testcase")}
-    assert freeze["max_mrms.outer < 2.0e-3"] is None
-    assert freeze["max(inner_plant.position) < 5.135"] is None
-    assert freeze["recovery.inner < 0.5"] is not None
-    assert code == 1
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the encoder-freeze scenario's recovery.inner is "
-                   "0.56 s, over its 0.5 s: the guard holds the gimbal off the end stop, "
-                   "but 0.3 s of open loop along the path leave it 3.6 mrad ahead "
-                   "(docs/tuning.md, the stale-measurement guard)")
-def test_the_acceptance_suite_passes(fmu_dir, tmp_path):
-    assert main(["test", str(ACCEPTANCE), "--out", str(tmp_path / "out")]) == 0
+    for name, tests in (("acceptance_outer_kp_step", "2"), ("acceptance_position_noise", "2"),
+                        ("acceptance_encoder_freeze", "3")):
+        assert suites[name].get("failures") == "0" and suites[name].get("tests") == tests
+    freeze = {c.get("name"): c for c in suites["acceptance_encoder_freeze"].findall("testcase")}
+    assert set(freeze) == {"max_mrms.outer < 2.0e-3", "max(inner_plant.position) < 5.135",
+                           "recovery.inner < 0.5"}
+    metrics = json.loads((tmp_path / "out" / "acceptance_encoder_freeze" / "metrics.json")
+                         .read_text())
+    assert metrics["max_mrms"]["inner"] < 2.0e-3  # the goal held through the freeze
+    assert code == 0
 
 
 @pytest.mark.slow

@@ -414,7 +414,8 @@ static Inputs inputs(const Values *v)
 /* One sample; on the final controller with its extension, the stale-measurement guard:
  * a reading that repeats exactly while the set point moved by more than
  * CONTROLLER_STALE_STEP is a frozen sensor, and for at most CONTROLLER_STALE_HOLD_LIMIT
- * samples the feedback works on the last fresh error with the integral held. */
+ * samples the feedback works on the mean of the fresh errors (an exponential average over
+ * CONTROLLER_STALE_ERROR_SAMPLES) with the integral held. */
 static double sample(Controller *m, const Inputs *in)
 {
     double error = in->setpoint - in->measured;
@@ -426,7 +427,7 @@ static double sample(Controller *m, const Inputs *in)
         if (m->holding)
             error = m->fresh_error;
         else
-            m->fresh_error = error;
+            m->fresh_error += (error - m->fresh_error) / CONTROLLER_STALE_ERROR_SAMPLES;
         m->previous_setpoint = in->setpoint;
         m->previous_measured = in->measured;
     }
