@@ -170,9 +170,13 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
     peak = 0.0
     rows = np.empty((n + 1, 6))
     for k in range(n + 1):
-        sp = setpoint(float(t[k]))
+        # the set point at the time the flare FMU is at after doStep(t_k-1, T): t_k-1 + T,
+        # which may differ from k T by an ulp (on either side of the flare's end, 2.5 s,
+        # where its rate steps to rest, the preview then differs)
+        t_sp = float(t[k - 1]) + T if k else float(t[0])
+        sp = setpoint(t_sp)
         if k < n:
-            ahead = float(t[k]) + lead
+            ahead = t_sp + lead
             u = controller.update(sp, measured, rate_of(ahead), acceleration_of(ahead))
             if delay_samples and k == 0 and delayed_host:
                 # the first sample acted from initialisation: this step computes the second

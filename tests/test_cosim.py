@@ -37,16 +37,9 @@ def _shipped_gains(axis: str) -> dict:
     return read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
 
 
-PREVIEW_END = ("the demo with the set point's preview equals the direct simulation to 1e-15 "
-               "rad but at its last point, t = 2.5 s, where the outer position differs by "
-               "5.6e-6 rad: the preview past the run's end is taken differently by the flare "
-               "FMU and analysis/closed_loop.py; not investigated")
-
-
-@pytest.mark.parametrize(("scenario", "gains"), [
-    pytest.param(FLARE, _shipped_gains,
-                 marks=pytest.mark.xfail(strict=True, reason=PREVIEW_END)),
-    (THESIS_TUNING, _thesis_gains)], ids=["demo-tuned", "thesis-tuning"])
+@pytest.mark.parametrize(("scenario", "gains"), [(FLARE, _shipped_gains),
+                                               (THESIS_TUNING, _thesis_gains)],
+                         ids=["demo-tuned", "thesis-tuning"])
 def test_fmu_run_equals_the_direct_python_simulation(fmu_dir, scenario, gains):
     """flare_final_mil (the shipped tunings, with the extension's feed-forward of the set
     point's rate) and flare_final_thesis_tuning through the FMUs, and the same models
