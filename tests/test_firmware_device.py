@@ -23,12 +23,15 @@ import pytest
 
 from hardware import protocol as p
 from models.params import load_builtin
+from models.sensors import radians_per_count
 from tests.firmware_session import MT, RawSession, posix_firmware, virtual_gimbal
 
 E = p.ErrorCode
 S = p.Status
 INNER = load_builtin("inner")
 UPPER_SWITCH = INNER.value("travel.upper") + INNER.value("sensors.limit_switch_margin")
+#: one count of the inner encoder (rad)
+ONE_COUNT = radians_per_count(int(INNER.value("sensors.encoder_counts")))
 MID = {axis: 0.5 * (load_builtin(axis).value("travel.lower") +
                     load_builtin(axis).value("travel.upper")) for axis in ("inner", "outer")}
 #: scheduling allowance of a shared 2-core machine on top of what the firmware guarantees
@@ -192,7 +195,9 @@ def test_a_limit_switch_cuts_the_drives_and_stays_latched(firmware_dir, tmp_path
             time.sleep(0.01)
         (_, code, gimbal, value), *rest = s.events_since(mark)
         assert (code, gimbal) == (p.Event.LIMIT_SWITCH, 0) and not rest
-        assert value > UPPER_SWITCH
+        # the event reports the encoder's reading (whole counts, as float32) of the tick
+        # whose switch input was pressed: up to a count below where the switch acts
+        assert value > UPPER_SWITCH - ONE_COUNT - 1e-6
         t = s.setpoint(4.5, 0.5)
         assert t.fault == p.Fault.LIMIT_SWITCH and not t.status & S.ENABLED
         assert t.inner.applied_voltage == t.outer.applied_voltage == 0.0
