@@ -207,18 +207,18 @@ def pass_through_shapes(demo) -> list[tuple[str, list[tuple[str, str, float]], b
         used[c.target].add(c.input)
     for component, variable in demo.record:
         used[component].add(variable)
-    shapes: dict[str, tuple[dict, bool]] = {}
+    variables: dict[str, dict[str, tuple[str, float]]] = {}  # FMU -> name -> (causality, start)
+    sampled: set[str] = set()
     for component, names in used.items():
         info = demo.components[component].variables
         fmu = PASS_THROUGH_FOR[component]
-        variables, sampled = shapes.setdefault(fmu, ({}, False))
         for name in sorted(names):
             v = info[name]
-            variables.setdefault(name, (v.causality, float(v.start or 0.0)))
-            sampled = sampled or (v.causality == "output" and v.variability == "discrete")
-        shapes[fmu] = (variables, sampled)
-    return [(fmu, [(n, c, start) for n, (c, start) in variables.items()], sampled)
-            for fmu, (variables, sampled) in shapes.items()]
+            variables.setdefault(fmu, {}).setdefault(name, (v.causality, float(v.start or 0.0)))
+            if v.causality == "output" and v.variability == "discrete":
+                sampled.add(fmu)
+    return [(fmu, [(n, c, start) for n, (c, start) in shapes.items()], fmu in sampled)
+            for fmu, shapes in variables.items()]
 
 
 def _variability(causality: str, sampled: bool) -> str:
@@ -272,8 +272,9 @@ def build_pass_through_c(folder: Path, demo) -> Path:
     ``folder``: the project's FMI layer (fmus/c/fmi2_layer.c, model.h) with
     bench/c/pass_through.c, compiled with the C FMUs' gcc line (fmus/c_build.py
     compile_binary); returns ``folder``."""
-    step = demo.step
     from fmus.c_build import C_DIR, FMI_HEADERS, LAYER, compile_binary, fmi_header_dir
+
+    step = demo.step
 
     for name, variables, sampled in pass_through_shapes(demo):
         sources = folder / name / "sources"
