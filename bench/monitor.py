@@ -1,8 +1,10 @@
 """Does the live view slow a paced hardware run? Paced ``gimbal run --hardware`` runs against
 ``gimbal emulate`` of three kinds, repeated and interleaved: without the monitor, with
 ``--monitor`` and nobody watching, and with a browser (Debian's chromium via playwright)
-watching the page. The overruns and the link's round-trip p99 of each, and whether the
-monitored runs lie within the unmonitored runs' run-to-run spread.
+watching the page (started, as an operator's browser runs, without the right to raise
+its threads' priority; ``--browser-privileged`` keeps it). The overruns and the link's
+round-trip p99 of each, and whether the monitored runs lie within the unmonitored runs'
+run-to-run spread.
 
     .venv/bin/python bench/monitor.py [--repeats 3] [--seconds 20]
 
@@ -108,12 +110,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="the browser's niceness (default 0, as the bench's own; the runs "
                              "and the virtual gimbal raise their own priority, "
                              "hardware/realtime.py)")
+    parser.add_argument("--browser-privileged", action="store_true",
+                        help="let the browser raise its own threads' priority, as chromium "
+                             "run as root does (default: dropped, as an operator's browser "
+                             "runs; tests/browser.py)")
     args = parser.parse_args(argv)
     # the browser inherits the bench's niceness; the runs and devices set their own
     os.setpriority(os.PRIO_PROCESS, 0, args.browser_niceness)
     link = [f"--set=hardware.watchdog={args.watchdog}", f"--set=hardware.timeout={args.timeout}"]
     rows = []
-    with tempfile.TemporaryDirectory(prefix="bench_monitor_") as tmp, chromium() as browser:
+    with (tempfile.TemporaryDirectory(prefix="bench_monitor_") as tmp,
+          chromium(args.browser_privileged) as browser):
         work = Path(tmp)
         scenario = scenario_file(args.scenario, args.seconds, work)
         for k in range(args.repeats):
@@ -126,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\npaced hardware runs ({args.scenario}) of {args.seconds:g} s "
           f"({args.seconds * 100:.0f} steps) against gimbal emulate: no monitor (off), the "
           f"monitor's server alone (server), the server and a browser (browser); "
-          f"{' '.join(link)}; the browser at niceness {args.browser_niceness}")
+          f"{' '.join(link)}; the browser at niceness {args.browser_niceness}, "
+          f"{'allowed' if args.browser_privileged else 'not allowed'} to raise it")
     print(f"{'':>28}{'min':>10}{'median':>10}{'max':>10}")
     verdict = []
     for key in ("overruns", "late_overruns", "round_trip_p99_ms", "lateness_p99_ms",

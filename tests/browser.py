@@ -5,9 +5,12 @@ here, and `make test` installs chromium when it is missing)."""
 from __future__ import annotations
 
 import contextlib
+import os
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -17,18 +20,47 @@ LAUNCH_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-backgro
 #: a page's first load on a loaded 2-core machine (ms)
 LOAD_TIMEOUT_MS = 120_000
 ROOT = Path(__file__).resolve().parents[1]
+#: util-linux's setpriv, which starts chromium without the right to raise its priority
+SETPRIV = "setpriv"
+
+
+def _without_sys_nice(work: Path) -> Path:
+    """A launcher that starts chromium without CAP_SYS_NICE, as an operator's browser runs.
+
+    Chromium raises its display threads (main, IO, compositor) to niceness -8 when it may;
+    running as root it may, which a desktop user's browser may not. Dropping the capability
+    from the bounding set before the exec leaves it out of root's permitted set too, so
+    those threads stay at the niceness chromium was started at."""
+    setpriv = shutil.which(SETPRIV)
+    if setpriv is None:
+        raise RuntimeError(f"{SETPRIV} (util-linux) is missing: apt-get install util-linux")
+    launcher = work / "chromium"
+    launcher.write_text("#!/bin/sh\n"
+                        f'exec {setpriv} --bounding-set=-sys_nice --inh-caps=-sys_nice -- '
+                        f'{CHROMIUM} "$@"\n')
+    launcher.chmod(0o755)
+    return launcher
 
 
 @contextlib.contextmanager
-def chromium():
-    """A launched chromium (playwright's Browser); fails when chromium is missing."""
+def chromium(privileged: bool = False):
+    """A launched chromium (playwright's Browser); fails when chromium is missing.
+
+    Parameters
+    ----------
+    privileged : bool
+        Keep chromium's right to raise its own threads' priority (which it has when run as
+        root). By default it is dropped, so that the browser runs as an operator's does
+        (:func:`_without_sys_nice`) and cannot outrank a real-time run's threads."""
     from playwright.sync_api import sync_playwright
 
     if not CHROMIUM.exists():
         raise RuntimeError(f"{CHROMIUM} is missing: `make test` installs Debian's chromium "
                            "(apt-get install chromium)")
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=list(LAUNCH_ARGS))
+    with tempfile.TemporaryDirectory(prefix="chromium_") as tmp, sync_playwright() as pw:
+        drop = not privileged and os.geteuid() == 0
+        executable = _without_sys_nice(Path(tmp)) if drop else CHROMIUM
+        browser = pw.chromium.launch(executable_path=str(executable), args=list(LAUNCH_ARGS))
         try:
             yield browser
         finally:
