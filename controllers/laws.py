@@ -195,7 +195,10 @@ EXTENSION_DESCRIPTIONS = {
 FRICTION_RATE_SCALE = 0.002
 #: the extension's stale-measurement guard: a measured position that repeats exactly while
 #: the set point moved by more than this many counts of the gimbal's encoder in one sample
-#: is a frozen sensor, not a gimbal that stands (the flare moves tens of counts a sample)
+#: is a frozen sensor, not a gimbal that stands (the flare moves tens of counts a sample).
+#: Armed by the reading's first change after the reset: until the gimbal has turned by one
+#: count its encoder repeats, which a gimbal starting from rest may not have done by the
+#: first sample (a rig's SAMPLE is taken a few ms after the first command acts)
 STALE_ENCODER_COUNTS = 4
 #: the longest the guard holds the feedback (samples, 0.5 s at T = 10 ms): a gimbal that
 #: really stands still that long gets its feedback back
@@ -282,6 +285,7 @@ class FinalController(Controller):
         self.previous_measured = 0.0
         self.fresh_error = 0.0
         self.repeats = 0
+        self.sensor_moved = False
         self.holding = False
         self.kP, self.kD, self.kN, self.kFF = kP, kD, kN, kFF
         self.ff_corner_hz = ff_corner_hz
@@ -302,13 +306,14 @@ class FinalController(Controller):
     def extra_state(self) -> list[float]:
         return [self.integral, self.previous_rate, self.previous_acceleration,
                 self.previous_feed_forward, self.previous_setpoint, self.previous_measured,
-                self.fresh_error, float(self.repeats)]
+                self.fresh_error, float(self.repeats), float(self.sensor_moved)]
 
     def set_extra_state(self, values: list[float]) -> None:
         (self.integral, self.previous_rate, self.previous_acceleration,
          self.previous_feed_forward, self.previous_setpoint, self.previous_measured,
-         self.fresh_error, repeats) = values
+         self.fresh_error, repeats, moved) = values
         self.repeats = int(repeats)
+        self.sensor_moved = bool(moved)
 
     def reset(self, setpoint: float, measured: float) -> None:
         self.pd.reset(setpoint - measured)
@@ -322,12 +327,14 @@ class FinalController(Controller):
         self.previous_measured = measured
         self.fresh_error = setpoint - measured
         self.repeats = 0
+        self.sensor_moved = False
 
     def update(self, setpoint: float, measured: float, setpoint_rate: float = 0.0,
                setpoint_acceleration: float = 0.0) -> float:
         """One sample (as :meth:`Controller.update`), with the extension's stale-measurement
         guard: while the measured position repeats exactly although the set point moved by
-        more than ``stale_step`` (rad) since the last sample, for at most
+        more than ``stale_step`` (rad) since the last sample (once the reading has changed
+        since the reset: :data:`STALE_ENCODER_COUNTS`), for at most
         :data:`STALE_HOLD_LIMIT` samples, the feedback works on the mean of the fresh errors
         (an exponential average over :data:`STALE_ERROR_SAMPLES`) and the integral holds,
         so that a frozen encoder does not wind the loop up into an end stop (the
@@ -335,7 +342,9 @@ class FinalController(Controller):
         error = setpoint - measured
         if self.extension.active and self.stale_step > 0.0:
             moved = abs(setpoint - self.previous_setpoint) > self.stale_step
-            self.repeats = self.repeats + 1 if (measured == self.previous_measured and moved) \
+            changed = measured != self.previous_measured
+            self.sensor_moved = self.sensor_moved or changed
+            self.repeats = self.repeats + 1 if (self.sensor_moved and not changed and moved) \
                 else 0
             self.holding = 0 < self.repeats <= STALE_HOLD_LIMIT
             if self.holding:

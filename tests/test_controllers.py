@@ -1069,6 +1069,32 @@ def test_a_standing_reading_under_a_standing_set_point_is_no_freeze():
     assert held == expected and ctrl.repeats == 0
 
 
+@pytest.mark.parametrize("axis", ["inner", "outer"])
+def test_a_gimbal_that_has_not_yet_turned_a_count_is_no_freeze(axis):
+    """A gimbal starting from rest under a path that moves tens of counts a sample: its
+    encoder reads the start's count again at the first samples (on a rig the SAMPLE comes
+    a few ms after the first command acts), which is no frozen sensor: the feedback acts on
+    the real error, as without the guard. Once the reading has changed, a repeat is one."""
+    from controllers.laws import FinalController
+
+    start = 4.805 if axis == "inner" else 2.08
+    guarded = make_controller(axis, "final", "nonlinear", GUARDED)
+    unguarded = make_controller(axis, "final", "nonlinear", GUARDED)
+    assert isinstance(guarded, FinalController)
+    unguarded.stale_step = 0.0
+    T = guarded.period
+    readings = [start, start, start, start + 0.3e-3, start + 0.3e-3]
+    for ctrl in (guarded, unguarded):
+        ctrl.reset(start, start)
+    for k, reading in enumerate(readings):
+        sp = start + 0.175 * k * T  # 1.75 mrad a sample: 36 counts of the inner encoder
+        got = guarded.update(sp, reading, 0.175, 0.0)
+        want = unguarded.update(sp, reading, 0.175, 0.0)
+        if k < 4:
+            assert got == want and guarded.repeats == 0, k
+    assert guarded.repeats == 1 and got != want  # armed by the change at k = 3
+
+
 def test_the_thesis_structure_has_no_guard():
     """Without the extension (the thesis tables) a frozen reading acts as it reads."""
     held, ctrl = _ramp_run("inner", range(20, 40), steps=40, values={})

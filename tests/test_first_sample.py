@@ -141,7 +141,6 @@ def _inner_on_the_rig(late: list[float]) -> float:
     import tomllib
 
     from hardware.link_defaults import SAMPLE_LEAD
-    from measures.accuracy import moving_rms
     from tests.test_cli_bad_input import FLARE
 
     lead = tomllib.loads(FLARE.read_text())["components"]["setpoint"]["parameters"]["lead"]
@@ -153,7 +152,7 @@ def _inner_on_the_rig(late: list[float]) -> float:
         lambda t: flare(t)[0], 2.5, sample_lead=SAMPLE_LEAD, lead=lead, late=late,
         setpoint_rate=lambda t: flare.rate(t)[0],
         setpoint_acceleration=lambda t: flare.acceleration(t)[0])
-    return float(np.max(moving_rms(run.setpoint - run.position)))
+    return run.max_mrms  # over k = 1..K, as the run's metrics.json (cosim/report.py)
 
 
 #: a real-time step's voltage reaches the device this late after the step's scheduled start
@@ -171,11 +170,10 @@ def test_the_inner_goal_holds_when_every_rig_step_is_equally_late():
     "issue 23 on the rig, not met: the shipped inner tuning's first command is a 5.8 V kick "
     "computed to act for exactly one period (the set point's rate step at t = 0 through the "
     "acceleration feed-forward); when the second step's command comes 1 ms later than the "
-    "first's, the kick acts 1 ms longer and the inner max mRMS is 4.1 mrad (2 ms: 7.9). "
+    "first's, the kick acts 1 ms longer and the inner max mRMS is 4.2 mrad (2 ms: 8.0). "
     "The hardware FMU's send_offset keeps a step that starts within it from stretching "
-    "it; a later step or a late SETPOINT round trip on the link still does (the real-time runs: "
-    "1.53 to 1.66 mrad against the posix firmware, 1.93 to 3.29 against QEMU's mps2-an385, "
-    "docs/performance.md)"))
+    "it; a later step or a late SETPOINT round trip on the link still does "
+    "(docs/performance.md, the demo's inner gimbal in real time)"))
 def test_the_inner_goal_holds_when_the_rigs_second_step_is_late():
     late = [SEND_DELAY] * 250
     late[1] += 1e-3

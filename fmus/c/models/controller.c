@@ -53,6 +53,7 @@ typedef struct {
     /* final: the stale-measurement guard (controllers.laws.FinalController.update) */
     double previous_setpoint, previous_measured, fresh_error;
     int repeats, holding;
+    int sensor_moved; /* the reading changed since the reset: the guard is armed */
     int started; /* the first sample reset the filters */
     int retune;  /* a gain was set during the run */
 } Controller;
@@ -302,6 +303,7 @@ static void reset(Controller *m, double setpoint, double measured)
     m->previous_measured = measured;
     m->fresh_error = setpoint - measured;
     m->repeats = 0;
+    m->sensor_moved = 0;
 }
 
 #if CONTROLLER_STRATEGY == STRATEGY_FINAL
@@ -388,7 +390,7 @@ static int create(void *model, const Values *v, char *err, size_t n)
     m->last_output = m->integral = m->previous_rate = m->previous_acceleration = 0.0;
     m->previous_feed_forward = 0.0;
     m->previous_setpoint = m->previous_measured = m->fresh_error = 0.0;
-    m->repeats = m->holding = 0;
+    m->repeats = m->holding = m->sensor_moved = 0;
     m->started = 0;
     return 0;
 }
@@ -413,16 +415,19 @@ static Inputs inputs(const Values *v)
 
 /* One sample; on the final controller with its extension, the stale-measurement guard:
  * a reading that repeats exactly while the set point moved by more than
- * CONTROLLER_STALE_STEP is a frozen sensor, and for at most CONTROLLER_STALE_HOLD_LIMIT
- * samples the feedback works on the mean of the fresh errors (an exponential average over
- * CONTROLLER_STALE_ERROR_SAMPLES) with the integral held. */
+ * CONTROLLER_STALE_STEP is a frozen sensor (once the reading has changed since the reset:
+ * until the gimbal has turned by one count its encoder repeats), and for at most
+ * CONTROLLER_STALE_HOLD_LIMIT samples the feedback works on the mean of the fresh errors
+ * (an exponential average over CONTROLLER_STALE_ERROR_SAMPLES) with the integral held. */
 static double sample(Controller *m, const Inputs *in)
 {
     double error = in->setpoint - in->measured;
 #if CONTROLLER_STRATEGY == STRATEGY_FINAL
     if (extension_active(m) && CONTROLLER_STALE_STEP > 0.0) {
         int moved = fabs(in->setpoint - m->previous_setpoint) > CONTROLLER_STALE_STEP;
-        m->repeats = (in->measured == m->previous_measured && moved) ? m->repeats + 1 : 0;
+        int changed = in->measured != m->previous_measured;
+        m->sensor_moved = m->sensor_moved || changed;
+        m->repeats = (m->sensor_moved && !changed && moved) ? m->repeats + 1 : 0;
         m->holding = m->repeats > 0 && m->repeats <= CONTROLLER_STALE_HOLD_LIMIT;
         if (m->holding)
             error = m->fresh_error;
