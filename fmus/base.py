@@ -73,6 +73,14 @@ class DeclaredSlave(Fmi2Slave):
         self.default_experiment = DefaultExperiment(**spec.default_experiment)
         for var in spec.variables:
             self._register(var)
+        #: value reference -> name of the Real variables, and of the Real inputs
+        self._reals = {sv.value_reference: sv.name for sv in self.vars.values()
+                       if isinstance(sv, Real)}
+        inputs = {v.name for v in spec.by_causality("input")}
+        self._real_inputs = {vr: name for vr, name in self._reals.items() if name in inputs}
+        #: the inputs :meth:`set_real` stores directly: the Real inputs once the model is
+        #: initialised (step mode), none before
+        self._stored_inputs: dict[int, str] = {}
 
     # -- registration ----------------------------------------------------------------
     def _register(self, var: Variable) -> None:
@@ -114,7 +122,32 @@ class DeclaredSlave(Fmi2Slave):
         self.register_variable(TYPES[var.type](name, **kwargs), nested=False)
 
     def on_set(self, name: str) -> None:
-        """Called after the host sets ``name`` (tunable parameters act on it)."""
+        """Called after the host sets ``name`` (tunable parameters act on it); not for a
+        finite input set in step mode, which :meth:`set_real` only stores."""
+
+    # -- the values, every step ------------------------------------------------------
+    # pythonfmu's get_real and set_real check each variable's type and call its getter or
+    # setter; these run once per step and FMU, and the FMUs' speed is benchmarked against
+    # the pythonfmu floor (bench/cosim.py). In step mode reading a Real is a look-up in
+    # ``values``, and a finite input only needs storing; everything else (initialisation
+    # mode, a parameter, a refused value, a wrong value reference) takes pythonfmu's path.
+    def get_real(self, vrs: list[int]) -> list[float]:
+        if not self._initializing:
+            reals, values = self._reals, self.values
+            try:
+                return [float(values[reals[vr]]) for vr in vrs]
+            except KeyError:
+                pass  # not a Real: pythonfmu's TypeError
+        return super().get_real(vrs)
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        stored, inputs, isfinite = self.values, self._stored_inputs, math.isfinite
+        for vr, value in zip(vrs, values, strict=False):
+            name = inputs.get(vr)
+            if name is not None and isfinite(value):
+                stored[name] = float(value)
+            else:
+                super().set_real([vr], [value])
 
     # -- model description -----------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
@@ -133,11 +166,13 @@ class DeclaredSlave(Fmi2Slave):
     # status_shim.c) then returns fmi2Error from the call that logged it.
     def enter_initialization_mode(self):
         self._initializing = True
+        self._stored_inputs = {}
 
     def exit_initialization_mode(self):
         self._initializing = False
         if self.model is None or self._stale:
             self._initialize_model()
+        self._stored_inputs = self._real_inputs
 
     def _build_for_initialization(self) -> None:
         """Build the model in initialisation mode, for a host that reads the outputs there

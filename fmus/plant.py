@@ -8,7 +8,6 @@ for each platform it has binaries for (fmus/plant_library.py) and loads its own.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlparse
@@ -35,23 +34,6 @@ class PlantSlave(DeclaredSlave):
     #: scalar model parameters exposed as FMU parameters (dotted names)
     MODEL_PARAMETERS: tuple[str, ...] = ()
     encoder: Encoder | None = None
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        # the voltage input, set every step: a finite value only needs storing (the base
-        # class's setter also records the name and calls on_set, for parameters); others
-        # go to that setter, which refuses and logs them
-        var = next(v for v in self.vars.values() if v.name == "voltage")
-        checked, values = var.setter, self.values
-
-        def set_voltage(value):
-            value = float(value)
-            if math.isfinite(value):
-                values["voltage"] = value
-            else:
-                checked(value)
-
-        var.setter = set_voltage
 
     def base_parameters(self) -> ParameterSet:
         """The parameter set before the FMU's own parameter values are applied."""
