@@ -4,6 +4,7 @@ from a tuning file (``tuning_file``, written by ``gimbal tune``)."""
 
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import Any
 
 from controllers import TARGETS, make_controller
@@ -37,6 +38,10 @@ class ControllerSlave(DeclaredSlave):
         super().__init__(**kwargs)
         self._retune = False
         self._started = False
+        # the law's inputs this FMU has, read in one call: setpoint and position, and on the
+        # final controllers the set point's rate and acceleration too (the catalog); on
+        # the others those two are missing, and the law's update takes them as 0
+        self._read_inputs = itemgetter(*(name for name in INPUTS if name in self.values))
 
     def on_set(self, name: str) -> None:
         if name in self.GAINS and self.model is not None:
@@ -81,8 +86,7 @@ class ControllerSlave(DeclaredSlave):
         self.model.update(*self._inputs())
 
     def _inputs(self) -> tuple[float, ...]:
-        v = self.values
-        return tuple(v.get(name, 0.0) for name in INPUTS)
+        return self._read_inputs(self.values)
 
     def extra_state(self) -> dict[str, Any]:
         return {"started": self._started}
@@ -90,7 +94,13 @@ class ControllerSlave(DeclaredSlave):
     def restore_extra_state(self, state: dict[str, Any]) -> None:
         self._started = state["started"]
 
-    def outputs(self) -> dict[str, Any]:
+    def _voltage(self) -> float:
         if not self._started:
-            return {"voltage": self.model.first_output(*self._inputs())}
-        return {"voltage": self.model.last_output}
+            return self.model.first_output(*self._inputs())
+        return self.model.last_output
+
+    def outputs(self) -> dict[str, Any]:
+        return {"voltage": self._voltage()}
+
+    def refresh_outputs(self) -> None:
+        self.values["voltage"] = self._voltage()  # one output: no dict per step
