@@ -74,6 +74,10 @@ class DiscreteFilter:
 
     def __call__(self, x: float) -> float:
         b, a, z = self.b, self.a, self.state
+        if len(z) == 1:  # first order (the PD and feed-forward terms): the loop below, unrolled
+            y = b[0] * x + z[0]
+            z[0] = b[1] * x - a[1] * y + 0.0
+            return y
         y = b[0] * x + (z[0] if z else 0.0)
         n = len(z)
         for i in range(n):

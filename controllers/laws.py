@@ -11,6 +11,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 from controllers.discrete import DiscreteFilter, tustin
 from models.drive import clamp as clamp_voltage
@@ -256,13 +257,15 @@ class Extension:
         """The extension of a gain table (missing gains: 0, the thesis structure)."""
         return cls(**{g: float(gains.get(g, 0.0)) for g in EXTENSION_GAINS})
 
-    @property
+    # cached: the final controller reads them every sample (the gains never change)
+    @cached_property
     def uses_rate(self) -> bool:
         """Whether the law reads the set point's rate."""
         return bool(self.kV or self.kA or self.uC)
 
-    @property
+    @cached_property
     def active(self) -> bool:
+        """Whether any gain of the extension is not 0."""
         return self.uses_rate or bool(self.kI)
 
 
