@@ -9,6 +9,10 @@ from typing import Any
 from fmus.base import DeclaredSlave
 from models.flare import FlareSetpoint
 
+#: the outputs: the set points at t, their rates and accelerations at t + lead
+OUTPUTS = ("inner", "outer", "inner_rate", "outer_rate", "inner_acceleration",
+           "outer_acceleration")
+
 
 class SetpointSlave(DeclaredSlave):
     """Wraps :class:`models.flare.FlareSetpoint`. Outputs after a step ending at t are the
@@ -36,15 +40,20 @@ class SetpointSlave(DeclaredSlave):
     def advance(self, current_time: float, step_size: float) -> None:
         self._time = current_time + step_size
 
-    def outputs(self) -> dict[str, Any]:
+    def _output_values(self) -> tuple[float, ...]:
+        """The values of :data:`OUTPUTS`."""
         generator = self.model.generator
-        inner, outer = generator(self._time)
-        ahead = self._time + self.values["lead"]
-        inner_rate, outer_rate = generator.rate(ahead)
-        inner_acceleration, outer_acceleration = generator.acceleration(ahead)
-        return {"inner": inner, "outer": outer, "inner_rate": inner_rate,
-                "outer_rate": outer_rate, "inner_acceleration": inner_acceleration,
-                "outer_acceleration": outer_acceleration}
+        return (*generator(self._time),
+                *generator.rate_and_acceleration(self._time + self.values["lead"]))
+
+    def outputs(self) -> dict[str, Any]:
+        return dict(zip(OUTPUTS, self._output_values(), strict=True))
+
+    def refresh_outputs(self) -> None:
+        # every step: written into the values directly, no dict per step
+        v = self.values
+        (v["inner"], v["outer"], v["inner_rate"], v["outer_rate"], v["inner_acceleration"],
+         v["outer_acceleration"]) = self._output_values()
 
     def extra_state(self) -> dict[str, Any]:
         return {"time": getattr(self, "_time", self._start_time)}

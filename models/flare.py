@@ -899,9 +899,29 @@ class FlareSetpoint:
         inner, outer : float
             Set-point accelerations (rad/s^2).
         """
+        _, _, inner_acceleration, outer_acceleration = self.rate_and_acceleration(t)
+        return inner_acceleration, outer_acceleration
+
+    def rate_and_acceleration(self, t: float) -> tuple[float, float, float, float]:
+        """:meth:`rate` and :meth:`acceleration` at ``t`` in one call, the rates computed
+        once (the set-point FMU's preview, every step).
+
+        Parameters
+        ----------
+        t : float
+            Time since ejection (s).
+
+        Returns
+        -------
+        inner_rate, outer_rate : float
+            Set-point rates (rad/s).
+        inner_acceleration, outer_acceleration : float
+            Set-point accelerations (rad/s^2).
+        """
         inner_rate, outer_rate = self.rate(t)
         t = float(t)
-        return (horner(self._inner_acceleration, t) if inner_rate != 0.0 else 0.0,
+        return (inner_rate, outer_rate,
+                horner(self._inner_acceleration, t) if inner_rate != 0.0 else 0.0,
                 horner(self._outer_acceleration, t) if outer_rate != 0.0 else 0.0)
 
     def __repr__(self) -> str:
