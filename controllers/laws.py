@@ -37,6 +37,13 @@ def lead_lag_continuous(gain: float, zero_time_constant: float,
     return num, den
 
 
+def _bounded(value: float, limit: float) -> float:
+    """``min(limit, max(-limit, value))``, the same result for every ``value`` (NaN gives
+    ``-limit``), without the two builtin calls (the final controller's every sample)."""
+    value = value if value > -limit else -limit
+    return value if value < limit else limit
+
+
 def _poly_mul(p: list[float], q: list[float]) -> list[float]:
     out = [0.0] * (len(p) + len(q) - 1)
     for i, a in enumerate(p):
@@ -361,14 +368,13 @@ class FinalController(Controller):
             return u
         T = self.period
         if not self.holding:
-            self.integral = min(INTEGRAL_LIMIT, max(-INTEGRAL_LIMIT,
-                                                    self.integral + x.kI * T * error))
+            self.integral = _bounded(self.integral + x.kI * T * error, INTEGRAL_LIMIT)
         step = setpoint_rate - self.previous_rate - \
             0.5 * T * (setpoint_acceleration + self.previous_acceleration)
         acceleration = setpoint_acceleration + step / T
         self.previous_rate = setpoint_rate
         self.previous_acceleration = setpoint_acceleration
-        friction = min(1.0, max(-1.0, setpoint_rate / FRICTION_RATE_SCALE))
+        friction = _bounded(setpoint_rate / FRICTION_RATE_SCALE, 1.0)
         f = x.kV * setpoint_rate + x.kA * acceleration + x.uC * friction
         change = f - self.previous_feed_forward
         self.previous_feed_forward = f

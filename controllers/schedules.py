@@ -8,6 +8,13 @@ from models.functions import horner
 from models.params import ParameterSet
 
 
+def _limited(gain: float, low: float, high: float) -> float:
+    """``min(max(gain, low), high)``, the same result for every ``gain`` (NaN stays NaN),
+    without the two builtin calls (the controllers' every sample)."""
+    gain = low if low > gain else gain
+    return high if high < gain else gain
+
+
 class InnerInverseGain:
     """(4.8)-(4.9): ``v_inv(c)`` limited to [0.25, 0.65] V/V."""
 
@@ -27,7 +34,7 @@ class InnerInverseGain:
             gain = horner(self.negative, c)
         else:
             gain = self.inside
-        return min(max(gain, self.minimum), self.maximum)
+        return _limited(gain, self.minimum, self.maximum)
 
 
 class OuterInverseGain:
@@ -45,14 +52,12 @@ class OuterInverseGain:
     def __call__(self, c: float) -> float:
         """Gain (V/V) for PD output ``c`` (V)."""
         if c < 0.0:
-            low, high = self.negative_limits
-            return min(max(horner(self.negative, c), low), high)
+            return _limited(horner(self.negative, c), *self.negative_limits)
         if c == 0.0:
             return self.at_zero
         if c >= self.extension_start:
             return self.extension
-        low, high = self.positive_limits
-        return min(max(horner(self.positive, c), low), high)
+        return _limited(horner(self.positive, c), *self.positive_limits)
 
 
 INVERSE_GAINS = {"inner": InnerInverseGain, "outer": OuterInverseGain}
