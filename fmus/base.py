@@ -131,11 +131,12 @@ class DeclaredSlave(Fmi2Slave):
     # the pythonfmu floor (bench/cosim.py). In step mode reading a Real is a look-up in
     # ``values``, and a finite input only needs storing; everything else (initialisation
     # mode, a parameter, a refused value, a wrong value reference) takes pythonfmu's path.
+    # No float() on the values read: pythonfmu's binary converts each with PyFloat_AsDouble.
     def get_real(self, vrs: list[int]) -> list[float]:
         if not self._initializing:
             reals, values = self._reals, self.values
             try:
-                return [float(values[reals[vr]]) for vr in vrs]
+                return [values[reals[vr]] for vr in vrs]
             except KeyError:
                 pass  # not a Real: pythonfmu's TypeError
         return super().get_real(vrs)
