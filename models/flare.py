@@ -903,20 +903,13 @@ class FlareSetpoint:
         return inner_acceleration, outer_acceleration
 
     def rate_and_acceleration(self, t: float) -> tuple[float, float, float, float]:
-        """:meth:`rate` and :meth:`acceleration` at ``t`` in one call, the rates computed
-        once (the set-point FMU's preview, every step).
-
-        Parameters
-        ----------
-        t : float
-            Time since ejection (s).
+        """:meth:`rate` and :meth:`acceleration` at time ``t`` (s since ejection) in one
+        call, the rates computed once (the set-point FMU's preview, every step).
 
         Returns
         -------
-        inner_rate, outer_rate : float
-            Set-point rates (rad/s).
-        inner_acceleration, outer_acceleration : float
-            Set-point accelerations (rad/s^2).
+        inner_rate, outer_rate, inner_acceleration, outer_acceleration : float
+            Set-point rates (rad/s) and accelerations (rad/s^2).
         """
         inner_rate, outer_rate = self.rate(t)
         t = float(t)
