@@ -11,6 +11,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 from controllers.discrete import DiscreteFilter, tustin
 from models.drive import clamp as clamp_voltage
@@ -34,6 +35,13 @@ def lead_lag_continuous(gain: float, zero_time_constant: float,
         den = _poly_mul(den, [tp, 1.0])
     num = [gain * zero_time_constant, gain] if zero_time_constant else [gain]
     return num, den
+
+
+def _bounded(value: float, limit: float) -> float:
+    """``min(limit, max(-limit, value))``, the same result for every ``value`` (NaN gives
+    ``-limit``), without the two builtin calls (the final controller's every sample)."""
+    value = value if value > -limit else -limit
+    return value if value < limit else limit
 
 
 def _poly_mul(p: list[float], q: list[float]) -> list[float]:
@@ -259,13 +267,15 @@ class Extension:
         """The extension of a gain table (missing gains: 0, the thesis structure)."""
         return cls(**{g: float(gains.get(g, 0.0)) for g in EXTENSION_GAINS})
 
-    @property
+    # cached: the final controller reads them every sample (the gains never change)
+    @cached_property
     def uses_rate(self) -> bool:
         """Whether the law reads the set point's rate."""
         return bool(self.kV or self.kA or self.uC)
 
-    @property
+    @cached_property
     def active(self) -> bool:
+        """Whether any gain of the extension is not 0."""
         return self.uses_rate or bool(self.kI)
 
 
@@ -367,14 +377,13 @@ class FinalController(Controller):
             return u
         T = self.period
         if not self.holding:
-            self.integral = min(INTEGRAL_LIMIT, max(-INTEGRAL_LIMIT,
-                                                    self.integral + x.kI * T * error))
+            self.integral = _bounded(self.integral + x.kI * T * error, INTEGRAL_LIMIT)
         step = setpoint_rate - self.previous_rate - \
             0.5 * T * (setpoint_acceleration + self.previous_acceleration)
         acceleration = setpoint_acceleration + step / T
         self.previous_rate = setpoint_rate
         self.previous_acceleration = setpoint_acceleration
-        friction = min(1.0, max(-1.0, setpoint_rate / FRICTION_RATE_SCALE))
+        friction = _bounded(setpoint_rate / FRICTION_RATE_SCALE, 1.0)
         f = x.kV * setpoint_rate + x.kA * acceleration + x.uC * friction
         change = f - self.previous_feed_forward
         self.previous_feed_forward = f
