@@ -100,7 +100,7 @@ def write_runs(runs: Sequence[Run], folder: Path) -> Path:
 def independent_data(folder: Path) -> tuple[Path, str]:
     """The independent rig's case :data:`INDEPENDENT_CASE` written into ``folder``, and
     what is in it."""
-    from tests.independent_rig.cases import case_named, write_case
+    from tests.support.independent_rig.cases import case_named, write_case
 
     case = case_named(INDEPENDENT_CASE)
     write_case(case, folder)
@@ -225,7 +225,7 @@ def print_data_set(label: str, truth: str, results: dict, names: Sequence[str]) 
 def record_numba(root: Path, commit: str, out: Path) -> None:
     """Calibrate the cases of tests/test_calibration_independent.py with the checkout at
     ``root`` (``commit``) and write their results into ``out`` (JSON)."""
-    from tests.test_calibration_independent import CASES
+    from tests.calibration.test_calibration_independent import CASES
 
     env = {**os.environ, "PYTHONPATH": str(root)}
     process = subprocess.Popen([sys.executable, str(DRIVER), "--root", str(root), "--cases",

@@ -94,7 +94,7 @@ def case_report(name: str) -> dict:
 
     from calibration.session import calibrate_files
     from models.params import load_builtin
-    from tests.independent_rig.cases import case_named, write_case
+    from tests.support.independent_rig.cases import case_named, write_case
 
     case = case_named(name)
     with tempfile.TemporaryDirectory() as tmp:

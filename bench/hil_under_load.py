@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from cli.main import main  # noqa: E402
 from orchestration.emulator_process import EmulatorProcess  # noqa: E402
-from tests.cpu_hog import one_core_busy  # noqa: E402
+from tests.support.cpu_hog import one_core_busy  # noqa: E402
 
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
 

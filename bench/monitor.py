@@ -30,8 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from orchestration.emulator_process import EmulatorProcess  # noqa: E402
-from tests.browser import chromium, open_page, url_of  # noqa: E402
-from tests.test_monitor import long_flare  # noqa: E402
+from tests.support.browser import chromium, open_page, url_of  # noqa: E402
+from tests.support.scenarios import long_flare  # noqa: E402
 
 #: where each scenario's virtual gimbal starts: at the scenario's start (no move to it)
 START = {"flare": ("--initial-position", "inner=4.805", "--initial-position", "outer=2.08"),

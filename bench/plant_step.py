@@ -15,7 +15,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from models import load_builtin, make_plant
-from tests import plant_reference as ref
+from tests.support import plant_reference as ref
 
 DT = 0.01
 STEPS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)

@@ -1,5 +1,5 @@
 """The calibration judged on the independent rig: one ``gimbal calibrate`` per case of
-:func:`tests.independent_rig.cases.all_cases`, and the confusion matrix of true effect
+:func:`tests.support.independent_rig.cases.all_cases`, and the confusion matrix of true effect
 against reported effect, written as Markdown (docs/calibration_confusion.md).
 
     python -m tools.confusion [--out docs/calibration_confusion.md]
@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from calibration.variables import CANDIDATES
-from tests.independent_rig.cases import MAIN_PARAMETER
+from tests.support.independent_rig.cases import MAIN_PARAMETER
 
 #: the main parameter of each candidate effect, as report.json's effect_parameters names it
 MAIN = {name: MAIN_PARAMETER[name] for name in CANDIDATES}
@@ -128,7 +128,7 @@ def calibrate_case(case) -> tuple[dict, float]:
     report (report.json's content) and the calibration's wall time (s)."""
     from calibration.session import calibrate_files
     from models.params import load_builtin
-    from tests.independent_rig.cases import write_case
+    from tests.support.independent_rig.cases import write_case
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = write_case(case, Path(tmp) / case.name)
@@ -229,7 +229,7 @@ def markdown(outcomes: list[Outcome], command: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tests.independent_rig.cases import all_cases
+    from tests.support.independent_rig.cases import all_cases
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs") / "calibration_confusion.md")

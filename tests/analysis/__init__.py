@@ -1,0 +1,1 @@
+"""Tests of analysis/: the linear analysis and ``gimbal tune``."""

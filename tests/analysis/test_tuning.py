@@ -304,7 +304,7 @@ def test_the_shipped_tunings_are_made_for_the_demos_preview():
     record in their provenance (the figures of docs/tuning.md are for it)."""
     import tomllib
 
-    from tests.test_cli_bad_input import FLARE
+    from tests.support.cli import FLARE
 
     scenario = tomllib.loads(FLARE.read_text())
     assert scenario["components"]["setpoint"]["parameters"]["lead"] == PREVIEW_LEAD
@@ -349,10 +349,10 @@ def test_a_plant_offset_within_the_variations_still_meets_2_5_mrad(axis, offset)
 
 # -- the controller FMUs' tuning_file -------------------------------------------------------
 def test_the_fmu_uses_the_gains_of_its_tuning_file(fmu_dir, tmp_path):
-    from tests.test_fmus import DT, _Slave
+    from tests.support.fmu_driver import DT, RunningFmu
 
     path = _write(tmp_path)
-    fmu = _Slave(fmu_dir, "InnerFinalController", tuning_file=str(path))
+    fmu = RunningFmu(fmu_dir, "InnerFinalController", tuning_file=str(path))
     try:
         controller = make_controller("inner", "final", values=GAINS)
         controller.reset(4.9, 4.9)
@@ -375,7 +375,7 @@ def test_a_bad_tuning_file_fails_initialisation_with_the_reason(fmu_dir, tmp_pat
                                                                 reason):
     from fmpy.fmi1 import FMICallException
 
-    from tests.test_fmus import _Slave
+    from tests.support.fmu_driver import RunningFmu
 
     path = {"missing": tmp_path / "nowhere.toml",
             "outer": _write(tmp_path, axis="outer", name="outer.toml"),
@@ -383,13 +383,13 @@ def test_a_bad_tuning_file_fails_initialisation_with_the_reason(fmu_dir, tmp_pat
                                gains={"kP": 1.0, "kD": 1.0, "kN": 1.0})}[which]
     log: list[str] = []
     with pytest.raises(FMICallException) as info:
-        _Slave(fmu_dir, "InnerFinalController", tuning_file=str(path), log=log)
+        RunningFmu(fmu_dir, "InnerFinalController", tuning_file=str(path), log=log)
     assert info.value.status == 3  # fmi2Error
     assert any(reason in m for m in log), log
 
 
 def test_gimbal_run_checks_the_tuning_file_at_load_time(fmu_dir, tmp_path, capsys):
-    from tests.test_cli_bad_input import FLARE, gimbal
+    from tests.support.cli import FLARE, gimbal
 
     code, _, err = gimbal(capsys, "run", FLARE, "--out", tmp_path / "out", "--set",
                             f"outer_controller.tuning_file={_write(tmp_path)}")
@@ -404,7 +404,7 @@ def test_a_rate_feed_forward_without_its_input_is_refused_at_load_time(fmu_dir, 
     """A tuning whose extension feeds the set point's rate forward, on a controller whose
     setpoint_rate input is left unconnected (the thesis-tuning scenario does not connect
     it), is one clear problem before anything runs; without those gains it runs."""
-    from tests.test_cli_bad_input import THESIS_TUNING, gimbal
+    from tests.support.cli import THESIS_TUNING, gimbal
 
     rated = _write(tmp_path, gains={**GAINS, "kV": 0.1, "uC": 0.2}, name="rated.toml")
     code, _, err = gimbal(capsys, "run", THESIS_TUNING, "--out", tmp_path / "out", "--set",
@@ -428,7 +428,7 @@ def test_the_flare_fmu_gives_the_set_points_exact_rate(fmu_dir, tmp_path):
 
     from cosim.master import run
     from cosim.scenario import load_scenario
-    from tests.test_cli_bad_input import THESIS_TUNING
+    from tests.support.cli import THESIS_TUNING
 
     text = THESIS_TUNING.read_text().replace(
         'record = [', 'record = ["setpoint.inner_rate", "setpoint.outer_rate", ')
@@ -455,7 +455,7 @@ def test_the_flare_fmu_gives_the_set_points_exact_rate(fmu_dir, tmp_path):
     (["--rounds", "-1"], "--rounds -1: expected 0 or more"),
 ])
 def test_gimbal_tune_refuses_bad_input_before_the_work(tmp_path, capsys, argv, message):
-    from tests.test_cli_bad_input import gimbal
+    from tests.support.cli import gimbal
 
     code, _, err = gimbal(capsys, "tune", "--axis", "inner", "--out", tmp_path / "out", *argv)
     assert code == 2
@@ -464,7 +464,7 @@ def test_gimbal_tune_refuses_bad_input_before_the_work(tmp_path, capsys, argv, m
 
 
 def test_gimbal_tune_refuses_another_gimbals_parameter_file(tmp_path, capsys):
-    from tests.test_cli_bad_input import gimbal
+    from tests.support.cli import gimbal
 
     other = tmp_path / "outer.toml"
     other.write_text(load_builtin("outer").to_toml(), encoding="utf-8")
@@ -476,7 +476,7 @@ def test_gimbal_tune_refuses_another_gimbals_parameter_file(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_gimbal_tune_writes_its_files(tmp_path, capsys):
-    from tests.test_cli_bad_input import gimbal
+    from tests.support.cli import gimbal
 
     code, out, err = gimbal(capsys, "tune", "--axis", "outer", "--out", tmp_path, "--seed", "1",
                           "--generations", "1", "--rounds", "1", "--polish-sweeps", "1")
@@ -499,7 +499,7 @@ def test_gimbal_run_with_the_shipped_tunings(fmu_dir, tmp_path, capsys, algorith
     """The demo scenario with the shipped tuning files, under the project master's order and
     a Jacobi host's: both gimbals meet the thesis goal (2.00 mrad, Sect. 2.4.2; the thesis
     rig tuning gives the inner gimbal 12.1 mrad Gauss-Seidel, 76.3 mrad Jacobi)."""
-    from tests.test_cli_bad_input import FLARE, gimbal
+    from tests.support.cli import FLARE, gimbal
 
     code, out, _ = gimbal(capsys, "run", FLARE, "--out", tmp_path, "--algorithm", algorithm,
                             "--set", f"inner_controller.tuning_file={SHIPPED_TUNINGS['inner']}",

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from cli.main import main
-from tests.independent_rig.cases import case_named, write_case
+from tests.support.independent_rig.cases import case_named, write_case
 from tools.confusion import calibrate_case, judge
 
 CASES = [
@@ -111,7 +111,7 @@ def test_the_intervals_hold_the_truth():
     assert sum(inside) >= len(listed) - 2, [(o.case, o.true_main, o.main_interval)
                                             for o, ok in zip(listed, inside, strict=True)
                                             if not ok]
-    from tests.independent_rig.cases import build_case
+    from tests.support.independent_rig.cases import build_case
 
     k_inside = []
     for name in CASES:
@@ -199,9 +199,9 @@ def test_runs_that_cover_a_few_mrad_leave_cogging_out_with_the_reason(tmp_path):
     report says why, and the calibration still completes (it used to crash)."""
     from calibration.session import calibrate_files
     from models.params import load_builtin
-    from tests.independent_rig.cases import write_csv
-    from tests.independent_rig.experiment import StepTest
-    from tests.independent_rig.physics import nominal, simulate_run
+    from tests.support.independent_rig.cases import write_csv
+    from tests.support.independent_rig.experiment import StepTest
+    from tests.support.independent_rig.physics import nominal, simulate_run
 
     plant = nominal("outer")
     threshold = plant.breakaway * plant.R / plant.K  # V whose stall torque breaks away

@@ -18,9 +18,9 @@ from calibration.replay import replay
 from calibration.report import write_report
 from cli.main import main
 from models.params import load
-from tests.test_calibration import EFFECTS, calibrated, record
+from tests.support.calibration import EFFECTS, calibrated, record
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STEP = ROOT / "scenarios" / "step_test_outer_rig.toml"
 DESIGN_KEYS = {"axis", "fit_before", "fit_after", "effect", "effect_parameters", "parameters",
                "candidates"}

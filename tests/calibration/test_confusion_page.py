@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tests.independent_rig.cases import case_named
+from tests.support.independent_rig.cases import case_named
 from tools.confusion import NONE, Outcome, markdown
 
 
@@ -42,7 +42,7 @@ def test_the_page_is_what_the_generator_writes_from_its_outcomes():
     """docs/calibration_confusion.md is tools/confusion.py's Markdown of the outcomes it
     saved beside it (docs/calibration_confusion.json): a change of the page's rules or
     headline without regenerating it fails here."""
-    docs = Path(__file__).resolve().parents[1] / "docs"
+    docs = Path(__file__).resolve().parents[2] / "docs"
     outcomes = [Outcome(**o) for o in
                 json.loads((docs / "calibration_confusion.json").read_text(encoding="utf-8"))]
     page = (docs / "calibration_confusion.md").read_text(encoding="utf-8")

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tests.independent_rig import (
+from tests.support.independent_rig import (
     CANDIDATES,
     INNER,
     OUTER,
@@ -34,7 +34,7 @@ from tests.independent_rig import (
     static_torque,
     write_case,
 )
-from tests.independent_rig.cases import HEADER
+from tests.support.independent_rig.cases import HEADER
 
 LSB = 2.0 * math.pi / 65536
 T = 0.01
@@ -390,8 +390,9 @@ def test_same_case_gives_identical_bytes(tmp_path):
 
 
 # The expensive checks run on the seed-0 cases with each effect at its largest size, no effect
-# and the outside effects, both gimbals (20 of the 132 cases; `python -m tests.independent_rig`
-# applies the same design rules to every case when it writes them).
+# and the outside effects, both gimbals (20 of the 132 cases;
+# `python -m tests.support.independent_rig` applies the same design rules to every case when
+# it writes them).
 CHECKED = [c.name for c in all_cases(seeds=(0,)) if c.size in (None, "large")]
 
 _BUILT: dict = {}

@@ -1,0 +1,1 @@
+"""Tests of cli/: the command line's refusals, exit codes, help and generated reference."""

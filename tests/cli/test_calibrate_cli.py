@@ -11,40 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.data import MIN_SAMPLES, Run, write_run
+from calibration.data import MIN_SAMPLES, Run
 from cli.main import main
 from models.params import load_builtin
+from tests.support.cli import PREFIX
+from tests.support.runs import CENTRE, DT, SAMPLES, line_of, make_run, write
 
-ROOT = Path(__file__).resolve().parents[1]
-DT = 0.01                       # s, 100 Hz as in the thesis
-SAMPLES = MIN_SAMPLES + 20
-CENTRE = {"outer": 1.95, "inner": 4.9}   # rad, inside each gimbal's travel
-PREFIX = "gimbal: error: "
-
-
-def line_of(k: int) -> int:
-    """File line of sample ``k`` (the header is line 1)."""
-    return k + 2
-
-
-def make_run(axis: str = "outer", peak: float = 0.5, seed: int = 0,
-             samples: int = SAMPLES, dt: float = DT) -> Run:
-    """A valid run: voltage steps of amplitude ``peak``, position near the middle of the
-    travel of ``axis`` going up and back down (1 mrad per sample), starting at rest, and a
-    noisy current."""
-    rng = np.random.default_rng(seed)
-    k = np.arange(samples)
-    up = np.minimum(k, samples - k)  # samples: up, then down again
-    return Run(name="unused", time=k * dt,
-               voltage=peak * np.where(k < samples // 2, 1.0, -1.0),
-               position=CENTRE[axis] + 0.001 * up,
-               rate=np.where(k == 0, 0.0, 0.1 * np.sign(samples // 2 - k)),
-               current=0.2 + rng.normal(0.0, 0.01, samples))
-
-
-def write(path: Path, run: Run | None = None) -> Path:
-    write_run(path, run if run is not None else make_run())
-    return path
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def edit(path: Path, line: int, change) -> Path:

@@ -14,25 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from cli.main import main
+from tests.support.cli import FLARE, ROOT, THESIS_TUNING, gimbal
 
-ROOT = Path(__file__).resolve().parents[1]
-FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
-#: the demo's loop with the thesis tuning: no file paths relative to it, so it can be copied
-THESIS_TUNING = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"
 PYTHON = sys.executable
-
-
-def gimbal(capsys, *argv: str) -> tuple[int, str, str]:
-    """Run ``gimbal argv`` in-process: (exit code, stdout, stderr); argparse's own usage
-    errors (SystemExit) count as their exit code."""
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err and "Traceback" not in out
-    return code, out, err
 
 
 def flare_copy(tmp_path: Path, **replace: str) -> Path:

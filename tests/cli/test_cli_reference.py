@@ -15,7 +15,7 @@ import pytest
 from cli.main import build_parser, main
 from cli.reference import CLI_PAGE, cli_page, pages, refresh, subcommands, synopsis
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 RERUN = "stale: run `gimbal docs --only cli` and commit the result"
 

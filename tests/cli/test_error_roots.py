@@ -23,7 +23,7 @@ from monitor.address import AddressError
 from orchestration.errors import OrchestrationError
 from orchestration.loop import LoopError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("measures", "models", "controllers", "hardware", "fmus", "cosim", "firmware",
             "calibration", "analysis", "orchestration", "monitor", "cli")
 BUILTIN_EXCEPTIONS = {name for name, value in vars(builtins).items()

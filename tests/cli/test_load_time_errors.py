@@ -10,23 +10,14 @@ from pathlib import Path
 import pytest
 
 import cosim.fmu_files
-from cli.main import main
 from cosim.errors import ScenarioError
 from cosim.scenario import load_scenario
-from tests.test_calibrate_cli import PREFIX, line_of, make_run, write
+from tests.support.cli import PREFIX, refused
+from tests.support.runs import line_of, make_run, write
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "scenarios" / "flare_final_mil.toml"
 STEP_TEST = ROOT / "scenarios" / "step_test_outer.toml"
-
-
-def refused(capsys, *argv) -> str:
-    """``gimbal argv``: exit code 2, no traceback; returns standard error."""
-    code = main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    assert code == 2, captured.err
-    assert "Traceback" not in captured.err + captured.out
-    return captured.err
 
 
 def problems_of(path, *overrides) -> list[str]:

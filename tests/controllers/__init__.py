@@ -1,0 +1,1 @@
+"""Tests of controllers/: the control laws of thesis Ch. 4."""

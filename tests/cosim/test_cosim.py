@@ -5,7 +5,6 @@ communication points t0 + n h, multi-rate stepping, failures that stop cleanly, 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -23,10 +22,8 @@ from cosim.report import evaluate, gimbal_figure, gimbal_metrics
 from cosim.scenario import load_scenario
 from models import make_plant
 from models.flare import FlareSetpoint
-
-ROOT = Path(__file__).resolve().parents[1]
-FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
-THESIS_TUNING = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"
+from tests.support.cli import FLARE, ROOT, THESIS_TUNING
+from tests.support.scenarios import FAILER
 
 
 def _thesis_gains(axis: str) -> dict:
@@ -150,37 +147,6 @@ def test_a_failing_step_stops_the_run_names_the_component_and_keeps_the_rows(fmu
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "failed" and metrics["passed"] is False
     assert (out / "results.csv").read_text().startswith("time,")
-
-
-FAILER = """
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-from pythonfmu.enums import Fmi2Initial, Fmi2Status
-
-
-class Failer(Fmi2Slave):
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.u = 0.0
-        self.y = 0.0
-        self.fail_at = 0.5
-        self.register_variable(Real("u", causality=Fmi2Causality.input,
-                                    variability=Fmi2Variability.continuous))
-        self.register_variable(Real("y", causality=Fmi2Causality.output,
-                                    variability=Fmi2Variability.continuous,
-                                    initial=Fmi2Initial.exact))
-        self.register_variable(Real("fail_at", causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.fixed))
-
-    def do_step(self, t, h):
-        if t >= self.fail_at - 1e-9:
-            self.log("deliberate failure for the test", Fmi2Status.discard)
-            return False
-        self.y = self.u
-        return True
-
-    def terminate(self):
-        self.log("Failer: terminated")
-"""
 
 
 def test_a_failure_mid_run_keeps_what_was_recorded(fmu_dir, tmp_path):

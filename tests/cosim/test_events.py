@@ -16,56 +16,7 @@ from cosim.events import FiredEvent
 from cosim.master import run
 from cosim.scenario import ScenarioError, load_scenario
 from measures.accuracy import moving_rms
-
-ROOT = Path(__file__).resolve().parents[1]
-TUNED = ROOT / "controllers" / "data" / "tuned"
-FREEZE = "inner_plant.position -> inner_controller.position"
-DRIVE = "inner_controller.voltage -> inner_plant.voltage"
-
-#: the demo's inner loop (final controller with its shipped tuning, non-linear plant)
-LOOP = f'''
-[scenario]
-name = "loop"
-stop_time = 1.6
-step = 0.01
-connections = [
-    "setpoint.inner -> inner_controller.setpoint",
-    "setpoint.inner_rate -> inner_controller.setpoint_rate",
-    "{FREEZE}",
-    "{DRIVE}",
-]
-record = ["setpoint.inner", "inner_plant.position", "inner_controller.position",
-          "inner_controller.voltage", "inner_plant.voltage"]
-criteria = ["max_mrms.inner < 1.0"]
-
-[components.setpoint]
-fmu = "FlareSetpoint"
-
-[components.inner_controller]
-fmu = "InnerFinalController"
-parameters = {{ tuning_file = "{TUNED / 'inner.toml'}" }}
-
-[components.inner_plant]
-fmu = "InnerNonlinearPlant"
-parameters = {{ initial_position = 4.805 }}
-
-[gimbals.inner]
-setpoint = "setpoint.inner"
-position = "inner_plant.position"
-'''
-
-
-def write(tmp_path: Path, events: str = "", text: str = LOOP, name: str = "s.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(events + "\n" + text)  # events first: a bare ``events = ...`` too
-    return path
-
-
-def fault(connection: str, **keys) -> str:
-    """An [[events]] table starting a fault at ``keys['at']``."""
-    at = keys.pop("at", 0.5)
-    body = ", ".join(f"{k} = {v!r}".replace("'", '"') for k, v in keys.items())
-    return f'[[events]]\nat = {at}\nfault = {{ connection = "{connection}", {body} }}\n'
+from tests.support.scenarios import DRIVE, FREEZE, LOOP, TUNED, fault, write
 
 
 def problems_of(path: Path, **kwargs) -> list[str]:
@@ -356,12 +307,12 @@ def test_set_of_an_unconnected_input_is_recorded(fmu_dir, tmp_path):
 
 
 def test_an_fmu_that_accepts_a_nan_stops_the_run_too(fmu_dir, tmp_path):
-    """A third-party FMU (tests/test_cosim.py's Failer, failing only at t = 10 s) takes the
+    """A third-party FMU (tests/support/scenarios.py's Failer, failing only at t = 10 s) takes the
     NaN of a nan fault without complaint: the master stops the run at the fault's first
     point, naming the component and the input."""
     from pythonfmu.builder import FmuBuilder
 
-    from tests.test_cosim import FAILER
+    from tests.support.scenarios import FAILER
 
     script = tmp_path / "Failer.py"
     script.write_text(FAILER)

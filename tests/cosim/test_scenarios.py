@@ -11,7 +11,7 @@ from cli.main import main
 from cosim import thesis
 from cosim.scenario import ScenarioError, load_scenario, parse_override
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "scenarios").rglob("*.toml"))
 
 GOOD = '''

@@ -15,7 +15,7 @@ from controllers.tuning_file import SHIPPED_TUNINGS, read_tuning_file
 from cosim.scenario import load_scenario
 from cosim.ssp_export import NS, ExportError, export_ssp
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
 #: the demo's loop with the thesis tuning: no file paths relative to it, so it can be copied
 THESIS_TUNING = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"

@@ -5,7 +5,6 @@ by path or have them uploaded (faults: tests/test_sweep_faults.py)."""
 from __future__ import annotations
 
 import contextlib
-import csv
 import json
 import os
 import shutil
@@ -21,9 +20,9 @@ import cli.sweep
 from cli.main import main
 from cosim.scenario import load_scenario
 from cosim.sweep import bundle, design, parse_vary, run_one, toml_text
+from tests.support.sweep import DEMO, run_sweep, sweep_rows
 
-DEMO = "scenarios/thesis/outer_final_nonlinear.toml"  # 2.5 s, one gimbal
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_parse_vary_forms():
@@ -80,22 +79,6 @@ def test_bad_value_is_a_row(fmu_dir):
     assert row["status"].startswith("bad input")
 
 
-def _sweep(tmp_path, name, *extra, scenario=DEMO):
-    """4 runs; the normal's lowest Latin hypercube stratum (below its 25 % point, 0.0098 -
-    0.674 x 0.02) draws a negative motor.B, which the loader refuses in its run (a bad input
-    row: the check before the sweep sees only the mean)."""
-    out = tmp_path / name
-    code = main(["sweep", str(scenario), "--out", str(out), "--vary", "plant.motor.J=0.012:0.025",
-                 "--vary", "plant.motor.B=normal:0.0098:0.02", "--samples", "4", "--seed", "5",
-                 *extra])
-    return code, out
-
-
-def _rows(out):
-    with (out / "sweep.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
 @pytest.mark.parametrize("bad", [["--vary", "plant.motor.J=2:1"], ["--vary", "plant.nope=1:2"],
                                  ["--vary", "nobody.x=1:2"]])
 def test_bad_vary_is_exit_2_before_any_run(tmp_path, capsys, bad):
@@ -107,11 +90,11 @@ def test_bad_vary_is_exit_2_before_any_run(tmp_path, capsys, bad):
 
 @pytest.mark.slow
 def test_same_rows_with_1_and_2_workers_and_a_failing_sample_is_a_row(fmu_dir, tmp_path):
-    code1, one = _sweep(tmp_path, "one", "--workers", "1")
-    code2, two = _sweep(tmp_path, "two", "--workers", "2")
+    code1, one = run_sweep(tmp_path, "one", "--workers", "1")
+    code2, two = run_sweep(tmp_path, "two", "--workers", "2")
     assert code1 == code2 == 1  # a negative motor.B fails
     assert (one / "sweep.csv").read_text() == (two / "sweep.csv").read_text()
-    rows = _rows(one)
+    rows = sweep_rows(one)
     assert [r["run"] for r in rows] == ["0", "1", "2", "3"]
     good = [r for r in rows if float(r["plant.motor.B"]) >= 0]
     bad = [r for r in rows if float(r["plant.motor.B"]) < 0]
@@ -163,8 +146,8 @@ def _external_cluster(tmp_path, cwd):
 @pytest.mark.slow
 def test_external_scheduler_gives_the_same_rows(fmu_dir, tmp_path):
     with _external_cluster(tmp_path, ROOT) as address:
-        code, ext = _sweep(tmp_path, "ext", "--scheduler", address)
-    _, local = _sweep(tmp_path, "local", "--workers", "1")
+        code, ext = run_sweep(tmp_path, "ext", "--scheduler", address)
+    _, local = run_sweep(tmp_path, "local", "--workers", "1")
     assert code == 1
     assert (ext / "sweep.csv").read_text() == (local / "sweep.csv").read_text()
 
@@ -208,7 +191,7 @@ def test_upload_to_a_worker_elsewhere_gives_the_rows_by_path(fmu_dir, tmp_path, 
         text = text.replace(f'fmu = "{name}"', f'fmu = "fmus/{name}.fmu"')
     scenario = own / "demo.toml"
     scenario.write_text(text)
-    _, by_path = _sweep(tmp_path, "by_path", "--workers", "1", scenario=scenario)
+    _, by_path = run_sweep(tmp_path, "by_path", "--workers", "1", scenario=scenario)
     start_client = cli.sweep.start_client
 
     def hide_then_start(args):
@@ -218,11 +201,11 @@ def test_upload_to_a_worker_elsewhere_gives_the_rows_by_path(fmu_dir, tmp_path, 
     monkeypatch.setattr(cli.sweep, "start_client", hide_then_start)
     (tmp_path / "elsewhere").mkdir()
     with _external_cluster(tmp_path, tmp_path / "elsewhere") as address:
-        code, uploaded = _sweep(tmp_path, "uploaded", "--scheduler", address, "--upload",
+        code, uploaded = run_sweep(tmp_path, "uploaded", "--scheduler", address, "--upload",
                                 scenario=scenario)
     assert not own.exists()
     assert code == 1
-    assert any(r["status"] == "completed" for r in _rows(by_path))
+    assert any(r["status"] == "completed" for r in sweep_rows(by_path))
     assert (uploaded / "sweep.csv").read_text() == (by_path / "sweep.csv").read_text()
 
 
@@ -243,7 +226,7 @@ def test_several_scenarios_run_as_one_batch(fmu_dir, tmp_path):
     code = main(["sweep", *scenarios, "--out", str(out), "--vary", "plant.motor.B=0.009,0.012",
                  "--workers", "1"])
     assert code in (0, 1)
-    rows = _rows(out)
+    rows = sweep_rows(out)
     assert [r["run"] for r in rows] == [str(i) for i in range(6)]
     assert sorted((r["scenario"], r["plant.motor.B"]) for r in rows) == sorted(
         (s, b) for s in scenarios for b in ("0.009", "0.012"))

@@ -20,7 +20,7 @@ import pytest
 
 import cli.sweep
 from cosim.sweep import design, parse_vary
-from tests.test_sweep import DEMO, _rows, _sweep
+from tests.support.sweep import DEMO, run_sweep, sweep_rows
 
 
 def _fail_once(marker: str, how: str, task, *args):
@@ -73,13 +73,13 @@ def test_a_failed_attempt_is_retried_and_counted(fmu_dir, tmp_path, monkeypatch,
     """A worker that dies (its nanny restarts it, the scheduler reschedules the run), or a
     run that raises (Dask's retries)."""
     marker = fail_once(task, how)
-    code, failing = _sweep(tmp_path, "failing", "--workers", "1", *extra)
+    code, failing = run_sweep(tmp_path, "failing", "--workers", "1", *extra)
     assert marker.exists()  # an attempt did fail
     monkeypatch.undo()
-    _, clean = _sweep(tmp_path, "clean", "--workers", "1")
+    _, clean = run_sweep(tmp_path, "clean", "--workers", "1")
     assert code == 1  # a negative motor.B drawn fails, as in the clean sweep
     # the run was run again (on the restarted worker: uploaded, with the files again)
-    assert _rows(failing) == _rows(clean)
+    assert sweep_rows(failing) == sweep_rows(clean)
     summary = json.loads((failing / "summary.json").read_text())
     assert (summary["runs"], summary["retried"]) == (4, 1)
     assert json.loads((clean / "summary.json").read_text())["retried"] == 0
@@ -93,9 +93,9 @@ def test_a_run_whose_worker_dies_too_often_is_a_row(fmu_dir, tmp_path, fail_once
 
     fail_once("run_one", "die")
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        code, out = _sweep(tmp_path, "killed", "--workers", "1")
+        code, out = run_sweep(tmp_path, "killed", "--workers", "1")
     assert code == 1
-    rows = _rows(out)
+    rows = sweep_rows(out)
     assert [r["run"] for r in rows] == ["0", "1", "2", "3"]
     killed = [r for r in rows if "KilledWorker" in r["status"]]
     assert len(killed) == 1 and killed[0]["passed"] == "false"
@@ -140,7 +140,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_stops_the_cluster(fmu_dir, tmp_path)
     """Ctrl-C as a terminal sends it: SIGINT to the whole process group (the sweep and its
     workers), once the progress line shows a finished run (stderr is a pseudo-terminal,
     so that the line is shown); 200 runs, so that many are still to run."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     out = tmp_path / "out"
     terminal, stderr = pty.openpty()
     proc = subprocess.Popen(
@@ -161,7 +161,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_stops_the_cluster(fmu_dir, tmp_path)
     assert proc.returncode == 130, stdout
     assert "interrupted: " in stdout and "the cluster is stopped" in stdout
     assert _group_gone(proc.pid)  # no worker left behind
-    rows = _rows(out)
+    rows = sweep_rows(out)
     summary = json.loads((out / "summary.json").read_text())
     assert 1 <= len(rows) == summary["runs"] < summary["planned"] == 200
     assert summary["interrupted"] is True

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from calibration.base import base_parameters
 from cli.main import main
 from cosim.master import run
 from cosim.report import evaluate
@@ -21,35 +20,14 @@ from cosim.sweep_inputs import (
     probe_values,
     read_calibration,
 )
-from models.effects import with_effects
-from models.params import load_builtin
-from tests.test_load_time_errors import refused
+from tests.support.cli import refused
+from tests.support.sweep import INTERVALS, write_calibration
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "scenarios" / "flare_final_mil.toml"
 STEP_TEST = ROOT / "scenarios" / "step_test_outer.toml"
 OUTER = ROOT / "scenarios" / "thesis" / "outer_final_nonlinear.toml"  # component "plant"
 INNER = ROOT / "scenarios" / "thesis" / "inner_final_nonlinear.toml"
-#: parameter_intervals of the calibration below: the Coulomb friction and the torque bias
-#: exist only in its calibrated.toml (the thesis model has neither)
-INTERVALS = {"motor.J": [0.022, 0.028], "friction.coulomb": [0.0025, 0.0035],
-             "effects.torque_bias.torque": [0.001, 0.002], "motor.K": [0.0259, 0.0259]}
-
-
-def write_calibration(directory: Path) -> Path:
-    """What ``gimbal calibrate --axis outer --out DIRECTORY`` writes that a sweep reads:
-    report.json (axis, files.parameters, parameter_intervals) and calibrated.toml, the base
-    model with a Coulomb friction and a torque bias (calibration/base.py's format, as the
-    calibration writes it). Returns the report's path."""
-    directory.mkdir(parents=True, exist_ok=True)
-    params = with_effects(base_parameters(load_builtin("outer"), 0.003, "test calibration",
-                                          {"motor.J": 0.025}),
-                          {"torque_bias": {"torque": 0.0015}}, "test calibration")
-    (directory / "calibrated.toml").write_text(params.to_toml())
-    report = {"axis": "outer", "kept_start": False, "parameter_intervals": INTERVALS,
-              "files": {"parameters": "calibrated.toml", "summary": "report.md"}}
-    (directory / "report.json").write_text(json.dumps(report))
-    return directory / "report.json"
 
 
 def rows(out: Path) -> list[dict]:

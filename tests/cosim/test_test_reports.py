@@ -22,9 +22,9 @@ from cosim.report import evaluate
 from cosim.runlog import LogRecord
 from cosim.scenario import load_scenario
 from measures.accuracy import ACCURACY_GOAL, moving_rms
-from tests.test_events import LOOP, fault, write
+from tests.support.scenarios import LOOP, fault, write
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "scenarios" / "flare_final_mil.toml"
 ACCEPTANCE = ROOT / "scenarios" / "acceptance"
 

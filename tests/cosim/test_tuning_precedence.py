@@ -14,7 +14,7 @@ from cosim.master import run
 from cosim.report import evaluate
 from cosim.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "scenarios" / "flare_final_mil.toml"  # tuning_file on both controllers
 THESIS_TUNING = ROOT / "scenarios" / "flare_final_thesis_tuning.toml"  # tuning = "gimbal"
 INNER_TUNED = ROOT / "controllers" / "data" / "tuned" / "inner.toml"

@@ -20,7 +20,7 @@ from cosim.master import run
 from cosim.report import evaluate
 from cosim.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 
 

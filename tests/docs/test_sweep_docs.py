@@ -22,9 +22,9 @@ from pathlib import Path
 import pytest
 
 from cli.main import main
-from tests.test_sweep_settings import INTERVALS, write_calibration
+from tests.support.sweep import INTERVALS, write_calibration
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PAGE = ROOT / "docs" / "sweep.md"
 CLUSTER_SAMPLES = "2"  # instead of the page's 1000
 

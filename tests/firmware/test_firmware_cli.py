@@ -24,7 +24,7 @@ from firmware.ports import RUNNABLE
 from hardware.link import GimbalLink
 from orchestration import firmware_process
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def emulate(*args: str) -> subprocess.Popen:

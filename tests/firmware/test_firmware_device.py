@@ -24,7 +24,7 @@ import pytest
 from hardware import protocol as p
 from models.params import load_builtin
 from models.sensors import radians_per_count
-from tests.firmware_session import MT, RawSession, posix_firmware, virtual_gimbal
+from tests.support.firmware_session import MT, RawSession, posix_firmware, virtual_gimbal
 
 E = p.ErrorCode
 S = p.Status

@@ -38,9 +38,9 @@ from cli.main import main
 from firmware.ports import RUNNABLE
 from orchestration.emulator_process import EmulatorProcess
 from orchestration.firmware_process import FirmwareProcess
-from tests.cpu_hog import MachineState, assert_kept_real_time_or_stopped_safely
+from tests.support.cpu_hog import MachineState, assert_kept_real_time_or_stopped_safely
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
 TOLERANCE = 0.3e-3  # rad: the outer max mRMS against model-in-the-loop (issue 20)
 GENEROUS = ("--set", "hardware.watchdog=0.5", "--set", "hardware.timeout=0.2")

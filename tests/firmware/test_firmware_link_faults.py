@@ -24,8 +24,8 @@ import pytest
 
 from hardware import protocol as p
 from hardware.link import GimbalLink, LinkError
-from tests.fault_proxy import FaultProxy, ProxyFault, decode
-from tests.firmware_session import posix_firmware, virtual_gimbal
+from tests.firmware.fault_proxy import FaultProxy, ProxyFault, decode
+from tests.support.firmware_session import posix_firmware, virtual_gimbal
 
 TIMEOUT = 0.5    # s
 EXCHANGES = 20

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from hardware import protocol as p
-from tests.firmware_wire import CWire, build_library
+from tests.firmware.firmware_wire import CWire, build_library
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SEED = 20
 N_FRAMES = 3000
 

@@ -18,12 +18,12 @@ from fmpy.validation import validate_fmu
 
 from models import make_plant
 from models.params import load_builtin
-from tests.test_c_fmus import plant_inputs, run_pair
-from tests.test_c_plants import EFFECT_SETS, MIDDLE, calibrated, fix_rest
+from tests.support.c_fmus import plant_inputs, run_pair
+from tests.support.plants import EFFECT_SETS, MIDDLE, calibrated, fix_rest
 
 pytestmark = pytest.mark.slow  # about 20 s: five FMU builds, twelve FMU pair runs
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TOL = 1e-9  # rad, rad/s, A, V: "the pythonfmu FMU's outputs"
 #: the calibrated file of each axis: the calibration base model (stick-slip Coulomb
 #: friction, no thesis load torque) with effects on

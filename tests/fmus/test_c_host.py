@@ -14,8 +14,8 @@ import fmpy
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-HOST_SOURCE = REPO / "tests" / "c_host" / "fmi_host.c"
+REPO = Path(__file__).resolve().parents[2]
+HOST_SOURCE = REPO / "tests" / "fmus" / "c_host" / "fmi_host.c"
 DOC = REPO / "docs" / "fmu_hosts.md"
 MODEL = "InnerNonlinearPlant"
 FMU = REPO / "build" / "fmus" / f"{MODEL}.fmu"

@@ -28,12 +28,11 @@ from models import AXES, PLANT_KINDS, compiled, load_builtin, make_plant
 from models.compiled import CompiledPlant
 from models.effects import with_effects
 from models.flare import FlareSetpoint
-from tests.test_friction import COULOMB, base_model
+from tests.support.plants import EFFECT_SETS, MIDDLE, calibrated, fix_rest
 
 TOL = 1e-9
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 PLANTS = [(axis, kind) for axis in AXES for kind in PLANT_KINDS]
-MIDDLE = {"inner": 4.97, "outer": 1.9675}  # rad
 
 
 @pytest.fixture(scope="session")
@@ -173,31 +172,6 @@ def test_random_voltage_sequences_equal_python(lib, axis, kind):
     """Hypothesis sequences of held voltages: near the dead zone (stick and break away),
     large and clamped ones that drive the gimbal into an end stop, odd step lengths."""
     random_sequences_equal(lib, axis, kind)
-
-
-def calibrated(axis: str, effects=None):
-    return base_model(axis, COULOMB[axis], effects)
-
-
-EFFECT_SETS = {
-    "coulomb": None,
-    "stribeck": {"stribeck_friction": {"torque": 0.003, "velocity": 0.05}},
-    "spring_bias_cogging_offset": {
-        "harness_spring": {"stiffness": 0.05, "rest_position": 0.0},
-        "torque_bias": {"torque": 0.002},
-        "cogging": {"amplitude": 0.001, "cycles": 24.0, "phase": 0.3},
-        "current_offset": {"offset": 0.01}},
-    "vibration_delay": {"vibration": {"amplitude": 0.004, "frequency": 7.0, "phase": 0.1},
-                        "input_delay": {"delay": 0.015}},
-}
-
-
-def fix_rest(axis, effects):
-    """A harness spring's rest position in the middle of the axis's travel."""
-    if effects and "harness_spring" in effects:
-        effects = {**effects, "harness_spring": {**effects["harness_spring"],
-                                                 "rest_position": MIDDLE[axis]}}
-    return effects
 
 
 @pytest.mark.parametrize("effects", list(EFFECT_SETS), ids=list(EFFECT_SETS))

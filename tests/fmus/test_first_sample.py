@@ -14,7 +14,7 @@ from controllers import make_controller
 from controllers.tuning_file import SHIPPED_TUNINGS, read_tuning_file
 from models import make_plant
 from models.flare import FlareSetpoint
-from tests.fmu_driver import FmuDriver
+from tests.support.fmu_driver import FmuDriver
 
 INPUTS = [{"setpoint": 4.806, "position": 4.805, "setpoint_rate": 0.175,
            "setpoint_acceleration": -0.0278},
@@ -110,7 +110,7 @@ def test_a_jacobi_run_applies_the_first_sample_from_the_start(fmu_dir):
     run's first voltage is the same command."""
     from cosim.master import run
     from cosim.scenario import load_scenario
-    from tests.test_cli_bad_input import FLARE
+    from tests.support.cli import FLARE
 
     scenario = load_scenario(FLARE)
     jacobi = run(scenario, algorithm="jacobi")
@@ -141,7 +141,7 @@ def _inner_on_the_rig(late: list[float]) -> float:
     import tomllib
 
     from hardware.link_defaults import SAMPLE_LEAD
-    from tests.test_cli_bad_input import FLARE
+    from tests.support.cli import FLARE
 
     lead = tomllib.loads(FLARE.read_text())["components"]["setpoint"]["parameters"]["lead"]
     flare = FlareSetpoint()

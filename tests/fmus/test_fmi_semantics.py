@@ -10,7 +10,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 
 from models.params import load_builtin
-from tests.fmu_driver import FmuDriver
+from tests.support.fmu_driver import FmuDriver
 
 DT = 0.01
 

@@ -13,10 +13,9 @@ from controllers import make_controller
 from fmus.catalog import entries
 from models import make_plant
 from models.params import load_builtin
-from tests.fmu_driver import FmuDriver
+from tests.support.fmu_driver import DT, RunningFmu
 
 NAMES = list(entries())
-DT = 0.01
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -83,7 +82,7 @@ def test_controller_fmu_equals_the_python_controller(fmu_dir):
     rng = np.random.default_rng(3)
     sp = 2.0 + np.cumsum(rng.normal(0, 1e-4, 30))
     pos = 2.0 + np.cumsum(rng.normal(0, 1e-4, 30))
-    fmu = _Slave(fmu_dir, "OuterFinalController")
+    fmu = RunningFmu(fmu_dir, "OuterFinalController")
     try:
         controller = make_controller("outer", "final", "nonlinear")
         got, want = [], []
@@ -107,7 +106,7 @@ def test_the_tuning_parameter_selects_the_thesis_table(fmu_dir, tuning, kP):
     from controllers import load_controller_params
     from controllers.schedules import OuterInverseGain
 
-    fmu = _Slave(fmu_dir, "OuterGainSchedulingController", tuning=tuning, kD=1e-12)
+    fmu = RunningFmu(fmu_dir, "OuterGainSchedulingController", tuning=tuning, kD=1e-12)
     try:
         fmu.set(setpoint=2.0 + 1e-3, position=2.0)
         fmu.step(0.0, DT)
@@ -123,14 +122,14 @@ def test_an_unknown_tuning_fails_initialisation(fmu_dir):
 
     log: list[str] = []
     with pytest.raises(FMICallException) as info:
-        _Slave(fmu_dir, "InnerFinalController", tuning="bench", log=log)
+        RunningFmu(fmu_dir, "InnerFinalController", tuning="bench", log=log)
     assert info.value.status == 3  # fmi2Error from fmi2ExitInitializationMode
     assert any("tuning 'bench' is not one of" in m for m in log), log
 
 
 def test_tuning_a_gain_mid_run_changes_the_law(fmu_dir):
     """kP is tunable: doubling it doubles the proportional part from the next sample on."""
-    fmu = _Slave(fmu_dir, "InnerGainSchedulingController")
+    fmu = RunningFmu(fmu_dir, "InnerGainSchedulingController")
     try:
         for k in range(5):
             fmu.set(setpoint=4.9, position=4.9)
@@ -146,7 +145,7 @@ def test_tuning_a_gain_mid_run_changes_the_law(fmu_dir):
 
 
 def test_fmu_state_round_trip_reproduces_the_run(fmu_dir):
-    fmu = _Slave(fmu_dir, "OuterNonlinearPlant", initial_position=1.95)
+    fmu = RunningFmu(fmu_dir, "OuterNonlinearPlant", initial_position=1.95)
     try:
         volts = [0.3] * 20 + [0.0] * 10 + [-0.4] * 20
         for k, v in enumerate(volts[:20]):
@@ -175,7 +174,7 @@ def test_fmu_state_round_trip_reproduces_the_run(fmu_dir):
 def test_controller_rejects_a_step_other_than_its_period_as_an_error(fmu_dir):
     from fmpy.fmi1 import FMICallException
 
-    fmu = _Slave(fmu_dir, "InnerLinearController")
+    fmu = RunningFmu(fmu_dir, "InnerLinearController")
     try:
         with pytest.raises(FMICallException) as info:
             fmu.step(0.0, 0.02)
@@ -192,7 +191,7 @@ def test_bad_parameter_file_fails_initialisation_with_its_reason(fmu_dir, tmp_pa
     bad.write_text(load_builtin("outer").to_toml())
     log: list[str] = []
     with pytest.raises(FMICallException) as info:
-        _Slave(fmu_dir, "InnerNonlinearPlant", parameter_file=str(bad), log=log)
+        RunningFmu(fmu_dir, "InnerNonlinearPlant", parameter_file=str(bad), log=log)
     assert info.value.status == 3  # fmi2Error from fmi2ExitInitializationMode
     assert any("parameter file is for axis 'outer'" in m for m in log), log
 
@@ -204,7 +203,7 @@ def test_plant_loads_a_parameter_file(fmu_dir, tmp_path):
     path.write_text(heavy.to_toml())
     runs = []
     for extra in ({}, {"parameter_file": str(path)}):
-        fmu = _Slave(fmu_dir, "InnerNonlinearPlant", initial_position=4.9, **extra)
+        fmu = RunningFmu(fmu_dir, "InnerNonlinearPlant", initial_position=4.9, **extra)
         try:
             for k in range(30):
                 fmu.set(voltage=0.4)
@@ -234,7 +233,7 @@ def test_plant_fmu_runs_a_parameter_file_with_effects(fmu_dir, tmp_path):
     plant = make_plant("inner", "nonlinear", params)
     plant.reset(4.9)
     want = [(plant.step(v, DT), plant.position)[1] for v in volts]
-    fmu = _Slave(fmu_dir, "InnerNonlinearPlant", initial_position=4.9,
+    fmu = RunningFmu(fmu_dir, "InnerNonlinearPlant", initial_position=4.9,
                  parameter_file=str(path))
     try:
         got = []
@@ -260,30 +259,9 @@ def test_many_instances_in_one_process(fmu_dir):
     """pythonfmu's loader over-releases the script's globals on every instantiation;
     fmus.base.pin_script_globals compensates (without it the second instance fails)."""
     for i in range(12):
-        fmu = _Slave(fmu_dir, "FlareSetpoint", physical=i % 3 == 0)
+        fmu = RunningFmu(fmu_dir, "FlareSetpoint", physical=i % 3 == 0)
         try:
             fmu.step(0.0, DT)
             assert 4.805 <= fmu.get("inner") <= 5.135
         finally:
             fmu.close()
-
-
-class _Slave(FmuDriver):
-    """An FMU out of initialisation with ``parameters`` set; ``log`` collects what it
-    logged (the list given, to read after a failed initialisation)."""
-
-    def __init__(self, fmu_dir, name, log=None, **parameters):
-        self.log: list[str] = [] if log is None else log
-        super().__init__(fmu_dir, name, lambda status, text: self.log.append(text))
-        try:
-            self.set(**parameters)
-            self.fmu.exitInitializationMode()
-        except Exception:
-            self.fmu.freeInstance()
-            raise
-
-    def close(self):
-        try:
-            self.fmu.terminate()
-        finally:
-            self.fmu.freeInstance()

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
 H = 0.01
 STEPS = 50
@@ -287,7 +287,7 @@ def libcosim_in_a_child(ssp: Path, ref: tuple[str, str], step_size: float | None
     cosim::error that libcosim throws on an FMU's fmi2Error escape, and the C++ runtime
     then aborts the whole process (std::terminate), which would take the test runner with
     it. The child prints ``ok=True`` or ``ok=False`` when it gets that far."""
-    code = (f"from pathlib import Path; from tests.test_hosts import libcosim_ssp; "
+    code = (f"from pathlib import Path; from tests.fmus.test_hosts import libcosim_ssp; "
             f"print('ok=' + str(libcosim_ssp(Path({str(ssp)!r}), [{ref!r}], 5, "
             f"step_size={step_size!r})[1]), flush=True)")
     return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,

@@ -32,13 +32,13 @@ from hardware.link import GimbalLink, LinkError, LinkFailure
 from hardware.link_defaults import WATCHDOG
 from models.params import load_builtin
 from models.sensors import Encoder
-from tests.cpu_hog import (
+from tests.support.cli import FLARE, THESIS_TUNING
+from tests.support.cpu_hog import (
     MachineState,
     assert_kept_real_time_or_stopped_safely,
     one_core_busy,
 )
-from tests.test_cli_bad_input import THESIS_TUNING
-from tests.test_hardware import FLARE, Emulator, assert_completed, emulator, run_cli
+from tests.support.emulator import Emulator, assert_completed, emulator, run_cli
 
 TRAVEL = {axis: (load_builtin(axis).value("travel.lower"), load_builtin(axis).value("travel.upper"))
           for axis in ("inner", "outer")}
@@ -165,7 +165,7 @@ def test_only_the_gimbals_asked_for_move():
 
 # -- a steady load: what holds a gimbal at its start ------------------------------------------
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "hardware.md"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "hardware.md"
 
 
 def documented_device_toml() -> str:

@@ -35,7 +35,7 @@ from hardware.virtual_port import FakeClock, register, unregister
 from models import load_builtin, make_plant
 from models.sensors import AlphaBetaFilter, sensors_of
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MT = p.MessageType
 INNER_MID = 0.5 * (4.805 + 5.135)
 OUTER_MID = 0.5 * (1.855 + 2.08)

@@ -32,14 +32,13 @@ from hardware.realtime import (
     Pacer,
     PacingError,
 )
-from tests.cpu_hog import (
+from tests.support.cli import FLARE, ROOT
+from tests.support.cpu_hog import (
     MachineState,
     assert_kept_real_time_or_stopped_safely,
     one_core_busy,
 )
-from tests.test_hardware import (
-    FLARE,
-    ROOT,
+from tests.support.emulator import (
     WIDE,
     assert_completed,
     assert_failed_safely,

@@ -15,9 +15,9 @@ import pytest
 from cli.main import main
 from hardware import protocol as p
 from hardware.link import GimbalLink, LinkError
-from tests.test_hardware import emulator
+from tests.support.emulator import emulator
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ACCEPTANCE = ROOT / "scenarios" / "acceptance"
 DROPOUT = ACCEPTANCE / "link_dropout.toml"
 
@@ -86,7 +86,7 @@ def test_a_signal_fault_and_a_condition_follow_the_hardware_swap(fmu_dir, tmp_pa
     import numpy as np
 
     from cosim.master import run
-    from tests.test_hardware import hil
+    from tests.support.emulator import hil
 
     scenario = tmp_path / "freeze.toml"
     scenario.write_text('[[events]]\nname = "far"\nwhen = "inner_plant.position > 4.9"\n'

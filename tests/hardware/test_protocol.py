@@ -156,7 +156,7 @@ def test_the_specification_matches_the_reference_implementation():
     import re
     from pathlib import Path
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
     rows = re.findall(r"^\| 0x([0-9A-F]{2}) \| (\w+) \| (\d+) \|", doc, re.M)
     assert len(rows) == len(p.MessageType)
     for code, name, size in rows:

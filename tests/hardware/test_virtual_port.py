@@ -20,7 +20,7 @@ from hardware.link import GimbalLink, LinkError, LinkFailure
 from hardware.virtual_port import FakeClock, registered
 from models.sensors import radians_per_count
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MT = p.MessageType
 HELLO = p.encode_frame(MT.HELLO, 1, 0, p.HELLO.pack(p.PROTOCOL_VERSION, 7))
 

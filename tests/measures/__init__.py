@@ -1,0 +1,1 @@
+"""Tests of measures/: the thesis's accuracy measures."""

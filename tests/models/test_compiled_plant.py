@@ -21,7 +21,7 @@ from models import AXES, compiled, load_builtin
 from models.compiled import CompiledPlant, CompiledPlantError, ParameterSets, run_sets
 from models.effects import with_effects
 from models.params import ParameterSet
-from tests.test_c_plants import EFFECT_SETS, MIDDLE, calibrated, fix_rest
+from tests.support.plants import EFFECT_SETS, MIDDLE, calibrated, fix_rest
 
 PLANTS = [name for name, e in entries().items() if "KIND" in e.attributes]
 
@@ -209,7 +209,7 @@ def test_the_independent_rigs_step_tests_run_as_in_the_python_reference(axis):
     Python reference, models.NonlinearPlant, to 1e-9 rad."""
     from calibration.base import base_parameters
     from models.nonlinear import NonlinearPlant
-    from tests.independent_rig import all_cases, build_case
+    from tests.support.independent_rig import all_cases, build_case
 
     cases = [c for c in all_cases((0,)) if c.axis == axis
              and (c.effect is None or (c.listed and c.size == "medium"))]

@@ -14,7 +14,7 @@ from models import load_builtin, make_plant
 from models.effects import EFFECTS, TERMS, Effects, with_effects
 from models.params import ParameterFileError, parse
 from models.sensors import radians_per_count
-from tests import plant_reference as ref
+from tests.support import plant_reference as ref
 
 DT = 0.01  # s
 # realistic sizes: a few per cent of the motor torque K i (0.026 N.m/A, about 1 A);

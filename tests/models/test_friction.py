@@ -11,28 +11,13 @@ import numpy as np
 import pytest
 
 from models import load_builtin
-from models.effects import with_effects
-from models.nonlinear import COULOMB_KEY, NonlinearPlant
-from models.params import Parameter, ParameterSet
-from tests import plant_reference as ref
+from models.nonlinear import NonlinearPlant
+from models.params import ParameterSet
+from tests.support import plant_reference as ref
+from tests.support.plants import COULOMB, MIDDLE, base_model
 
 DT = 0.01  # s
-# N.m, of the order a rig's bearings give; the inner gimbal's breaks away above its dead zone
-COULOMB = {"inner": 0.006, "outer": 0.005}
 ON = {"inner": 12, "outer": 30}  # samples of a step: the light inner gimbal is fast
-MIDDLE = {"inner": 4.97, "outer": 1.9675}   # rad
-
-
-def base_model(axis: str, coulomb: float | None = None, effects=None) -> ParameterSet:
-    """The thesis file of ``axis`` as the calibration base model: no thesis load torque,
-    Coulomb friction with a rest state."""
-    thesis = load_builtin(axis)
-    kept = {k: v for k, v in thesis.items() if not k.startswith(("nonlinear", "simplified",
-                                                                   "linear"))}
-    fc = COULOMB[axis] if coulomb is None else coulomb
-    kept[COULOMB_KEY] = Parameter(COULOMB_KEY, fc, "N.m", "test")
-    params = ParameterSet(kept, {**thesis.meta, "load_torque": "coulomb"}, "test base model")
-    return with_effects(params, effects, "test") if effects else params
 
 
 def threshold_voltage(params: ParameterSet, breakaway: float) -> float:

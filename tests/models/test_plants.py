@@ -12,7 +12,7 @@ from scipy import signal
 from models import PLANT_KINDS, load_builtin, make_plant
 from models.nonlinear import InnerLoadTorque, OuterLoadTorque
 from models.plant import threshold_crossings
-from tests import plant_reference as ref
+from tests.support import plant_reference as ref
 
 DT = 0.01  # s, the controllers' sample time: plants are stepped at it in every test
 AXES = ("inner", "outer")

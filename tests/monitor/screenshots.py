@@ -14,8 +14,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from tests.browser import ROOT, chromium, gimbal, open_page, stop, url_of
-from tests.test_monitor import FLARE, long_flare
+from tests.support.browser import ROOT, chromium, gimbal, open_page, stop, url_of
+from tests.support.cli import FLARE
+from tests.support.scenarios import long_flare
 
 START = ("--initial-position", "inner=4.83", "--initial-position", "outer=2.05")
 
@@ -69,7 +70,7 @@ def view(browser, folder: Path, path: Path) -> None:
 def folders(work: Path) -> dict[str, Path]:
     """A sweep, a calibration and a tuning, made by the project's own commands."""
     from calibration.report import write_report
-    from tests.test_calibration import calibrated
+    from tests.support.calibration import calibrated
 
     made = {k: work / k for k in ("sweep", "calibration", "tuning")}
     subprocess.run([sys.executable, "-m", "cli.main", "sweep", str(FLARE), "--out",

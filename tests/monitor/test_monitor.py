@@ -15,7 +15,6 @@ import threading
 import time
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,9 +25,8 @@ from monitor.address import AddressError, listen, parse, warning
 from monitor.feed import Monitor
 from monitor.ring import Ring
 from monitor.state import PACER_COLUMNS, RunState, from_folder, mrms_tail
-
-ROOT = Path(__file__).resolve().parents[1]
-FLARE = ROOT / "scenarios" / "flare_final_mil.toml"
+from tests.support.cli import FLARE, ROOT
+from tests.support.scenarios import long_flare
 
 
 def meta(steps: int = 100, hardware: bool = False) -> dict:
@@ -281,7 +279,7 @@ def test_a_browser_that_stops_reading_holds_up_nothing():
 def test_the_server_exits_when_the_run_process_dies(tmp_path):
     """The run killed (SIGKILL, no clean-up): its server process ends by itself."""
     code = ("import sys, time; from monitor.address import parse, listen; "
-            "from monitor.feed import Monitor; from tests.test_monitor import meta; "
+            "from monitor.feed import Monitor; from tests.monitor.test_monitor import meta; "
             "m = Monitor(listen(parse('0')), parse('0'), meta()); "
             "print(m.process.pid, flush=True); time.sleep(600)")
     run = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,
@@ -332,14 +330,6 @@ def test_the_monitor_does_not_change_the_run(fmu_dir, tmp_path):
     state = from_folder(tmp_path / "on")
     assert state.status()["max_mrms"] == metrics["max_mrms"]
     assert state.status()["state"] == "finished"
-
-
-def long_flare(tmp_path: Path, seconds: float) -> Path:
-    """The demo scenario lasting ``seconds`` (its tuning paths made absolute in the copy)."""
-    path = tmp_path / "long.toml"
-    path.write_text(FLARE.read_text().replace("stop_time = 2.5", f"stop_time = {seconds}")
-                    .replace('"../controllers/', f'"{ROOT}/controllers/'))
-    return path
 
 
 def start_run(*args: str) -> tuple[subprocess.Popen, str]:

@@ -20,8 +20,9 @@ from pathlib import Path
 import pytest
 
 from cli.main import main
-from tests.browser import chromium, gimbal, open_page, stop, url_of
-from tests.test_monitor import FLARE, long_flare
+from tests.support.browser import chromium, gimbal, open_page, stop, url_of
+from tests.support.cli import FLARE
+from tests.support.scenarios import long_flare
 
 pytestmark = pytest.mark.slow
 
@@ -263,7 +264,7 @@ def test_view_of_a_sweep_shows_the_distribution_scatter_and_a_filterable_table(b
 @pytest.fixture(scope="module")
 def calibration_folder(tmp_path_factory) -> Path:
     from calibration.report import write_report
-    from tests.test_calibration import calibrated
+    from tests.support.calibration import calibrated
 
     out = tmp_path_factory.mktemp("calibration")
     write_report(calibrated("outer", "cogging", 1), out, "tests")

@@ -1,0 +1,1 @@
+"""Tests of orchestration/: the stages of ``gimbal loop`` and its report."""

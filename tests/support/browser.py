@@ -19,7 +19,7 @@ LAUNCH_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-backgro
                "--disable-component-update", "--disable-sync", "--no-first-run")
 #: a page's first load on a loaded 2-core machine (ms)
 LOAD_TIMEOUT_MS = 120_000
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: util-linux's setpriv, which starts chromium without the right to raise its priority
 SETPRIV = "setpriv"
 

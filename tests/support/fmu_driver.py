@@ -17,6 +17,9 @@ from fmpy.fmi2 import (
     fmi2StepFinishedTYPE,
 )
 
+#: s, the controllers' sample time and the thesis scenarios' step
+DT = 0.01
+
 
 class FmuDriver:
     """FMU ``name`` of ``fmu_dir``, instantiated with logging on and left in
@@ -68,3 +71,24 @@ class FmuDriver:
 
     def step(self, t: float, h: float) -> None:
         self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+
+
+class RunningFmu(FmuDriver):
+    """An FMU out of initialisation with ``parameters`` set; ``log`` collects what it
+    logged (the list given, to read after a failed initialisation)."""
+
+    def __init__(self, fmu_dir, name, log=None, **parameters):
+        self.log: list[str] = [] if log is None else log
+        super().__init__(fmu_dir, name, lambda status, text: self.log.append(text))
+        try:
+            self.set(**parameters)
+            self.fmu.exitInitializationMode()
+        except Exception:
+            self.fmu.freeInstance()
+            raise
+
+    def close(self):
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()

@@ -5,7 +5,7 @@ low-pass (3.13)/(3.24), dead zone (3.14)/(3.25), DC motor (3.1c), mechanics (3.1
 with exact stick-slip friction, optional effects, and the rig's sensors (Sect. 2.2), and writes
 step-test data sets with their truth. It shares no code with the project under test.
 
-``python -m tests.independent_rig --out DIR`` writes the catalogue; see :mod:`.cases`.
+``python -m tests.support.independent_rig --out DIR`` writes the catalogue; see :mod:`.cases`.
 """
 
 from .cases import (

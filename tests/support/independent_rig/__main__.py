@@ -1,4 +1,4 @@
-"""``python -m tests.independent_rig --out DIR [--case NAME ...] [--seeds N ...] [--list]``.
+"""``python -m tests.support.independent_rig --out DIR [--case NAME ...] [--seeds N ...] [--list]``.
 
 Writes each case of the catalogue (or the named ones) into ``DIR/<case name>/`` as
 ``run_00.csv`` .. ``run_09.csv`` and ``truth.json``, and prints a line per case.
@@ -17,7 +17,7 @@ from .cases import all_cases, case_named, write_case
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     parser = argparse.ArgumentParser(
-        prog="python -m tests.independent_rig",
+        prog="python -m tests.support.independent_rig",
         description="Write the independent rig's step-test data sets with their truth.",
     )
     parser.add_argument("--out", type=Path, help="directory the cases are written into")
