@@ -128,7 +128,7 @@ bench: fmus firmware qemu
 
 # the monitor's pages as the README shows them (docs/monitor_*.png)
 screenshots: fmus chromium
-	$(BIN)/python -m tests.monitor_screenshots --out docs
+	$(BIN)/python -m tests.monitor.screenshots --out docs
 
 clean:
 	rm -rf $(VENV) build out

@@ -10,12 +10,12 @@ against the thesis file as ``gimbal calibrate`` does:
 - ``virtual``: the ten step tests of ``gimbal loop`` (the amplitudes of
   orchestration/loop.py) recorded in-process on the virtual gimbal of the emulated rig
   (orchestration/rig/outer_gimbal.toml with Stribeck friction and sensor noise);
-- ``independent``: a case of the independent rig (tests/independent_rig, code that shares
+- ``independent``: a case of the independent rig (tests/support/independent_rig, code that shares
   nothing with the project's), ten 2-3 s step tests of the outer gimbal with Stribeck
   friction.
 
     .venv/bin/python bench/calibration.py [--repeats 2] [--numba-commit HASH]
-    .venv/bin/python bench/calibration.py --record tests/data/calibration_numba.json
+    .venv/bin/python bench/calibration.py --record tests/calibration/data/calibration_numba.json
 
 Each calibration runs in a fresh process (bench/calibration_driver.py, with either
 checkout's packages first on its path), this checkout's and the numba one's interleaved,
@@ -27,7 +27,7 @@ checkout's value from the numba one's in per cent of the width of the numba one'
 interval (the issue's equivalence: the same effects, each parameter within 1 %).
 
 ``--record FILE`` instead calibrates the independent rig's cases of
-tests/test_calibration_independent.py with the numba checkout and writes what it found
+tests/calibration/test_calibration_independent.py with the numba checkout and writes what it found
 (effects, parameters, 95 % intervals) into FILE: the recorded results that test holds this
 checkout's calibration to (the same effects, each parameter within 1 % of its interval's
 width), made once, as the numba simulator is gone from the code.
@@ -223,7 +223,7 @@ def print_data_set(label: str, truth: str, results: dict, names: Sequence[str]) 
 
 
 def record_numba(root: Path, commit: str, out: Path) -> None:
-    """Calibrate the cases of tests/test_calibration_independent.py with the checkout at
+    """Calibrate the cases of tests/calibration/test_calibration_independent.py with the checkout at
     ``root`` (``commit``) and write their results into ``out`` (JSON)."""
     from tests.calibration.test_calibration_independent import CASES
 
@@ -242,7 +242,7 @@ def record_numba(root: Path, commit: str, out: Path) -> None:
     out.write_text(json.dumps({
         "how": "made by `.venv/bin/python bench/calibration.py --record "
                f"{out.relative_to(ROOT) if out.is_relative_to(ROOT) else out}`: the "
-               "independent rig's cases of tests/test_calibration_independent.py, "
+               "independent rig's cases of tests/calibration/test_calibration_independent.py, "
                "calibrated as `gimbal calibrate` does by the checkout of the commit below, "
                "whose fitting simulator was numba (calibration/simulate.py); report.json's "
                "effects, parameters and 95 % intervals",

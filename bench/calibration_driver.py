@@ -13,8 +13,9 @@ fitting simulator, and the simulator's cost per sample on the data set.
 
     python bench/calibration_driver.py --root ROOT --cases NAME [NAME ...]
 
-instead calibrates each named case of the independent rig (tests/independent_rig, the same
-code in both checkouts) as ``gimbal calibrate`` does (calibration.session.calibrate_files)
+instead calibrates each named case of the independent rig (tests/support/independent_rig,
+tests/independent_rig in checkouts before the tests were grouped by layer: the same code in
+both) as ``gimbal calibrate`` does (calibration.session.calibrate_files)
 and prints one JSON line per case: what report.json says of the effects, the parameters and
 their 95 % intervals (bench/calibration.py --record keeps the numba checkout's).
 """
@@ -94,7 +95,13 @@ def case_report(name: str) -> dict:
 
     from calibration.session import calibrate_files
     from models.params import load_builtin
-    from tests.support.independent_rig.cases import case_named, write_case
+
+    try:
+        from tests.support.independent_rig.cases import case_named, write_case
+    except ModuleNotFoundError as exc:  # a checkout from before tests/ was grouped by layer
+        if exc.name != "tests.support":
+            raise
+        from tests.independent_rig.cases import case_named, write_case
 
     case = case_named(name)
     with tempfile.TemporaryDirectory() as tmp:

@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--browser-privileged", action="store_true",
                         help="let the browser raise its own threads' priority, as chromium "
                              "run as root does (default: dropped, as an operator's browser "
-                             "runs; tests/browser.py)")
+                             "runs; tests/support/browser.py)")
     args = parser.parse_args(argv)
     # the browser inherits the bench's niceness; the runs and devices set their own
     os.setpriority(os.PRIO_PROCESS, 0, args.browser_niceness)

@@ -135,7 +135,7 @@ def fmus_page(fmu_dir: Path) -> str:
              "(built by `python build.py` from `fmus/catalog.py`); edit those, not this page. "
              "Every FMU is FMI 2.0 co-simulation, built with pythonfmu with "
              "`needsExecutionTool=\"false\"`, and passes `fmpy.validation.validate_fmu` with no "
-             "problem (`tests/test_fmus.py`). The plant FMUs share one interface (input "
+             "problem (`tests/fmus/test_fmus.py`). The plant FMUs share one interface (input "
              "`voltage`; outputs `position`, `rate`, `current`, `applied_voltage`) so they swap "
              "in a scenario without touching connections. How a non-Python host loads them: "
              "[fmu_hosts.md](fmu_hosts.md).", ""]

@@ -11,7 +11,7 @@ generated block between two comments::
     <!-- end gimbal docs -->
 
 ``gimbal docs`` (``--only cli`` for this part alone) rewrites every block of README.md and
-``docs/*.md`` and writes ``docs/cli.md``; tests/test_cli_reference.py fails when one is
+``docs/*.md`` and writes ``docs/cli.md``; tests/cli/test_cli_reference.py fails when one is
 stale. A new option or command needs no edit of any page: rerun the generator.
 """
 

@@ -2,7 +2,8 @@
 
 Every law maps (set point, measured position) to a commanded voltage. Continuous forms are
 those of the thesis; the discrete ones are derived from them by Tustin (scipy), never
-typed in (the printed discrete coefficients are test references, tests/test_controllers.py).
+typed in (the printed discrete coefficients are test references,
+tests/controllers/test_controllers.py).
 """
 
 from __future__ import annotations

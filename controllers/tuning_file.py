@@ -38,7 +38,7 @@ SHIPPED_TUNINGS = {axis: Path(__file__).parent / "data" / "tuned" / f"{axis}.tom
 PROVENANCE = ("plant_parameters", "setpoint", "objective", "date", "seed")
 #: the set point's preview a tuning is made for by default (s): one sample period
 #: (controllers/data/*.toml sample.period), the extra delay of a Jacobi host; the demo's
-#: FlareSetpoint runs with it (scenarios/flare_final_mil.toml, tests/test_tuning.py)
+#: FlareSetpoint runs with it (scenarios/flare_final_mil.toml, tests/analysis/test_tuning.py)
 PREVIEW_LEAD = 0.01
 
 

@@ -5,7 +5,7 @@ Header: type u8, flags u8, seq u16, ack u16. CRC-16/CCITT-FALSE (poly 0x1021, in
 over header and payload. The decoder resynchronises on the next 0x00 after any garbage.
 
 This module is the single definition of the messages: docs/protocol.md's tables are
-checked against it (tests/test_protocol.py) and the virtual gimbal and the hardware FMU
+checked against it (tests/hardware/test_protocol.py) and the virtual gimbal and the hardware FMU
 both encode and decode through it.
 """
 

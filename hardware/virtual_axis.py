@@ -3,7 +3,7 @@ rate filter of the microprocessor, and the latest sample of them.
 
 The plant is the compiled non-linear plant of its parameter file
 (``models.compiled.CompiledPlant``, held to ``models.make_plant(axis, "nonlinear", params)``
-by tests/test_c_plants.py); the encoder and the current sensor are those of its parameter
+by tests/fmus/test_c_plants.py); the encoder and the current sensor are those of its parameter
 file (models/sensors.py).
 """
 

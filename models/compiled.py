@@ -2,7 +2,7 @@
 the plant equations of models/, called from Python.
 
 models/'s Python plants are the readable reference; the tests hold the C code to them
-(tests/test_c_plants.py). The pythonfmu plant FMUs (fmus/plant.py) and the calibration's
+(tests/fmus/test_c_plants.py). The pythonfmu plant FMUs (fmus/plant.py) and the calibration's
 fitting simulator (calibration/simulate.py) step the C code through this module, so the
 model a calibration fits is the code every plant FMU runs.
 

@@ -39,7 +39,7 @@ from models.params import ParameterSet, load_builtin
 
 # Integration of the flight ODE (2.4). DOP853 at these tolerances reproduces the analytic
 # no-drag projectile to well below 1e-8 m and the gravity-free drag solution
-# x = ln(1 + k v0 t)/k to below 1e-7 m (tests/test_flare.py).
+# x = ln(1 + k v0 t)/k to below 1e-7 m (tests/models/test_flare.py).
 SOLVER_METHOD = "DOP853"
 SOLVER_RTOL = 1e-10
 SOLVER_ATOL = 1e-10
@@ -418,7 +418,7 @@ def simulate_flare(height: float | None = None, angle_deg: float | None = None,
     (m/s = m/s + m/s^2 * s^2): ``a[k] delta`` is meant. We do not reproduce the printed
     scheme; we integrate the ODE (2.4) itself accurately (DOP853, tight tolerances) and
     sample it on the grid. The printed polynomials (2.7) therefore differ from this
-    trajectory by a few metres (tests/test_flare.py measures it).
+    trajectory by a few metres (tests/models/test_flare.py measures it).
     """
     params = _params_or_default(params)
     ejection = _resolve_ejection(params, height, angle_deg, speed, duration)

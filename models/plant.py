@@ -28,7 +28,7 @@ from models.params import ParameterSet
 # non-linear torques, the stiffest being the inner gimbal's omega^2 brake (3.18). The error
 # is second order in the step. The rule: the step keeps the position error of the thesis
 # step test (against solve_ivp) below 1 % of the 2 mrad accuracy goal on both gimbals
-# (tests/test_plants.py checks it; docs/performance.md has the measured errors and costs).
+# (tests/models/test_plants.py checks it; docs/performance.md has the measured errors and costs).
 DEFAULT_MAX_STEP = 1e-3
 
 

@@ -111,7 +111,7 @@ class AlphaBetaFilter:
     time since the last update instead, it is not the same filter and can diverge (a
     sample 0.2 ms after another makes beta / dt 50 times larger). A device therefore feeds
     it only on its tick and reads the rate estimate in between
-    (tests/test_device.py, tests/test_sensors.py)."""
+    (tests/hardware/test_device.py)."""
 
     def __init__(self, alpha: float, beta: float, period: float):
         if not (0 < alpha <= 1 and 0 <= beta < 2 and period > 0):

@@ -1,5 +1,5 @@
 /* The device state machine (device.h), from docs/protocol.md; hardware/device.py is the
- * Python device it must behave like (tests/test_firmware_device.py). */
+ * Python device it must behave like (tests/firmware/test_firmware_device.py). */
 #include "device.h"
 
 #include <stdbool.h>

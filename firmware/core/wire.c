@@ -1,6 +1,6 @@
 /* The wire layer (wire.h), as docs/protocol.md specifies it and hardware/protocol.py
  * implements it: the same candidates give the same frames and the same error reasons
- * (tests/test_firmware_wire.py). */
+ * (tests/firmware/test_firmware_wire.py). */
 #include "wire.h"
 
 #include "le.h"

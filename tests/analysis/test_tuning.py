@@ -136,7 +136,7 @@ def test_going_beyond_the_travel_costs_more_the_further_it_goes():
 def test_the_delayed_timing_is_what_a_jacobi_host_does():
     """One extra sample: the plant gets the first sample's command over the first step
     (the controller FMU outputs it in initialisation, the hosts apply it from the start;
-    tests/test_first_sample.py, tests/test_hosts.py), and then each command a step after
+    tests/fmus/test_first_sample.py, tests/fmus/test_hosts.py), and then each command a step after
     the sample that computed it, the controller told so (``delayed_host``): its first step
     computes its second sample. Replayed by hand on the run's own measurements."""
     problem = Problem("inner", load_builtin("inner"), lead=0.01)

@@ -7,7 +7,7 @@ tests hold to that reference). The rig's outer gimbal differs from the thesis mo
 (orchestration/rig/outer_gimbal.toml); the calibration starts from the thesis file and is
 told neither the values nor the effect. The virtual gimbal has the project's plant
 equations (stick-slip friction included): the calibration on data of a simulator that
-shares nothing with the project is tests/test_calibration_independent.py.
+shares nothing with the project is tests/calibration/test_calibration_independent.py.
 """
 
 from __future__ import annotations

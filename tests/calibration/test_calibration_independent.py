@@ -1,5 +1,5 @@
 """The calibration on data it did not make (issue 9): step tests from the independent rig
-(tests/independent_rig: its own integrator, stick-slip friction, 16-bit encoder, alpha-beta
+(tests/support/independent_rig: its own integrator, stick-slip friction, 16-bit encoder, alpha-beta
 rate, 1 mA current steps, sensor noise, parameters drawn within +-20 % of the thesis's),
 calibrated from the thesis model exactly as ``gimbal calibrate`` does.
 

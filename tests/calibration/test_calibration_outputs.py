@@ -187,7 +187,7 @@ def test_gimbal_loop_end_to_end(fmu_dir, tmp_path):
     """Step tests of both gimbals against the emulated rig (its own process, stick-slip
     friction), calibration, model-in-the-loop reruns: each gimbal's effect is found and the
     calibrated plants are far closer to the device than the thesis models. The tunings run
-    on a small budget (tests/test_loop_tuning.py checks that stage's figures)."""
+    on a small budget (tests/orchestration/test_loop_tuning.py checks that stage's figures)."""
     out = tmp_path / "loop"
     assert main(["loop", "--out", str(out), "--quiet", "--tune-generations", "2",
                  "--tune-rounds", "0", "--tune-polish-sweeps", "0"]) == 0

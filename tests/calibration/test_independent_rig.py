@@ -1,4 +1,4 @@
-"""Tests of the independent test rig (tests/independent_rig) against independent references.
+"""Tests of the independent test rig (tests/support/independent_rig) against independent references.
 
 The references are scipy.integrate.solve_ivp solutions of the same equations written out here
 again (the filter as a state, the friction phases restarted at terminal events), closed-form

@@ -1,7 +1,7 @@
 """``gimbal calibrate`` refusing bad input end to end (cli/calibrate.py): exit code 2, a
 message on stderr beginning ``gimbal: error: `` with one line per problem naming the file
 (and the line where it applies) and what was expected, no traceback, and nothing written
-into ``--out``. The reader itself is unit-tested in tests/test_calibration_data.py."""
+into ``--out``. The reader itself is unit-tested in tests/calibration/test_calibration_data.py."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Mistakes that used to get weaker messages than the rest (issue 25, item 4): each is now
 exit code 2 at load, naming the ``--set``, ``--vary`` or key and what was expected, before
-anything runs. (``--vary`` values: tests/test_sweep_settings.py.)"""
+anything runs. (``--vary`` values: tests/cosim/test_sweep_settings.py.)"""
 
 from __future__ import annotations
 

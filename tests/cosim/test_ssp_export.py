@@ -1,5 +1,5 @@
 """`gimbal export`: the SSP 1.0 archive, valid against the SSP 1.0 schemas that PyPI
-pyssp-standard ships, read by fmpy.ssp, and what it refuses (tests/test_hosts.py runs it in
+pyssp-standard ships, read by fmpy.ssp, and what it refuses (tests/fmus/test_hosts.py runs it in
 libcosim and Ecos)."""
 
 from __future__ import annotations

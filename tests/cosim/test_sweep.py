@@ -1,6 +1,6 @@
 """``gimbal sweep`` (cosim/sweep.py, cli/sweep.py): parsing, the design, failing samples,
 identical rows whatever the number of Dask workers, and whether the workers read the files
-by path or have them uploaded (faults: tests/test_sweep_faults.py)."""
+by path or have them uploaded (faults: tests/cosim/test_sweep_faults.py)."""
 
 from __future__ import annotations
 

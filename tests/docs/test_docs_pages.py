@@ -1,7 +1,7 @@
 """The docs pages say what the code does (issue 25, item 7): their tables of figures are the
 runs' figures, their examples run as written, their key lists are complete. (The option
-lists are generated: tests/test_cli_reference.py; docs/sweep.md's examples:
-tests/test_sweep_docs.py.)"""
+lists are generated: tests/cli/test_cli_reference.py; docs/sweep.md's examples:
+tests/docs/test_sweep_docs.py.)"""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The firmware's wire layer (firmware/core/wire.c) compiled for this machine as a shared
 library with the core's own flags (freestanding), called through ctypes: the C side of
-tests/test_firmware_wire.py."""
+tests/firmware/test_firmware_wire.py."""
 
 from __future__ import annotations
 

@@ -11,14 +11,14 @@ gimbal. The inner gimbal's criterion (2 mrad) is reported, not required: on the 
 mRMS is its first two samples' errors (the flare's rate step at t = 0, a measurement 4 ms
 old), 1.83 to 2.07 mrad against the virtual gimbal and the firmware's three builds, and the
 shipped inner tuning's first command (a 5.8 V kick for one step) makes it depend on how
-late the rig's second step is; the goal's strict xfail is in tests/test_first_sample.py
+late the rig's second step is; the goal's strict xfail is in tests/fmus/test_first_sample.py
 (the rig's second step late; docs/performance.md, "What holds the rig's inner figure").
 
 Bound: a run must complete when a core was free for it and the hypervisor took no CPU
-time from the machine meanwhile (tests/cpu_hog.py); otherwise it may have stopped safely
+time from the machine meanwhile (tests/support/cpu_hog.py); otherwise it may have stopped safely
 instead. A shared 2-core machine may stall a process for tens of milliseconds, so the link's
 reply timeout and the device watchdog are generous here (0.2 s and 0.5 s, as in
-tests/test_hardware.py's real-time run; the defaults' failure paths are the fault tests').
+tests/hardware/test_hardware.py's real-time run; the defaults' failure paths are the fault tests').
 The posix build's runs keep the default overrun budget (hardware/realtime.py; the
 emulated boards' runs count their overruns instead, ``EMULATED``) because the device
 processes are favoured as a rig's own microprocessor would be (niceness -20 for the posix

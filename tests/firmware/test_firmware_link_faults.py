@@ -1,4 +1,4 @@
-"""Link faults from outside the firmware: a byte-level fault proxy (tests/fault_proxy.py)
+"""Link faults from outside the firmware: a byte-level fault proxy (tests/firmware/fault_proxy.py)
 between the PC's GimbalLink and the posix firmware.
 
 The virtual gimbal's fault list (hardware/faults.py: garbage before a reply, a flipped bit,

@@ -1,4 +1,4 @@
-"""A non-Python FMI host (tests/c_host/fmi_host.c, plain C + dlopen) runs an FMU of the set
+"""A non-Python FMI host (tests/fmus/c_host/fmi_host.c, plain C + dlopen) runs an FMU of the set
 with the environment docs/fmu_hosts.md documents, and gets fmpy's trajectory bit for bit."""
 
 from __future__ import annotations
@@ -142,4 +142,4 @@ def test_doc_shows_the_environment_commands():
     doc = DOC.read_text(encoding="utf-8")
     for name, snippet in ENVIRONMENT_SNIPPETS.items():
         assert f'export {name}="$(.venv/bin/python -c "{snippet}")"' in doc, name
-    assert "tests/c_host/fmi_host.c" in doc
+    assert "tests/fmus/c_host/fmi_host.c" in doc

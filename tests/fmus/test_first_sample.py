@@ -2,7 +2,7 @@
 controller FMU outputs its first sample's command in initialisation mode, for the inputs set
 there; the project master propagates values there as libcosim and Ecos do, so a Jacobi run
 applies that command over [0, T) (analysis/closed_loop.py's delayed timing); the flare FMU's
-preview (``lead``). tests/test_hosts.py runs the same against libcosim and Ecos."""
+preview (``lead``). tests/fmus/test_hosts.py runs the same against libcosim and Ecos."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The FMUs: valid model descriptions, standalone simulation, the same numbers as the Python
 models they wrap, FMU state, tunable gains and failures reported as fmi2Error
-(tests/test_fmi_semantics.py has the FMI semantics in detail)."""
+(tests/fmus/test_fmi_semantics.py has the FMI semantics in detail)."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def test_plant_start_values_are_the_parameter_file_values(fmu_dir):
 
 @pytest.mark.parametrize("name", [n for n in NAMES if n != "GimbalHardware"])
 def test_fmu_simulates_standalone_with_fmpy(fmu_dir, name):
-    """(GimbalHardware needs a device: tests/test_hardware.py runs it against the virtual
+    """(GimbalHardware needs a device: tests/hardware/test_hardware.py runs it against the virtual
     gimbal.)"""
     md = read_model_description(str(fmu_dir / f"{name}.fmu"))
     inputs = {v.name for v in md.modelVariables if v.causality == "input"}

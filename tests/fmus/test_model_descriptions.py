@@ -1,5 +1,5 @@
 """Every FMU's modelDescription.xml: valid against the FMI 2.0 schema fmpy ships (beside
-fmpy.validation, tests/test_fmus.py), and carrying the metadata the catalog declares:
+fmpy.validation, tests/fmus/test_fmus.py), and carrying the metadata the catalog declares:
 DefaultExperiment, version, declared types with display unit mrad, the drive's hard
 limits, the runtime requirement, no direct feedthrough, the fixed step of the controllers."""
 

@@ -464,7 +464,7 @@ def documented_runs_twice(device: Emulator, tmp_path, capsys) -> tuple[list, boo
     ``device``, with the default settings (the link's, the watchdog's, the overrun budget):
     each completed run's exit code, metrics.json and output, once checked that its move to
     the start ended within the tolerance; and whether both completed (False: a run loaded
-    beyond a free core stopped safely instead, tests/cpu_hog.py, and the runs end there)."""
+    beyond a free core stopped safely instead, tests/support/cpu_hog.py, and the runs end there)."""
     runs = []
     for run in (1, 2):
         out = tmp_path / f"run{run}"
@@ -490,9 +490,9 @@ def test_documented_run_against_a_plain_emulator_twice_under_load(fmu_dir, tmp_p
     core kept busy: both complete, their exit code is their criteria's, the outer gimbal
     passes its criterion and tracks like the model-in-the-loop run. (The inner gimbal's
     2 mrad is not met in real time with the shipped tuning: its strict xfail is in
-    tests/test_first_sample.py.)"""
+    tests/fmus/test_first_sample.py.)"""
     # the model-in-the-loop run as the outer gimbal's reference (its inner criterion fails
-    # under the master's timing with the shipped tuning: tests/test_tuning.py)
+    # under the master's timing with the shipped tuning: tests/analysis/test_tuning.py)
     main(["run", str(FLARE), "--out", str(tmp_path / "mil")])
     assert json.loads((tmp_path / "mil" / "metrics.json").read_text())["status"] == "completed"
     mil = json.loads((tmp_path / "mil" / "metrics.json").read_text())["max_mrms"]["outer"]
@@ -510,7 +510,7 @@ def test_documented_run_against_a_plain_emulator_twice_under_load(fmu_dir, tmp_p
         assert judged["outer"] and metrics["approach"]["duration_s"] > 1.0, said
         outer.append(metrics["max_mrms"]["outer"])
     if not both:
-        return  # loaded beyond the hog: stopped safely (tests/cpu_hog.py)
+        return  # loaded beyond the hog: stopped safely (tests/support/cpu_hog.py)
     print(f"outer max mRMS: model-in-the-loop {mil * 1e3:.3f} mrad, rig runs "
           + ", ".join(f"{v * 1e3:.3f}" for v in outer) + " mrad")
     for value in outer:
@@ -529,7 +529,7 @@ def test_documented_spring_device_reaches_the_start_and_completes_twice(fmu_dir,
     demo runs to its end, no device fault, no refused move. (Whether the spring, which the
     demo's controllers do not know, leaves the criteria met is not asked here.)
 
-    The bound: on a core of its own (tests/cpu_hog.py's share) every run completes; on a
+    The bound: on a core of its own (tests/support/cpu_hog.py's share) every run completes; on a
     machine loaded beyond that it may instead stop safely on the overrun budget."""
     (tmp_path / "spring").mkdir()
     device = Emulator(tmp_path / "spring", documented_device_toml())

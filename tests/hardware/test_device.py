@@ -78,7 +78,7 @@ class PC:
     frame, a retransmission with another payload, a restarted PC's sequence numbers) and
     for device answers that the link judges (a stale acknowledgement, a repeated sequence
     number, a reset): those tests look at the bytes the device sends, not at the link's
-    verdict (tests/test_hardware.py has the link's). After a raw exchange the link has not
+    verdict (tests/hardware/test_hardware.py has the link's). After a raw exchange the link has not
     seen the device's frames; a HELLO (:meth:`hello`) lets it start over.
     """
 
@@ -612,7 +612,7 @@ def test_fault_drop_ignores_the_exchange_and_its_retransmission():
 
 
 # a reset, a repeated device seq and a stale acknowledgement are the link's to judge
-# (tests/test_hardware.py): here the raw writer shows the bytes the device sends
+# (tests/hardware/test_hardware.py): here the raw writer shows the bytes the device sends
 
 def test_fault_reset_reboots_before_the_exchange():
     pc = faulty(reset_at=2)

@@ -79,7 +79,7 @@ def test_real_time_run_keeps_the_overrun_budget_and_the_thesis_criterion(fmu_dir
     free for the run (make test runs the real-time tests alone; a step takes a few ms of its
     10 ms; the overruns measured under a CPU hog are in docs/performance.md); on a machine
     loaded beyond that (the share of a core measured just before the run) the run may
-    instead have stopped safely on the budget, and nothing else (tests/cpu_hog.py)."""
+    instead have stopped safely on the budget, and nothing else (tests/support/cpu_hog.py)."""
     with emulator(tmp_path, clock="realtime") as device:
         # a shared test machine may stall a process for tens of ms: generous link and
         # watchdog timeouts here (the fault tests check those paths)

@@ -396,7 +396,7 @@ def test_the_documented_run_completes_with_one_core_kept_busy(fmu_dir, tmp_path)
         output = run.communicate(timeout=300)[0]
     metrics = json.loads((out / "metrics.json").read_text())
     if not assert_kept_real_time_or_stopped_safely(metrics, machine, output):
-        return  # loaded beyond the hog: stopped safely, as it must (see tests/cpu_hog.py)
+        return  # loaded beyond the hog: stopped safely, as it must (see tests/support/cpu_hog.py)
     timing = metrics["timing"]
     assert timing["steps"] == 250
     assert timing["late_overruns"] <= timing["max_overruns"] == int(OVERRUN_SHARE * 250)

@@ -157,7 +157,7 @@ def test_link_dropout_trips_the_devices_watchdog_in_real_time(fmu_dir, tmp_path)
     own clock from the last set-point; a stall of the loaded PC shorter than 0.4 s trips
     nothing before the dropout (the acceptance suite's 0.15 s against 0.1 s needs a machine
     without stalls of 100 ms), and the dropout's 0.6 s exceed the watchdog whatever the
-    load (the link's reply timeout is 0.2 s, as in tests/test_hardware.py's run against a
+    load (the link's reply timeout is 0.2 s, as in tests/hardware/test_hardware.py's run against a
     real-time device: the 50 ms default is the rig's, not a loaded machine's). The run stops
     at the first exchange after the dropout, t = 1.6 s."""
     scenario = tmp_path / "held.toml"

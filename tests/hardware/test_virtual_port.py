@@ -148,7 +148,7 @@ def test_the_link_registers_the_scheme_itself():
 def test_the_hardware_fmu_runs_in_process_over_a_settings_file_url(fmu_dir, tmp_path):
     """flare_final_mil through GimbalHardware over ``virtual:///PATH`` (no emulator
     process, the device in lockstep): equal to the model-in-the-loop run whose plants
-    quantise like the encoder (as tests/test_hardware.py's swap equivalence)."""
+    quantise like the encoder (as tests/hardware/test_hardware.py's swap equivalence)."""
     import numpy as np
 
     from cosim.master import run

@@ -4,7 +4,7 @@ binaries folder; the win64 DLL's form (it is built here but cannot run here); th
 calibration's batched runs equal to the FMU's step-by-step plant bit for bit; a missing or
 stale library refused with the command that builds it.
 
-(The C code's equivalence with the Python reference is tests/test_c_plants.py.)"""
+(The C code's equivalence with the Python reference is tests/fmus/test_c_plants.py.)"""
 
 from __future__ import annotations
 
@@ -202,7 +202,7 @@ def test_library_sources_are_the_plants_and_the_binding_calls():
 
 @pytest.mark.parametrize("axis", AXES)
 def test_the_independent_rigs_step_tests_run_as_in_the_python_reference(axis):
-    """Today's trajectories on the independent rig's cases (tests/independent_rig): its step
+    """Today's trajectories on the independent rig's cases (tests/support/independent_rig): its step
     tests' voltages, each run from its first measured position, through the calibration base
     model with the case's true values and effect (each listed effect at its medium size, and
     none): the compiled plant (the fitting simulator's, the replays', the FMUs') is the

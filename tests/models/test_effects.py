@@ -18,7 +18,7 @@ from tests.support import plant_reference as ref
 
 DT = 0.01  # s
 # realistic sizes: a few per cent of the motor torque K i (0.026 N.m/A, about 1 A);
-# Stribeck friction is part of the stick-slip friction law: tests/test_friction.py
+# Stribeck friction is part of the stick-slip friction law: tests/models/test_friction.py
 TORQUE_CASES = {
     "harness_spring": {"stiffness": 0.02, "rest_position": 4.9},
     "torque_bias": {"torque": 0.002},

@@ -1,5 +1,5 @@
 """Stick-slip friction (models/friction.py) in the non-linear plant: against solve_ivp with
-events for the break-away and the stop (tests/plant_reference.py), and the behaviour a
+events for the break-away and the stop (tests/support/plant_reference.py), and the behaviour a
 true rest state must show: a gimbal under a torque below break-away does not move at all,
 a sliding gimbal stops and stays, and the threshold is where the friction law puts it."""
 

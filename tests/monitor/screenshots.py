@@ -2,7 +2,7 @@
 of a paced run, a hardware run's page (the move to the start, the device, the link), and
 ``gimbal view`` of a sweep, a calibration and a tuning, each made here from scratch.
 
-    .venv/bin/python -m tests.monitor_screenshots --out docs
+    .venv/bin/python -m tests.monitor.screenshots --out docs
 """
 
 from __future__ import annotations

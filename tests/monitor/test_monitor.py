@@ -1,7 +1,7 @@
 """The live view's parts without a browser (monitor/): the shared-memory ring, the address,
 the state the page shows against cosim/report.py's figures, a stalled server that must not
 block the run, /api/status over a real run, bad input. The pages in a real browser:
-tests/test_monitor_browser.py."""
+tests/monitor/test_monitor_browser.py."""
 
 from __future__ import annotations
 

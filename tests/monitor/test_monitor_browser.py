@@ -1,10 +1,10 @@
-"""The monitor's pages in a real browser (tests/browser.py: playwright driving Debian's
+"""The monitor's pages in a real browser (tests/support/browser.py: playwright driving Debian's
 chromium): `gimbal run --pace --monitor` watched while it runs, reloaded, watched twice,
 closed; `gimbal view` of a run, a sweep and a calibration folder.
 
 The live runs are paced model-in-the-loop runs of the demo lasting longer than a browser
 takes to start on a loaded machine. They run with --max-overruns 100000: whether a loaded
-machine keeps real time is the real-time tests' concern (tests/test_late_replies.py), not
+machine keeps real time is the real-time tests' concern (tests/hardware/test_late_replies.py), not
 the page's; bench/monitor.py compares the overruns with and without a browser.
 """
 

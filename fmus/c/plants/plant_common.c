@@ -5,7 +5,7 @@
  * flat state and the encoder.
  *
  * The operation order follows the Python code line by line: the C plants are tested
- * against it to 1e-9 (tests/test_c_plants.py), and after an event search a different
+ * against it to 1e-9 (tests/fmus/test_c_plants.py), and after an event search a different
  * rounding could move a switching instant. */
 #include <math.h>
 #include <stdarg.h>

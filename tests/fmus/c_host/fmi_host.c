@@ -1,5 +1,5 @@
 /*
- * fmi_host.c - a minimal FMI 2.0 co-simulation host (Linux), used by tests/test_c_host.py
+ * fmi_host.c - a minimal FMI 2.0 co-simulation host (Linux), used by tests/fmus/test_c_host.py
  * and docs/fmu_hosts.md to show how a non-Python tool loads the project's FMUs.
  *
  * Usage:
@@ -229,7 +229,7 @@ static int release(const Fmi2Api *api, fmi2Component component)
  * sometimes crashes (use after free). The set's FMUs avoid it themselves (their status
  * layer, fmus/shim/status_shim.c, registers the finalization with atexit); a host can still
  * finalize explicitly, once, after every instance is freed, as this one does unless
- * FMI_HOST_NO_FINALIZE is set (tests/test_c_host.py: a host that does not, like fmuCheck).
+ * FMI_HOST_NO_FINALIZE is set (tests/fmus/test_c_host.py: a host that does not, like fmuCheck).
  * The symbol is pythonfmu's own, other FMUs do not have it. */
 static void finalize_python(void *library)
 {

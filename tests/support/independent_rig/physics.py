@@ -27,7 +27,7 @@ integrated by the classical fourth-order Runge-Kutta method at a fixed step of a
 parameters, so ``h R / L <= 0.3``: well inside RK4's stability region (2.8), with a relative
 error of 2e-5 per step on the fast electrical transient, which itself dies out within a few
 steps. Against solve_ivp (rtol 1e-10) the position agrees to 1e-9 rad on step tests with
-stick-slip (tests/test_independent_rig.py).
+stick-slip (tests/calibration/test_independent_rig.py).
 
 Stick-slip is exact event handling. While sliding in direction ``s`` the friction sign is
 held at ``s`` for the whole step; when a step ends with ``s omega <= 0`` the zero crossing is
