@@ -39,7 +39,7 @@ from models.flare import FlareSetpoint
 #: the control period (s), the scenario's communication step
 PERIOD = 0.01
 #: a step's command reaches the device this late after the step's start (s): the hardware
-#: FMU's send_offset and half a SETPOINT round trip (tests/test_first_sample.py)
+#: FMU's send_offset and half a SETPOINT round trip (tests/fmus/test_first_sample.py)
 SEND_DELAY = 0.5e-3
 
 
