@@ -30,8 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from orchestration.emulator_process import EmulatorProcess  # noqa: E402
-from tests.browser import chromium, open_page, url_of  # noqa: E402
-from tests.test_monitor import long_flare  # noqa: E402
+from tests.support.browser import chromium, open_page, url_of  # noqa: E402
+from tests.support.scenarios import long_flare  # noqa: E402
 
 #: where each scenario's virtual gimbal starts: at the scenario's start (no move to it)
 START = {"flare": ("--initial-position", "inner=4.805", "--initial-position", "outer=2.08"),
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--browser-privileged", action="store_true",
                         help="let the browser raise its own threads' priority, as chromium "
                              "run as root does (default: dropped, as an operator's browser "
-                             "runs; tests/browser.py)")
+                             "runs; tests/support/browser.py)")
     args = parser.parse_args(argv)
     # the browser inherits the bench's niceness; the runs and devices set their own
     os.setpriority(os.PRIO_PROCESS, 0, args.browser_niceness)
