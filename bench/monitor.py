@@ -1,10 +1,12 @@
 """Does the live view slow a paced hardware run? Paced ``gimbal run --hardware`` runs against
-``gimbal emulate`` of three kinds, repeated and interleaved: without the monitor, with
-``--monitor`` and nobody watching, and with a browser (Debian's chromium via playwright)
-watching the page (started, as an operator's browser runs, without the right to raise
-its threads' priority; ``--browser-privileged`` keeps it). The overruns and the link's
-round-trip p99 of each, and whether the monitored runs lie within the unmonitored runs'
-run-to-run spread.
+``gimbal emulate`` of five kinds, repeated and interleaved: without the monitor; with
+``--monitor`` and nobody watching; with a browser (Debian's chromium via playwright)
+watching the page (started, as an operator's browser runs, without the right to raise its
+threads' priority; ``--browser-privileged`` keeps it); and, to tell what a browser's cost
+is, without the monitor beside a plain CPU load of the browser's size (``--load-share``)
+and without the monitor while the browser draws an unrelated page as often as the
+monitor's page updates. The overruns and the link's round-trip p99 of each, and whether the
+other kinds lie within the unmonitored runs' run-to-run spread.
 
     .venv/bin/python bench/monitor.py [--repeats 3] [--seconds 20]
 
@@ -29,6 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from monitor.server import STREAM_PERIOD_S  # noqa: E402
 from orchestration.emulator_process import EmulatorProcess  # noqa: E402
 from tests.support.browser import chromium, open_page, url_of  # noqa: E402
 from tests.support.scenarios import long_flare  # noqa: E402
@@ -52,29 +55,64 @@ def scenario_file(kind: str, seconds: float, work: Path) -> Path:
     return path
 
 
-#: the kinds of run compared: no monitor, the monitor's server with nobody watching, and the
-#: server with a browser watching the page
-KINDS = ("off", "server", "browser")
+#: the kinds of run compared: no monitor, the monitor's server with nobody watching, the
+#: server with a browser watching the page; and, to tell what a browser's cost is, no
+#: monitor beside a plain CPU load of the browser's size, and no monitor beside the browser
+#: drawing an unrelated page (:data:`OTHER_PAGE`) as often as the monitor's page updates
+KINDS = ("off", "server", "browser", "load", "page")
+#: the load's share of one core, by default the browser's while it watches a paced run
+#: (utime + stime of chromium's processes, docs/performance.md)
+LOAD_SHARE = 0.2
+#: the load: busy for a share of each of the page's update periods, asleep for the rest
+DUTY_LOAD = """
+import sys, time
+share, period = float(sys.argv[1]), float(sys.argv[2])
+while True:
+    start = time.perf_counter()
+    while time.perf_counter() - start < share * period:
+        pass
+    time.sleep((1.0 - share) * period)
+"""
+
+
+#: a page that is not the monitor's: a 2,000-point line redrawn every stream period
+OTHER_PAGE = """<canvas id="c" width="1300" height="900"></canvas><script>
+const g = document.getElementById("c").getContext("2d"); let k = 0;
+setInterval(() => {
+  g.clearRect(0, 0, 1300, 900); g.beginPath();
+  for (let i = 0; i < 2000; i++) g.lineTo(i * 0.65, 450 + 300 * Math.sin((i + k) / 50));
+  g.stroke(); k += 8;
+}, PERIOD_MS);
+</script>"""
 
 
 def one_run(work: Path, scenario: Path, kind: str, browser, tag: str, link: list[str],
-            start: tuple[str, ...]) -> dict:
-    """One paced hardware run of ``kind`` (:data:`KINDS`)."""
+            start: tuple[str, ...], load_share: float = LOAD_SHARE) -> dict:
+    """One paced hardware run of ``kind`` (:data:`KINDS`); ``load_share`` (of one core)
+    is the ``load`` kind's."""
     config = work / "device.toml"
     config.write_text("")
     out = work / tag
     with EmulatorProcess(config, work / f"{tag}.device.log", start) as device:
         args = [sys.executable, "-m", "cli.main", "run", str(scenario), "--hardware",
                 device.url, "--max-overruns", "100000", "--out", str(out), *link]
-        if kind != "off":
+        if kind in ("server", "browser"):
             args += ["--monitor", "0", "--linger", "0"]
+        load = subprocess.Popen([sys.executable, "-c", DUTY_LOAD, str(load_share),
+                                 str(STREAM_PERIOD_S)]) if kind == "load" else None
         run = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         page = None
         if kind == "browser":
             page = open_page(browser, url_of(run, r"monitor: (http://\S+/)"))
+        elif kind == "page":
+            page = browser.new_context(viewport={"width": 1400, "height": 1000}).new_page()
+            page.set_content(OTHER_PAGE.replace("PERIOD_MS", str(round(STREAM_PERIOD_S * 1e3))))
         output = run.communicate(timeout=900)[0]
-        watched = page.evaluate("window.monitor.updates") if page is not None else None
+        if load is not None:
+            load.kill()
+            load.wait()
+        watched = page.evaluate("window.monitor.updates") if kind == "browser" else None
         if page is not None:
             page.context.close()
     metrics = json.loads((out / "metrics.json").read_text())
@@ -114,7 +152,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="let the browser raise its own threads' priority, as chromium "
                              "run as root does (default: dropped, as an operator's browser "
                              "runs; tests/support/browser.py)")
+    parser.add_argument("--load-share", type=float, default=LOAD_SHARE,
+                        help=f"the load kind's share of one core (default {LOAD_SHARE}: the "
+                             "browser's)")
     args = parser.parse_args(argv)
+    if not 0.0 < args.load_share < 1.0:
+        parser.error(f"--load-share {args.load_share:g}: expected a share of one core "
+                     "between 0 and 1")
     # the browser inherits the bench's niceness; the runs and devices set their own
     os.setpriority(os.PRIO_PROCESS, 0, args.browser_niceness)
     link = [f"--set=hardware.watchdog={args.watchdog}", f"--set=hardware.timeout={args.timeout}"]
@@ -128,15 +172,17 @@ def main(argv: list[str] | None = None) -> int:
                 tag = f"{kind}{k}"
                 started = time.monotonic()
                 rows.append(one_run(work, scenario, kind, browser, tag, link,
-                                    START[args.scenario]))
+                                    START[args.scenario], args.load_share))
                 print(f"  {tag}: {rows[-1]} ({time.monotonic() - started:.0f} s)", flush=True)
     print(f"\npaced hardware runs ({args.scenario}) of {args.seconds:g} s "
           f"({args.seconds * 100:.0f} steps) against gimbal emulate: no monitor (off), the "
-          f"monitor's server alone (server), the server and a browser (browser); "
+          f"monitor's server alone (server), the server and a browser (browser), no monitor "
+          f"beside a load of {args.load_share:g} of a core (load), no monitor beside the "
+          f"browser drawing another page (page); "
           f"{' '.join(link)}; the browser at niceness {args.browser_niceness}, "
           f"{'allowed' if args.browser_privileged else 'not allowed'} to raise it")
     print(f"{'':>28}{'min':>10}{'median':>10}{'max':>10}")
-    verdict = []
+    verdict, diagnosis = [], []
     for key in ("overruns", "late_overruns", "round_trip_p99_ms", "lateness_p99_ms",
                 "step_p99_ms"):
         figures = {}
@@ -154,12 +200,21 @@ def main(argv: list[str] | None = None) -> int:
                 agree = off[0] <= on[1] <= off[2]
                 verdict.append(f"{key} {kind}: {'agree' if agree else 'DIFFER'} (median "
                                f"{on[1]:.3f}, off {off[0]:.3f}..{off[2]:.3f})")
+            seen = figures["browser"][1]
+            for other in ("load", "page"):
+                low, _, high = figures[other]
+                like = low <= seen <= high
+                diagnosis.append(f"{key} browser against {other}: "
+                                 f"{'alike' if like else 'unlike'} (browser median "
+                                 f"{seen:.3f}, {other} {low:.3f}..{high:.3f})")
     updates = [r["page_updates"] for r in rows if r["kind"] == "browser"]
     print(f"page updates per run: {updates} (about {statistics.median(updates) / args.seconds:.1f}"
           " a second of run)")
-    for line in verdict:
+    for line in verdict + diagnosis:
         print(line)
-    return 0 if all("agree" in v for v in verdict) else 1
+    # the issue's bound is on the monitor's kinds; the load is the diagnosis beside them
+    return 0 if all("agree" in v for v in verdict if v.split(":")[0].split()[-1]
+                    in ("server", "browser")) else 1
 
 
 if __name__ == "__main__":
