@@ -27,6 +27,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from urllib.parse import quote
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -60,6 +61,8 @@ def scenario_file(kind: str, seconds: float, work: Path) -> Path:
 #: monitor beside a plain CPU load of the browser's size, and no monitor beside the browser
 #: drawing an unrelated page (:data:`OTHER_PAGE`) as often as the monitor's page updates
 KINDS = ("off", "server", "browser", "load", "page")
+#: the kinds that only tell what the browser's cost is: the issue's bound is not on them
+DIAGNOSTIC = ("load", "page")
 #: the load's share of one core, by default the browser's while it watches a paced run
 #: (utime + stime of chromium's processes, docs/performance.md)
 LOAD_SHARE = 0.2
@@ -106,8 +109,8 @@ def one_run(work: Path, scenario: Path, kind: str, browser, tag: str, link: list
         if kind == "browser":
             page = open_page(browser, url_of(run, r"monitor: (http://\S+/)"))
         elif kind == "page":
-            page = browser.new_context(viewport={"width": 1400, "height": 1000}).new_page()
-            page.set_content(OTHER_PAGE.replace("PERIOD_MS", str(round(STREAM_PERIOD_S * 1e3))))
+            html = OTHER_PAGE.replace("PERIOD_MS", str(round(STREAM_PERIOD_S * 1e3)))
+            page = open_page(browser, "data:text/html," + quote(html))
         output = run.communicate(timeout=900)[0]
         if load is not None:
             load.kill()
@@ -198,10 +201,10 @@ def main(argv: list[str] | None = None) -> int:
                 # overlap)
                 on = figures[kind]
                 agree = off[0] <= on[1] <= off[2]
-                verdict.append(f"{key} {kind}: {'agree' if agree else 'DIFFER'} (median "
-                               f"{on[1]:.3f}, off {off[0]:.3f}..{off[2]:.3f})")
+                verdict.append((kind, agree, f"{key} {kind}: {'agree' if agree else 'DIFFER'} "
+                                f"(median {on[1]:.3f}, off {off[0]:.3f}..{off[2]:.3f})"))
             seen = figures["browser"][1]
-            for other in ("load", "page"):
+            for other in DIAGNOSTIC:
                 low, _, high = figures[other]
                 like = low <= seen <= high
                 diagnosis.append(f"{key} browser against {other}: "
@@ -210,11 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     updates = [r["page_updates"] for r in rows if r["kind"] == "browser"]
     print(f"page updates per run: {updates} (about {statistics.median(updates) / args.seconds:.1f}"
           " a second of run)")
-    for line in verdict + diagnosis:
+    for line in [text for _, _, text in verdict] + diagnosis:
         print(line)
-    # the bound is on the monitor's kinds; the load is the diagnosis beside them
-    return 0 if all("agree" in v for v in verdict if v.split(":")[0].split()[-1]
-                    in ("server", "browser")) else 1
+    return 0 if all(agree for kind, agree, _ in verdict if kind not in DIAGNOSTIC) else 1
 
 
 if __name__ == "__main__":
