@@ -51,9 +51,7 @@ class SetpointSlave(DeclaredSlave):
 
     def refresh_outputs(self) -> None:
         # every step: written into the values directly, no dict per step
-        v = self.values
-        (v["inner"], v["outer"], v["inner_rate"], v["outer_rate"], v["inner_acceleration"],
-         v["outer_acceleration"]) = self._output_values()
+        self.values.update(zip(OUTPUTS, self._output_values(), strict=True))
 
     def extra_state(self) -> dict[str, Any]:
         return {"time": getattr(self, "_time", self._start_time)}
