@@ -12,7 +12,9 @@ k = 1..K as metrics.json counts it, is at least
     min over (u_0, u_1) in [-24, 24] V of max over the lateness of
         max(|e_1|, sqrt((e_1^2 + e_2^2) / 2)).
 
-The search (Nelder-Mead from a grid of starts on the non-linear inner plant of
+The two commands are played by :class:`Scripted` through analysis/closed_loop.py's rig
+timing (its ``late`` and ``sample_lead``: the same model the tests and the tuner use). The
+search (Nelder-Mead from a grid of starts on the non-linear inner plant of
 models/data/inner.toml) finds such a pair; its figure bounds the true minimum from above,
 so a figure below 2 mrad says that the first two samples do not hold the goal out of reach.
 
@@ -22,7 +24,6 @@ so a figure below 2 mrad says that the first two samples do not hold the goal ou
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from scipy.optimize import minimize
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from analysis.closed_loop import simulate_closed_loop
 from hardware.link_defaults import SAMPLE_LEAD
 from models import make_plant
 from models.drive import VOLTAGE_LIMIT
@@ -43,28 +45,31 @@ PERIOD = 0.01
 SEND_DELAY = 0.5e-3
 
 
-def first_errors(plant, setpoint, commands: tuple[float, float], late: float,
-                 sample_lead: float = SAMPLE_LEAD) -> tuple[float, float]:
-    """The errors (rad) of samples 1 and 2 when the first command acts from
-    ``SEND_DELAY`` and the second from ``PERIOD + SEND_DELAY + late`` (s); 0 V before."""
-    plant.reset(setpoint(0.0))
-    schedule = [(0.0, 0.0), (SEND_DELAY, commands[0]), (PERIOD + SEND_DELAY + late, commands[1])]
-    now, errors = 0.0, []
-    for k in (1, 2):
-        due = k * PERIOD - sample_lead
-        for (start, volts), (end, _) in zip(schedule, [*schedule[1:], (math.inf, 0.0)],
-                                            strict=True):
-            a, b = max(start, now), min(end, due)
-            if b > a:
-                plant.step(volts, b - a)
-                now = b
-        errors.append(setpoint(k * PERIOD) - plant.position)
-    return errors[0], errors[1]
+class Scripted:
+    """A "controller" that plays given commands (V), one a sample, whatever it measures:
+    any controller's first commands, for :func:`analysis.closed_loop.simulate_closed_loop`."""
+
+    def __init__(self, commands, period: float = PERIOD):
+        self.commands, self.period, self.k = list(commands), period, 0
+
+    def reset(self, setpoint: float, measured: float) -> None:
+        self.k = 0
+
+    def first_output(self, *inputs: float) -> float:
+        return self.commands[0]
+
+    def update(self, *inputs: float) -> float:
+        u = self.commands[self.k]
+        self.k += 1
+        return u
 
 
-def two_sample_mrms(e1: float, e2: float) -> float:
-    """The larger of the first two mRMS values (4.3), counted from k = 1 (rad)."""
-    return max(abs(e1), math.sqrt((e1 * e1 + e2 * e2) / 2.0))
+def first_two(plant, setpoint, commands, late: float):
+    """The run of the first two samples (analysis.closed_loop.ClosedLoopRun) when the first
+    command acts from ``SEND_DELAY`` and the second from ``PERIOD + SEND_DELAY + late`` (s);
+    0 V before."""
+    return simulate_closed_loop(plant, Scripted(commands), setpoint, 2 * PERIOD,
+                                sample_lead=SAMPLE_LEAD, late=[SEND_DELAY, SEND_DELAY + late])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,10 +81,12 @@ def main(argv: list[str] | None = None) -> int:
     plant = make_plant("inner", "nonlinear")
     timings = (0.0, args.late)
 
+    def setpoint(t: float) -> float:
+        return flare(t)[0]
+
     def worst(u) -> float:
         u = np.clip(u, -VOLTAGE_LIMIT, VOLTAGE_LIMIT)
-        return max(two_sample_mrms(*first_errors(plant, lambda t: flare(t)[0], tuple(u), d))
-                   for d in timings)
+        return max(first_two(plant, setpoint, u, d).max_mrms for d in timings)
 
     best = None
     for u0 in np.linspace(0.0, VOLTAGE_LIMIT, 9):
@@ -94,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  first two commands {u[0]:.3f} V, {u[1]:.3f} V: the larger of the first two "
           f"mRMS values {best.fun * 1e3:.3f} mrad in the worse timing")
     for d in timings:
-        e1, e2 = first_errors(plant, lambda t: flare(t)[0], tuple(u), d)
+        e1, e2 = first_two(plant, setpoint, u, d).error[1:3]
         print(f"  lateness {d * 1e3:g} ms: errors {e1 * 1e3:.3f}, {e2 * 1e3:.3f} mrad")
     return 0
 
