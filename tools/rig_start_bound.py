@@ -33,16 +33,14 @@ from scipy.optimize import minimize
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.closed_loop import simulate_closed_loop
-from hardware.link_defaults import SAMPLE_LEAD
+from hardware.link_defaults import PERIOD, SAMPLE_LEAD, SEND_OFFSET
 from models import make_plant
 from models.drive import VOLTAGE_LIMIT
 from models.flare import FlareSetpoint
 
-#: the control period (s), the scenario's communication step
-PERIOD = 0.01
 #: a step's command reaches the device this late after the step's start (s): the hardware
-#: FMU's send_offset and half a SETPOINT round trip (tests/fmus/test_first_sample.py)
-SEND_DELAY = 0.5e-3
+#: FMU's send_offset (the link's own latency not counted)
+SEND_DELAY = SEND_OFFSET
 
 
 class Scripted:
