@@ -6,7 +6,9 @@ threads' priority; ``--browser-privileged`` keeps it); and, to tell what a brows
 is, without the monitor beside a plain CPU load of the browser's size (``--load-share``)
 and without the monitor while the browser draws an unrelated page as often as the
 monitor's page updates. The overruns and the link's round-trip p99 of each, and whether the
-other kinds lie within the unmonitored runs' run-to-run spread.
+other kinds lie within the unmonitored runs' run-to-run spread: the median of each kind
+within the range of the unmonitored runs; a median above that range is a cost of the kind
+and the exit code 1, one below it is only named.
 
     .venv/bin/python bench/monitor.py [--repeats 3] [--seconds 20]
 
@@ -199,10 +201,17 @@ def main(argv: list[str] | None = None) -> int:
                 # the monitored median within the unmonitored runs' range (overlapping
                 # ranges alone are not agreement: with three runs a kind they nearly always
                 # overlap)
+                # overlap); a median below the range is named, but only one above it is a
+                # cost of the kind (the exit code): added work cannot speed a run up
                 on = figures[kind]
                 agree = off[0] <= on[1] <= off[2]
-                verdict.append((kind, agree, f"{key} {kind}: {'agree' if agree else 'DIFFER'} "
-                                f"(median {on[1]:.3f}, off {off[0]:.3f}..{off[2]:.3f})"))
+                slower = on[1] > off[2]
+                above = sum(1 for r in rows if r["kind"] == kind and r[key] > off[2])
+                word = "agree" if agree else "SLOWER" if slower else "faster"
+                verdict.append((kind, not slower,
+                                f"{key} {kind}: {word} (median {on[1]:.3f}, off "
+                                f"{off[0]:.3f}..{off[2]:.3f}; {above} of {args.repeats} "
+                                "runs above the off runs' max)"))
             seen = figures["browser"][1]
             for other in DIAGNOSTIC:
                 low, _, high = figures[other]
@@ -215,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
           " a second of run)")
     for line in [text for _, _, text in verdict] + diagnosis:
         print(line)
-    return 0 if all(agree for kind, agree, _ in verdict if kind not in DIAGNOSTIC) else 1
+    return 0 if all(fine for kind, fine, _ in verdict if kind not in DIAGNOSTIC) else 1
 
 
 if __name__ == "__main__":

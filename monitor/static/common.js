@@ -15,7 +15,28 @@ function el(tag, attrs = {}, text = "") {
   return e;
 }
 
-// uPlot charts (uPlot.iife.js from the uplot-python package)
+// text and attributes written only when they change: an unchanged cell costs the page no
+// style, layout or paint at its next update
+function setText(node, text) {
+  if (node.textContent !== text) node.textContent = text;
+}
+function setAttr(node, name, value) {
+  if (node.getAttribute(name) !== value) node.setAttribute(name, value);
+}
+
+// uPlot charts (uPlot.iife.js from the uplot-python package). Their canvases are opaque,
+// painted white at each redraw: the compositor then copies a chart instead of blending it
+// over the page, which is most of what a live page costs a software-composited browser
+// (docs/performance.md, Live view)
+let opaqueCanvas = false;
+const plainGetContext = HTMLCanvasElement.prototype.getContext;
+HTMLCanvasElement.prototype.getContext = function (kind, attrs) {
+  return plainGetContext.call(this, kind, opaqueCanvas && kind === "2d" ? { ...attrs, alpha: false } : attrs);
+};
+function paintWhite(u) {
+  const ctx = u.ctx;
+  ctx.save(); ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, ctx.canvas.width, ctx.canvas.height); ctx.restore();
+}
 const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
                 "#7f7f7f", "#bcbd22", "#17becf"];
 function chartWidth() { return Math.max(400, document.querySelector("main").clientWidth - 40); }
@@ -25,19 +46,23 @@ function chart(parent, { title, xlabel, ylabel, series, height = 200, sync, xRan
   if (id) box.id = id;
   parent.append(box);
   const opts = {
-    title, width: chartWidth(), height, hooks: hooks || {},
+    title, width: chartWidth(), height,
+    hooks: { ...(hooks || {}), drawClear: [paintWhite, ...((hooks || {}).drawClear || [])] },
     cursor: sync ? { sync: { key: sync } } : {},
     scales: { x: { time: false, ...(xRange ? { range: typeof xRange === "function" ? () => xRange() : xRange } : {}) } },
     axes: [{ label: xlabel }, { label: ylabel, size: 60 }],
     series: [{ label: xlabel }, ...series.map((s, i) => {
       const color = s.color || COLORS[i % COLORS.length];
-      const spec = { label: s.label, stroke: color, width: 1.5, dash: s.dash, points: { show: false } };
+      // 1 px: a hairline, which the canvas draws several times faster than a wider stroke
+      const spec = { label: s.label, stroke: color, width: 1, dash: s.dash, points: { show: false } };
       if (s.points) Object.assign(spec, { paths: () => null, points: { show: true, size: 7, fill: color, stroke: color } });
       if (s.bars) Object.assign(spec, { paths: uPlot.paths.bars({ size: [0.9, 40] }), fill: color + "99" });
       return spec;
     })],
   };
-  const u = new uPlot(opts, [[], ...series.map(() => [])], box);
+  opaqueCanvas = true;  // uPlot makes its canvas and context here
+  let u;
+  try { u = new uPlot(opts, [[], ...series.map(() => [])], box); } finally { opaqueCanvas = false; }
   box.uplot = u;
   return u;
 }

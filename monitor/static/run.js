@@ -118,46 +118,68 @@ function showApproach(d) {
   approachCharts[1].setData([t, ...axes.map((a) => col(`${a}.voltage`))]);
 }
 
+// the status cards' rows are made once (and again only when the set of rows changes); each
+// update then writes only the cells whose text changed
+function rows(table, keys, make) {
+  const key = keys.join("\n");
+  if (table.dataset.keys !== key) {
+    table.replaceChildren(...keys.map(make));
+    table.dataset.keys = key;
+  }
+}
+
+function cell(id) { return el("td", { id }); }
+
 function showStatus(s) {
   const st = document.getElementById("state");
-  st.textContent = s.state; st.className = `badge ${s.state}`;
-  document.getElementById("time").textContent = fmt(s.time, 2);
-  document.getElementById("stop-time").textContent = fmt(s.stop_time, 2);
-  const table = document.getElementById("mrms");
-  table.replaceChildren(el("tr", {}, ""));
-  table.firstChild.append(el("td", {}, ""), el("td", {}, "max"), el("td", {}, "now"), el("td", {}, "error"));
-  for (const [g, v] of Object.entries(s.max_mrms)) {
+  setText(st, s.state); setAttr(st, "class", `badge ${s.state}`);
+  setText(document.getElementById("time"), fmt(s.time, 2));
+  setText(document.getElementById("stop-time"), fmt(s.stop_time, 2));
+  const gimbals = Object.keys(s.max_mrms);
+  rows(document.getElementById("mrms"), ["", ...gimbals], (g) => {
     const row = el("tr");
-    const cls = v === null ? "" : v < s.goal ? "ok" : "bad";
-    row.append(el("td", {}, g),
-      el("td", { id: `max-mrms-${g}`, "data-value": v === null ? "" : String(v), class: cls }, mrad(v)),
-      el("td", { id: `mrms-${g}` }, mrad(s.mrms[g])), el("td", { id: `error-${g}` }, mrad(s.error[g])));
-    table.append(row);
+    if (g === "") row.append(el("td"), el("td", {}, "max"), el("td", {}, "now"), el("td", {}, "error"));
+    else row.append(el("td", {}, g), cell(`max-mrms-${g}`), cell(`mrms-${g}`), cell(`error-${g}`));
+    return row;
+  });
+  for (const g of gimbals) {
+    const v = s.max_mrms[g], max = document.getElementById(`max-mrms-${g}`);
+    setText(max, mrad(v));
+    setAttr(max, "data-value", v === null ? "" : String(v));
+    setAttr(max, "class", v === null ? "" : v < s.goal ? "ok" : "bad");
+    setText(document.getElementById(`mrms-${g}`), mrad(s.mrms[g]));
+    setText(document.getElementById(`error-${g}`), mrad(s.error[g]));
   }
   const ov = document.getElementById("overruns");
-  ov.textContent = s.overruns === null ? "not paced" : String(s.overruns);
-  ov.dataset.value = s.overruns === null ? "" : String(s.overruns);
-  ov.className = "big " + (s.late_overruns > s.max_overruns ? "bad" : "ok");
-  document.getElementById("overrun-budget").textContent = s.overruns === null ? "" :
-    `${s.late_overruns} late of ${s.max_overruns} allowed`;
-  const link = document.getElementById("link");
-  link.replaceChildren();
-  const rt = el("tr"); rt.append(el("td", {}, "round trip"),
-    el("td", { id: "round-trip" }, s.round_trip === null ? "n/a" : fmt(s.round_trip, 3, 1e3) + " ms"));
-  link.append(rt);
-  for (const [k, v] of Object.entries(s.link || {})) {
+  setText(ov, s.overruns === null ? "not paced" : String(s.overruns));
+  setAttr(ov, "data-value", s.overruns === null ? "" : String(s.overruns));
+  setAttr(ov, "class", "big " + (s.late_overruns > s.max_overruns ? "bad" : "ok"));
+  setText(document.getElementById("overrun-budget"), s.overruns === null ? "" :
+    `${s.late_overruns} late of ${s.max_overruns} allowed`);
+  const link = s.link || {}, counts = Object.keys(link);
+  rows(document.getElementById("link"), ["round-trip", ...(counts.length ? counts : ["none"])], (k) => {
     const row = el("tr");
-    row.append(el("td", {}, k.replace(/_/g, " ")),
-               el("td", { id: `link-${k}`, "data-value": String(v) }, v === null ? "n/a" : String(v)));
-    link.append(row);
+    if (k === "round-trip") row.append(el("td", {}, "round trip"), cell("round-trip"));
+    else if (k === "none" && !counts.length) row.append(el("td", {}, "no hardware link"));
+    else row.append(el("td", {}, k.replace(/_/g, " ")), cell(`link-${k}`));
+    return row;
+  });
+  setText(document.getElementById("round-trip"),
+          s.round_trip === null ? "n/a" : fmt(s.round_trip, 3, 1e3) + " ms");
+  for (const k of counts) {
+    const v = link[k], c = document.getElementById(`link-${k}`);
+    setText(c, v === null ? "n/a" : String(v));
+    setAttr(c, "data-value", String(v));
   }
-  if (!Object.keys(s.link || {}).length) link.append(el("tr", {}, "no hardware link"));
-  const dev = document.getElementById("device-status");
-  dev.replaceChildren();
-  if (s.device) {
-    for (const f of s.device.status) dev.append(el("span", { class: ALARMS.has(f) ? "chip alarm" : "chip" }, f));
-    document.getElementById("device-fault").textContent = s.device.fault || "none";
-  } else { dev.textContent = "model in the loop"; document.getElementById("device-fault").textContent = "–"; }
+  const dev = document.getElementById("device-status"), fault = document.getElementById("device-fault");
+  const chips = s.device ? s.device.status : [];
+  const shown = s.device ? chips.join(" ") : "model in the loop";
+  if (dev.dataset.shown !== shown) {
+    dev.dataset.shown = shown;
+    if (s.device) dev.replaceChildren(...chips.map((f) => el("span", { class: ALARMS.has(f) ? "chip alarm" : "chip" }, f)));
+    else dev.textContent = shown;
+  }
+  setText(fault, s.device ? s.device.fault || "none" : "–");
 }
 
 function showEvents(d) {
