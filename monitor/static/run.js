@@ -46,7 +46,7 @@ let charts = [], approachCharts = null;
 // while the run runs the charts show its last LIVE_WINDOW_S, as a scope does (a redraw then
 // costs the same at any length of run); the whole run once it has ended
 const LIVE_WINDOW_S = 20;
-let xRange = [0, 1];
+let xRange = [0, 1], first = 0;
 // every time the page holds (tests: the whole run, not only the window drawn)
 window.monitorTimes = () => (charts.length ? charts[0].data[0] : []);
 
@@ -59,8 +59,19 @@ function setupPlot(m) {
     const u = chart(box, { title: p.title, xlabel: "time (s)", ylabel: p.title.replace(/^.*\((.*)\).*$/, "$1"),
                            series, height: PANEL_PX, sync: "run", xRange: () => xRange });
     charts.push({ u, traces: p.traces.map((t) => ({ index: m.point_columns.indexOf(t.col), scale: t.scale || 1 })),
-                  goal: p.goal, data: [[], ...series.map(() => [])] });
+                  goal: p.goal, data: [[], ...series.map(() => [])], visible: true, stale: false });
   }
+  // while the run runs, a chart scrolled out of view is not redrawn (a browser would raster
+  // it all the same); it is redrawn as it comes into view
+  const byBox = new Map(charts.map((c) => [c.u.root.parentElement, c]));
+  const seen = new IntersectionObserver((entries) => {
+    for (const e of entries) {
+      const c = byBox.get(e.target);
+      c.visible = e.isIntersecting;
+      if (c.visible && c.stale) drawChart(c);
+    }
+  });
+  for (const box of byBox.keys()) seen.observe(box);
 }
 
 function extend(points) {
@@ -85,9 +96,18 @@ function draw(live) {
   xRange = live ? [from, Math.max(from + LIVE_WINDOW_S, last)].map((x) => Math.min(x, Math.max(meta.stop_time, last)))
                 : [meta.start_time, Math.max(meta.stop_time, last)];
   if (xRange[1] <= xRange[0]) xRange = [meta.start_time, meta.stop_time];
-  let first = 0;
+  first = 0;
   if (live) { let lo = 0, hi = times.length; while (lo < hi) { const mid = (lo + hi) >> 1; if (times[mid] < from) lo = mid + 1; else hi = mid; } first = lo; }
-  for (const c of charts) c.u.setData(first ? c.data.map((col) => col.slice(first)) : c.data);
+  for (const c of charts) {
+    if (live && !c.visible) c.stale = true;
+    else drawChart(c);
+  }
+}
+
+// one chart, drawn from the window's first point (draw)
+function drawChart(c) {
+  c.stale = false;
+  c.u.setData(first ? c.data.map((col) => col.slice(first)) : c.data);
 }
 
 function showApproach(d) {
