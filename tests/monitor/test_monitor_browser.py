@@ -134,6 +134,39 @@ def test_the_page_loads_grows_while_the_run_runs_and_ends_with_metrics_json(brow
         stop(run)
 
 
+def last_drawn(page, index: int) -> float:
+    """The last time (s) run chart ``index`` has drawn (-1: the bottom one)."""
+    return page.evaluate(f"""() => [...document.querySelectorAll('#plot-run .chart')]
+        .at({index}).uplot.data[0].at(-1) ?? null""")
+
+
+@pytest.mark.realtime
+def test_a_chart_out_of_view_waits_and_is_drawn_up_to_date_as_it_comes_into_view(
+        browser, fmu_dir, tmp_path):
+    """While the run runs, the bottom chart (below the 1000 px viewport) is not redrawn
+    while the top one is; scrolled into view it shows the run up to its latest rows."""
+    run, url, _ = live_run(tmp_path, INTERACTIVE_S, linger=0)
+    try:
+        page = open_page(browser, url)
+        wait(page, "window.monitor.points > 0")
+        below = page.evaluate("""() => [...document.querySelectorAll('#plot-run .chart')]
+            .at(-1).getBoundingClientRect().top""")
+        assert below > 1000, f"the bottom chart is in view at the start ({below} px)"
+        hidden = last_drawn(page, -1)
+        top = last_drawn(page, 0)
+        wait(page, f"""[...document.querySelectorAll('#plot-run .chart')][0]
+            .uplot.data[0].at(-1) > {top} + 2""")
+        assert last_drawn(page, -1) == hidden, "a chart out of view was redrawn"
+        assert status(url)["state"] == "running", "the run ended before the page scrolled"
+        page.evaluate("""() => [...document.querySelectorAll('#plot-run .chart')].at(-1)
+            .scrollIntoView()""")
+        wait(page, f"""[...document.querySelectorAll('#plot-run .chart')].at(-1)
+            .uplot.data[0].at(-1) > {top} + 2""")
+        assert not page.errors
+    finally:
+        stop(run)
+
+
 @pytest.mark.realtime
 def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alone(
         browser, fmu_dir, tmp_path):
