@@ -245,3 +245,17 @@ def test_encoder_quantisation_equals_python(lib):
     encoder = Encoder(int(load_builtin("inner").value("sensors.encoder_counts")))
     for x in np.linspace(4.8, 5.2, 101):
         assert lib.plant_encoder_quantize(x, encoder.counts_per_rev) == encoder.quantize(x)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 24, found 2026-12-24, not mended: pressed into "
+                   "the outer end stop (2.0805 rad) at 0 V and creeping back at 5 mrad/s, "
+                   "the C plant's rate chatters between -5.0 and -5.5 mrad/s from one "
+                   "millisecond to the next where models/ settles at -4.81; 5.4e-4 rad/s "
+                   "apart after 290 ms. The random sequences above meet this case only when "
+                   "Hypothesis draws these constants (it draws some from the modules "
+                   "imported before it runs)")
+def test_creeping_out_of_the_outer_end_stop_equals_python(lib):
+    """24 V for 120 ms from 2.0 rad drives the outer gimbal into its upper end stop; 0 V
+    for 170 ms then lets it creep back out."""
+    py, c = pair(lib, "outer", "nonlinear")
+    assert run_both(py, c, [24.0] * 12 + [0.0] * 17, 0.01, 2.0) < TOL
