@@ -8,7 +8,9 @@ Two other timings, those of other hosts and of the rig, are options of
 :func:`simulate_closed_loop`: ``delay_samples`` (a Jacobi host, libcosim or Ecos, applies
 the voltage one step later: ``delay_samples = 1``) and ``sample_lead`` (the hardware FMU
 measures the position ``sample_lead`` seconds before the end of each step,
-fmus/catalog.py ``sample_lead``).
+fmus/catalog.py ``sample_lead``). With the rig's timing each error compares the position
+with the set point when it was measured, as cosim/report.py does with the hardware FMU's
+``sample_time``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers import Controller
-from measures.accuracy import MRMS_WINDOW, moving_rms
+from measures.accuracy import MRMS_WINDOW, errors_when_measured, moving_rms
 from models import Plant
 
 
@@ -37,6 +39,9 @@ class ClosedLoopRun:
         the voltage (V) the plant got from t_k on.
     peak_current : float
         Largest |current| (A) at the samples and measurements (NaN: not recorded).
+    measured_at : ndarray, optional
+        When each sample's position was measured (s), where that is not t_k (the rig's
+        timing: ``sample_lead``, ``late``).
     """
 
     t: np.ndarray
@@ -46,11 +51,16 @@ class ClosedLoopRun:
     current: np.ndarray
     voltage: np.ndarray
     peak_current: float = float("nan")
+    measured_at: np.ndarray | None = None
 
     @property
     def error(self) -> np.ndarray:
-        """Position error theta_sp - theta_m (rad)."""
-        return self.setpoint - self.position
+        """Position error theta_sp - theta_m (rad), each against the set point when its
+        position was measured (``measured_at``), as cosim/report.py takes a rig's."""
+        if self.measured_at is None:
+            return self.setpoint - self.position
+        return np.concatenate(([self.setpoint[0] - self.position[0]], errors_when_measured(
+            self.t, self.setpoint, self.position, self.measured_at)))
 
     def mrms(self, window: int = MRMS_WINDOW) -> np.ndarray:
         """Moving RMS (4.3) of the error over the samples k = 1..K (the first sample, at
@@ -169,6 +179,7 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
     now = 0.0  # the plant's time (with late steps)
     peak = 0.0
     rows = np.empty((n + 1, 6))
+    when = t.copy()  # when each row's position was measured (s)
     for k in range(n + 1):
         # the set point at the time the flare FMU is at after doStep(t_k-1, T): t_k-1 + T,
         # which may differ from k T by an ulp (on either side of the flare's end, 2.5 s,
@@ -201,13 +212,15 @@ def simulate_closed_loop(plant: Plant, controller: Controller,
             if due > now:
                 plant.step(applied, due - now)
                 now = due
-            measured = plant.position
+            measured, when[k + 1] = plant.position, due
         elif sample_lead > 0.0:
             plant.step(applied, T - sample_lead)
-            measured = plant.position
+            measured, when[k + 1] = plant.position, float(t[k + 1]) - sample_lead
             peak = max(peak, abs(plant.current))
             plant.step(applied, sample_lead)
         else:
             plant.step(applied, T)
             measured = plant.position
-    return ClosedLoopRun(*rows.T.copy(), peak_current=float(peak))
+    rig = late is not None or sample_lead > 0.0
+    return ClosedLoopRun(*rows.T.copy(), peak_current=float(peak),
+                         measured_at=when if rig else None)

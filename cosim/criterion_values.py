@@ -9,7 +9,31 @@ from cosim.criteria import BOUNDS, EVENT, RECOVERY, Criterion
 from cosim.hardware_swap import HARDWARE_COMPONENT
 from cosim.master import RunResult
 from hardware.link import device_events_in
-from measures.accuracy import ACCURACY_GOAL, moving_rms
+from measures.accuracy import ACCURACY_GOAL, MEASURED_AT, errors_when_measured, moving_rms
+
+
+def gimbal_columns(scenario, columns) -> dict[str, dict[str, str]]:
+    """Per gimbal the recorded columns of its set point, its position and, where the
+    component giving the position records when that was measured (a rig's SAMPLE:
+    measures/accuracy.py ``MEASURED_AT``), of that instant (``measured_at``)."""
+    out = {}
+    for g, (sp, pos) in scenario.gimbals.items():
+        out[g] = {"setpoint": ".".join(sp), "position": ".".join(pos)}
+        if f"{pos[0]}.{MEASURED_AT}" in columns:
+            out[g]["measured_at"] = f"{pos[0]}.{MEASURED_AT}"
+    return out
+
+
+def gimbal_error(result: RunResult, gimbal: str) -> np.ndarray:
+    """The gimbal's position errors set point - position (rad), rows n = 1..N (the row at
+    t0 is the initial condition, as in the thesis's count from k = 1), each against the set
+    point when its position was measured (:func:`gimbal_columns`, ``measured_at``; without
+    it at the row's time)."""
+    cols = gimbal_columns(result.scenario, result.columns)[gimbal]
+    at = cols.get("measured_at")
+    return errors_when_measured(result.column("time"), result.column(cols["setpoint"]),
+                                result.column(cols["position"]),
+                                result.column(at) if at else None)
 
 
 def device_events_seen(result: RunResult) -> set[str]:
@@ -55,10 +79,8 @@ def recovery_time(result: RunResult, gimbal: str, step: float, window: int) -> f
     if not ends or None in ends or len(result.data) < 2:
         return None
     end = max(ends)
-    sp, pos = result.scenario.gimbals[gimbal]
     t = result.column("time")[1:]
-    mrms = moving_rms(result.column(".".join(sp))[1:] - result.column(".".join(pos))[1:],
-                      window)
+    mrms = moving_rms(gimbal_error(result, gimbal), window)
     above = np.flatnonzero(~(mrms < ACCURACY_GOAL))
     first = int(above[-1]) + 1 if above.size else 0
     if first >= t.size:

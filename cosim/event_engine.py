@@ -80,6 +80,32 @@ class _Running:
         self.window, self.fault = window, fault
 
 
+class _Watched:
+    """A gimbal whose mRMS a condition reads: its buffer slots (set point, position and,
+    when its position is measured at another instant than the row's, that instant:
+    measures/accuracy.py ``MEASURED_AT``), its streaming mRMS, and the previous row's set
+    point and time (the set point when the position was measured lies between the two)."""
+
+    def __init__(self, setpoint: int, position: int, measured_at: int | None, window: int):
+        from measures.accuracy import MovingRms
+
+        self.setpoint, self.position, self.measured_at = setpoint, position, measured_at
+        self.mrms = MovingRms(window)
+        self.value = 0.0
+        self.previous = (math.nan, math.nan)  # (set point, time) of the previous row
+
+    def error(self, out, t: float) -> float:
+        """This row's error set point - position (rad)."""
+        setpoint = out[self.setpoint]
+        if self.measured_at is not None:
+            from measures.accuracy import setpoint_when_measured
+
+            previous, t_previous = self.previous
+            setpoint = float(setpoint_when_measured(previous, setpoint, t_previous, t,
+                                                    out[self.measured_at]))
+        return setpoint - out[self.position]
+
+
 class EventEngine:
     """Fires ``scenario.events`` and applies their faults (see the module's docstring).
 
@@ -152,11 +178,11 @@ class EventEngine:
                     measured.add(cond.gimbal)
                     self._armed.append((event, None))
         from cosim.report import mrms_window
-        from measures.accuracy import MovingRms
+        from measures.accuracy import MEASURED_AT
 
-        #: gimbal -> (set-point slot, position slot, MovingRms, current mRMS)
-        self._gimbals = {g: [self._value_slot(sp, fault_slots), self._value_slot(pos, fault_slots),
-                             MovingRms(mrms_window(self.h)), 0.0]
+        self._gimbals = {g: _Watched(self._value_slot(sp, fault_slots),
+                                     self._value_slot(pos, fault_slots),
+                                     slot.get((pos[0], MEASURED_AT)), mrms_window(self.h))
                          for g, (sp, pos) in scenario.gimbals.items() if g in measured}
         conns = scenario.connections
         first_set = set(first)
@@ -210,9 +236,10 @@ class EventEngine:
     def after_row(self, n: int, t: float) -> None:
         """The row at ``t`` is recorded: update the gimbals' mRMS, check the conditions."""
         out = self.out
-        if n > 0:  # the mRMS counts samples from n = 1, as cosim/report.py does
-            for g in self._gimbals.values():
-                g[3] = g[2].update(out[g[0]] - out[g[1]])
+        for g in self._gimbals.values():
+            if n > 0:  # the mRMS counts samples from n = 1, as cosim/report.py does
+                g.value = g.mrms.update(g.error(out, t))
+            g.previous = (out[g.setpoint], t)
         for k, (event, slot) in enumerate(self._armed):
             if event is None:
                 continue
@@ -221,7 +248,7 @@ class EventEngine:
                 value = out[slot]
             else:
                 g = self._gimbals[cond.gimbal]
-                value = g[3] if cond.measure == "mrms" else g[2].maximum
+                value = g.value if cond.measure == "mrms" else g.mrms.maximum
             if not cond.holds(value):
                 self._since.pop(k, None)
                 continue

@@ -15,6 +15,8 @@ from cosim.criterion_values import (
     criterion_value,
     device_events_seen,
     expected_stop,
+    gimbal_columns,
+    gimbal_error,
     missing_reason,
 )
 from cosim.events import FiredEvent
@@ -40,13 +42,10 @@ def mrms_window(step: float) -> int:
 
 
 def gimbal_errors(result: RunResult) -> dict[str, np.ndarray]:
-    """Position error set point - position per gimbal, samples n = 1..N (t = t0 is the
-    initial condition, as in the thesis's count from k = 1)."""
-    out = {}
-    for name, (sp, pos) in result.scenario.gimbals.items():
-        e = result.column(".".join(sp)) - result.column(".".join(pos))
-        out[name] = e[1:]
-    return out
+    """Position error set point - position per gimbal, samples n = 1..N
+    (cosim/criterion_values.py ``gimbal_error``: each position against the set point when
+    it was measured)."""
+    return {name: gimbal_error(result, name) for name in result.scenario.gimbals}
 
 
 def gimbal_metrics(result: RunResult) -> dict[str, dict[str, float | None]]:
@@ -134,8 +133,7 @@ def evaluate(result: RunResult) -> dict:
         "steps_completed": max(len(result.data) - 1, 0),
         "steps_planned": scenario.steps,
         "max_mrms": {g: m["max_mrms"] for g, m in gimbals.items()},
-        "gimbal_columns": {g: {"setpoint": ".".join(sp), "position": ".".join(pos)}
-                           for g, (sp, pos) in scenario.gimbals.items()},
+        "gimbal_columns": gimbal_columns(scenario, result.columns),
         "gimbals": gimbals,
         "mrms_window_samples": mrms_window(scenario.step),
         "criteria": criteria,

@@ -26,6 +26,7 @@ from fmus.variables import (
 from hardware import link_defaults
 from hardware.approach import setting_fields
 from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
+from measures.accuracy import MEASURED_AT
 from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
 from models.drive import VOLTAGE_LIMIT
 from models.effects import EFFECTS
@@ -296,6 +297,14 @@ def hardware_entry() -> Entry:
                                          "rate)"))
     variables.append(real_output("round_trip", "s", "Time from sending this step's SETPOINT "
                                  "to its TELEMETRY (the link's round trip)", discrete=True))
+    variables.append(real_output(MEASURED_AT, "s", "Simulated time at which the gimbals' "
+                                 "state in these outputs was measured: in real time the "
+                                 "middle of the exchange that brought it (the SAMPLE, "
+                                 "sample_lead before the step's end, or else the SETPOINT), "
+                                 "against a lockstep device the step's end; NaN before the "
+                                 "first step. The errors of a run compare the position with "
+                                 "the set point at this time (measures/accuracy.py)",
+                                 discrete=True))
     variables.append(real_output(STATUS_OUTPUT, "1", "The device's status bits in the last "
                                  "telemetry (docs/protocol.md Status)", discrete=True))
     variables.append(real_output(FAULT_OUTPUT, "1", "The device's fault code in the last "

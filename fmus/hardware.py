@@ -30,6 +30,7 @@ from hardware.link import (
     counter_output,
 )
 from hardware.link_defaults import ANCHOR_SLACK
+from measures.accuracy import MEASURED_AT
 from models.sensors import counts_to_amps, counts_to_radians
 
 CHANNELS = ("inner", "outer")
@@ -76,6 +77,7 @@ class HardwareSlave(DeclaredSlave):
     approach: ApproachResult | None = None
     _anchor: float | None = None  # wall time of simulated time 0 (s, perf_counter)
     _dropout: list | None = None  # link_dropout: [its wall start (s), steps dropped]
+    _sample_time: float = float("nan")  # simulated time the outputs' state was measured (s)
 
     def create(self):
         """Open, handshake, configure, enable; then the move to the start
@@ -180,13 +182,22 @@ class HardwareSlave(DeclaredSlave):
                 # a period apart act for a period each, and a step that starts late still
                 # samples on time
                 _sleep_until(self._anchor + current_time + v["send_offset"])
+            sent = time.perf_counter()
             self.telemetry = self.link.exchange(v["inner.voltage"], v["outer.voltage"])
+            received = time.perf_counter()
             if scheduled:
                 _sleep_until(self._anchor + current_time + step_size - v["sample_lead"])
+                sent = time.perf_counter()
                 self.telemetry = self.link.sample()
+                received = time.perf_counter()
         except LinkError:
             self.link.disable(best_effort=True)
             raise
+        # when the state in the outputs was measured, in simulated time: in real time the
+        # middle of the exchange that brought it (the device measures as it answers); a
+        # lockstep device's reply is its state a period on
+        self._sample_time = ((sent + received) / 2 - self._anchor if v["realtime"]
+                             else current_time + step_size)
 
     def outputs(self) -> dict[str, Any]:
         info, t = self.link.info, self.telemetry
@@ -197,6 +208,7 @@ class HardwareSlave(DeclaredSlave):
             out[f"{name}.current"] = counts_to_amps(g.current_counts, info.amps_per_count)
             out[f"{name}.applied_voltage"] = g.applied_voltage
         out["round_trip"] = self.link.last_round_trip
+        out[MEASURED_AT] = self._sample_time
         out[STATUS_OUTPUT], out[FAULT_OUTPUT] = t.status, t.fault
         stats = self.link.stats
         for counter in COUNTERS:

@@ -117,3 +117,56 @@ class MovingRms:
         value = math.sqrt(math.fsum(self._squares) / len(self._squares))
         self.maximum = max(self.maximum, value)
         return value
+
+
+#: the output of a component whose position is measured at another instant than the row it
+#: is recorded in (the hardware FMU's real-time SAMPLE): that instant, in simulated time (s)
+MEASURED_AT = "sample_time"
+
+
+def setpoint_when_measured(previous: ArrayLike, current: ArrayLike, t_previous: ArrayLike,
+                           t_current: ArrayLike, measured_at: ArrayLike) -> np.ndarray:
+    """The set point at the instant a recorded position was measured, so that the error
+    (4.3) compares the two at one instant: the set point between the row's and the
+    previous row's, interpolated linearly at ``measured_at``, within those two rows.
+
+    A rig's position recorded at t_k was measured ``sample_lead`` before t_k; paired with
+    the set point at t_k, the error would include the set point's own motion over that
+    lead (its rate times the lead). Between two rows of 10 ms the interpolation is exact
+    on a ramp and within ``a T^2 / 8`` (``a`` the set point's acceleration) otherwise.
+
+    Parameters
+    ----------
+    previous, current : array_like
+        The set point (rad) at the previous row and at the row.
+    t_previous, t_current : array_like
+        Their times (s).
+    measured_at : array_like
+        When the row's position was measured (s); outside the two rows, the nearer row's
+        set point (a measurement held over a link dropout is older than the previous row).
+    """
+    previous, current = np.asarray(previous, float), np.asarray(current, float)
+    span = np.asarray(t_current, float) - np.asarray(t_previous, float)
+    share = np.clip((np.asarray(measured_at, float) - t_previous) / span, 0.0, 1.0)
+    return previous + share * (current - previous)
+
+
+def errors_when_measured(time: ArrayLike, setpoint: ArrayLike, position: ArrayLike,
+                         measured_at: ArrayLike | None = None) -> np.ndarray:
+    """Position errors set point - position of rows n = 1..N (row 0, the initial condition,
+    is not counted, as in the thesis's count from k = 1), the set point taken when each
+    position was measured (:func:`setpoint_when_measured`); without ``measured_at`` at the
+    row's own time (model-in-the-loop: the plant's position at t_k).
+
+    Parameters
+    ----------
+    time, setpoint, position : array_like
+        The rows' times (s), set points (rad) and positions (rad).
+    measured_at : array_like, optional
+        When each row's position was measured (s).
+    """
+    t, sp, pos = (np.asarray(a, float) for a in (time, setpoint, position))
+    if measured_at is None or t.size < 2:
+        return sp[1:] - pos[1:]
+    at = np.asarray(measured_at, float)
+    return setpoint_when_measured(sp[:-1], sp[1:], t[:-1], t[1:], at[1:]) - pos[1:]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 
+from cosim.criterion_values import gimbal_columns
 from cosim.master import record_columns
 from cosim.report import mrms_window
 from monitor.address import Address, AddressError, listen, parse, warning
@@ -40,8 +41,7 @@ def meta(scenario, hardware: bool, paced: bool) -> dict:
             "start_time": scenario.start_time, "stop_time": scenario.stop_time,
             "step": scenario.step, "steps": scenario.steps,
             "columns": record_columns(scenario),
-            "gimbals": {g: {"setpoint": ".".join(sp), "position": ".".join(pos)}
-                        for g, (sp, pos) in scenario.gimbals.items()},
+            "gimbals": gimbal_columns(scenario, record_columns(scenario)),
             "mrms_window": mrms_window(scenario.step), "hardware": hardware, "paced": paced,
             "criteria": [c.text for c in scenario.criteria]}
 

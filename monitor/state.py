@@ -16,7 +16,7 @@ import numpy as np
 from cosim.hardware_swap import HARDWARE_COMPONENT
 from hardware import protocol as p
 from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
-from measures.accuracy import ACCURACY_GOAL
+from measures.accuracy import ACCURACY_GOAL, setpoint_when_measured
 
 #: the pacer's values the run hands on before each recorded row (monitor/feed.py)
 PACER_COLUMNS = ("pacer.overruns", "pacer.late_overruns", "pacer.max_overruns",
@@ -119,6 +119,7 @@ class RunState:
         self.point_index = np.zeros(rows, dtype=np.int64)
         self.total = total
         self.errors = {g: np.full(total, np.nan) for g in self.gimbals}
+        self._previous: dict[str, tuple[float, float]] = {}  # gimbal -> last (set point, t)
         self.mrms = {g: np.full(total, np.nan) for g in self.gimbals}
         self.max_mrms: dict[str, float | None] = dict.fromkeys(self.gimbals)
         self.reached = 0           # rows seen (the last index + 1)
@@ -138,6 +139,22 @@ class RunState:
 
     # feeding -----------------------------------------------------------------------------
 
+    def _errors(self, g: str, cols: dict[str, str], rows: np.ndarray) -> np.ndarray:
+        """The rows' errors set point - position of gimbal ``g`` (rad), each against the set
+        point when its position was measured where the run records that (``measured_at``:
+        cosim/criterion_values.py ``gimbal_columns``, as metrics.json's)."""
+        sp = rows[:, self.col[cols["setpoint"]]]
+        pos = rows[:, self.col[cols["position"]]]
+        at = cols.get("measured_at")
+        if at is None:
+            return sp - pos
+        t = rows[:, self.col["time"]]
+        before_sp, before_t = self._previous.get(g, (math.nan, math.nan))
+        self._previous[g] = (float(sp[-1]), float(t[-1]))
+        return setpoint_when_measured(np.concatenate(([before_sp], sp[:-1])), sp,
+                                      np.concatenate(([before_t], t[:-1])), t,
+                                      rows[:, self.col[at]]) - pos
+
     def add_rows(self, indices: np.ndarray, rows: np.ndarray) -> None:
         """Rows of the ring (:data:`PACER_COLUMNS` then the recorded row), in order."""
         if not len(indices):
@@ -155,7 +172,7 @@ class RunState:
         first = int(indices[0])
         extra = []
         for g, cols in self.gimbals.items():
-            e = rows[:, self.col[cols["setpoint"]]] - rows[:, self.col[cols["position"]]]
+            e = self._errors(g, cols, rows)
             self.errors[g][indices] = e
             # the errors of samples 1..N (t = t0 is the initial condition, as metrics.json)
             start = max(first, 1)

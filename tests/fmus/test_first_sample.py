@@ -170,7 +170,7 @@ def test_the_inner_goal_holds_when_every_rig_step_is_equally_late():
     "issue 23 on the rig, not met: the shipped inner tuning's first command is a 5.8 V kick "
     "computed to act for exactly one period (the set point's rate step at t = 0 through the "
     "acceleration feed-forward); when the second step's command comes 1 ms later than the "
-    "first's, the kick acts 1 ms longer and the inner max mRMS is 4.2 mrad (2 ms: 8.0). "
+    "first's, the kick acts 1 ms longer and the inner max mRMS is 4.8 mrad (2 ms: 8.6). "
     "The hardware FMU's send_offset keeps a step that starts within it from stretching "
     "it; a later step or a late SETPOINT round trip on the link still does "
     "(docs/performance.md, the demo's inner gimbal in real time)"))

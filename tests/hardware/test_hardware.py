@@ -19,6 +19,7 @@ from cosim.master import run
 from cosim.report import evaluate
 from cosim.scenario import load_scenario
 from hardware.link import GimbalLink, LinkError, LinkFailure
+from hardware.link_defaults import SAMPLE_LEAD
 from hardware.realtime import OVERRUN_PERIODS, OVERRUN_SHARE, Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
@@ -90,6 +91,20 @@ def test_real_time_run_keeps_the_overrun_budget_and_the_thesis_criterion(fmu_dir
     if not assert_kept_real_time_or_stopped_safely(metrics, machine, str(result.error)):
         return
     assert metrics["criteria"][0]["pass"], metrics["max_mrms"]
+    # each position was measured by the SAMPLE, sample_lead (4 ms) before its row, and the
+    # errors compare it with the set point then: numpy's interpolation of the recorded set
+    # point at the recorded instants gives metrics.json's max mRMS
+    t, at = result.column("time"), result.column("hardware.sample_time")
+    after = at[1:] - (t[1:] - SAMPLE_LEAD)  # the SAMPLE is never early, seldom late
+    assert np.all(after > 0.0) and np.median(after) < 1e-3, (at[1:5], t[1:5])
+    # (a step that started late measures late: within its row's step, as metrics.json)
+    within = np.clip(at[1:], t[:-1], t[1:])
+    for axis in ("inner", "outer"):
+        sp = np.interp(within, t, result.column(f"setpoint.{axis}"))
+        e = sp - result.column(f"hardware.{axis}.position")[1:]
+        window = metrics["mrms_window_samples"]
+        mrms = [np.sqrt(np.mean(e[max(0, k - window + 1):k + 1] ** 2)) for k in range(e.size)]
+        assert max(mrms) == pytest.approx(metrics["max_mrms"][axis], rel=1e-9), axis
     timing = metrics["timing"]
     assert timing["steps"] == 250
     assert timing["max_overruns"] == int(OVERRUN_SHARE * 250) == 5

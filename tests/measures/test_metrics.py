@@ -15,9 +15,11 @@ from measures.accuracy import (
     MRMS_SAMPLE_TIME,
     MRMS_WINDOW,
     MovingRms,
+    errors_when_measured,
     fit_percent,
     moving_rms,
     rms_error,
+    setpoint_when_measured,
 )
 
 HYPOTHESIS = settings(derandomize=True, max_examples=60, deadline=None)
@@ -245,3 +247,27 @@ def test_streaming_moving_rms_default_window_is_50():
     values = [stream.update(1.0 if k == 0 else 0.0) for k in range(60)]
     assert values[49] == pytest.approx(math.sqrt(1 / 50), rel=1e-12)
     assert values[50] == 0.0
+
+
+def test_a_position_measured_before_its_row_is_compared_with_the_set_point_then():
+    """A gimbal that follows a ramp exactly, measured 4 ms before each 10 ms row (a rig's
+    SAMPLE): against the set point when measured its error is 0; paired with the row's set
+    point it would be the ramp's rate times 4 ms. Without the instants, the row's own."""
+    rate, lead = 0.13, 0.004
+    t = np.arange(0, 0.5, 0.01)
+    setpoint = 4.8 + rate * t
+    measured_at = np.concatenate(([0.0], t[1:] - lead))
+    position = 4.8 + rate * measured_at
+    assert np.max(np.abs(errors_when_measured(t, setpoint, position, measured_at))) < 1e-15
+    paired = errors_when_measured(t, setpoint, position)
+    assert np.allclose(paired, rate * lead, rtol=0, atol=1e-15)
+    assert np.array_equal(paired, setpoint[1:] - position[1:])
+
+
+def test_a_measurement_outside_its_rows_takes_the_nearer_rows_set_point():
+    """Held over a link dropout (older than the previous row) or taken by a late step (after
+    its row): the set point of the nearer of the two rows."""
+    sp = setpoint_when_measured([1.0, 1.0, 1.0], [2.0, 2.0, 2.0], [0.0, 0.0, 0.0],
+                                [0.01, 0.01, 0.01], [-0.05, 0.0025, 0.02])
+    assert list(sp) == [1.0, 1.25, 2.0]
+
