@@ -135,22 +135,30 @@ def _group_gone(pgid: int) -> bool:
     return False
 
 
+#: the interrupted sweep's runs: a run takes tens of milliseconds, and a loaded machine may
+#: show the progress line late, so enough that many are still to run when Ctrl-C comes (200
+#: once finished within the 11 s before the signal)
+INTERRUPTED_RUNS = 2000
+
+
 @pytest.mark.slow
 def test_ctrl_c_keeps_the_finished_rows_and_stops_the_cluster(fmu_dir, tmp_path):
     """Ctrl-C as a terminal sends it: SIGINT to the whole process group (the sweep and its
     workers), once the progress line shows a finished run (stderr is a pseudo-terminal,
-    so that the line is shown); 200 runs, so that many are still to run."""
+    so that the line is shown); :data:`INTERRUPTED_RUNS` runs, so that many are still to
+    run."""
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "out"
     terminal, stderr = pty.openpty()
     proc = subprocess.Popen(
         [sys.executable, "-m", "cli.main", "sweep", DEMO, "--out", str(out), "--vary",
-         "plant.motor.J=0.012:0.025", "--samples", "200", "--seed", "5", "--workers", "1"],
+         "plant.motor.J=0.012:0.025", "--samples", str(INTERRUPTED_RUNS), "--seed", "5",
+         "--workers", "1"],
         cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, stdin=subprocess.DEVNULL,
         stdout=subprocess.PIPE, stderr=stderr, start_new_session=True)
     os.close(stderr)
     try:
-        _read(terminal, proc, rb" [1-9][0-9]*/200 runs")
+        _read(terminal, proc, rb" [1-9][0-9]*/%d runs" % INTERRUPTED_RUNS)
         os.killpg(proc.pid, signal.SIGINT)
         _read(terminal, proc)
         stdout = proc.communicate(timeout=600)[0].decode()
@@ -163,9 +171,9 @@ def test_ctrl_c_keeps_the_finished_rows_and_stops_the_cluster(fmu_dir, tmp_path)
     assert _group_gone(proc.pid)  # no worker left behind
     rows = sweep_rows(out)
     summary = json.loads((out / "summary.json").read_text())
-    assert 1 <= len(rows) == summary["runs"] < summary["planned"] == 200
+    assert 1 <= len(rows) == summary["runs"] < summary["planned"] == INTERRUPTED_RUNS
     assert summary["interrupted"] is True
-    samples = design([parse_vary("plant.motor.J=0.012:0.025")], 200, seed=5)
+    samples = design([parse_vary("plant.motor.J=0.012:0.025")], INTERRUPTED_RUNS, seed=5)
     for r in rows:  # finished runs, each with its own sample
         assert r["status"] == "completed" and r["max_mrms.outer"]
         assert float(r["plant.motor.J"]) == samples[int(r["run"])]["plant.motor.J"]
