@@ -135,9 +135,8 @@ def _group_gone(pgid: int) -> bool:
     return False
 
 
-#: the interrupted sweep's runs: a run takes tens of milliseconds, and a loaded machine may
-#: show the progress line late, so enough that many are still to run when Ctrl-C comes (200
-#: once finished within the 11 s before the signal)
+#: the interrupted sweep's runs: a run takes tens of milliseconds, so enough that many are
+#: still to run when Ctrl-C comes on a loaded machine
 INTERRUPTED_RUNS = 2000
 
 
@@ -155,7 +154,11 @@ def test_ctrl_c_keeps_the_finished_rows_and_stops_the_cluster(fmu_dir, tmp_path)
          "plant.motor.J=0.012:0.025", "--samples", str(INTERRUPTED_RUNS), "--seed", "5",
          "--workers", "1"],
         cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE, stderr=stderr, start_new_session=True)
+        stdout=subprocess.PIPE, stderr=stderr, start_new_session=True,
+        # as a terminal's foreground job: SIGINT not ignored, also when the tests themselves
+        # run as a background job of a shell without job control (which ignores it, and a
+        # Python started so never installs its KeyboardInterrupt handler)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     os.close(stderr)
     try:
         _read(terminal, proc, rb" [1-9][0-9]*/%d runs" % INTERRUPTED_RUNS)
