@@ -200,7 +200,6 @@ def main(argv: list[str] | None = None) -> int:
             for kind in KINDS[1:]:
                 # the monitored median within the unmonitored runs' range (overlapping
                 # ranges alone are not agreement: with three runs a kind they nearly always
-                # overlap)
                 # overlap); a median below the range is named, but only one above it is a
                 # cost of the kind (the exit code): added work cannot speed a run up
                 on = figures[kind]

@@ -33,6 +33,7 @@ from cosim.master import StepPlan
 from cosim.model import Scenario
 from cosim.runlog import LogRecord
 from cosim.signal_faults import FAULT_KINDS, ActiveFault
+from measures.accuracy import MEASURED_AT, MovingRms, setpoint_when_measured
 
 #: the run-log component of the events' records
 EVENTS_COMPONENT = "events"
@@ -87,8 +88,6 @@ class _Watched:
     point and time (the set point when the position was measured lies between the two)."""
 
     def __init__(self, setpoint: int, position: int, measured_at: int | None, window: int):
-        from measures.accuracy import MovingRms
-
         self.setpoint, self.position, self.measured_at = setpoint, position, measured_at
         self.mrms = MovingRms(window)
         self.value = 0.0
@@ -98,8 +97,6 @@ class _Watched:
         """This row's error set point - position (rad)."""
         setpoint = out[self.setpoint]
         if self.measured_at is not None:
-            from measures.accuracy import setpoint_when_measured
-
             previous, t_previous = self.previous
             setpoint = float(setpoint_when_measured(previous, setpoint, t_previous, t,
                                                     out[self.measured_at]))
@@ -178,7 +175,6 @@ class EventEngine:
                     measured.add(cond.gimbal)
                     self._armed.append((event, None))
         from cosim.report import mrms_window
-        from measures.accuracy import MEASURED_AT
 
         self._gimbals = {g: _Watched(self._value_slot(sp, fault_slots),
                                      self._value_slot(pos, fault_slots),

@@ -166,7 +166,7 @@ def errors_when_measured(time: ArrayLike, setpoint: ArrayLike, position: ArrayLi
         When each row's position was measured (s).
     """
     t, sp, pos = (np.asarray(a, float) for a in (time, setpoint, position))
-    if measured_at is None or t.size < 2:
+    if measured_at is None:
         return sp[1:] - pos[1:]
     at = np.asarray(measured_at, float)
     return setpoint_when_measured(sp[:-1], sp[1:], t[:-1], t[1:], at[1:]) - pos[1:]

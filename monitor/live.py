@@ -37,11 +37,11 @@ def open_listener(text: str):
 
 def meta(scenario, hardware: bool, paced: bool) -> dict:
     """The run's description for the page (monitor/state.py ``RunState``)."""
+    columns = record_columns(scenario)
     return {"scenario": scenario.name, "description": scenario.description,
             "start_time": scenario.start_time, "stop_time": scenario.stop_time,
-            "step": scenario.step, "steps": scenario.steps,
-            "columns": record_columns(scenario),
-            "gimbals": gimbal_columns(scenario, record_columns(scenario)),
+            "step": scenario.step, "steps": scenario.steps, "columns": columns,
+            "gimbals": gimbal_columns(scenario, columns),
             "mrms_window": mrms_window(scenario.step), "hardware": hardware, "paced": paced,
             "criteria": [c.text for c in scenario.criteria]}
 
