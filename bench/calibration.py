@@ -225,7 +225,7 @@ def print_data_set(label: str, truth: str, results: dict, names: Sequence[str]) 
 def record_numba(root: Path, commit: str, out: Path) -> None:
     """Calibrate the cases of tests/calibration/test_calibration_independent.py with the checkout at
     ``root`` (``commit``) and write their results into ``out`` (JSON)."""
-    from tests.calibration.test_calibration_independent import CASES
+    from tests.support.independent_rig.cases import CALIBRATION_CASES as CASES
 
     env = {**os.environ, "PYTHONPATH": str(root)}
     process = subprocess.Popen([sys.executable, str(DRIVER), "--root", str(root), "--cases",

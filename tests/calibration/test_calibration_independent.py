@@ -24,24 +24,14 @@ import numpy as np
 import pytest
 
 from cli.main import main
-from tests.support.independent_rig.cases import case_named, write_case
+from tests.support.independent_rig.cases import CALIBRATION_CASES, case_named, write_case
 from tools.confusion import calibrate_case, judge
 
-CASES = [
-    # every candidate at its middle size on the outer gimbal, and on the inner for the
-    # torques; the large and small sizes of the ones the rig makes hardest
-    *(f"outer-{e}-medium-s1" for e in ("harness_spring", "torque_bias", "stribeck_friction",
-                                       "input_delay", "current_offset", "cogging")),
-    "inner-harness_spring-medium-s2", "inner-torque_bias-medium-s2",
-    "inner-stribeck_friction-large-s1", "inner-cogging-large-s2",
-    # nothing in the data, and effects outside the list
-    "outer-none-s2", "inner-none-s1", "outer-vibration-s1", "inner-position_friction-s0",
-    "outer-backlash-s2",
-]
+CASES = CALIBRATION_CASES
 
 
 #: what the calibration found on these cases when its fitting simulator was numba (the
-#: file says how it was made: bench/calibration.py --record, which reads CASES from here)
+#: file says how it was made: bench/calibration.py --record, for the same CALIBRATION_CASES)
 NUMBA = Path(__file__).parent / "data" / "calibration_numba.json"
 #: the issue's equivalence: each parameter within this share of its 95 % interval's width
 EQUIVALENCE = 0.01

@@ -275,6 +275,21 @@ def all_cases(seeds: Iterable[int] = (0, 1, 2)) -> list[Case]:
     return cases
 
 
+#: one case of each kind, the calibration's checks on data it did not make
+#: (tests/calibration/test_calibration_independent.py) and the numba results recorded for
+#: them (bench/calibration.py --record): every candidate at its middle size on the outer
+#: gimbal, and on the inner for the torques; the large and small sizes of the ones the rig
+#: makes hardest; nothing in the data, and effects outside the list
+CALIBRATION_CASES = (
+    *(f"outer-{e}-medium-s1" for e in ("harness_spring", "torque_bias", "stribeck_friction",
+                                       "input_delay", "current_offset", "cogging")),
+    "inner-harness_spring-medium-s2", "inner-torque_bias-medium-s2",
+    "inner-stribeck_friction-large-s1", "inner-cogging-large-s2",
+    "outer-none-s2", "inner-none-s1", "outer-vibration-s1", "inner-position_friction-s0",
+    "outer-backlash-s2",
+)
+
+
 def case_named(name: str) -> Case:
     """The catalogue's case of that name (any seed), e.g. ``outer-cogging-large-s3``."""
     parts = name.split("-")
