@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from analysis.closed_loop import simulate_closed_loop
 from analysis.tuning import (
     TIMINGS,
     Budget,
@@ -321,6 +322,38 @@ def test_the_shipped_tuning_beats_the_thesis_tuning(axis):
         tuned = problem.run(gains, timing).max_mrms
         thesis = problem.run(problem.baseline_gains(), timing).max_mrms
         assert tuned < thesis, timing.name
+
+
+#: how long the demo's set point stands after the flare in the at-rest check (s)
+AT_REST = 1.0
+
+
+def _at_rest_run(axis: str):
+    """The shipped tuning on the nominal plant (the project master's timing, the demo's
+    preview) for the flare's duration and :data:`AT_REST` seconds more, the set point at
+    rest (analysis/closed_loop.py)."""
+    problem = Problem(axis, load_builtin(axis), lead=PREVIEW_LEAD)
+    gains = read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
+    controller = make_controller(axis, "final", "gimbal", values=gains)
+    return simulate_closed_loop(problem._plants["nominal"], controller, problem.setpoint,
+                                problem.duration + AT_REST, lead=PREVIEW_LEAD,
+                                setpoint_rate=problem.setpoint_rate,
+                                setpoint_acceleration=problem.setpoint_acceleration)
+
+
+def test_the_outer_goal_holds_with_the_set_point_at_rest_after_the_flare():
+    assert _at_rest_run("outer").max_mrms < 2.0e-3
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "not met, found 2026-12-24 (docs/tuning.md, the set point at rest): the inner set point "
+    "stops at the end of its travel at 2.309 s; the shipped tuning's brake there reverses "
+    "the gimbal, whose command then stays inside the dead zone (3.14) while the thesis's "
+    "inner model, without friction at rest, lets it coast back; the error grows after the "
+    "demo's last sample, to a max mRMS of 4.2 mrad one second later. The tuner's runs end "
+    "with the flare (2.5 s), as the demo does"))
+def test_the_inner_goal_holds_with_the_set_point_at_rest_after_the_flare():
+    assert _at_rest_run("inner").max_mrms < 2.0e-3
 
 
 OFFSETS = [(1.05, 0.95, 1.05), (0.95, 1.05, 0.95), (1.08, 1.08, 0.92)]
