@@ -273,15 +273,19 @@ class ExponentialIntegrator:
         leaves the region during a step, the step is redone in parts split where the
         first switching variable crosses its edge (:meth:`_locate`); at the split the system decides
         the region (and mode) of the rest (:meth:`SteppedSystem.cross`), and may change the
-        state there (friction stopping the gimbal). The integrator never steps across a
-        jump of the forcing, which keeps it second order.
+        state there (friction stopping the gimbal, a gimbal pinned on a rate edge). The
+        integrator never steps across a jump of the forcing, which keeps it second order.
+        A crossing may also change the system's hooks (``forcing``, ``on_substep``,
+        ``constrain``: a plant swaps in the ones that honour a pinned rate): they are
+        taken up again after every split, so that the common path calls the bare ones.
 
         Parameters
         ----------
         system : SteppedSystem
             Supplies the mode, the forcing, its regions and optional hooks.
         x : list of float
-            State at the start (not modified).
+            State at the start (not modified, but for the system's ``on_substep``, which
+            may change it in place: a pin let go at the start of a step).
         u : float
             Input, constant over the interval.
         duration : float
@@ -321,7 +325,9 @@ class ExponentialIntegrator:
                 x1 = part.step_once(x, u, length, forcing)
             if region_of(x1) != r0:  # the rare case, kept out of the common path
                 x1 = self._split_at_events(system, part, x, x1, u, length, r0)
-                last_mode = None  # a crossing may have changed the mode
+                last_mode = None  # a crossing may have changed the mode, and the hooks
+                forcing, on_substep = system.forcing, system.on_substep
+                constrain = system.constrain
             x = constrain(x1) if constrain is not None else x1
         return x
 
@@ -339,7 +345,7 @@ class ExponentialIntegrator:
             if s is None:
                 break
             xm, r0 = system.cross(xm, x1)
-            part = self._parts[system.mode]
+            part, forcing = self._parts[system.mode], system.forcing
             x, length = xm, (1.0 - s) * length
             x1 = part.step_once(x, u, length, forcing)
         return x1
@@ -416,7 +422,8 @@ class SteppedSystem(Protocol):
     #: the key of the linear part that applies now (e.g. the dead-zone gate's state)
     mode: Hashable
 
-    #: ``h(x)`` called at the start of each internal step, or None
+    #: ``h(x)`` called at the start of each internal step (it may change ``x`` in place),
+    #: or None
     on_substep: Callable[[list[float]], None] | None
     #: ``g(x) -> x`` applied after each internal step (hard end stops), or None
     constrain: Callable[[list[float]], list[float]] | None

@@ -247,15 +247,51 @@ def test_encoder_quantisation_equals_python(lib):
         assert lib.plant_encoder_quantize(x, encoder.counts_per_rev) == encoder.quantize(x)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24, found 2026-12-24, not mended: pressed into "
-                   "the outer end stop (2.0805 rad) at 0 V and creeping back at 5 mrad/s, "
-                   "the C plant's rate chatters between -5.0 and -5.5 mrad/s from one "
-                   "millisecond to the next where models/ settles at -4.81; 5.4e-4 rad/s "
-                   "apart after 290 ms. The random sequences above meet this case only when "
-                   "Hypothesis draws these constants (it draws some from the modules "
-                   "imported before it runs)")
-def test_creeping_out_of_the_outer_end_stop_equals_python(lib):
+@pytest.mark.parametrize(("start", "volts"), [(2.0, 24.0), (1.9, -24.0)], ids=["upper", "lower"])
+def test_creeping_out_of_the_outer_end_stop_equals_python(lib, start, volts):
     """24 V for 120 ms from 2.0 rad drives the outer gimbal into its upper end stop; 0 V
-    for 170 ms then lets it creep back out."""
+    then lets it creep back out: it slides on the rate edge -0.005 rad/s (Filippov, issue
+    24: before, both crossed the edge back and forth and parted by 5.4e-4 rad/s), leaves it
+    into the hold band and comes to rest. At 10 ms and at an odd step; and the mirror case
+    out of the lower end stop, sliding at +0.005 rad/s."""
+    for dt, n in ((0.01, 12), (0.0037, 32)):
+        py, c = pair(lib, "outer", "nonlinear")
+        py.reset(start)
+        slid = False
+        for _ in range(n):
+            py.step(volts, dt)
+        for _ in range(round(0.5 / dt)):
+            py.step(0.0, dt)
+            slid = slid or py.sliding_edge is not None
+        assert slid
+        assert run_both(py, c, [volts] * n + [0.0] * round(0.5 / dt), dt, start) < TOL
+        assert py.sliding_edge is None and abs(py.rate) < 1e-5
+
+
+def test_state_round_trip_mid_slide(lib):
+    """A state saved while the outer gimbal slides on a rate edge (slide.edge) runs on
+    identically in the C plant, and the Python plant's state set into the C plant runs on
+    like the Python plant (the slide and its end included)."""
     py, c = pair(lib, "outer", "nonlinear")
-    assert run_both(py, c, [24.0] * 12 + [0.0] * 17, 0.01, 2.0) < TOL
+    for plant in (py, c):
+        plant.reset(2.0)
+        for v in [24.0] * 12 + [0.0] * 17:
+            plant.step(v, 0.01)
+    assert py.sliding_edge is not None
+    saved = c.get_state()
+    assert saved[py.state_names.index("slide.edge")] == 0.0
+    assert np.max(np.abs(np.subtract(saved, py.get_state()))) < TOL
+
+    def rest(plant):
+        rows = []
+        for _ in range(30):
+            plant.step(0.0, 0.01)
+            rows.append(np.array(plant.get_state()))
+        return np.array(rows)
+
+    first = rest(c)
+    c.set_state(saved)
+    assert c.get_state() == saved
+    np.testing.assert_array_equal(rest(c), first)
+    c.set_state(py.get_state())
+    assert np.max(np.abs(rest(c) - rest(py))) < TOL

@@ -191,3 +191,107 @@ def integrate_stick_slip(p: ParameterSet, x0, voltages, dt: float, coulomb: floa
                 t, x = t_end, sol.y[:, -1].copy()
         out.append(x.copy())
     return np.array(out)
+
+
+def integrate_edge_slide(p: ParameterSet, x0, voltages, dt: float, t2: float, t4: float,
+                         rtol=1e-10, atol=1e-12):
+    """The outer gimbal with no voltage, (3.27) and the end stops, integrated branch by
+    branch with solve_ivp and Filippov's rule at the rate edges ``-+threshold``, written
+    from the rule and not from the plant code.
+
+    Each phase has the branch of (3.27) and the end stop's engagement fixed; solve_ivp's
+    event finder locates the rate reaching an edge of the branch and the position reaching
+    an end of the travel. At an edge, with ``T_o`` every torque but the load's at the edge
+    rate (motor, viscous, end stop) and ``L-``, ``L+`` the load's one-sided values below
+    and above it: if ``-L- < T_o < -L+`` both sides point into the edge and the gimbal
+    slides on it, a phase of the reduced system (the rate fixed on the edge, the position
+    advancing at it) that ends where ``T_o`` reaches ``-L-`` (it leaves downwards) or
+    ``-L+`` (upwards); otherwise it crosses. ``t2``, ``t4``: the (3.27) constants of the
+    branches below and above the hold band. The voltages must keep the dead-zone gate
+    closed (``|u_f| < dead zone`` throughout). Returns the state ``[u_f, i, omega,
+    theta]`` at the end of each interval, and the slides as ``(start, end, edge)`` times.
+    """
+    R, L, K = p.value("motor.R"), p.value("motor.L"), p.value("motor.K")
+    J, B = p.value("motor.J"), p.value("motor.B")
+    a = 2 * math.pi * p.value("input.filter_hz")
+    thr = p.value("nonlinear.rate_threshold")
+    hold = p.value("nonlinear.hold_torque") / thr
+    t1, t3, t7 = (p.value(f"nonlinear.{n}") for n in ("t1", "t3", "t7"))
+    lower, upper = p.value("travel.lower"), p.value("travel.upper")
+    k, c = p.value("limit_stop.stiffness"), p.value("limit_stop.damping")
+    edges = (-thr, thr)
+
+    def load(branch, omega):
+        if branch == 0:
+            return t1 * omega + t2
+        if branch == 2:
+            return (t3 * omega + t7) * omega + t4
+        return -hold * omega
+
+    def stop(side, theta, omega):  # side: 0 below the travel, 1 inside, 2 above
+        return 0.0 if side == 1 else k * (theta - (lower if side == 0 else upper)) + c * omega
+
+    def others(y, side):  # T_o: every torque but the load's
+        return K * y[1] - B * y[2] - stop(side, y[3], y[2])
+
+    def rhs(t, y, u, branch, side, slide):
+        dw = 0.0 if slide else (others(y, side) + load(branch, y[2])) / J
+        return [a * (u - y[0]), (-R * y[1] - K * y[2]) / L, dw, y[2]]
+
+    def event(fn, direction):
+        def g(t, y, *args):
+            return fn(y)
+        g.terminal, g.direction = True, direction
+        return g
+
+    x = np.array(x0, dtype=float)
+    branch = int(np.searchsorted(edges, x[2], side="right"))
+    side = 0 if x[3] < lower else 2 if x[3] > upper else 1
+    slide = None  # the index of the edge slid on
+    out, slides = [], []
+    for n, u in enumerate(voltages):
+        t, t_end = n * dt, (n + 1) * dt
+        while t < t_end - 1e-15:
+            events = [event(lambda y: y[3] - lower, 1 if side == 0 else -1),
+                      event(lambda y: y[3] - upper, -1 if side == 2 else 1)]
+            if slide is None:
+                if branch > 0:
+                    events.append(event(lambda y, e=edges[branch - 1]: y[2] - e, -1))
+                if branch < 2:
+                    events.append(event(lambda y, e=edges[branch]: y[2] - e, 1))
+            else:
+                lo, hi = -load(slide, edges[slide]), -load(slide + 1, edges[slide])
+                events += [event(lambda y, s=side, v=lo: others(y, s) - v, -1),
+                           event(lambda y, s=side, v=hi: others(y, s) - v, 1)]
+            sol = solve_ivp(rhs, (t, t_end), x, args=(u, branch, side, slide is not None),
+                            method="Radau", rtol=rtol, atol=atol, events=events)
+            if sol.status == 1:
+                t, j = min((te[0], j) for j, te in enumerate(sol.t_events) if te.size)
+                x = sol.y_events[j][0].copy()
+                if j < 2:  # an end of the travel
+                    x[3] = lower if j == 0 else upper
+                    side = (1 if side == 0 else 0) if j == 0 else (1 if side == 2 else 2)
+                    if slide is not None:
+                        lo, hi = -load(slide, edges[slide]), -load(slide + 1, edges[slide])
+                        torque = others(x, side)
+                        if not lo < torque < hi:
+                            slides[-1][1] = t
+                            branch, slide = (slide + 1 if torque >= hi else slide), None
+                elif slide is None:  # an edge reached: slide on it, or cross it
+                    e = branch - 1 if j == 2 and branch > 0 else branch
+                    x[2] = edges[e]
+                    lo, hi = -load(e, edges[e]), -load(e + 1, edges[e])
+                    if lo < others(x, side) < hi:
+                        slide = e
+                        slides.append([t, None, edges[e]])
+                    else:
+                        branch = e + 1 if branch == e else e
+                else:  # the slide ends: the gimbal leaves to the side T_o pushes it
+                    slides[-1][1] = t
+                    branch, slide = (slide if j == 2 else slide + 1), None
+            else:
+                if sol.status != 0:
+                    raise RuntimeError(f"reference integration failed: {sol.message}")
+                t, x = t_end, sol.y[:, -1].copy()
+        out.append(x.copy())
+    return np.array(out), [tuple(s) for s in slides]

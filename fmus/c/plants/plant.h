@@ -113,12 +113,13 @@ typedef struct {
     /* derived */
     double filter_pole, lowpass_pole, hold_damping, max_step;
     int sticks, keeps_clock, load;  /* load: 0 none, 1 inner (3.16), 2 outer (3.27) */
+    int slides;                     /* the load torque has rate edges to slide on */
     int forcing_index;
     double input_vector[PLANT_MAX_STATES];
     double rest_edges[2];           /* outer (3.27): rate edges -+threshold with no voltage */
     int n_levels;
     double levels[PLANT_MAX_EDGES + 1];
-    PlantLinearPart parts[4];       /* by mode: gate_open + 2 * stuck */
+    PlantLinearPart parts[4];       /* by mode: gate_open + 2 * pinned */
     PlantCoefficients cache[PLANT_CACHE];
     int n_cache, next_cache;
     /* state */
@@ -127,6 +128,9 @@ typedef struct {
     double load_t[4];               /* outer schedule memory t2, t4, t5, t6 (3.28) */
     int slip;                       /* friction state: 0 stuck, +-1 sliding */
     double stuck_at;
+    int edge;                       /* the rate edge slid on (Filippov), or -1 */
+    double pin_rate;                /* the pinned rate: 0 stuck, the edge's on an edge */
+    int pinned;                     /* stuck, or sliding on a rate edge */
     double clock, delayed;
     int n_pending, pending_head;
     double pending_t[PLANT_MAX_PENDING], pending_u[PLANT_MAX_PENDING];

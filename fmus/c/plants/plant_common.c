@@ -340,7 +340,7 @@ static void step_once(Plant *plant, int mode, const double *x, double u, double 
         }
     }
     double f0 = forcing(plant, x), zx[PLANT_MAX_STATES], za[PLANT_MAX_STATES];
-    double xa[PLANT_MAX_STATES];
+    double xa[PLANT_MAX_STATES] = {0.0}; /* n entries written (zeroed for gcc -O2 -flto, which cannot see it) */
     matvec(n, part->W, x, zx);
     for (int m = 0; m < n; m++) za[m] = e1[m] * zx[m] + p1[m] * (u * part->Wb[m] + f0 * part->Wk[m]);
     matvec(n, part->V, za, xa);
@@ -393,7 +393,7 @@ static double locate(Plant *plant, int mode, const double *x, const double *x1, 
     return hi;
 }
 
-static void on_substep(Plant *plant, const double *x)
+static void on_substep(Plant *plant, double *x)
 {
     if (plant->kind == PLANT_NONLINEAR && nonlinear_has_substep_hook(plant))
         nonlinear_on_substep(plant, x);

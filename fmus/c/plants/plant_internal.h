@@ -43,7 +43,7 @@ int nonlinear_region(Plant *plant, const double *x);
 double nonlinear_switch_fraction(Plant *plant, const double *x0, const double *x1);
 int nonlinear_cross(Plant *plant, double *x, const double *x1);
 int nonlinear_has_substep_hook(const Plant *plant);
-void nonlinear_on_substep(Plant *plant, const double *x);
+void nonlinear_on_substep(Plant *plant, double *x);
 void nonlinear_constrain(Plant *plant, double *x);
 void nonlinear_reset(Plant *plant, double position);
 void nonlinear_edges(const Plant *plant, int gate_open, const double **edges, int *n);
