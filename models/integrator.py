@@ -221,13 +221,27 @@ def _step4(c: Coefficients, x: list[float], u: float, forcing: Forcing) -> list[
 _STEPPERS = {3: _step3, 4: _step4}
 
 
+class _Parts(dict):
+    """The :class:`LinearPart` of each mode, decomposed on first use."""
+
+    def __init__(self, matrices: Mapping[Hashable, np.ndarray], b: np.ndarray, k: int):
+        super().__init__()
+        self._matrices, self._b, self._k = dict(matrices), b, k
+
+    def __missing__(self, mode: Hashable) -> LinearPart:
+        part = self[mode] = LinearPart(np.asarray(self._matrices[mode], dtype=float),
+                                       self._b, self._k)
+        return part
+
+
 class ExponentialIntegrator:
     """ETD2RK for ``dx/dt = A_mode x + b u + e_k f(x)`` with a fixed maximum step.
 
     Parameters
     ----------
     matrices : mapping of mode to (n, n) array
-        The linear part for each discrete mode (e.g. dead zone passing or blocking).
+        The linear part for each discrete mode (e.g. dead zone passing or blocking). Each
+        is decomposed when its mode is first stepped (a plant's pinned modes may never be).
     input_vector : sequence of float
         ``b``, how the input enters (same in every mode).
     forcing_index : int
@@ -241,8 +255,7 @@ class ExponentialIntegrator:
         if not max_step > 0:
             raise ValueError(f"max_step must be positive, got {max_step!r}")
         b = np.asarray(input_vector, dtype=float)
-        self._parts = {mode: LinearPart(np.asarray(A, dtype=float), b, int(forcing_index))
-                       for mode, A in matrices.items()}
+        self._parts = _Parts(matrices, b, int(forcing_index))
         self.max_step = float(max_step)
         self._cache: dict[tuple[Hashable, float], Coefficients] = {}
 
