@@ -268,6 +268,18 @@ def test_creeping_out_of_the_outer_end_stop_equals_python(lib, start, volts):
         assert py.sliding_edge is None and abs(py.rate) < 1e-5
 
 
+@pytest.mark.parametrize("volts", [0.3, 0.35])
+def test_resting_in_the_outer_end_stop_under_voltage_equals_python(lib, volts):
+    """0.3 V (the (3.29) band 0.2-0.4 V, t5 = +0.001 N.m) drives the outer gimbal into its
+    upper end stop, where it comes to rest on the rate edge 0 of (3.27) with voltage: the
+    spring's push back lies between the two one-sided load torques t5 and 0, so it slides
+    there at rate 0 (before, both plants crossed the edge back and forth and parted by
+    5e-5 rad/s)."""
+    py, c = pair(lib, "outer", "nonlinear")
+    assert run_both(py, c, [volts] * 300, 0.01, 2.0) < TOL
+    assert py.sliding_edge == 0.0 and py.rate == 0.0
+
+
 def test_state_round_trip_mid_slide(lib):
     """A state saved while the outer gimbal slides on a rate edge (slide.edge) runs on
     identically in the C plant, and the Python plant's state set into the C plant runs on

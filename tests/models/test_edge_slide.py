@@ -157,3 +157,29 @@ def test_the_slide_equals_solve_ivp_with_filippov_events():
     assert np.max(np.abs(got[:, 3] - want[:, 3])) < 1e-6
     assert np.max(np.abs(got[:, 2] - want[:, 2])) < 1e-5
     np.testing.assert_array_equal(got[sliding, 2], want[sliding, 2])
+
+
+def test_the_gimbal_rests_in_the_stop_on_the_rate_edge_at_zero_under_voltage():
+    """With voltage the outer load (3.27) jumps at rate 0 from t5 (below) to t6 omega = 0
+    (above); in the voltage band 0.2-0.4 V of (3.29) t5 = +0.001 N.m, so a gimbal driven
+    into its upper end stop by 0.3 V comes to rest on that edge: the rate exactly 0, the
+    position held, the load's equivalent torque the one that balances the motor and the
+    spring, strictly between 0 and t5."""
+    plant = make_plant("outer", "nonlinear")
+    plant.reset(2.0)
+    for _ in range(300):
+        plant.step(0.3, 0.01)
+    t5 = plant.load.t5
+    assert t5 == P.value("nonlinear.bands.rows")[1][2] > 0.0
+    assert plant.sliding_edge == 0.0
+    positions = []
+    for _ in range(50):
+        plant.step(0.3, 0.01)
+        assert plant.rate == 0.0 and plant.sliding_edge == 0.0
+        positions.append(plant.position)
+    assert max(positions) - min(positions) < 1e-12 and positions[0] > UPPER
+    teq = plant.equivalent_torque()
+    # by hand: dω/dt = 0 at ω = 0 with the spring (3.11) and the motor current
+    assert teq == pytest.approx(STIFFNESS * (plant.position - UPPER) - K * plant.x[1],
+                                abs=1e-12)
+    assert 0.0 < teq < t5
