@@ -221,13 +221,27 @@ def _step4(c: Coefficients, x: list[float], u: float, forcing: Forcing) -> list[
 _STEPPERS = {3: _step3, 4: _step4}
 
 
+class _Parts(dict):
+    """The :class:`LinearPart` of each mode, decomposed on first use."""
+
+    def __init__(self, matrices: Mapping[Hashable, np.ndarray], b: np.ndarray, k: int):
+        super().__init__()
+        self._matrices, self._b, self._k = dict(matrices), b, k
+
+    def __missing__(self, mode: Hashable) -> LinearPart:
+        part = self[mode] = LinearPart(np.asarray(self._matrices[mode], dtype=float),
+                                       self._b, self._k)
+        return part
+
+
 class ExponentialIntegrator:
     """ETD2RK for ``dx/dt = A_mode x + b u + e_k f(x)`` with a fixed maximum step.
 
     Parameters
     ----------
     matrices : mapping of mode to (n, n) array
-        The linear part for each discrete mode (e.g. dead zone passing or blocking).
+        The linear part for each discrete mode (e.g. dead zone passing or blocking). Each
+        is decomposed when its mode is first stepped (a plant's pinned modes may never be).
     input_vector : sequence of float
         ``b``, how the input enters (same in every mode).
     forcing_index : int
@@ -241,8 +255,7 @@ class ExponentialIntegrator:
         if not max_step > 0:
             raise ValueError(f"max_step must be positive, got {max_step!r}")
         b = np.asarray(input_vector, dtype=float)
-        self._parts = {mode: LinearPart(np.asarray(A, dtype=float), b, int(forcing_index))
-                       for mode, A in matrices.items()}
+        self._parts = _Parts(matrices, b, int(forcing_index))
         self.max_step = float(max_step)
         self._cache: dict[tuple[Hashable, float], Coefficients] = {}
 
@@ -273,15 +286,19 @@ class ExponentialIntegrator:
         leaves the region during a step, the step is redone in parts split where the
         first switching variable crosses its edge (:meth:`_locate`); at the split the system decides
         the region (and mode) of the rest (:meth:`SteppedSystem.cross`), and may change the
-        state there (friction stopping the gimbal). The integrator never steps across a
-        jump of the forcing, which keeps it second order.
+        state there (friction stopping the gimbal, a gimbal pinned on a rate edge). The
+        integrator never steps across a jump of the forcing, which keeps it second order.
+        A crossing may also change the system's hooks (``forcing``, ``on_substep``,
+        ``constrain``: a plant swaps in the ones that honour a pinned rate): they are
+        taken up again after every split, so that the common path calls the bare ones.
 
         Parameters
         ----------
         system : SteppedSystem
             Supplies the mode, the forcing, its regions and optional hooks.
         x : list of float
-            State at the start (not modified).
+            State at the start (not modified, but for the system's ``on_substep``, which
+            may change it in place: a pin let go at the start of a step).
         u : float
             Input, constant over the interval.
         duration : float
@@ -321,7 +338,9 @@ class ExponentialIntegrator:
                 x1 = part.step_once(x, u, length, forcing)
             if region_of(x1) != r0:  # the rare case, kept out of the common path
                 x1 = self._split_at_events(system, part, x, x1, u, length, r0)
-                last_mode = None  # a crossing may have changed the mode
+                last_mode = None  # a crossing may have changed the mode, and the hooks
+                forcing, on_substep = system.forcing, system.on_substep
+                constrain = system.constrain
             x = constrain(x1) if constrain is not None else x1
         return x
 
@@ -339,7 +358,7 @@ class ExponentialIntegrator:
             if s is None:
                 break
             xm, r0 = system.cross(xm, x1)
-            part = self._parts[system.mode]
+            part, forcing = self._parts[system.mode], system.forcing
             x, length = xm, (1.0 - s) * length
             x1 = part.step_once(x, u, length, forcing)
         return x1
@@ -416,7 +435,8 @@ class SteppedSystem(Protocol):
     #: the key of the linear part that applies now (e.g. the dead-zone gate's state)
     mode: Hashable
 
-    #: ``h(x)`` called at the start of each internal step, or None
+    #: ``h(x)`` called at the start of each internal step (it may change ``x`` in place),
+    #: or None
     on_substep: Callable[[list[float]], None] | None
     #: ``g(x) -> x`` applied after each internal step (hard end stops), or None
     constrain: Callable[[list[float]], list[float]] | None
