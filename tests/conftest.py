@@ -19,6 +19,30 @@ settings.load_profile("repeatable")
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _import_the_project() -> None:
+    """Import every module of the project's packages (pyproject.toml's import-linter
+    root_packages). Hypothesis draws some examples from the constants in the source of the
+    modules imported so far (not the tests'), so without this a derandomized test's
+    examples depend on which test modules a pytest-xdist worker happened to import before
+    it: a test that passes alone could fail after another file, or the other way round."""
+    import importlib
+    import pkgutil
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    for root in config["tool"]["importlinter"]["root_packages"]:
+        package = importlib.import_module(root)
+        for module in pkgutil.walk_packages(package.__path__, f"{root}."):
+            importlib.import_module(module.name)
+    # and what some tests import from outside the packages: build.py and tools/
+    importlib.import_module("build")
+    for module in pkgutil.iter_modules([str(ROOT / "tools")], "tools."):
+        importlib.import_module(module.name)
+
+
+_import_the_project()
+
+
 @pytest.fixture(scope="session", autouse=True)
 def compiled_plant() -> Path:
     """build/plant/ with the compiled plant of every platform (models/compiled.py loads it;

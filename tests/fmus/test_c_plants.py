@@ -268,6 +268,20 @@ def test_creeping_out_of_the_outer_end_stop_equals_python(lib, start, volts):
         assert py.sliding_edge is None and abs(py.rate) < 1e-5
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "found 2026-12-24, not mended: the inner gimbal settles 3 ulps (2.5e-15 rad) inside its "
+    "upper end stop; driven out by -24 V, its position stays flat to rounding for the first "
+    "0.1 ms, so where each plant locates the exit differs by 4e-8 s, and the stop's damper "
+    "(3.11), which acts until the located exit and pulls the leaving gimbal back, makes that "
+    "2.9e-8 rad/s. A stop that only pushes (min/max with 0) makes the torque continuous at "
+    "the exit and removes it, but changes the physics of every exit from a stop"))
+def test_leaving_the_inner_end_stop_from_a_few_ulps_inside_equals_python(lib):
+    """3 V for 170 ms from 5.0 rad drives the inner gimbal into its upper end stop, 0 V for
+    300 ms lets it settle there, -24 V for one step drives it out."""
+    py, c = pair(lib, "inner", "nonlinear")
+    assert run_both(py, c, [3.0] * 17 + [0.0] * 30 + [-24.0], 0.01, 5.0) < TOL
+
+
 @pytest.mark.parametrize("volts", [0.3, 0.35])
 def test_resting_in_the_outer_end_stop_under_voltage_equals_python(lib, volts):
     """0.3 V (the (3.29) band 0.2-0.4 V, t5 = +0.001 N.m) drives the outer gimbal into its
