@@ -420,9 +420,14 @@ class NonlinearPlant(Plant):
         (Filippov) torque, the one that keeps ``domega/dt = 0``."""
         if self._edge == NO_EDGE:
             return self.static_torque(x)
-        torque = self._held_torque(x, self._pin_rate, False)
+        return self._torque_on_edge(x, self._pin_rate)
+
+    def _torque_on_edge(self, x: list[float], rate: float) -> float:
+        """``T_o`` of a gimbal on a rate edge at ``rate`` (rad/s): every torque but the
+        load's, sliding friction included (N.m)."""
+        torque = self._held_torque(x, rate, False)
         if self.sticks:
-            torque -= self._slip * self.friction.sliding(self._pin_rate)
+            torque -= self._slip * self.friction.sliding(rate)
         return torque
 
     def _pin_limits(self) -> tuple[float, float]:
@@ -485,9 +490,7 @@ class NonlinearPlant(Plant):
             return super().cross(x, x1)
         x = list(x)
         self._stop_sliding(x)  # the rate passes zero at x
-        region = (self._band_at_rest(self._slip),
-                  0 if x[3] < self.lower else 2 if x[3] > self.upper else 1,
-                  self._slip)
+        region = self._region_from_rest(x)
         self.enter_region(region)
         return x, region
 
@@ -500,14 +503,9 @@ class NonlinearPlant(Plant):
         if self._edge == NO_EDGE:  # break-away at x
             x[3] = self._stuck_at
             self._release(x, self.static_torque(x))
-            region = (self._band_at_rest(self._slip),
-                      0 if x[3] < self.lower else 2 if x[3] > self.upper else 1,
-                      self._slip)
+            region = self._region_from_rest(x)
         else:
-            torque = self.pinned_torque(x)
-            lo, hi = self._pin_limits()
-            if not self._pin_holds(torque, lo, hi):
-                self._release(x, torque)
+            self._release_unless_held(x)
             region = self.region(x)
             if self.sticks and not self._pinned:  # the friction state goes on
                 region = (*region[:2], self._slip)
@@ -533,16 +531,27 @@ class NonlinearPlant(Plant):
         y = list(x)
         y[2] = rate
         lo, hi = self._edge_limits(edge, rate)
-        torque = self._held_torque(y, rate, False)
-        if self.sticks:
-            torque -= self._slip * self.friction.sliding(rate)
-        if not lo < torque < hi:
+        if not lo < self._torque_on_edge(y, rate) < hi:
             return None
         self._edge, self._pin_rate = edge, rate
         self._pin_changed()
         region = self.region(y)
         self.enter_region(region)
         return y, region
+
+    def _release_unless_held(self, x: list[float]) -> None:
+        """The pinned gimbal at ``x`` let go (:meth:`_release`) if the pinning law no
+        longer holds its pinned torque there."""
+        torque = self.pinned_torque(x)
+        lo, hi = self._pin_limits()
+        if not self._pin_holds(torque, lo, hi):
+            self._release(x, torque)
+
+    def _region_from_rest(self, x: list[float]) -> tuple[int, ...]:
+        """The region a gimbal at rest at ``x`` enters as it slides in its friction
+        state's direction (after a stop or a break-away)."""
+        return (self._band_at_rest(self._slip),
+                0 if x[3] < self.lower else 2 if x[3] > self.upper else 1, self._slip)
 
     def _release(self, x: list[float], torque: float) -> None:
         """The pinning law lets go of the gimbal at ``x`` under the pinned torque
@@ -600,10 +609,7 @@ class NonlinearPlant(Plant):
                 return
         # a torque that jumped between steps (a new step of a time-dependent effect, a
         # load branch switched by the voltage) lets go of the pinned gimbal at once
-        torque = self.pinned_torque(x)
-        lo, hi = self._pin_limits()
-        if not self._pin_holds(torque, lo, hi):
-            self._release(x, torque)
+        self._release_unless_held(x)
 
     def _stop_sliding(self, x: list[float]) -> None:
         """The sliding gimbal's rate passes zero at ``x`` (changed in place: rate 0): it

@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 
-from analysis.closed_loop import simulate_closed_loop
 from analysis.tuning import (
     TIMINGS,
     Budget,
@@ -333,12 +332,8 @@ def _at_rest_run(axis: str):
     preview) for the flare's duration and :data:`AT_REST` seconds more, the set point at
     rest (analysis/closed_loop.py)."""
     problem = Problem(axis, load_builtin(axis), lead=PREVIEW_LEAD)
-    gains = read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
-    controller = make_controller(axis, "final", "gimbal", values=gains)
-    return simulate_closed_loop(problem._plants["nominal"], controller, problem.setpoint,
-                                problem.duration + AT_REST, lead=PREVIEW_LEAD,
-                                setpoint_rate=problem.setpoint_rate,
-                                setpoint_acceleration=problem.setpoint_acceleration)
+    problem.duration += AT_REST
+    return problem.run(read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final"))
 
 
 def test_the_outer_goal_holds_with_the_set_point_at_rest_after_the_flare():

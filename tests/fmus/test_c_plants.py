@@ -67,6 +67,18 @@ def run_both(py, c, voltages, dt, start) -> float:
     return worst
 
 
+def assert_runs_on_from(py, c, saved, rest) -> None:
+    """The C plant, its state ``saved`` set back, runs on (``rest(plant)``: rows of what
+    it gives) bit for bit as it did from there; with the Python plant's state set into it,
+    as the Python plant does (to TOL)."""
+    first = rest(c)
+    c.set_state(saved)
+    assert c.get_state() == saved
+    np.testing.assert_array_equal(rest(c), first)
+    c.set_state(py.get_state())
+    assert np.max(np.abs(rest(c) - rest(py))) < TOL
+
+
 def pair(lib, axis, kind, params=None, max_step=None):
     kw = {} if max_step is None else {"max_step": max_step}
     py = make_plant(axis, kind, params, **kw)
@@ -219,12 +231,7 @@ def test_state_round_trip(lib, axis, kind):
             rows.append(outputs(plant))
         return np.array(rows)
 
-    first = rest(c)
-    c.set_state(saved)
-    assert c.get_state() == saved
-    np.testing.assert_array_equal(rest(c), first)
-    c.set_state(py.get_state())
-    assert np.max(np.abs(rest(c) - rest(py))) < TOL
+    assert_runs_on_from(py, c, saved, rest)
 
 
 def test_c_plant_refuses_what_python_refuses(lib):
@@ -315,9 +322,4 @@ def test_state_round_trip_mid_slide(lib):
             rows.append(np.array(plant.get_state()))
         return np.array(rows)
 
-    first = rest(c)
-    c.set_state(saved)
-    assert c.get_state() == saved
-    np.testing.assert_array_equal(rest(c), first)
-    c.set_state(py.get_state())
-    assert np.max(np.abs(rest(c) - rest(py))) < TOL
+    assert_runs_on_from(py, c, saved, rest)

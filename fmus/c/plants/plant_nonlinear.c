@@ -147,12 +147,19 @@ static double static_torque(const Plant *plant, const double *x)
 
 /* T_o: every torque on the pinned gimbal but the pinning law's, at the pinned rate
  * (nonlinear.py pinned_torque); on an edge its negative is the load's equivalent torque */
+/* T_o of a gimbal on a rate edge at `rate`: every torque but the load's, sliding friction
+ * included (nonlinear.py _torque_on_edge) */
+static double torque_on_edge(const Plant *plant, const double *x, double rate)
+{
+    double torque = held_torque(plant, x, rate, 0);
+    if (plant->sticks) torque -= plant->slip * friction_sliding(plant, rate);
+    return torque;
+}
+
 static double pinned_torque(const Plant *plant, const double *x)
 {
     if (plant->edge == NO_EDGE) return static_torque(plant, x);
-    double torque = held_torque(plant, x, plant->pin_rate, 0);
-    if (plant->sticks) torque -= plant->slip * friction_sliding(plant, plant->pin_rate);
-    return torque;
+    return torque_on_edge(plant, x, plant->pin_rate);
 }
 
 /* the interval of T_o the load holds on the rate edge `edge` at `rate`: the negated
@@ -312,6 +319,22 @@ static void stop_sliding(Plant *plant, double *x)
     pin_changed(plant);
 }
 
+/* the pinned gimbal at x let go if the pinning law no longer holds its pinned torque
+ * (nonlinear.py _release_unless_held) */
+static void release_unless_held(Plant *plant, double *x)
+{
+    double torque = pinned_torque(plant, x), lo, hi;
+    pin_limits(plant, &lo, &hi);
+    if (!pin_holds(plant, torque, lo, hi)) release(plant, x, torque);
+}
+
+/* the region a gimbal at rest at x enters as it slides in its friction state's direction
+ * (nonlinear.py _region_from_rest) */
+static int region_from_rest(const Plant *plant, const double *x)
+{
+    return PLANT_REGION(band_at_rest(plant, plant->slip), stop_band(plant, x[3]), plant->slip);
+}
+
 /* an event of the pinned gimbal at x (nonlinear.py _cross_pinned) */
 static int cross_pinned(Plant *plant, double *x)
 {
@@ -320,11 +343,9 @@ static int cross_pinned(Plant *plant, double *x)
     if (plant->edge == NO_EDGE) { /* break-away */
         x[3] = plant->stuck_at;
         release(plant, x, static_torque(plant, x));
-        region = PLANT_REGION(band_at_rest(plant, plant->slip), stop_band(plant, x[3]), plant->slip);
+        region = region_from_rest(plant, x);
     } else {
-        double torque = pinned_torque(plant, x), lo, hi;
-        pin_limits(plant, &lo, &hi);
-        if (!pin_holds(plant, torque, lo, hi)) release(plant, x, torque);
+        release_unless_held(plant, x);
         region = nonlinear_region(plant, x);
         if (plant->sticks && !plant->pinned)  /* the friction state goes on */
             region = PLANT_REGION(PLANT_REGION_RATE(region), PLANT_REGION_STOP(region), plant->slip);
@@ -350,8 +371,7 @@ static int slide_onto_edge(Plant *plant, double *x)
     memcpy(y, x, sizeof y);
     y[2] = rate;
     edge_limits(plant, edge, rate, &lo, &hi);
-    double torque = held_torque(plant, y, rate, 0);
-    if (plant->sticks) torque -= plant->slip * friction_sliding(plant, rate);
+    double torque = torque_on_edge(plant, y, rate);
     if (!(lo < torque && torque < hi)) return -1;
     plant->edge = edge;
     plant->pin_rate = rate;
@@ -377,7 +397,7 @@ int nonlinear_cross(Plant *plant, double *x, const double *x1)
         return region;
     }
     stop_sliding(plant, x); /* the rate passes 0 */
-    region = PLANT_REGION(band_at_rest(plant, plant->slip), stop_band(plant, x[3]), plant->slip);
+    region = region_from_rest(plant, x);
     plant->region = region;
     return region;
 }
@@ -405,9 +425,7 @@ void nonlinear_on_substep(Plant *plant, double *x)
         }
     }
     /* a torque that jumped between steps lets go of the pinned gimbal at once */
-    double torque = pinned_torque(plant, x), lo, hi;
-    pin_limits(plant, &lo, &hi);
-    if (!pin_holds(plant, torque, lo, hi)) release(plant, x, torque);
+    release_unless_held(plant, x);
 }
 
 /* the end of an internal step (nonlinear.py _constrain): a pinned gimbal has its pinned
