@@ -145,8 +145,6 @@ static double static_torque(const Plant *plant, const double *x)
     return held_torque(plant, x, 0.0, 1);
 }
 
-/* T_o: every torque on the pinned gimbal but the pinning law's, at the pinned rate
- * (nonlinear.py pinned_torque); on an edge its negative is the load's equivalent torque */
 /* T_o of a gimbal on a rate edge at `rate`: every torque but the load's, sliding friction
  * included (nonlinear.py _torque_on_edge) */
 static double torque_on_edge(const Plant *plant, const double *x, double rate)
@@ -156,6 +154,8 @@ static double torque_on_edge(const Plant *plant, const double *x, double rate)
     return torque;
 }
 
+/* T_o: every torque on the pinned gimbal but the pinning law's, at the pinned rate
+ * (nonlinear.py pinned_torque); on an edge its negative is the load's equivalent torque */
 static double pinned_torque(const Plant *plant, const double *x)
 {
     if (plant->edge == NO_EDGE) return static_torque(plant, x);
@@ -328,6 +328,12 @@ static void release_unless_held(Plant *plant, double *x)
     if (!pin_holds(plant, torque, lo, hi)) release(plant, x, torque);
 }
 
+/* `region` with the gimbal's friction state: the band or end stop it met, the state going on */
+static int with_slip(const Plant *plant, int region)
+{
+    return PLANT_REGION(PLANT_REGION_RATE(region), PLANT_REGION_STOP(region), plant->slip);
+}
+
 /* the region a gimbal at rest at x enters as it slides in its friction state's direction
  * (nonlinear.py _region_from_rest) */
 static int region_from_rest(const Plant *plant, const double *x)
@@ -348,7 +354,7 @@ static int cross_pinned(Plant *plant, double *x)
         release_unless_held(plant, x);
         region = nonlinear_region(plant, x);
         if (plant->sticks && !plant->pinned)  /* the friction state goes on */
-            region = PLANT_REGION(PLANT_REGION_RATE(region), PLANT_REGION_STOP(region), plant->slip);
+            region = with_slip(plant, region);
     }
     plant->region = region;
     return region;
@@ -392,7 +398,7 @@ int nonlinear_cross(Plant *plant, double *x, const double *x1)
         }
         region = nonlinear_region(plant, x1);
         if (plant->sticks)  /* a band or an end stop: the friction state goes on */
-            region = PLANT_REGION(PLANT_REGION_RATE(region), PLANT_REGION_STOP(region), plant->slip);
+            region = with_slip(plant, region);
         plant->region = region;
         return region;
     }
