@@ -81,6 +81,10 @@ GAIN_BOUNDS = {"gain": (0.5, 500.0), "kP": (1.0, 2000.0), "kD": (0.01, 50.0),
                # input filter 8 ms; kI and kV widened where earlier tunings ended on a bound
                "kI": (0.1, 1e4), "kV": (1e-5, 10.0), "kA": (1e-3, 3.0),
                "uC": (0.03, 1.0), "tF": (1e-4, 0.1)}
+#: gains the search does not vary, each set from the plant's parameter file: the dead
+#: zone's inverse is the dead zone (3.14)/(3.25) itself, and acts while the set point rests,
+#: which the tuner's runs (ending with the flare) hardly see
+FIXED_GAINS = {"uD": "input.dead_zone"}
 #: how close (log10) to a bound a gain counts as on it (:meth:`Problem.at_bounds`): 1 %
 BOUND_MARGIN = math.log10(1.01)
 #: the thesis tuning the result is compared with and the search starts from: the rig's
@@ -338,7 +342,9 @@ class Problem:
         self.setpoint_acceleration: Callable[[float], float] = \
             lambda t: self.flare.acceleration(t)[index]
         self.duration = self.flare.duration
-        self.gain_names = STRATEGY_GAINS[strategy]
+        self.gain_names = tuple(g for g in STRATEGY_GAINS[strategy] if g not in FIXED_GAINS)
+        self.fixed_gains = {g: params.value(key) for g, key in FIXED_GAINS.items()
+                            if g in STRATEGY_GAINS[strategy]}
         self.plant_cases = plant_cases(params, intervals)
         self._plants = {c.name: c.plant(params) for c in self.plant_cases}
         self.travel = (params.value("travel.lower"), params.value("travel.upper"))
@@ -355,7 +361,7 @@ class Problem:
 
         values = tuned_values(self.axis, self.strategy, BASELINE_TUNING)
         # the extension's gains are zero in the thesis tables: the thesis structure
-        return {g: float(values.get(g, 0.0)) for g in self.gain_names}
+        return {g: float(values.get(g, 0.0)) for g in STRATEGY_GAINS[self.strategy]}
 
     def start_gains(self) -> dict[str, float]:
         """Where the search starts: the thesis gains (:meth:`baseline_gains`) with the
@@ -371,7 +377,7 @@ class Problem:
         extension = {"kA": R * J / K, "kV": K + R * B / K, "uC": value("input.dead_zone"),
                      "kI": 0.1 * gains["kP"],
                      "tF": 1.0 / (2.0 * math.pi * value("input.filter_hz"))}
-        return {**gains, **extension}
+        return {**gains, **extension, **self.fixed_gains}
 
     def run(self, gains: Mapping[str, float], timing: Timing = TIMINGS[0],
             plant: str = "nominal") -> ClosedLoopRun:
@@ -409,7 +415,9 @@ class Problem:
         return [tuple(math.log10(v) for v in GAIN_BOUNDS[g]) for g in self.gain_names]
 
     def gains_of(self, x: Sequence[float]) -> dict[str, float]:
-        return {g: float(10.0 ** v) for g, v in zip(self.gain_names, x, strict=True)}
+        """The gains at ``x``, with the :data:`FIXED_GAINS`."""
+        return {**{g: float(10.0 ** v) for g, v in zip(self.gain_names, x, strict=True)},
+                **self.fixed_gains}
 
     def at_bounds(self, gains: Mapping[str, float]) -> dict[str, str]:
         """The gains within :data:`BOUND_MARGIN` (in log10) of a bound of the search,

@@ -73,8 +73,8 @@ def make_controller(axis: str, strategy: str, target: str = "nonlinear",
         (2.4 V/rad inner, 8 V/rad outer).
     values : dict, optional
         Overrides of individual gains (``gain``, ``kP``, ``kD``, ``kN``, ``kFF``; for the
-        final controller also its extension's ``kI``, ``kV``, ``kA``, ``uC``, zero unless
-        given: controllers.laws.Extension).
+        final controller also its extension's ``kI``, ``kV``, ``kA``, ``uC``, ``tF``,
+        ``uD``, zero unless given: controllers.laws.Extension).
     params : ParameterSet, optional
         Controller parameter file; by default the thesis's.
     """

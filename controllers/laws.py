@@ -183,7 +183,7 @@ class GainSchedulingController(Controller):
 
 #: the final controller's extension gains (an addition to the thesis, docs/tuning.md):
 #: with all of them zero (the thesis tables) it is the thesis's (4.16)-(4.25)
-EXTENSION_GAINS = ("kI", "kV", "kA", "uC", "tF")
+EXTENSION_GAINS = ("kI", "kV", "kA", "uC", "tF", "uD")
 #: the integral term's bound (V), its anti-windup: well above the few tenths of a volt
 #: of friction and load torque it has to hold, well below the drive's limit
 INTEGRAL_LIMIT = 1.0
@@ -197,11 +197,20 @@ EXTENSION_DESCRIPTIONS = {
           "point moves",
     "tF": "Time constant of the input filter the feed-forward inverts: the feed-forward "
           "plus this times its rate of change",
+    "uD": "Dead-zone inverse while the set point rests: this voltage in the direction of "
+          "the feedback",
 }
 #: the set-point rate (rad/s) at which the friction feed-forward reaches uC: a hundredth
 #: of the flare's rates (0.1-0.2 rad/s), so the term is a sign that does not chatter
 #: when the set point stops
 FRICTION_RATE_SCALE = 0.002
+#: the set point rests when its rate, and the rate its acceleration gives it over this
+#: horizon (s), are both well below FRICTION_RATE_SCALE: it stands, and does not start to
+#: move (the outer flare leaves rest with the acceleration of gravity)
+REST_HORIZON = 0.1
+#: the PD's output (V) at which the dead-zone inverse reaches uD: small against the dead
+#: zone (3.14), so that the term is the feedback's sign
+REST_FEEDBACK_SCALE = 0.01
 #: the extension's stale-measurement guard: a measured position that repeats exactly while
 #: the set point moved by more than this many counts of the gimbal's encoder in one sample
 #: is a frozen sensor, not a gimbal that stands (the flare moves tens of counts a sample).
@@ -225,7 +234,9 @@ class Extension:
     integral action and a feed-forward of the plant's inverse along the set point's path,
 
         u += I + f[k] + tF (f[k] - f[k-1]) / T,
-        f = kV w_sp + kA a_sp + uC sat(w_sp / FRICTION_RATE_SCALE),
+        f = kV w_sp + kA a_sp + uC sat(w_sp / FRICTION_RATE_SCALE)
+            + uD r sat(c_PD / REST_FEEDBACK_SCALE),
+        r = 1 - sat((|w_sp| + REST_HORIZON |alpha|) / FRICTION_RATE_SCALE),
         I[k] = clip(I[k-1] + kI T e[k], +-INTEGRAL_LIMIT),
         a_sp[k] = alpha[k] + s[k] / T,
         s[k] = w_sp[k] - w_sp[k-1] - T (alpha[k] + alpha[k-1]) / 2,
@@ -238,7 +249,12 @@ class Extension:
     starts at rest, and the stops where the set point reaches an end of its travel or its
     duration arrive as acceleration pulses of one sample. Without the acceleration input
     (``alpha = 0``) ``a_sp`` is the rate's backward difference. ``uC`` is the voltage that
-    holds the motor above the dead zone (3.14) while the set point moves; ``f`` is then the
+    holds the motor above the dead zone (3.14) while the set point moves. ``uD`` is the
+    dead zone's inverse while the set point rests (``r``): that voltage in the direction of
+    the PD's output ``c_PD = C_PD theta_e`` (not the integral's, whose charge would push the
+    gimbal on past the set point), without which a gimbal without friction at rest (the
+    thesis's inner model) coasts on from the last brake with its command inside the dead
+    zone; through ``tF`` like the rest of ``f``. ``f`` is then the
     motor's inverse (``kA = R J / K``, ``kV = K + R B / K``) and ``tF`` inverts the input
     filter in front of it ((3.13), (3.24): ``1 / (2 pi f_c)``), so a pulse of ``f`` becomes a
     pulse and its opposite a sample later (``f[-1] = 0``).
@@ -255,6 +271,8 @@ class Extension:
         Friction and dead-zone feed-forward (V).
     tF : float
         Time constant of the input filter the feed-forward inverts (s).
+    uD : float
+        Dead-zone inverse while the set point rests (V).
     """
 
     kI: float = 0.0  # noqa: N815 (the names of the gain tables)
@@ -262,6 +280,7 @@ class Extension:
     kA: float = 0.0  # noqa: N815
     uC: float = 0.0  # noqa: N815
     tF: float = 0.0  # noqa: N815
+    uD: float = 0.0  # noqa: N815
 
     @classmethod
     def of(cls, gains: Mapping[str, float]) -> Extension:
@@ -277,7 +296,7 @@ class Extension:
     @cached_property
     def active(self) -> bool:
         """Whether any gain of the extension is not 0."""
-        return self.uses_rate or bool(self.kI)
+        return self.uses_rate or bool(self.kI or self.uD)
 
 
 class FinalController(Controller):
@@ -371,7 +390,8 @@ class FinalController(Controller):
 
     def _law(self, setpoint: float, error: float, setpoint_rate: float,
              setpoint_acceleration: float) -> float:
-        c = self.ff(setpoint) + self.pd(error)
+        feedback = self.pd(error)
+        c = self.ff(setpoint) + feedback
         u = c * self.inverse_gain(c) if self.inverse_gain is not None else c
         x = self.extension
         if not x.active:
@@ -386,6 +406,10 @@ class FinalController(Controller):
         self.previous_acceleration = setpoint_acceleration
         friction = _bounded(setpoint_rate / FRICTION_RATE_SCALE, 1.0)
         f = x.kV * setpoint_rate + x.kA * acceleration + x.uC * friction
+        if x.uD:
+            rest = 1.0 - min(1.0, (abs(setpoint_rate) + REST_HORIZON *
+                                   abs(setpoint_acceleration)) / FRICTION_RATE_SCALE)
+            f += x.uD * rest * _bounded(feedback / REST_FEEDBACK_SCALE, 1.0)
         change = f - self.previous_feed_forward
         self.previous_feed_forward = f
         return u + self.integral + f + x.tF * change / T

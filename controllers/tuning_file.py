@@ -22,7 +22,7 @@ TUNED_SECTION = "{strategy}.tuned"
 #: unit of each gain (V, rad, s)
 GAIN_UNITS = {"gain": "V/rad", "kP": "V/rad", "kD": "V.s/rad", "kN": "1/s", "kFF": "V/rad",
               "ff_corner_hz": "Hz", "kI": "V/(rad.s)", "kV": "V.s/rad", "kA": "V.s2/rad",
-              "uC": "V", "tF": "s"}
+              "uC": "V", "tF": "s", "uD": "V"}
 #: the gains of the thesis's structure of each strategy (Tables 4.1-4.10): positive
 THESIS_GAINS = {"linear": ("gain",), "gain_scheduling": ("kP", "kD", "kN"),
                 "final": ("kP", "kD", "kN", "kFF", "ff_corner_hz")}

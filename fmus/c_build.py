@@ -235,11 +235,17 @@ def _no_config(entry: Entry) -> str:
 
 
 def _setpoint_config(entry: Entry) -> str:
+    from models.flare import FlareSetpoint
+
     flare = load_builtin("flare")
     lines = [parameter_header(flare, "FLARE", ["polynomials.inner", "polynomials.outer"])]
-    for axis in ("inner", "outer"):
-        gimbal = load_builtin(axis)
-        lines.append(parameter_header(gimbal, axis.upper(), ["travel.lower", "travel.upper"]))
+    setpoint = FlareSetpoint()
+    for axis, (lower, upper) in (("inner", setpoint.inner_range),
+                                 ("outer", setpoint.outer_range)):
+        lines += [f"/* where the {axis} set point may stand (rad): its travel, the soft limit "
+                  "inside the ends it runs into (models.flare.FlareSetpoint) */",
+                  f"#define {axis.upper()}_RANGE_LOWER {c_double(lower)}",
+                  f"#define {axis.upper()}_RANGE_UPPER {c_double(upper)}"]
     return "\n".join(lines)
 
 
@@ -257,6 +263,8 @@ def _controller_config(entry: Entry) -> str:
     from controllers.laws import (
         FRICTION_RATE_SCALE,
         INTEGRAL_LIMIT,
+        REST_FEEDBACK_SCALE,
+        REST_HORIZON,
         STALE_ERROR_SAMPLES,
         STALE_HOLD_LIMIT,
     )
@@ -287,6 +295,9 @@ def _controller_config(entry: Entry) -> str:
         "/* V, controllers/laws.py */",
         f"#define CONTROLLER_FRICTION_RATE_SCALE {c_double(FRICTION_RATE_SCALE)} "
         "/* rad/s, controllers/laws.py */",
+        f"#define CONTROLLER_REST_HORIZON {c_double(REST_HORIZON)} /* s, controllers/laws.py */",
+        f"#define CONTROLLER_REST_FEEDBACK_SCALE {c_double(REST_FEEDBACK_SCALE)} "
+        "/* V, controllers/laws.py */",
         f"#define CONTROLLER_STALE_STEP {c_double(stale_step(axis))} "
         "/* rad, controllers.stale_step */",
         f"#define CONTROLLER_STALE_HOLD_LIMIT {STALE_HOLD_LIMIT} "

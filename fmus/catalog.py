@@ -222,9 +222,11 @@ def setpoint_entry() -> Entry:
     travel = {a: (load_builtin(a).value("travel.lower"), load_builtin(a).value("travel.upper"))
               for a in AXES}
     variables = (
-        real_output("inner", "rad", "Inner gimbal set point (2.9), clipped to the travel",
+        real_output("inner", "rad", "Inner gimbal set point (2.9), clipped to the travel "
+                    "and its soft limit",
                     limits=travel["inner"]),
-        real_output("outer", "rad", "Outer gimbal set point (2.10), clipped to the travel",
+        real_output("outer", "rad", "Outer gimbal set point (2.10), clipped to the travel "
+                    "and its soft limit",
                     limits=travel["outer"]),
         real_output("inner_rate", "rad/s", "Rate of the inner set point lead ahead: the exact "
                     "derivative of (2.9), 0 where it holds (for the final controller's "

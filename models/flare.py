@@ -671,6 +671,18 @@ def _travel_pair(travel: Sequence[float] | None, axis: str) -> tuple[float, floa
     return lower, upper
 
 
+def _setpoint_range(travel: tuple[float, float], start: float, margin: float,
+                    axis: str) -> tuple[float, float]:
+    """Where a set point that starts at ``start`` (rad) may stand within ``travel``: ``margin``
+    (rad) inside each end, except the end it starts on."""
+    lower, upper = travel
+    if not 0.0 <= margin < 0.5 * (upper - lower):
+        raise ValueError(f"travel_margin must be >= 0 rad and less than half the {axis} "
+                         f"travel ({upper - lower:g} rad), got {margin!r}")
+    start = _clip(start, lower, upper)
+    return min(lower + margin, start), max(upper - margin, start)
+
+
 def _clip(value: float, lower: float, upper: float) -> float:
     return lower if value < lower else upper if value > upper else value
 
@@ -698,8 +710,10 @@ class FlareSetpoint:
 
     ``__call__(t)`` evaluates one polynomial per gimbal at ``min(max(t, 0), duration)``
     (before ejection the set point is the start, after burnout it holds the last value)
-    and clips it to the gimbal's travel, so a set point never drives a gimbal into its end
-    stop (the thesis's (2.9) leaves the inner travel at t = 2.309 s).
+    and clips it to the gimbal's travel, ``travel_margin`` inside each end it runs into (a
+    soft limit), so that a set point never drives a gimbal into its end stop (the thesis's
+    (2.9) leaves the inner travel at t = 2.309 s); one that starts on an end (the thesis's
+    do) starts there.
 
     Parameters
     ----------
@@ -713,6 +727,9 @@ class FlareSetpoint:
         Inner travel ``[lower, upper]`` (rad); default ``travel`` of ``inner.toml``.
     outer_travel : (float, float), optional
         Outer travel ``[lower, upper]`` (rad); default ``travel`` of ``outer.toml``.
+    travel_margin : float, optional
+        How far inside an end of the travel the set point stands (rad), >= 0; default
+        ``[setpoint].travel_margin`` (0 if the file has none: the travel's end).
     params : ParameterSet, optional
         The flare parameter file the defaults come from; ``flare.toml`` by default.
 
@@ -722,17 +739,21 @@ class FlareSetpoint:
     evaluated by Horner's rule on Python floats.
     """
 
-    __slots__ = ("_duration", "_final", "_inner", "_inner_acceleration", "_inner_rate",
-                 "_inner_travel", "_outer", "_outer_acceleration", "_outer_rate",
-                 "_outer_travel")
+    __slots__ = ("_duration", "_final", "_inner", "_inner_acceleration", "_inner_range",
+                 "_inner_rate", "_inner_travel", "_outer", "_outer_acceleration",
+                 "_outer_range", "_outer_rate", "_outer_travel", "_travel_margin")
 
     def __init__(self, inner_coefficients: Sequence[float] | None = None,
                  outer_coefficients: Sequence[float] | None = None,
                  duration: float | None = None,
                  inner_travel: Sequence[float] | None = None,
                  outer_travel: Sequence[float] | None = None,
+                 travel_margin: float | None = None,
                  params: ParameterSet | None = None):
         params = _params_or_default(params)
+        if travel_margin is None:
+            travel_margin = params.value("setpoint.travel_margin") \
+                if "setpoint.travel_margin" in params else 0.0
         if inner_coefficients is None:
             inner_coefficients = params.value("polynomials.inner")
         if outer_coefficients is None:
@@ -746,6 +767,11 @@ class FlareSetpoint:
             raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
         self._inner_travel = _travel_pair(inner_travel, "inner")
         self._outer_travel = _travel_pair(outer_travel, "outer")
+        self._travel_margin = float(travel_margin)
+        self._inner_range = _setpoint_range(self._inner_travel, self._inner[-1],
+                                            self._travel_margin, "inner")
+        self._outer_range = _setpoint_range(self._outer_travel, self._outer[-1],
+                                            self._travel_margin, "outer")
         self._final = self._clipped(self._duration)
         self._inner_rate = _derivative(self._inner)
         self._outer_rate = _derivative(self._outer)
@@ -815,9 +841,26 @@ class FlareSetpoint:
         """Outer travel ``(lower, upper)`` (rad)."""
         return self._outer_travel
 
+    @property
+    def travel_margin(self) -> float:
+        """How far inside an end of the travel the set point stands (rad)."""
+        return self._travel_margin
+
+    @property
+    def inner_range(self) -> tuple[float, float]:
+        """Where the inner set point may stand ``(lower, upper)`` (rad): the travel,
+        :attr:`travel_margin` inside each end but the one it starts on."""
+        return self._inner_range
+
+    @property
+    def outer_range(self) -> tuple[float, float]:
+        """Where the outer set point may stand ``(lower, upper)`` (rad), as
+        :attr:`inner_range`."""
+        return self._outer_range
+
     def _clipped(self, t: float) -> tuple[float, float]:
-        return (_clip(horner(self._inner, t), *self._inner_travel),
-                _clip(horner(self._outer, t), *self._outer_travel))
+        return (_clip(horner(self._inner, t), *self._inner_range),
+                _clip(horner(self._outer, t), *self._outer_range))
 
     def __call__(self, t: ArrayLike) -> tuple[float | np.ndarray, float | np.ndarray]:
         """Set points at time ``t``.
@@ -849,8 +892,8 @@ class FlareSetpoint:
         if np.isnan(times).any():
             raise ValueError("t must not contain NaN")
         held = np.clip(times, 0.0, self._duration)
-        inner = np.clip(np.polyval(self._inner, held), *self._inner_travel)
-        outer = np.clip(np.polyval(self._outer, held), *self._outer_travel)
+        inner = np.clip(np.polyval(self._inner, held), *self._inner_range)
+        outer = np.clip(np.polyval(self._outer, held), *self._outer_range)
         return inner, outer
 
     def rate(self, t: float) -> tuple[float, float]:
@@ -877,8 +920,8 @@ class FlareSetpoint:
             if math.isnan(t):
                 raise ValueError(f"t must be a number of seconds, got {t!r}")
             return 0.0, 0.0
-        return (_rate_within(self._inner, self._inner_rate, self._inner_travel, t),
-                _rate_within(self._outer, self._outer_rate, self._outer_travel, t))
+        return (_rate_within(self._inner, self._inner_rate, self._inner_range, t),
+                _rate_within(self._outer, self._outer_rate, self._outer_range, t))
 
     def acceleration(self, t: float) -> tuple[float, float]:
         """Accelerations of the set points at time ``t`` (rad/s^2): the second derivative
@@ -921,4 +964,5 @@ class FlareSetpoint:
         return (f"FlareSetpoint(inner_coefficients={list(self._inner)}, "
                 f"outer_coefficients={list(self._outer)}, duration={self._duration}, "
                 f"inner_travel={list(self._inner_travel)}, "
-                f"outer_travel={list(self._outer_travel)})")
+                f"outer_travel={list(self._outer_travel)}, "
+                f"travel_margin={self._travel_margin})")

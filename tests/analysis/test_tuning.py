@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from analysis.closed_loop import beyond_travel
 from analysis.tuning import (
     TIMINGS,
     Budget,
@@ -36,6 +37,7 @@ from controllers.tuning_file import (
     read_tuning_file,
     tuning_toml,
 )
+from models.flare import FlareSetpoint
 from models.params import load_builtin
 
 SHORT = Budget(popsize=3, maxiter=2, rounds=1, local_evaluations=10, polish_sweeps=0)
@@ -52,7 +54,7 @@ def _write(tmp_path, axis="inner", strategy="final", gains=GAINS, name="tuning.t
 
 # -- tuning files ---------------------------------------------------------------------------
 def test_a_tuning_file_round_trips(tmp_path):
-    extended = {**GAINS, "kI": 2.0, "kV": 0.1, "kA": 0.2, "uC": 0.25, "tF": 0.008}
+    extended = {**GAINS, "kI": 2.0, "kV": 0.1, "kA": 0.2, "uC": 0.25, "tF": 0.008, "uD": 0.22}
     assert read_tuning_file(_write(tmp_path, gains=extended), "inner", "final") == extended
 
 
@@ -60,7 +62,8 @@ def test_a_tuning_file_without_the_extension_is_the_thesis_structure(tmp_path):
     """A tuning file of the thesis's five gains (as gimbal tune wrote before the extension)
     reads with the extension's gains zero."""
     gains = read_tuning_file(_write(tmp_path), "inner", "final")
-    assert gains == {**GAINS, "kI": 0.0, "kV": 0.0, "kA": 0.0, "uC": 0.0, "tF": 0.0}
+    assert gains == {**GAINS, "kI": 0.0, "kV": 0.0, "kA": 0.0, "uC": 0.0, "tF": 0.0,
+                     "uD": 0.0}
     assert not make_controller("inner", "final", "gimbal", values=gains).extension.active
 
 
@@ -327,28 +330,57 @@ def test_the_shipped_tuning_beats_the_thesis_tuning(axis):
 AT_REST = 1.0
 
 
-def _at_rest_run(axis: str):
-    """The shipped tuning on the nominal plant (the project master's timing, the demo's
-    preview) for the flare's duration and :data:`AT_REST` seconds more, the set point at
-    rest (analysis/closed_loop.py)."""
-    problem = Problem(axis, load_builtin(axis), lead=PREVIEW_LEAD)
+def _at_rest(axis: str, flare: FlareSetpoint | None = None) -> tuple[Problem, dict]:
+    """The tuning problem (the demo's preview) whose runs go on :data:`AT_REST` seconds
+    after the flare, the set point at rest (analysis/closed_loop.py), and the shipped
+    tuning's gains."""
+    problem = Problem(axis, load_builtin(axis), lead=PREVIEW_LEAD, flare=flare)
     problem.duration += AT_REST
-    return problem.run(read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final"))
+    return problem, read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
 
 
-def test_the_outer_goal_holds_with_the_set_point_at_rest_after_the_flare():
-    assert _at_rest_run("outer").max_mrms < 2.0e-3
+@pytest.mark.parametrize("axis", ["inner", "outer"])
+def test_the_goal_holds_with_the_set_point_at_rest_after_the_flare(axis):
+    """The inner set point stands at its soft limit from 2.291 s (models/flare.py), the
+    outer from the flare's end; the thesis's inner model has no friction at rest, so the
+    gimbal coasts on from the brake unless the command leaves the dead zone (3.14): the
+    dead-zone inverse (uD) holds it on the set point, within a few tenths of a mrad at the
+    end, and off the end stop, on every plant corner and timing of the tuning but jitter."""
+    problem, gains = _at_rest(axis)
+    run = problem.run(gains)  # the nominal plant, the project master's timing
+    assert run.max_mrms < 2.0e-3
+    assert run.mrms()[-1] < 0.5e-3  # rad: over the last 0.5 s (4.3), the flare long over
+    for timing in TIMINGS[:3]:  # the jitter case's late steps are drawn for the flare alone
+        for case in problem.plant_cases:
+            run = problem.run(gains, timing, case.name)
+            assert run.max_mrms < 2.5e-3, (timing.name, case.name)
+            assert beyond_travel(run.position, problem.travel) == 0.0, (timing.name, case.name)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not met, found 2026-12-24 (docs/tuning.md, the set point at rest): the inner set point "
-    "stops at the end of its travel at 2.309 s; the shipped tuning's brake there reverses "
-    "the gimbal, whose command then stays inside the dead zone (3.14) while the thesis's "
-    "inner model, without friction at rest, lets it coast back; the error grows after the "
-    "demo's last sample, to a max mRMS of 4.2 mrad one second later. The tuner's runs end "
-    "with the flare (2.5 s), as the demo does"))
-def test_the_inner_goal_holds_with_the_set_point_at_rest_after_the_flare():
-    assert _at_rest_run("inner").max_mrms < 2.0e-3
+def test_the_dead_zone_inverse_holds_a_set_point_that_stands_mid_travel():
+    """The flare's set point standing well inside the inner travel (a soft limit at
+    5.0 rad): without uD the gimbal, stopped by the brake with its command inside the dead
+    zone, stays where it stopped and drifts; with it, it comes back onto the set point."""
+    problem, gains = _at_rest("inner", FlareSetpoint(inner_travel=(4.805, 5.0)))
+    held = problem.run(gains)
+    drifting = problem.run({**gains, "uD": 0.0})
+    assert drifting.mrms()[-1] > 1.0e-3
+    assert held.mrms()[-1] < 0.3e-3
+    assert held.max_mrms < 2.0e-3
+
+
+def test_the_dead_zone_inverse_is_the_plants_dead_zone_not_searched():
+    """uD is not a dimension of the search; every evaluated gain set carries the dead zone
+    (3.14) of the plant file the tuning is made for."""
+    params = load_builtin("inner")
+    problem = Problem("inner", params)
+    assert "uD" not in problem.gain_names and len(problem.bounds()) == len(problem.gain_names)
+    x = problem.x_of(problem.start_gains())
+    assert problem.gains_of(x)["uD"] == params.value("input.dead_zone") == 0.22
+    wider = params.with_values({"input.dead_zone": 0.3}, "test")
+    assert Problem("inner", wider).gains_of(x)["uD"] == 0.3
+    scheduling = Problem("inner", params, strategy="gain_scheduling")  # no extension
+    assert "uD" not in scheduling.gains_of(scheduling.x_of(scheduling.baseline_gains()))
 
 
 OFFSETS = [(1.05, 0.95, 1.05), (0.95, 1.05, 0.95), (1.08, 1.08, 0.92)]
@@ -451,7 +483,7 @@ def test_a_rate_feed_forward_without_its_input_is_refused_at_load_time(fmu_dir, 
 def test_the_flare_fmu_gives_the_set_points_exact_rate(fmu_dir, tmp_path):
     """FlareSetpoint's inner_rate/outer_rate outputs against a central difference of its
     own position outputs (an independent check of the derivative): equal where the set
-    point moves smoothly, 0 once the inner set point is clipped at the end of its travel."""
+    point moves smoothly, 0 once the inner set point stands at its soft limit (2.291 s)."""
     import numpy as np
 
     from cosim.master import run
@@ -467,11 +499,11 @@ def test_the_flare_fmu_gives_the_set_points_exact_rate(fmu_dir, tmp_path):
     for axis in ("inner", "outer"):
         position, rate = result.column(f"setpoint.{axis}"), result.column(f"setpoint.{axis}_rate")
         central = (position[2:] - position[:-2]) / (t[2:] - t[:-2])
-        moving = (t[1:-1] > 0.0) & (t[1:-1] < 2.3)
+        moving = (t[1:-1] > 0.0) & (t[1:-1] < 2.28)
         assert np.max(np.abs(central[moving] - rate[1:-1][moving])) < 1e-4, axis
         assert np.ptp(rate) > 0.01
     inner_rate = result.column("setpoint.inner_rate")
-    assert inner_rate[0] > 0.17 and np.all(inner_rate[t > 2.31] == 0.0)
+    assert inner_rate[0] > 0.17 and np.all(inner_rate[t > 2.295] == 0.0)
 
 
 # -- gimbal tune ----------------------------------------------------------------------------
@@ -516,6 +548,7 @@ def test_gimbal_tune_writes_its_files(tmp_path, capsys):
         assert key in data
     assert data["max_mrms_worst"] >= max(data["max_mrms"], data["max_mrms_delayed"])
     assert read_tuning_file(tmp_path / "tuning.toml", "outer", "final") == data["gains"]
+    assert data["gains"]["uD"] == load_builtin("outer").value("input.dead_zone")  # not searched
     assert (tmp_path / "tuning.png").stat().st_size > 0
     assert "| nominal plant, project master's timing |" in (tmp_path / "report.md").read_text()
 

@@ -34,6 +34,9 @@ from controllers import (
 )
 from controllers.discrete import DiscreteFilter, tustin
 from controllers.laws import (
+    FRICTION_RATE_SCALE,
+    REST_FEEDBACK_SCALE,
+    REST_HORIZON,
     clamp_voltage,
     feedforward_continuous,
     lead_lag_continuous,
@@ -942,6 +945,54 @@ def test_without_the_acceleration_input_the_kick_is_the_rates_difference():
     np.testing.assert_allclose(got, [0.2 * (w - p) / T for w, p in zip(rates, previous,
                                                                         strict=True)],
                                rtol=0, atol=1e-12)
+
+
+def test_while_the_set_point_rests_the_dead_zone_inverse_acts_in_the_pds_direction():
+    """The set point standing (rate and acceleration 0) with the gimbal off it: uD in the
+    direction of the PD's output, full at REST_FEEDBACK_SCALE of it (the inner law's
+    output without the extension is that output: u = c, the high-pass C_FF silent on a
+    set point that stands). The integral (kI) does not turn it: 2 mrad of error held for
+    ten samples, then the gimbal 30 urad past the set point."""
+    uD = 0.22
+    for error in (2e-3, -2e-3, 3e-5, -3e-5, 0.0):
+        sp = INNER_START + 0.1
+        inputs = [(sp, sp - error, 0.0, 0.0)] * 3
+        without = make_controller("inner", "final", "gimbal")
+        without.reset(sp, sp - error)
+        pd = np.array([without.update(*x) for x in inputs])
+        want = uD * np.clip(pd / REST_FEEDBACK_SCALE, -1.0, 1.0)
+        got = _extension_part("inner", {"uD": uD}, inputs)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)  # the PD's steady rounding
+        assert np.sign(got[0]) == np.sign(error)
+    sp = INNER_START + 0.1
+    held = [(sp, sp - 2e-3, 0.0, 0.0)] * 10 + [(sp, sp + 3e-5, 0.0, 0.0)] * 2
+    controller = make_controller("inner", "final", "gimbal", values={"uD": uD, "kI": 50.0})
+    controller.reset(*held[0][:2])
+    for x in held[:-1]:
+        controller.update(*x)
+    assert controller.integral > 0.009  # V: it would hold the command positive
+    thesis = make_controller("inner", "final", "gimbal")
+    thesis.reset(*held[0][:2])
+    pd = [thesis.update(*x) for x in held][-1]
+    assert pd < 0.0
+    assert controller.update(*held[-1]) == pytest.approx(
+        pd + controller.integral + uD * max(-1.0, pd / REST_FEEDBACK_SCALE), abs=1e-9)
+
+
+def test_a_set_point_that_moves_or_is_about_to_has_no_dead_zone_inverse():
+    """Moving (rate beyond FRICTION_RATE_SCALE), or standing but accelerating so that
+    REST_HORIZON ahead it moves that fast (the outer flare's start): no uD term; in between
+    it fades linearly: a quarter of the scale leaves three quarters of it."""
+    uD, sp = 0.22, INNER_START + 0.1
+    for error in (2e-3, -2e-3):
+        moving = _extension_part("inner", {"uD": uD}, [(sp, sp - error, -0.05, 0.0)] * 3)
+        np.testing.assert_allclose(moving, 0.0, rtol=0, atol=1e-12)
+        alpha = FRICTION_RATE_SCALE / REST_HORIZON
+        starting = _extension_part("inner", {"uD": uD}, [(sp, sp - error, 0.0, alpha)] * 3)
+        np.testing.assert_allclose(starting, 0.0, rtol=0, atol=1e-12)
+        rate = 0.25 * FRICTION_RATE_SCALE
+        fading = _extension_part("inner", {"uD": uD}, [(sp, sp - error, rate, 0.0)] * 3)
+        np.testing.assert_allclose(fading, 0.75 * uD * np.sign(error), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("axis", ["inner", "outer"])

@@ -252,8 +252,8 @@ def test_run_figures_draw_each_gimbals_criteria_and_the_thesis_goal(fmu_dir):
     result.scenario.criteria = [parse_criterion(text, {"inner", "outer"}) for text in
                                 ("max_mrms.inner < 1e-3", "max_abs_error.outer < 1.5e-3")]
     fig = gimbal_figure(result, "inner")
-    assert "criterion max_mrms.inner < 1e-3 (1.00 mrad): FAILED with 1.62 mrad" in \
-        _labelled_lines(fig.axes[2])
+    assert "criterion max_mrms.inner < 1e-3 (1.00 mrad): FAILED with " \
+        f"{metrics['inner']['max_mrms'] * 1e3:.2f} mrad" in _labelled_lines(fig.axes[2])
     plt.close(fig)
     fig = gimbal_figure(result, "outer")
     error = _labelled_lines(fig.axes[1])

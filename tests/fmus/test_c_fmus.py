@@ -218,6 +218,22 @@ def test_final_controller_with_the_extension_matches(fmu_dir, c_fmu_dir):
         assert_equivalent(f"{name} extension", py, c)
 
 
+def test_final_controller_with_the_set_point_at_rest_matches(fmu_dir, c_fmu_dir):
+    """The dead-zone inverse (uD): the set point coming to rest and standing, the gimbal a
+    few tenths of a mrad either side of it."""
+    for name, start in (("InnerFinalController", 5.1), ("OuterFinalController", 2.0)):
+        rng = np.random.default_rng(7)
+        inputs = [{"setpoint": start, "position": start + rng.normal(0.0, 3e-4),
+                   "setpoint_rate": rate, "setpoint_acceleration": 0.0}
+                  for rate in np.concatenate((np.linspace(0.004, 0.0, 10), np.zeros(30)))]
+        py, c = run_pair(fmu_dir, c_fmu_dir, name, inputs,
+                         {"kI": 20.0, "kV": 3.0, "kA": 0.05, "uC": 0.3, "tF": 0.008,
+                          "uD": 0.25})
+        assert_equivalent(f"{name} at rest", py, c)
+        # the voltage: uD both ways, against a few hundredths of a volt of PD output
+        assert np.ptp(py[12:, 0]) > 0.4, name
+
+
 def _gain_strategy(name: str):
     if "Linear" in name:
         return st.fixed_dictionaries({"gain": st.floats(1.0, 100.0)})
@@ -227,7 +243,7 @@ def _gain_strategy(name: str):
         gains |= {"kFF": st.floats(0.0, 300.0), "ff_corner_hz": st.floats(1.0, 80.0),
                   "kI": st.floats(0.0, 50.0), "kV": st.floats(0.0, 5.0),
                   "kA": st.floats(0.0, 0.1), "uC": st.floats(0.0, 1.0),
-                  "tF": st.floats(0.0, 0.05)}
+                  "tF": st.floats(0.0, 0.05), "uD": st.floats(0.0, 1.0)}
     return st.fixed_dictionaries({}, optional=gains)
 
 

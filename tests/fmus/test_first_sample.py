@@ -62,8 +62,8 @@ def test_a_controller_fmu_outputs_its_first_sample_in_initialisation(fmu_dir, c_
 @pytest.mark.parametrize("kind", ["pythonfmu", "C"])
 def test_the_flare_fmu_gives_rate_and_acceleration_lead_ahead(fmu_dir, c_fmu_dir, kind):
     """With lead = 25 ms the rates and accelerations are the set point's 25 ms later, the set
-    points those of now; the inner rate drops to 0 25 ms before the set point reaches the
-    end of the travel (2.309 s)."""
+    points those of now; the inner rate drops to 0 25 ms before the set point reaches its
+    soft limit inside the end of the travel (2.291 s)."""
     directory = fmu_dir if kind == "pythonfmu" else c_fmu_dir
     fmu = FmuDriver(directory, "FlareSetpoint", lambda status, text: None)
     flare, lead, h = FlareSetpoint(), 0.025, 0.01
@@ -77,7 +77,7 @@ def test_the_flare_fmu_gives_rate_and_acceleration_lead_ahead(fmu_dir, c_fmu_dir
             got = [fmu.get(n) for n in names]
             want = [*flare(t), *flare.rate(t + lead), *flare.acceleration(t + lead)]
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=f"t = {t}")
-            if 2.285 < t < 2.305:
+            if 2.27 < t < 2.29:
                 assert got[2] == 0.0 and flare.rate(t)[0] > 0.1
             fmu.step(t, h)
     finally:

@@ -42,6 +42,8 @@ OUTER = [0.002702, -0.03016, 0.00022, 2.08]
 SCALE = 5.3e-3
 INNER_TRAVEL = (4.805, 5.135)
 OUTER_TRAVEL = (1.855, 2.08)
+# flare.toml [setpoint] travel_margin: the set point's soft limit inside an end it runs into
+SOFT_LIMIT = 0.002
 ACCURACY_GOAL = 2e-3  # rad, Sect. 2.4.2 / Ch. 4 mRMS goal
 
 HYPOTHESIS = settings(derandomize=True, max_examples=25, deadline=None)
@@ -462,13 +464,24 @@ def test_default_setpoint_is_the_thesis_one_within_the_travel():
     assert outer == pytest.approx(np.polyval(OUTER, 1.0), rel=1e-15)
 
 
-def test_setpoint_is_clipped_to_the_inner_travel_after_2_309_s():
+def test_setpoint_stands_at_the_soft_limit_inside_the_inner_travel():
+    """(2.9) reaches the end of the inner travel at 2.309 s and the soft limit, 2 mrad inside
+    it, at the root of -0.0139 t^2 + 0.175 t + 4.805 = 5.133: there it stands, at rest."""
     setpoint = flare.FlareSetpoint()
-    assert setpoint(2.30)[0] < INNER_TRAVEL[1]
-    for t in (2.31, 2.4, 2.5):
+    a, b, c = INNER[0], INNER[1], INNER[2] - (INNER_TRAVEL[1] - SOFT_LIMIT)
+    arrival = (-b + math.sqrt(b * b - 4 * a * c)) / (2 * a)
+    assert 2.29 < arrival < 2.292
+    assert setpoint(arrival - 1e-3)[0] < INNER_TRAVEL[1] - SOFT_LIMIT
+    for t in (arrival + 1e-3, 2.31, 2.4, 2.5):
         inner, outer = setpoint(t)
-        assert inner == INNER_TRAVEL[1]
+        assert inner == pytest.approx(INNER_TRAVEL[1] - SOFT_LIMIT, abs=1e-15)
+        assert setpoint.rate(t)[0] == 0.0
         assert outer == pytest.approx(np.polyval(OUTER, t), rel=1e-15)  # unclipped
+    assert setpoint.inner_range == (INNER_TRAVEL[0], pytest.approx(5.133, abs=1e-15))
+    # the set points start on an end of their travel, as the thesis has them: there
+    assert setpoint(0.0) == (INNER_TRAVEL[0], OUTER_TRAVEL[1])
+    assert setpoint.outer_range == (pytest.approx(OUTER_TRAVEL[0] + SOFT_LIMIT, abs=1e-15),
+                                    OUTER_TRAVEL[1])
 
 
 def test_setpoint_holds_after_duration_and_before_ejection():
@@ -483,14 +496,35 @@ def test_setpoint_holds_after_duration_and_before_ejection():
 def test_setpoint_clips_both_ends_of_both_travels():
     # inner falls through its lower limit, outer rises through its upper then falls
     # through its lower limit
-    setpoint = flare.FlareSetpoint([-1.0, 4.9], [-1.0, 0.2, 2.0], duration=10.0)
+    setpoint = flare.FlareSetpoint([-1.0, 4.9], [-1.0, 0.2, 2.0], duration=10.0,
+                                   travel_margin=0.0)
     assert setpoint(0.0) == (4.9, 2.0)
     assert setpoint(0.1) == (4.805, pytest.approx(2.01))
     assert setpoint(0.1)[0] == INNER_TRAVEL[0]
     assert setpoint(0.1) != setpoint(0.2)  # 2.0 + 0.2 t - t^2 peaks at 2.01 < 2.08
     assert setpoint(5.0) == (INNER_TRAVEL[0], OUTER_TRAVEL[0])
-    climbing = flare.FlareSetpoint([1.0, 4.9], [1.0, 2.0], duration=1.0)
+    climbing = flare.FlareSetpoint([1.0, 4.9], [1.0, 2.0], duration=1.0, travel_margin=0.0)
     assert climbing(0.5) == (INNER_TRAVEL[1], OUTER_TRAVEL[1])
+
+
+def test_a_set_point_stands_its_margin_inside_each_end_it_runs_into():
+    """The same paths with a 10 mrad soft limit: each end they run into moves in by it."""
+    m = 0.01
+    setpoint = flare.FlareSetpoint([-1.0, 4.9], [-1.0, 0.2, 2.0], duration=10.0,
+                                   travel_margin=m)
+    assert setpoint(0.0) == (4.9, 2.0)
+    assert setpoint(5.0) == (pytest.approx(INNER_TRAVEL[0] + m, abs=1e-15),
+                             pytest.approx(OUTER_TRAVEL[0] + m, abs=1e-15))
+    assert setpoint.rate(5.0) == (0.0, 0.0)
+    climbing = flare.FlareSetpoint([1.0, 4.9], [1.0, 2.0], duration=1.0, travel_margin=m)
+    assert climbing(0.5) == (pytest.approx(INNER_TRAVEL[1] - m, abs=1e-15),
+                             pytest.approx(OUTER_TRAVEL[1] - m, abs=1e-15))
+    # one that starts on an end, or inside the margin, starts where it starts
+    near = flare.FlareSetpoint([1.0, INNER_TRAVEL[0] + 0.004], [-1.0, OUTER_TRAVEL[1]],
+                               duration=1.0, travel_margin=m)
+    assert near(0.0) == (INNER_TRAVEL[0] + 0.004, OUTER_TRAVEL[1])
+    assert near.inner_range[0] == INNER_TRAVEL[0] + 0.004
+    assert near.outer_range[1] == OUTER_TRAVEL[1]
 
 
 def test_setpoint_on_arrays_matches_scalar_calls():
@@ -516,6 +550,8 @@ def test_setpoint_travel_comes_from_the_gimbal_files():
     ({"outer_coefficients": [1.0, math.nan]}, "outer_coefficients"),
     ({"inner_travel": (5.0, 4.9)}, "inner_travel"),
     ({"outer_travel": (2.0, 2.0)}, "outer_travel"),
+    ({"travel_margin": -1e-3}, "travel_margin"),
+    ({"travel_margin": 0.2}, "travel_margin"),
 ])
 def test_bad_setpoint_is_rejected_naming_the_argument(kwargs, argument):
     with pytest.raises(ValueError, match=argument):

@@ -15,7 +15,8 @@
  *                    C_PD theta_e, u = c (inner) or c r_inv(c) (outer), plus the extension
  *                    (controllers.laws.Extension, an addition to the thesis): integral
  *                    action and feed-forward of the set point's rate, acceleration (with
- *                    the rate's steps as pulses of one sample) and friction, through the
+ *                    the rate's steps as pulses of one sample) and friction, the dead
+ *                    zone's inverse while the set point rests (uD), through the
  *                    inverse of the input filter (tF)
  *
  * with C_PD = kP + kD s / (s/kN + 1) (4.10a), C_FF = kFF s / (s + 2 pi f_c) (4.16a), the
@@ -310,7 +311,8 @@ static void reset(Controller *m, double setpoint, double measured)
 static int extension_active(const Controller *m)
 {
     const double *g = m->gains;
-    return g[GAIN_KV] != 0.0 || g[GAIN_KA] != 0.0 || g[GAIN_UC] != 0.0 || g[GAIN_KI] != 0.0;
+    return g[GAIN_KV] != 0.0 || g[GAIN_KA] != 0.0 || g[GAIN_UC] != 0.0 || g[GAIN_KI] != 0.0 ||
+           g[GAIN_UD] != 0.0;
 }
 #endif
 
@@ -328,7 +330,8 @@ static double law(Controller *m, double setpoint, double error, double setpoint_
     const double *g = m->gains;
     const double T = CTRL_SAMPLE_PERIOD;
     double c = filter_call(&m->ff, setpoint);
-    c = c + filter_call(&m->main, error);
+    double feedback = filter_call(&m->main, error);
+    c = c + feedback;
 #if CONTROLLER_AXIS_OUTER
     double u = c * inverse_gain(c); /* gain scheduling kept on the outer gimbal, Sect. 4.4.2 */
 #else
@@ -349,6 +352,14 @@ static double law(Controller *m, double setpoint, double error, double setpoint_
     double friction = min2(1.0, max2(-1.0, setpoint_rate / CONTROLLER_FRICTION_RATE_SCALE));
     /* the motor's inverse along the path, and the input filter's (tF) in front of it */
     double f = g[GAIN_KV] * setpoint_rate + g[GAIN_KA] * acceleration + g[GAIN_UC] * friction;
+    /* the dead zone's inverse while the set point rests, in the PD's direction */
+    if (g[GAIN_UD] != 0.0) {
+        double rest = 1.0 - min2(1.0, (fabs(setpoint_rate) +
+                                       CONTROLLER_REST_HORIZON * fabs(setpoint_acceleration)) /
+                                          CONTROLLER_FRICTION_RATE_SCALE);
+        f += g[GAIN_UD] * rest *
+             min2(1.0, max2(-1.0, feedback / CONTROLLER_REST_FEEDBACK_SCALE));
+    }
     double change = f - m->previous_feed_forward;
     m->previous_feed_forward = f;
     return u + m->integral + f + g[GAIN_TF] * change / T;

@@ -2,12 +2,14 @@
  * flare_setpoint.c - FlareSetpoint: the set points of both gimbals from the thesis
  * polynomials (2.9) (inner) and (2.10) (outer), as models/flare.py FlareSetpoint and
  * fmus/setpoint.py SetpointSlave: each polynomial evaluated at min(max(t, 0), duration) and
- * clipped to its gimbal's travel; the rates and accelerations are the exact first and second
+ * clipped to its gimbal's travel (the soft limit inside the ends it runs into,
+ * flare.toml [setpoint] travel_margin); the rates and accelerations are the exact first and second
  * derivatives, 0 where the set point holds. Outputs after a step ending at t are the set
  * points at t and their rates and accelerations at t + lead (the preview).
  *
- * The coefficients (flare.toml [polynomials]) and the travels (inner.toml, outer.toml
- * [travel]) are generated into model_config.h. The physical flare (physical = true: the
+ * The coefficients (flare.toml [polynomials]) and where each set point may stand (the
+ * travels of inner.toml and outer.toml with the soft limit, models.flare.FlareSetpoint) are
+ * generated into model_config.h. The physical flare (physical = true: the
  * flare (2.1)-(2.6) simulated and fitted, scipy in the pythonfmu FMU) is not in the C FMU:
  * it refuses it at initialisation.
  */
@@ -55,10 +57,10 @@ static int n_rate(int n) { return n > 1 ? n - 1 : 1; }
 /* (2.9), (2.10) clipped to the travels */
 static void clipped(double t, double *inner, double *outer)
 {
-    *inner = clip(horner(FLARE_POLYNOMIALS_INNER, INNER_N, t), INNER_TRAVEL_LOWER,
-                  INNER_TRAVEL_UPPER);
-    *outer = clip(horner(FLARE_POLYNOMIALS_OUTER, OUTER_N, t), OUTER_TRAVEL_LOWER,
-                  OUTER_TRAVEL_UPPER);
+    *inner = clip(horner(FLARE_POLYNOMIALS_INNER, INNER_N, t), INNER_RANGE_LOWER,
+                  INNER_RANGE_UPPER);
+    *outer = clip(horner(FLARE_POLYNOMIALS_OUTER, OUTER_N, t), OUTER_RANGE_LOWER,
+                  OUTER_RANGE_UPPER);
 }
 
 static int create(void *model, const Values *v, char *err, size_t n)
@@ -122,9 +124,9 @@ static void outputs(const void *model, Values *v)
     v->r[VR_INNER_ACCELERATION] = v->r[VR_OUTER_ACCELERATION] = 0.0;
     if (0.0 <= ahead && ahead < m->duration) {
         v->r[VR_INNER_RATE] = rate_within(FLARE_POLYNOMIALS_INNER, INNER_N, m->inner_rate,
-                                          INNER_TRAVEL_LOWER, INNER_TRAVEL_UPPER, ahead);
+                                          INNER_RANGE_LOWER, INNER_RANGE_UPPER, ahead);
         v->r[VR_OUTER_RATE] = rate_within(FLARE_POLYNOMIALS_OUTER, OUTER_N, m->outer_rate,
-                                          OUTER_TRAVEL_LOWER, OUTER_TRAVEL_UPPER, ahead);
+                                          OUTER_RANGE_LOWER, OUTER_RANGE_UPPER, ahead);
         /* the second derivative where the set point moves (models/flare.py acceleration) */
         if (v->r[VR_INNER_RATE] != 0.0)
             v->r[VR_INNER_ACCELERATION] =
