@@ -23,6 +23,7 @@ from cosim.model import Component, Connection, Reference
 from cosim.problems import Problems, check_keys, number
 from cosim.wiring import check_connections, check_inputs_fed
 from hardware.approach import setting_fields
+from hardware.device_clock import SAMPLE_DEVICE_TIME, SETPOINT_DEVICE_TIME
 from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
 from measures.accuracy import MEASURED_AT
 
@@ -143,9 +144,10 @@ def swap_in_hardware(problems: Problems, parts: Parts, table: dict[str, str], ur
     connections = [c for _, c in swapped]
     if len(check_connections(problems, valid, components)) == len(valid):
         check_inputs_fed(problems, {HARDWARE_COMPONENT: hardware}, connections, set())
-    record = [swap(r) for r in parts.record] + [(HARDWARE_COMPONENT, "round_trip"),
-                                                (HARDWARE_COMPONENT, MEASURED_AT)] + \
-        device_record() + approach_record(replaced.values())
+    record = [swap(r) for r in parts.record] + [
+        (HARDWARE_COMPONENT, "round_trip"), (HARDWARE_COMPONENT, MEASURED_AT),
+        (HARDWARE_COMPONENT, SETPOINT_DEVICE_TIME), (HARDWARE_COMPONENT, SAMPLE_DEVICE_TIME),
+    ] + device_record() + approach_record(replaced.values())
     gimbals = {g: (swap(sp), swap(pos)) for g, (sp, pos) in parts.gimbals.items()}
     log = {column: swap(ref) for column, ref in parts.log.items()}
     return Parts(components, connections, record, gimbals, log)

@@ -25,6 +25,7 @@ from fmus.variables import (
 )
 from hardware import link_defaults
 from hardware.approach import setting_fields
+from hardware.device_clock import SAMPLE_DEVICE_TIME, SETPOINT_DEVICE_TIME
 from hardware.link import COUNTERS, FAULT_OUTPUT, STATUS_OUTPUT, counter_output
 from measures.accuracy import MEASURED_AT
 from models import AXES, DEFAULT_MAX_STEP, PLANT_KINDS, make_plant
@@ -307,6 +308,14 @@ def hardware_entry() -> Entry:
                                  "first step. The errors of a run compare the position with "
                                  "the set point at this time (measures/accuracy.py)",
                                  discrete=True))
+    variables.append(real_output(SETPOINT_DEVICE_TIME, "s", "When this step's SETPOINT "
+                                 "arrived, on the device's clock (its TELEMETRY's device "
+                                 "time), in seconds since the first step's SETPOINT arrived; "
+                                 "NaN before the first step", discrete=True))
+    variables.append(real_output(SAMPLE_DEVICE_TIME, "s", "When the gimbals' state in these "
+                                 "outputs was sampled, on the device's clock, in seconds since "
+                                 "the first step's SETPOINT arrived (the SAMPLE's, or else the "
+                                 "SETPOINT's); NaN before the first step", discrete=True))
     variables.append(real_output(STATUS_OUTPUT, "1", "The device's status bits in the last "
                                  "telemetry (docs/protocol.md Status)", discrete=True))
     variables.append(real_output(FAULT_OUTPUT, "1", "The device's fault code in the last "

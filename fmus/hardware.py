@@ -20,6 +20,7 @@ from hardware.approach import (
     approach,
     plan_problems,
 )
+from hardware.device_clock import SAMPLE_DEVICE_TIME, SETPOINT_DEVICE_TIME, DeviceClock
 from hardware.link import (
     COUNTERS,
     FAULT_OUTPUT,
@@ -78,6 +79,8 @@ class HardwareSlave(DeclaredSlave):
     _anchor: float | None = None  # wall time of simulated time 0 (s, perf_counter)
     _dropout: list | None = None  # link_dropout: [its wall start (s), steps dropped]
     _sample_time: float = float("nan")  # simulated time the outputs' state was measured (s)
+    _device_clock: DeviceClock | None = None  # from the first step's SETPOINT
+    _device_times: tuple[float, float] = (float("nan"), float("nan"))  # setpoint, sample (s)
 
     def create(self):
         """Open, handshake, configure, enable; then the move to the start
@@ -185,11 +188,16 @@ class HardwareSlave(DeclaredSlave):
             sent = time.perf_counter()
             self.telemetry = self.link.exchange(v["inner.voltage"], v["outer.voltage"])
             received = time.perf_counter()
+            if self._device_clock is None:
+                self._device_clock = DeviceClock()
+            setpoint_at = self._device_clock.seconds(self.telemetry.device_time_us)
             if scheduled:
                 _sleep_until(self._anchor + current_time + step_size - v["sample_lead"])
                 sent = time.perf_counter()
                 self.telemetry = self.link.sample()
                 received = time.perf_counter()
+            self._device_times = (setpoint_at,
+                                  self._device_clock.seconds(self.telemetry.device_time_us))
         except LinkError:
             self.link.disable(best_effort=True)
             raise
@@ -209,6 +217,7 @@ class HardwareSlave(DeclaredSlave):
             out[f"{name}.applied_voltage"] = g.applied_voltage
         out["round_trip"] = self.link.last_round_trip
         out[MEASURED_AT] = self._sample_time
+        out[SETPOINT_DEVICE_TIME], out[SAMPLE_DEVICE_TIME] = self._device_times
         out[STATUS_OUTPUT], out[FAULT_OUTPUT] = t.status, t.fault
         stats = self.link.stats
         for counter in COUNTERS:

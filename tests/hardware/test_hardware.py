@@ -18,8 +18,9 @@ from cli.main import main
 from cosim.master import run
 from cosim.report import evaluate
 from cosim.scenario import load_scenario
+from hardware.device_clock import SAMPLE_DEVICE_TIME, SETPOINT_DEVICE_TIME
 from hardware.link import GimbalLink, LinkError, LinkFailure
-from hardware.link_defaults import SAMPLE_LEAD
+from hardware.link_defaults import SAMPLE_LEAD, SEND_OFFSET
 from hardware.realtime import OVERRUN_PERIODS, OVERRUN_SHARE, Pacer
 from models.params import load_builtin
 from models.sensors import sensors_of
@@ -68,6 +69,13 @@ def test_swap_equivalence_lockstep(fmu_dir, tmp_path):
         assert np.max(np.abs(v_mil - v_hil)) < 1e-9
     assert result.timing["component_step_time"]["hardware"]["count"] == 250
     assert np.all(result.column("hardware.round_trip")[1:] > 0)
+    # the device's own clock: a lockstep device steps one period per SETPOINT, and without
+    # a SAMPLE the outputs are the SETPOINT's reply
+    arrived = result.column(f"hardware.{SETPOINT_DEVICE_TIME}")
+    assert np.isnan(arrived[0]) and arrived[1] == 0.0
+    np.testing.assert_allclose(np.diff(arrived[1:]), 0.01, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(result.column(f"hardware.{SAMPLE_DEVICE_TIME}")[1:],
+                                  arrived[1:])
 
 
 @pytest.mark.slow
@@ -105,6 +113,14 @@ def test_real_time_run_keeps_the_overrun_budget_and_the_thesis_criterion(fmu_dir
         window = metrics["mrms_window_samples"]
         mrms = [np.sqrt(np.mean(e[max(0, k - window + 1):k + 1] ** 2)) for k in range(e.size)]
         assert max(mrms) == pytest.approx(metrics["max_mrms"][axis], rel=1e-9), axis
+    # on the device's own clock (the realtime virtual gimbal's wall clock): the SETPOINTs
+    # arrive a period apart and each SAMPLE period - sample_lead - send_offset after its
+    # step's SETPOINT (medians: a step delayed by the machine moves one pair, not the rest)
+    arrived = result.column(f"hardware.{SETPOINT_DEVICE_TIME}")[1:]
+    sampled = result.column(f"hardware.{SAMPLE_DEVICE_TIME}")[1:]
+    assert abs(np.median(np.diff(arrived)) - scenario.step) < 0.5e-3
+    lead = scenario.step - SAMPLE_LEAD - SEND_OFFSET  # the defaults, which hil() keeps
+    assert abs(np.median(sampled - arrived) - lead) < 1e-3, np.median(sampled - arrived)
     timing = metrics["timing"]
     assert timing["steps"] == 250
     assert timing["max_overruns"] == int(OVERRUN_SHARE * 250) == 5
