@@ -7,12 +7,11 @@ mid-travel, then where the first run left them.
 Each run completes, its exit code is its criteria's, its outer gimbal passes its criterion
 within 0.3 mrad of the model-in-the-loop run's max mRMS, and its metrics.json has the same
 fields (the link's round trip, the step timing, the approach) as a run against the virtual
-gimbal. The inner gimbal's criterion (2 mrad) is reported, not required: on the rig its max
-mRMS is its first two samples' errors (the flare's rate step at t = 0, a measurement 4 ms
-old), 1.83 to 2.07 mrad against the virtual gimbal and the firmware's three builds, and the
-shipped inner tuning's first command (a 5.8 V kick for one step) makes it depend on how
-late the rig's second step is; the goal's strict xfail is in tests/fmus/test_first_sample.py
-(the rig's second step late; docs/performance.md, "What holds the rig's inner figure").
+gimbal. The inner gimbal's criterion (2 mrad) is reported, not required: the shipped inner
+tuning's first command (a 5.8 V kick for one step) makes it depend on how late the rig's
+second step is (the strict xfail in tests/fmus/test_first_sample.py), and against the
+emulated mps2-an385 board some runs miss it with the kick acting its period on the device's
+own clock, for a reason not found (docs/performance.md).
 
 Bound: a run must complete when a core was free for it and the hypervisor took no CPU
 time from the machine meanwhile (tests/support/cpu_hog.py); otherwise it may have stopped safely
