@@ -22,6 +22,11 @@ TOLERANCE = 0.5e-3  # s
 SEND_OFFSET = 2e-3
 
 
+def _telemetry(now: float) -> SimpleNamespace:
+    """A reply's device time: the device clock here is the PC's (µs, wrapping as a u32)."""
+    return SimpleNamespace(device_time_us=round(now * 1e6) & 0xFFFFFFFF)
+
+
 class RecordingLink:
     """Stands in for hardware.link.GimbalLink: records when each exchange is made."""
 
@@ -31,9 +36,11 @@ class RecordingLink:
 
     def exchange(self, inner: float, outer: float):
         self.setpoints.append(time.perf_counter())
+        return _telemetry(self.setpoints[-1])
 
     def sample(self):
         self.samples.append(time.perf_counter())
+        return _telemetry(self.samples[-1])
 
     def disable(self, best_effort: bool = False):
         pass
@@ -47,7 +54,8 @@ def stepped(starts_late: list[float], **values) -> RecordingLink:
                                     "sample_lead": SAMPLE_LEAD, "send_offset": SEND_OFFSET,
                                     "link_dropout": False, "inner.voltage": 0.0,
                                     "outer.voltage": 0.0, **values},
-                            _anchor=None, _dropout=None, link=link, telemetry=None)
+                            _anchor=None, _dropout=None, _device_clock=None, link=link,
+                            telemetry=None)
     origin = time.perf_counter() + 0.005
     for k, late in enumerate(starts_late):
         scheduled = origin + k * PERIOD + late
