@@ -4,8 +4,8 @@ The residuals are the model's position and current minus the measured ones at ev
 sample of every run, each channel divided by its noise scale ``sigma`` (rad, A). The
 optimiser is scipy's ``least_squares`` (trust-region reflective, bounds); its Jacobian is
 computed here by forward differences in one batched simulation of all perturbed parameter
-sets, which is what makes the fit fast (the simulator costs about the same for one set as
-for twenty).
+sets, whose trajectories the compiled plant's binding shares among the cores
+(models/shared_work.py).
 """
 
 from __future__ import annotations
@@ -282,7 +282,8 @@ def difference_steps(problem: Problem, x: np.ndarray) -> np.ndarray:
 
 
 def fit(problem: Problem, start: Mapping[str, float], max_nfev: int = 60,
-        progress: Progress | None = None, label: str = "") -> FitResult:
+        progress: Progress | None = None, label: str = "",
+        tolerance: float | None = None) -> FitResult:
     """Minimise the weighted simulation error from ``start``.
 
     Parameters
@@ -297,7 +298,10 @@ def fit(problem: Problem, start: Mapping[str, float], max_nfev: int = 60,
         Receives one line per iteration.
     label : str
         Name of this fit in the progress lines.
+    tolerance : float, optional
+        The optimiser's stopping tolerance (default :data:`TOLERANCE`).
     """
+    tolerance = TOLERANCE if tolerance is None else tolerance
     cache: dict[bytes, np.ndarray] = {}
     iteration = [0]
 
@@ -323,7 +327,8 @@ def fit(problem: Problem, start: Mapping[str, float], max_nfev: int = 60,
         x0 = np.clip(problem.to_x(values), lower + 1e-12 * (upper - lower),
                      upper - 1e-12 * (upper - lower))
         solution = least_squares(fun, x0, jac=jac, bounds=(lower, upper), x_scale="jac",
-                                 method="trf", max_nfev=max_nfev, xtol=1e-8, ftol=1e-8)
+                                 method="trf", max_nfev=max_nfev, xtol=tolerance,
+                                 ftol=tolerance)
         if x is not None and not float(solution.fun @ solution.fun) < cost:
             break
         x, cost = solution.x, float(solution.fun @ solution.fun)
@@ -335,6 +340,17 @@ def fit(problem: Problem, start: Mapping[str, float], max_nfev: int = 60,
     return result_at(problem, x, J)
 
 
+#: the optimiser's stopping tolerance (scipy's ``ftol`` and ``xtol``) of the fits that search:
+#: a fit stops when a step lowers the weighted cost by less than this share of it, or moves
+#: the scaled variables by less. The cost is a chi-square of thousands of residuals, so the
+#: share is a few hundredths of a unit, far below what the calibration decides on (BIC_DROP
+#: and RUN_INFORMATION in calibration/analysis.py), at far fewer simulations than
+#: :data:`FINE_TOLERANCE` (docs/performance.md, Calibration)
+TOLERANCE = 1e-5
+#: the stopping tolerance of a polished result's last fit (:func:`polish`), whose parameters
+#: are the ones reported: along the flat valleys the parameters stop where the tolerance
+#: lets them, so the reported ones are converged further
+FINE_TOLERANCE = 1e-8
 #: how often a fit moves along the torque similarity and fits again (see along_similarity)
 SIMILARITY_ROUNDS = 2
 #: scale factors of the torque similarity tried
@@ -384,10 +400,19 @@ def polish(result: FitResult, progress: Progress | None = None, label: str = "")
     Along that valley the data tell the torque scale only through the back-emf share of
     the current, a few units of chi-square; the stick-slip kinks leave local minima of
     that depth elsewhere, so a fit can settle a few per cent off in K, and every torque
-    with it. Restarting from either side finds the deeper one.
+    with it. Restarting from either side finds the deeper one. The restarts search at
+    :data:`TOLERANCE`; the best is then fitted again at :data:`FINE_TOLERANCE`.
     """
-    if "K" not in result.problem.names:
-        return result
+    best = result
+    if "K" in result.problem.names:
+        best = _deepest_restart(result, progress, label)
+    again = fit(best.problem, best.values, progress=progress, label=f"{label} (converged)",
+                tolerance=FINE_TOLERANCE)
+    return again if again.weighted_cost() <= best.weighted_cost() else best
+
+
+def _deepest_restart(result: FitResult, progress: Progress | None, label: str) -> FitResult:
+    """The best of ``result`` and its refits from :data:`POLISH_SCALES`."""
     best = result
     full = {**result.problem.fixed, **result.values}
     for lam in POLISH_SCALES:
