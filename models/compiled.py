@@ -43,6 +43,7 @@ from models.effects import Effects
 from models.errors import ModelsError
 from models.params import ParameterSet
 from models.plant import DEFAULT_MAX_STEP
+from models.shared_work import run_shared
 
 AXIS_CODES = {"inner": 0, "outer": 1}           # PLANT_AXIS_*
 LOAD_MODEL_CODES = {"thesis": 0, "coulomb": 1}  # PLANT_LOAD_*
@@ -483,7 +484,8 @@ def template(base: ParameterSet, switched_on: Sequence[str] = (),
 
 def run_sets(kind: str, sets: ParameterSets, voltage: np.ndarray, start: np.ndarray,
              dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Every parameter set of ``sets`` on every run, in one call of the C plants.
+    """Every parameter set of ``sets`` on every run, each trajectory one call of the C
+    plants, shared among the threads of models.shared_work (the same bits as one thread).
 
     Parameters
     ----------
@@ -511,10 +513,31 @@ def run_sets(kind: str, sets: ParameterSets, voltage: np.ndarray, start: np.ndar
     runs, samples = voltage.shape
     out = np.empty((sets.count, runs, samples, len(RUN_OUTPUTS)))
     status = np.empty((sets.count, runs), dtype=np.intc)
-    work = ctypes.create_string_buffer(lib.plant_sizeof())
-    lib.plant_run_sets(work, KIND_CODES[kind], sets.buffer, sets.count, runs, samples,
-                       float(dt), voltage.ctypes.data, start.ctypes.data, out.ctypes.data,
-                       status.ctypes.data)
+    code, dt = KIND_CODES[kind], float(dt)
+    params, size = ctypes.addressof(sets.buffer), sets.size
+    u, x0 = voltage.ctypes.data, start.ctypes.data
+
+    def scratch():
+        """A thread's own plant, one trajectory's outputs and its status."""
+        return (ctypes.create_string_buffer(lib.plant_sizeof()),
+                np.empty((samples, len(RUN_OUTPUTS))), ctypes.c_int())
+
+    def trajectory(t: int, work):  # trajectory t: set s on run r, in out's order
+        plant, rows, rc = work
+        s, r = divmod(t, runs)
+        lib.plant_run_sets(plant, code, params + s * size, 1, 1, samples, dt,
+                           u + r * samples * voltage.itemsize, x0 + r * start.itemsize,
+                           rows.ctypes.data, ctypes.addressof(rc))
+        # the closure holds sets, voltage and start for a helper still on a piece the
+        # calling thread also did (models.shared_work): their memory outlives the call
+        return rows, rc.value, (sets, voltage, start)
+
+    def publish(t: int, result) -> None:
+        rows, rc, _ = result
+        out[divmod(t, runs)] = rows
+        status[divmod(t, runs)] = rc
+
+    run_shared(sets.count * runs, trajectory, publish, scratch)
     return out, status
 
 

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from calibration.variables import CANDIDATES
+from models.shared_work import set_threads
 from tests.support.independent_rig.cases import MAIN_PARAMETER
 
 #: the main parameter of each candidate effect, as report.json's effect_parameters names it
@@ -247,7 +248,9 @@ def main(argv: list[str] | None = None) -> int:
         cases = [c for c in cases if c.name in args.case]
     outcomes: list[Outcome] = []
     t0 = time.perf_counter()
-    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+    # the workers fill the cores side by side: each calibrates on one thread
+    with multiprocessing.get_context("spawn").Pool(args.workers, initializer=set_threads,
+                                                   initargs=(1,)) as pool:
         for k, outcome in enumerate(pool.imap(run_case, cases), start=1):
             outcomes.append(outcome)
             print(

@@ -17,7 +17,7 @@ import pytest
 
 from fmus import plant_library
 from fmus.catalog import entries
-from models import AXES, compiled, load_builtin
+from models import AXES, compiled, load_builtin, shared_work
 from models.compiled import CompiledPlant, CompiledPlantError, ParameterSets, run_sets
 from models.effects import with_effects
 from models.params import ParameterSet
@@ -150,11 +150,13 @@ def test_parameters_no_gimbal_can_have_are_refused_naming_the_file():
         CompiledPlant(broken, "nonlinear")
 
 
+@pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("axis", AXES)
-def test_batched_runs_are_the_fmus_plant_step_by_step(axis):
+def test_batched_runs_are_the_fmus_plant_step_by_step(axis, threads, monkeypatch):
     """plant_run_sets (the calibration's) against CompiledPlant (the plant FMUs'): every
     parameter set on every run gives the same positions and rates to the last bit, and
-    u_f the plant's state."""
+    u_f the plant's state; on one thread and shared among two (models/shared_work.py)."""
+    monkeypatch.setattr(shared_work, "_threads", threads)
     rng = np.random.default_rng(3)
     params = calibrated(axis, fix_rest(axis, EFFECT_SETS["spring_bias_cogging_offset"]))
     dz = params.value("input.dead_zone")
