@@ -66,9 +66,13 @@ def end(monitor: Monitor, out, result, linger: float) -> None:
 
     if monitor.approach_sample in APPROACH_OBSERVERS:
         APPROACH_OBSERVERS.remove(monitor.approach_sample)
-    monitor.finish(out, "finished" if result.completed else "failed", result.error)
-    monitor.linger(linger)
-    monitor.close()
+    try:
+        monitor.finish(out, "finished" if result.completed else "failed", result.error)
+        monitor.linger(linger)
+    except KeyboardInterrupt:  # a Ctrl-C before the linger's own wait: the run is done
+        print("monitor: stopped", flush=True)
+    finally:
+        monitor.close()
 
 
 __all__ = ["LINGER_S", "AddressError", "end", "meta", "open_listener", "start"]

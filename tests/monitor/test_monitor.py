@@ -313,6 +313,27 @@ def test_the_view_is_read_only():
         m.close()
 
 
+def test_a_ctrl_c_before_the_linger_waits_still_stops_the_server(capsys):
+    """Ctrl-C lands while the run's end is being sent to the server, before the linger's
+    own wait: the end returns (the run is done, its exit code stays its own), says so,
+    and the server process is stopped rather than left holding the run's output."""
+    from types import SimpleNamespace
+
+    from monitor import live
+
+    m = Monitor(listen(parse("0")), parse("0"), meta())
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    m.finish = interrupted
+    t0 = time.monotonic()
+    live.end(m, ROOT, SimpleNamespace(completed=True, error=None), linger=600.0)
+    assert time.monotonic() - t0 < 60.0  # the linger (600 s) was not served
+    assert m.process.poll() is not None
+    assert "monitor: stopped" in capsys.readouterr().out
+
+
 # ---------------------------------------------------------------------------- runs
 
 @pytest.mark.slow

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from cli.main import main
-from tests.support.browser import chromium, gimbal, open_page, stop, url_of
+from tests.support.browser import chromium, gimbal, open_page, rest_of, stop, url_of
 from tests.support.cli import FLARE
 from tests.support.scenarios import long_flare
 
@@ -199,7 +199,7 @@ def test_a_reload_resumes_two_browsers_watch_and_closing_them_leaves_the_run_alo
     while status(url)["state"] not in ("finished", "failed") and time.monotonic() < deadline:
         time.sleep(0.5)
     run.send_signal(signal.SIGINT)  # ends the linger; the exit code stays the run's
-    rest = run.communicate(timeout=120)[0]
+    rest = rest_of(run, 120)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "completed", rest
     # the exit code is the criteria's (past the flare's 2.5 s the inner set point rests on

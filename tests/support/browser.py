@@ -8,6 +8,7 @@ import contextlib
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -80,10 +81,28 @@ def open_page(browser, url: str, width: int = 1400, height: int = 1000):
 
 
 def gimbal(*args: str, **kwargs) -> subprocess.Popen:
-    """``gimbal ARGS`` in a child process (standard output piped, text)."""
+    """``gimbal ARGS`` in a child process (standard output piped, text; faulthandler on, so
+    that :func:`rest_of` can show where a hung one is)."""
+    env = {**os.environ, "PYTHONFAULTHANDLER": "1", **kwargs.pop("env", {})}
     return subprocess.Popen([sys.executable, "-m", "cli.main", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            **kwargs)
+                            env=env, **kwargs)
+
+
+def rest_of(process: subprocess.Popen, timeout: float) -> str:
+    """What ``process`` (from :func:`gimbal`) prints until it ends; if it has not ended
+    within ``timeout`` s, a failure with every thread's stack (SIGABRT: faulthandler)."""
+    try:
+        return process.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGABRT)
+        try:
+            rest = process.communicate(timeout=30)[0]
+        except subprocess.TimeoutExpired:
+            process.kill()
+            rest = process.communicate()[0]
+        raise AssertionError(f"still running after {timeout:g} s; its stacks:\n{rest[-8000:]}"
+                             ) from None
 
 
 def url_of(process: subprocess.Popen, pattern: str = r"(http://\S+/)") -> str:
