@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.support.cli import FLARE, ROOT, THESIS_TUNING, gimbal
+from tests.support.cli import FLARE, ROOT, THESIS_TUNING, default_sigint, gimbal
 
 PYTHON = sys.executable
 
@@ -270,8 +270,7 @@ def test_ctrl_c_during_a_run_keeps_the_rows_and_blames_nobody(fmu_dir, tmp_path)
                                 cwd=ROOT, env=env, stdout=so, stderr=se,
                                 # Ctrl-C's default even under a runner that ignores it (a
                                 # child inherits an ignored SIGINT)
-                                preexec_fn=lambda: signal.signal(signal.SIGINT,
-                                                                 signal.SIG_DFL))
+                                preexec_fn=default_sigint)
         try:
             deadline = time.monotonic() + 120
             while "running" not in stdout.read_text() and time.monotonic() < deadline:

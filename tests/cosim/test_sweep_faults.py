@@ -20,6 +20,7 @@ import pytest
 
 import cli.sweep
 from cosim.sweep import design, parse_vary
+from tests.support.cli import default_sigint
 from tests.support.sweep import DEMO, run_sweep, sweep_rows
 
 
@@ -158,7 +159,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_stops_the_cluster(fmu_dir, tmp_path)
         # as a terminal's foreground job: SIGINT not ignored, also when the tests themselves
         # run as a background job of a shell without job control (which ignores it, and a
         # Python started so never installs its KeyboardInterrupt handler)
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        preexec_fn=default_sigint)
     os.close(stderr)
     try:
         _read(terminal, proc, rb" [1-9][0-9]*/%d runs" % INTERRUPTED_RUNS)

@@ -32,7 +32,7 @@ from hardware.realtime import (
     Pacer,
     PacingError,
 )
-from tests.support.cli import FLARE, ROOT
+from tests.support.cli import FLARE, ROOT, default_sigint
 from tests.support.cpu_hog import (
     MachineState,
     assert_kept_real_time_or_stopped_safely,
@@ -361,7 +361,7 @@ def gimbal(*args: str, **kwargs) -> subprocess.Popen:
     inherits an ignored SIGINT from a runner that ignores it)."""
     return subprocess.Popen([sys.executable, "-m", "cli.main", *args], cwd=ROOT,
                             env={**os.environ, "PYTHONPATH": str(ROOT)},
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+                            preexec_fn=default_sigint,
                             **kwargs)
 
 

@@ -14,6 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from tests.support.cli import default_sigint
+
 CHROMIUM = Path("/usr/bin/chromium")
 #: headless, no sandbox (root), nothing that reaches the network
 LAUNCH_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -80,10 +82,6 @@ def open_page(browser, url: str, width: int = 1400, height: int = 1000):
     return page
 
 
-def _default_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def gimbal(*args: str, **kwargs) -> subprocess.Popen:
     """``gimbal ARGS`` in a child process (standard output piped, text; faulthandler on, so
     that :func:`rest_of` can show where a hung one is). Its SIGINT is the default even when
@@ -91,7 +89,7 @@ def gimbal(*args: str, **kwargs) -> subprocess.Popen:
     script, where the shell ignores SIGINT for the whole tree): the tests end lingering
     runs with it, as Ctrl-C would."""
     env = {**os.environ, "PYTHONFAULTHANDLER": "1", **kwargs.pop("env", {})}
-    kwargs.setdefault("preexec_fn", _default_sigint)
+    kwargs.setdefault("preexec_fn", default_sigint)
     return subprocess.Popen([sys.executable, "-m", "cli.main", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env, **kwargs)

@@ -3,6 +3,7 @@ share: the demo (scenarios/flare_final_mil.toml) and its thesis-tuned copy."""
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 from cli.main import main
@@ -34,3 +35,11 @@ def refused(capsys, *argv) -> str:
     assert code == 2, captured.err
     assert "Traceback" not in captured.err + captured.out
     return captured.err
+
+
+def default_sigint() -> None:
+    """A child process's ``preexec_fn``: SIGINT at its default, as Ctrl-C gives it, even when
+    the tests run with it ignored (a background job of a shell without job control ignores
+    it for the whole tree, and a Python started so never installs its KeyboardInterrupt
+    handler). For tests that end a child with SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
