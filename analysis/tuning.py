@@ -7,20 +7,24 @@ project's own Python simulation (analysis/closed_loop.py, the reference the co-s
 is checked against), never a co-simulation of FMUs. The objective is the worst case over
 
 * timings: the project master's (Gauss-Seidel), one extra sample of delay (a Jacobi host:
-  libcosim, Ecos) and the hardware FMU's measurement taken ``SAMPLE_LEAD`` before the end
-  of each step (:data:`TIMINGS`);
+  libcosim, Ecos), the hardware FMU's measurement taken ``SAMPLE_LEAD`` before the end of
+  each step, and three timings of a rig: late steps within the overrun budget, every
+  command ``SEND_OFFSET`` late with the second one ``LATE_SECOND`` later still (the first
+  command, a kick for the flare's rate step, then acts longer), and every command late by a
+  seeded draw of up to ``LINK_JITTER`` (a link's round trip varies) (:data:`TIMINGS`);
 * plants: the nominal plant and the corners of its parameter variations: J, B and the
   friction torques (the thesis load torque T_LG (3.16)/(3.27), or a calibrated model's
   Coulomb and Stribeck torques), each within +-10 %, or within a calibration's 95 %
   ``parameter_intervals`` (report.json) when given (:func:`plant_cases`).
 
-A run that touches +-24 V (``models.drive.VOLTAGE_LIMIT``) or an end stop
-(``analysis.closed_loop.touches_stop``: beyond the travel by more than 0.1 mrad) is
-infeasible. Reaching the drive's limit raises the cost by :data:`INFEASIBLE` (rad); going
-beyond the travel raises it by :data:`STOP_WEIGHT` times the distance, from the first
-micro-radian (so that the search keeps clear of the tolerance rather than ending on it), a
-graded penalty that shows the search the way back to the feasible gains (a constant one
-leaves it nothing to follow once every case it minimises over is infeasible).
+A run that touches +-24 V (``models.drive.VOLTAGE_LIMIT``), an end stop
+(``analysis.closed_loop.touches_stop``: beyond the travel by more than 0.1 mrad) or
+:data:`CURRENT_MARGIN` of the OVERCURRENT threshold is infeasible. Reaching the drive's
+limit raises the cost by :data:`INFEASIBLE` (rad); going beyond the travel raises it by
+:data:`STOP_WEIGHT` times the distance, from the first micro-radian (so that the search
+keeps clear of the tolerance rather than ending on it), a graded penalty that shows the
+search the way back to the feasible gains (a constant one leaves it nothing to follow once
+every case it minimises over is infeasible).
 
 Search: scipy's differential evolution (seeded, one worker: reproducible) over the log10
 of the gains on the nominal plant under every timing, then rounds of an active set: every
@@ -51,7 +55,7 @@ from analysis.closed_loop import (
 )
 from controllers import load_controller_params, make_controller
 from controllers.tuning_file import STRATEGY_GAINS
-from hardware.link_defaults import SAMPLE_LEAD
+from hardware.link_defaults import SAMPLE_LEAD, SEND_OFFSET
 from hardware.realtime import OVERRUN_JITTER_PERIODS, OVERRUN_PERIODS, OVERRUN_SHARE
 from models.drive import VOLTAGE_LIMIT
 from models.flare import FlareSetpoint
@@ -63,9 +67,18 @@ from models.params import ParameterSet
 INFEASIBLE = 1.0
 #: cost per radian of excess beyond the travel (rad/rad): 0.1 mrad costs 10 mrad
 STOP_WEIGHT = 100.0
-#: cost per ampere beyond the OVERCURRENT threshold, on top of INFEASIBLE (rad/A): graded,
-#: as the end stop's, so that the search finds its way back below it
+#: cost per ampere beyond the current a tuning may reach, on top of INFEASIBLE (rad/A):
+#: graded, as the end stop's, so that the search finds its way back below it
 CURRENT_WEIGHT = 1.0
+#: the share of the OVERCURRENT threshold a tuning may reach: a tuning that rides the
+#: threshold on the model trips it on a rig whose timing gives a kick a little longer
+CURRENT_MARGIN = 0.9
+#: how much later than the others the second command reaches the device in the
+#: ``late_second`` timing (s): a SETPOINT late on the link by a tenth of a period
+LATE_SECOND = 1e-3
+#: the ``link_jitter`` timing: every command ``SEND_OFFSET`` plus up to this late (s), drawn
+#: uniformly (the emulated boards' round trip varies by about a millisecond)
+LINK_JITTER = 1e-3
 #: weight of the nominal case and of the mean over every case beside the worst case in the
 #: objective (:func:`objective`): ties on the worst case are broken by them, and a worst
 #: case held at a floor does not stop the others improving
@@ -111,17 +124,46 @@ class Timing:
     jitter_seed : int, optional
         Late steps drawn with this seed as the real-time overrun budget allows
         (:func:`late_steps`); None: every step on time.
+    send_offset : float
+        Every command this late (s): the hardware FMU's ``send_offset``.
+    late_second : float
+        The second command this much later still (s).
+    link_seed : int, optional
+        Every command up to :data:`LINK_JITTER` later still, drawn uniformly with this seed
+        (numpy's default generator).
     """
 
     name: str
     delay_samples: int = 0
     sample_lead: float = 0.0
     jitter_seed: int | None = None
+    send_offset: float = 0.0
+    late_second: float = 0.0
+    link_seed: int | None = None
+
+    def lateness(self, steps: int, period: float) -> np.ndarray | None:
+        """How late (s) each of ``steps`` commands reaches the plant
+        (``analysis.closed_loop.simulate_closed_loop``'s ``late``); None: on time."""
+        if self.jitter_seed is None and self.link_seed is None and \
+                not (self.send_offset or self.late_second):
+            return None
+        late = np.full(steps, self.send_offset)
+        if self.jitter_seed is not None:
+            late = np.maximum(late, late_steps(steps, period, self.jitter_seed))
+        if self.link_seed is not None:
+            late += np.random.default_rng(self.link_seed).uniform(0.0, LINK_JITTER, steps)
+        if steps > 1:
+            late[1] += self.late_second
+        return late
 
 
 TIMINGS = (Timing("nominal"), Timing("delayed", delay_samples=1),
            Timing("sample_lead", sample_lead=SAMPLE_LEAD),
-           Timing("jitter", sample_lead=SAMPLE_LEAD, jitter_seed=0))
+           Timing("jitter", sample_lead=SAMPLE_LEAD, jitter_seed=0),
+           Timing("late_second", sample_lead=SAMPLE_LEAD, send_offset=SEND_OFFSET,
+                  late_second=LATE_SECOND),
+           Timing("link_jitter", sample_lead=SAMPLE_LEAD, send_offset=SEND_OFFSET,
+                  link_seed=1))
 
 
 def late_steps(steps: int, period: float, seed: int) -> np.ndarray:
@@ -288,8 +330,8 @@ class CaseResult:
 
     @property
     def overcurrent(self) -> bool:
-        """The current reached the OVERCURRENT threshold."""
-        return self.peak_current >= self.current_limit
+        """The current reached :data:`CURRENT_MARGIN` of the OVERCURRENT threshold."""
+        return self.peak_current >= CURRENT_MARGIN * self.current_limit
 
     @property
     def feasible(self) -> bool:
@@ -303,8 +345,8 @@ class CaseResult:
         """Max mRMS (rad) with the penalties of an infeasible run (module notes)."""
         m = self.max_mrms if math.isfinite(self.max_mrms) else INFEASIBLE
         saturated = INFEASIBLE if self.max_voltage >= VOLTAGE_LIMIT else 0.0
-        current = INFEASIBLE + CURRENT_WEIGHT * (self.peak_current - self.current_limit) \
-            if self.overcurrent else 0.0
+        current = INFEASIBLE + CURRENT_WEIGHT * (
+            self.peak_current - CURRENT_MARGIN * self.current_limit) if self.overcurrent else 0.0
         return m + saturated + current + STOP_WEIGHT * self.beyond
 
 
@@ -351,8 +393,7 @@ class Problem:
         self.current_limit = current_limit(params)
         self.period = load_controller_params(axis).value("sample.period")
         steps = round(self.duration / self.period)
-        self._late = {t.name: late_steps(steps, self.period, t.jitter_seed)
-                      for t in TIMINGS if t.jitter_seed is not None}
+        self._late = {t.name: t.lateness(steps, self.period) for t in TIMINGS}
         self.evaluations = 0
 
     def baseline_gains(self) -> dict[str, float]:

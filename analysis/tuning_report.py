@@ -7,7 +7,7 @@ import json
 from collections.abc import Mapping
 from pathlib import Path
 
-from analysis.tuning import TIMINGS, Budget, Problem, TuningResult
+from analysis.tuning import CURRENT_MARGIN, TIMINGS, Budget, Problem, TuningResult
 from controllers.tuning_file import GAIN_UNITS, tuning_toml
 from measures.accuracy import ACCURACY_GOAL
 from models.drive import VOLTAGE_LIMIT
@@ -108,14 +108,15 @@ def markdown(result: TuningResult, provenance: Mapping[str, str], budget: Budget
               f"| worst over every timing and plant corner | "
               f"{result.baseline_max_mrms_worst * mrad:.3f} | "
               f"{result.max_mrms_worst * mrad:.3f} |", "",
-              f"Feasible in every case (below {VOLTAGE_LIMIT:g} V and the OVERCURRENT threshold "
-              f"{result.cases[0].current_limit:g} A, clear of the end stops): "
+              f"Feasible in every case (below {VOLTAGE_LIMIT:g} V and {CURRENT_MARGIN:.0%} of "
+              f"the OVERCURRENT threshold {result.cases[0].current_limit:g} A, clear of the end "
+              "stops): "
               + ("yes" if result.feasible else "**no**"), "",
               "Gains that ended on a bound of the search: "
               + (", ".join(f"{g} ({side})" for g, side in result.at_bounds.items())
                  if result.at_bounds else "none"), "",
               "Every case of the tuned gains (infeasible: the voltage at +-24 V, the current at "
-              "its threshold or an end stop touched):",
+              "its margin of the threshold or an end stop touched):",
               "", "| timing | plant | max mRMS (mrad) | max voltage (V) | peak current (A) | "
               "beyond travel (mrad) |", "|---|---|---|---|---|---|"]
     for c in result.cases:

@@ -9,7 +9,7 @@ import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from analysis.tuning import TIMINGS
+from analysis.tuning import CURRENT_MARGIN, TIMINGS
 from models.drive import VOLTAGE_LIMIT
 from models.params import ParameterFileError, ParameterSet, load_builtin, load_for_axis
 
@@ -19,8 +19,8 @@ THESIS_SETPOINT = "thesis (2.9)/(2.10)"
 OBJECTIVE = ("worst-case max mRMS (4.3) on the flare set point over the timings {timings} "
              "and the plant corners of J, B and the friction torques ({variation}), ties "
              "broken by the nominal case and the mean over the cases; infeasible: |u| "
-             "reaching {limit:g} V, the current its OVERCURRENT threshold or an end stop "
-             "touched")
+             "reaching {limit:g} V, the current {margin:.0%} of its OVERCURRENT threshold or "
+             "an end stop touched")
 
 
 class PlantFileError(ValueError):
@@ -95,7 +95,8 @@ def provenance(plant_text: str, intervals: Mapping[str, Sequence[float]] | None,
     """
     variation = "the calibration's 95 % parameter_intervals" if intervals else "+-10 %"
     objective = OBJECTIVE.format(timings=", ".join(t.name for t in TIMINGS),
-                                 variation=variation, limit=VOLTAGE_LIMIT)
+                                 variation=variation, limit=VOLTAGE_LIMIT,
+                                 margin=CURRENT_MARGIN)
     return {"plant_parameters": plant_text, "objective": objective,
             "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "seed": str(seed), "setpoint": f"{setpoint_text}, lead {lead:g} s"}

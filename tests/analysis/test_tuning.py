@@ -16,6 +16,9 @@ import pytest
 
 from analysis.closed_loop import beyond_travel
 from analysis.tuning import (
+    CURRENT_MARGIN,
+    LATE_SECOND,
+    LINK_JITTER,
     TIMINGS,
     Budget,
     CaseResult,
@@ -175,19 +178,53 @@ def test_the_objective_puts_the_worst_case_first_and_lets_the_others_improve():
     assert objective(cases(1.5e-3, 2.0e-3, 2.9e-3)) < held
 
 
-def test_reaching_the_overcurrent_threshold_is_infeasible_and_graded():
+def test_reaching_the_current_margin_of_the_overcurrent_threshold_is_infeasible_and_graded():
     """The OVERCURRENT threshold of the drive and of the virtual gimbal, from the parameter
     files (drive.current_sensor_limit, 4.095 A, Sect. 2.2); a lower one in a plant file
-    counts."""
+    counts. A tuning keeps CURRENT_MARGIN (90 %) of it: 3.6855 A."""
     params = load_builtin("inner")
     assert current_limit(params) == params.value("drive.current_sensor_limit") == 4.095
     lower = params.with_values({"drive.current_sensor_limit": 3.0}, "test")
     assert current_limit(lower) == 3.0
+    assert CURRENT_MARGIN == 0.9
     below, at, beyond = (CaseResult("nominal", "nominal", 1e-3, 1.0, 0.0, i, 4.095)
-                         for i in (4.0, 4.095, 4.5))
+                         for i in (3.68, 3.6855, 4.095))
     assert below.feasible and not below.overcurrent
     assert at.overcurrent and not at.feasible and not beyond.feasible
     assert below.cost == 1e-3 < at.cost < beyond.cost
+
+
+def test_the_rig_timings_are_the_send_offset_a_late_second_command_and_a_seeded_link_draw():
+    """late_second: every command SEND_OFFSET late, the second LATE_SECOND later still;
+    link_jitter: every command SEND_OFFSET plus a seeded uniform draw of up to LINK_JITTER
+    late, the same draw every time; both with the hardware FMU's sample lead."""
+    from hardware.link_defaults import SAMPLE_LEAD, SEND_OFFSET
+
+    timing = {t.name: t for t in TIMINGS}
+    steps, period = 250, 0.01
+    late = timing["late_second"].lateness(steps, period)
+    want = np.full(steps, SEND_OFFSET)
+    want[1] += LATE_SECOND
+    np.testing.assert_array_equal(late, want)
+    drawn = timing["link_jitter"].lateness(steps, period)
+    np.testing.assert_array_equal(drawn, timing["link_jitter"].lateness(steps, period))
+    assert np.all(drawn >= SEND_OFFSET) and np.all(drawn < SEND_OFFSET + LINK_JITTER)
+    assert np.ptp(drawn) > 0.9 * LINK_JITTER  # the draw spans the range
+    assert timing["late_second"].sample_lead == timing["link_jitter"].sample_lead == \
+        SAMPLE_LEAD
+    for name in ("nominal", "delayed", "sample_lead"):
+        assert timing[name].lateness(steps, period) is None
+    np.testing.assert_array_equal(timing["jitter"].lateness(steps, period),
+                                  late_steps(steps, period, timing["jitter"].jitter_seed))
+    # in a run: the positions measured before the second command acts are those of the
+    # same timing without it; the later ones differ (the first command acted longer)
+    problem = Problem("inner", load_builtin("inner"))
+    problem._late["offset_only"] = np.full(steps, SEND_OFFSET)
+    offset_only = dataclasses.replace(timing["late_second"], name="offset_only")
+    late_run = problem.run(GAINS, timing["late_second"])
+    offset_run = problem.run(GAINS, offset_only)
+    np.testing.assert_array_equal(late_run.position[:2], offset_run.position[:2])
+    assert np.max(np.abs(late_run.position - offset_run.position)) > 1e-6  # rad
 
 
 def test_the_jitter_case_is_late_steps_within_the_overrun_budget():
@@ -291,11 +328,11 @@ def test_tuning_is_reproducible_with_a_seed():
 @pytest.mark.slow
 @pytest.mark.parametrize(("axis", "polish_sweeps"), [("inner", 0), ("outer", 1)])
 def test_a_short_tuning_beats_the_thesis_tuning_on_the_objective(axis, polish_sweeps):
-    """A short search already lowers the objective over all 36 cases (the worst case
+    """A short search already lowers the objective over all the cases (the worst case
     first); the nominal-plant figure is the shipped tuning's claim (below). The outer
-    gimbal's search over the nominal plant's four timings and one local round does not
-    (4.1 against the thesis's 3.4 mrad, seed 0): the compass search over every case is
-    what brings it under, in one sweep."""
+    gimbal's search over the nominal plant's timings and one local round did not with the
+    four timings of 2026-12-23 (4.1 against the thesis's 3.4 mrad, seed 0): the compass
+    search over every case is what brings it under, in one sweep."""
     budget = dataclasses.replace(SHORT, polish_sweeps=polish_sweeps)
     result = tune(Problem(axis, load_builtin(axis)), seed=0, budget=budget)
     assert objective(result.cases) < objective(result.baseline_cases)
@@ -541,7 +578,7 @@ def test_gimbal_tune_writes_its_files(tmp_path, capsys):
     code, out, err = gimbal(capsys, "tune", "--axis", "outer", "--out", tmp_path, "--seed", "1",
                           "--generations", "1", "--rounds", "1", "--polish-sweeps", "1")
     assert code == 0, out
-    assert "polish sweep 1/1: objective over all 36 cases" in err
+    assert f"polish sweep 1/1: objective over all {9 * len(TIMINGS)} cases" in err  # 54
     data = json.loads((tmp_path / "tuning.json").read_text())
     for key in ("axis", "strategy", "gains", "max_mrms", "max_mrms_delayed", "max_mrms_worst",
                 "baseline_max_mrms", "seconds"):

@@ -7,11 +7,11 @@ mid-travel, then where the first run left them.
 Each run completes, its exit code is its criteria's, its outer gimbal passes its criterion
 within 0.3 mrad of the model-in-the-loop run's max mRMS, and its metrics.json has the same
 fields (the link's round trip, the step timing, the approach) as a run against the virtual
-gimbal. The inner gimbal's criterion (2 mrad) is reported, not required: the shipped inner
-tuning's first command (a 5.8 V kick for one step) makes it depend on how late the rig's
-second step is (the strict xfail in tests/fmus/test_first_sample.py), and against the
-emulated mps2-an385 board some runs miss it with the kick acting its period on the device's
-own clock, for a reason not found (docs/performance.md).
+gimbal. The inner gimbal's criterion (2 mrad) is reported, not required: the emulated
+boards move the first voltage boundaries by up to about 2 ms and stall now and then (tens
+of overruns in a run), beyond the rig timings the shipped tuning holds (the second command
+up to 1 ms late, every one up to 1 ms: docs/tuning.md); against mps2-an385 11 of 12 runs
+by hand met it (docs/performance.md).
 
 Bound: a run must complete when a core was free for it and the hypervisor took no CPU
 time from the machine meanwhile (tests/support/cpu_hog.py); otherwise it may have stopped safely

@@ -166,15 +166,22 @@ def test_the_inner_goal_holds_when_every_rig_step_is_equally_late():
     assert _inner_on_the_rig([SEND_DELAY + 1e-3] * 250) < 2.0e-3
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 23 on the rig, not met: the shipped inner tuning's first command is a 5.8 V kick "
-    "computed to act for exactly one period (the set point's rate step at t = 0 through the "
-    "acceleration feed-forward); when the second step's command comes 1 ms later than the "
-    "first's, the kick acts 1 ms longer and the inner max mRMS is 4.8 mrad (2 ms: 8.6). "
-    "The hardware FMU's send_offset keeps a step that starts within it from stretching "
-    "it; a later step or a late SETPOINT round trip on the link still does "
-    "(docs/performance.md, the demo's inner gimbal in real time)"))
 def test_the_inner_goal_holds_when_the_rigs_second_step_is_late():
+    """The second command 1 ms later than the others: the first command (a kick for the
+    flare's rate step at t = 0) acts 1 ms longer. The tuner's ``late_second`` timing
+    (analysis/tuning.py); the tuning of 2026-12-23 gave 4.8 mrad here."""
     late = [SEND_DELAY] * 250
     late[1] += 1e-3
+    assert _inner_on_the_rig(late) < 2.0e-3
+
+
+@pytest.mark.parametrize("boundary", [1, 2, 3])
+@pytest.mark.parametrize("shift", [-0.5e-3, 0.3e-3, 1e-3])
+def test_the_inner_goal_holds_when_one_of_the_first_commands_moves(boundary, shift):
+    """Any one of the first three voltage boundaries (the kick's end, the brake's, the
+    next) 0.5 ms early or 0.3 or 1 ms late, as an emulated board's round trip moves them
+    (docs/performance.md): the tuning of 2026-12-23 gave 2.39 mrad for the kick's end
+    0.3 ms late and 2.06 for the brake's 0.5 ms early."""
+    late = [SEND_DELAY] * 250
+    late[boundary] += shift
     assert _inner_on_the_rig(late) < 2.0e-3

@@ -487,12 +487,12 @@ def documented_runs_twice(device: Emulator, tmp_path, capsys) -> tuple[list, boo
 def test_documented_run_against_a_plain_emulator_twice_under_load(fmu_dir, tmp_path, capsys):
     """`gimbal emulate` with its default settings (realtime, powered up mid-travel), then
     `gimbal run scenarios/flare_final_mil.toml --hardware URL` twice in a row, with one
-    core kept busy: both complete, their exit code is their criteria's, the outer gimbal
-    passes its criterion and tracks like the model-in-the-loop run. (The inner gimbal's
-    2 mrad is not met in real time with the shipped tuning: its strict xfail is in
-    tests/fmus/test_first_sample.py.)"""
-    # the model-in-the-loop run as the outer gimbal's reference (its inner criterion fails
-    # under the master's timing with the shipped tuning: tests/analysis/test_tuning.py)
+    core kept busy: both complete, their exit code is their criteria's, both gimbals pass
+    their criteria (the thesis's 2 mrad, issue 23: the shipped inner tuning holds the rig's
+    timings, docs/tuning.md) and the outer gimbal tracks like the model-in-the-loop run.
+    A completed run kept the overrun budget, whose late steps the tuning's jitter timing
+    covers (its worst plant corner 1.39 mrad; the rig's plant is the nominal one)."""
+    # the model-in-the-loop run as the outer gimbal's reference
     main(["run", str(FLARE), "--out", str(tmp_path / "mil")])
     assert json.loads((tmp_path / "mil" / "metrics.json").read_text())["status"] == "completed"
     mil = json.loads((tmp_path / "mil" / "metrics.json").read_text())["max_mrms"]["outer"]
@@ -507,7 +507,8 @@ def test_documented_run_against_a_plain_emulator_twice_under_load(fmu_dir, tmp_p
     for code, metrics, said in runs:
         assert code == (0 if metrics["passed"] else 1), said
         judged = {c["gimbal"]: c["pass"] for c in metrics["criteria"]}
-        assert judged["outer"] and metrics["approach"]["duration_s"] > 1.0, said
+        assert judged["outer"] and judged["inner"] and code == 0, said
+        assert metrics["approach"]["duration_s"] > 1.0, said
         outer.append(metrics["max_mrms"]["outer"])
     if not both:
         return  # loaded beyond the hog: stopped safely (tests/support/cpu_hog.py)
