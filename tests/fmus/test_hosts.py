@@ -8,9 +8,11 @@ is `gimbal run --algorithm jacobi`.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -150,19 +152,36 @@ def ecos_ssp(ssp: Path, refs: list[tuple[str, str]], steps: int, step_size: floa
 
     quiet_ecos()
     rows, ok = [], True
-    with EcosSimulation(ssp_path=str(ssp), step_size=step_size) as sim:
-        if not sim.init(parameter_set=parameter_set):
-            return np.array(rows), False
-        rows.append([sim.get_real(f"{c}::{v}") for c, v in refs])
-        for _ in range(steps):
-            try:
-                sim.step(1)
-            except Exception:
-                ok = False
-                break
+    with ecos_unpacks_into_a_folder_of_its_own():
+        with EcosSimulation(ssp_path=str(ssp), step_size=step_size) as sim:
+            if not sim.init(parameter_set=parameter_set):
+                return np.array(rows), False
             rows.append([sim.get_real(f"{c}::{v}") for c, v in refs])
-        sim.terminate()
+            for _ in range(steps):
+                try:
+                    sim.step(1)
+                except Exception:
+                    ok = False
+                    break
+                rows.append([sim.get_real(f"{c}::{v}") for c, v in refs])
+            sim.terminate()
     return np.array(rows), ok
+
+
+@contextlib.contextmanager
+def ecos_unpacks_into_a_folder_of_its_own():
+    """Ecos 0.7.2 unpacks an SSP into ``$TMPDIR/ecos_ssp_<uuid>`` and never removes it: the
+    folder is this context's, removed on leaving (the library reads TMPDIR each time)."""
+    before = os.environ.get("TMPDIR")
+    with tempfile.TemporaryDirectory(prefix="ecos-") as folder:
+        os.environ["TMPDIR"] = folder
+        try:
+            yield
+        finally:
+            if before is None:
+                del os.environ["TMPDIR"]
+            else:
+                os.environ["TMPDIR"] = before
 
 
 # ---------------------------------------------------------------------------------------
