@@ -30,6 +30,10 @@ def _thesis_gains(axis: str) -> dict:
     return {}
 
 
+#: a bound of the final controllers' gain from a measured position to their voltage (V/rad)
+VOLTS_PER_RAD = 1e4
+
+
 def _shipped_gains(axis: str) -> dict:
     return read_tuning_file(SHIPPED_TUNINGS[axis], axis, "final")
 
@@ -57,13 +61,19 @@ def test_fmu_run_equals_the_direct_python_simulation(fmu_dir, scenario, gains):
                                       setpoint_rate=lambda t, i=index: flare.rate(t)[i],
                                       setpoint_acceleration=lambda t, i=index:
                                       flare.acceleration(t)[i], lead=lead)
-        for column, want in ((f"{axis}_plant.position", direct.position),
-                             (f"{axis}_plant.rate", direct.rate),
-                             (f"{axis}_controller.voltage", direct.voltage),
-                             (f"setpoint.{axis}", direct.setpoint)):
+        moved = np.max(np.abs(result.column(f"{axis}_plant.position") - direct.position))
+        for column, want, tolerance in (
+                (f"{axis}_plant.position", direct.position, 1e-9),
+                (f"{axis}_plant.rate", direct.rate, 1e-9),
+                # the plants agree to a few 1e-13 rad, and the controller's voltage answers a
+                # measured position with up to (kP + kD / T)(1 + uD / REST_FEEDBACK_SCALE),
+                # 4.6e3 V/rad with the shipped inner gains (the dead-zone inverse at rest)
+                (f"{axis}_controller.voltage", direct.voltage,
+                 1e-9 + VOLTS_PER_RAD * moved),
+                (f"setpoint.{axis}", direct.setpoint, 1e-9)):
             got = result.column(column)
             assert got.shape == want.shape
-            assert np.max(np.abs(got - want)) < 1e-9, column
+            assert np.max(np.abs(got - want)) < tolerance, column
         assert np.ptp(direct.position) > 0.1
 
 
