@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -172,16 +173,9 @@ def ecos_ssp(ssp: Path, refs: list[tuple[str, str]], steps: int, step_size: floa
 def ecos_unpacks_into_a_folder_of_its_own():
     """Ecos 0.7.2 unpacks an SSP into ``$TMPDIR/ecos_ssp_<uuid>`` and never removes it: the
     folder is this context's, removed on leaving (the library reads TMPDIR each time)."""
-    before = os.environ.get("TMPDIR")
-    with tempfile.TemporaryDirectory(prefix="ecos-") as folder:
-        os.environ["TMPDIR"] = folder
-        try:
-            yield
-        finally:
-            if before is None:
-                del os.environ["TMPDIR"]
-            else:
-                os.environ["TMPDIR"] = before
+    with tempfile.TemporaryDirectory(prefix="ecos-") as folder, \
+            mock.patch.dict(os.environ, {"TMPDIR": folder}):
+        yield
 
 
 # ---------------------------------------------------------------------------------------
