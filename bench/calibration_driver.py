@@ -57,15 +57,18 @@ def main() -> None:
     runs = read_runs(sorted(args.data.glob("run_*.csv")))
     estimation, validation = split_runs(runs)
     params = load_builtin(args.axis)
-    counted = {"calls": 0, "sets": 0, "trajectory_samples": 0, "seconds": 0.0}
+    counted = {"calls": 0, "sets": 0, "computed": 0, "trajectory_samples": 0, "seconds": 0.0}
     original = fit.simulate
 
     def simulate(batch, travel, coefficients):
+        kept = getattr(batch, "trajectories", None)  # the numba checkout keeps none
+        misses = kept.misses if kept is not None else 0
         t0 = time.perf_counter()
         out = original(batch, travel, coefficients)
         counted["seconds"] += time.perf_counter() - t0
         counted["calls"] += 1
         counted["sets"] += out[0].shape[0]
+        counted["computed"] += kept.misses - misses if kept is not None else out[0].shape[0]
         counted["trajectory_samples"] += out[0].size
         return out
 
@@ -115,7 +118,9 @@ def case_report(name: str) -> dict:
 def simulator_cost(runs, params, calls: int) -> float:
     """CPU seconds per simulated sample of the fitting simulator: the least of ``calls``
     simulations of all ``runs`` for 20 parameter sets at the file's values (the first call,
-    which compiles numba's kernels or loads the compiled plant, not counted)."""
+    which compiles numba's kernels or loads the compiled plant, not counted). The sets
+    differ by 1e-9 in their coordinates, and from call to call, so that each is simulated
+    (this checkout keeps the trajectories of sets it has simulated before)."""
     import numpy as np
 
     from calibration.fit import Problem, Sigma
@@ -126,10 +131,13 @@ def simulator_cost(runs, params, calls: int) -> float:
     variables = base_variables(params)
     problem = Problem(RunBatch(runs), travel_of(params), {}, variables, Sigma(1.0, 1.0))
     x = problem.to_x(file_values(params, variables))
-    X = np.repeat(x[None, :], 20, axis=0)
-    problem.outputs(X)
+    def distinct(call: int) -> np.ndarray:
+        return x[None, :] + 1e-9 * (np.arange(20)[:, None] + 20 * call)
+
+    problem.outputs(distinct(0))
     best = np.inf
-    for _ in range(calls):
+    for call in range(1, calls + 1):
+        X = distinct(call)
         t0 = time.process_time()
         position, _, _ = problem.outputs(X)
         best = min(best, time.process_time() - t0)

@@ -32,6 +32,7 @@ from scipy.special import erf
 
 from calibration.base import COULOMB, base_parameters
 from calibration.data import Run
+from calibration.trajectory_cache import TrajectoryCache
 from calibration.variables import COEFFICIENTS
 from models.compiled import RUN_OUTPUTS, ParameterSets, run_sets, template
 from models.params import ParameterSet
@@ -94,6 +95,8 @@ class RunBatch:
             self.mask[k, 1:m] = True  # sample 0 is the initial condition
         self.start = self.position[:, 0].copy()
         self.quantum = position_quantum(self.runs)
+        #: the trajectories already simulated on these runs, by parameter set
+        self.trajectories = TrajectoryCache()
 
     @property
     def n_runs(self) -> int:
@@ -125,7 +128,9 @@ def simulate(batch: RunBatch, travel: Travel, coefficients: Mapping[str, np.ndar
     -----
     Each trajectory is the C plant's (models.compiled.run_sets): the non-linear model of
     the base file (``load_torque = "coulomb"``) at its default internal step, started at
-    rest at the run's first position. The current is read from its states as the module
+    rest at the run's first position; a parameter set simulated before on the same runs is
+    taken from the batch's :class:`~calibration.trajectory_cache.TrajectoryCache` (the same
+    bits). The current is read from its states as the module
     notes say: with ``p`` the probability that the gate is open when its switching is
     uncertain by :data:`GATE_TIMING` samples, ``p u_f / R - K omega / R + i0``, and the
     variance ``p (1 - p) (u_f / R)^2`` that the fit adds to the noise of that sample (far
@@ -144,7 +149,8 @@ def simulate(batch: RunBatch, travel: Travel, coefficients: Mapping[str, np.ndar
         plants.set(key, value)
     margin = Plant.START_MARGIN  # a start rounded to the encoder just past an end stop
     start = np.clip(batch.start, travel.lower - margin, travel.upper + margin)
-    out, _ = run_sets("nonlinear", plants, batch.voltage, start, batch.dt)
+    out = batch.trajectories.trajectories(
+        plants, lambda sets: run_sets("nonlinear", sets, batch.voltage, start, batch.dt)[0])
     position, rate, u_f, filter_input = (out[..., k] for k in range(len(RUN_OUTPUTS)))
 
     def per_set(name: str, default: float) -> np.ndarray:

@@ -459,6 +459,16 @@ class ParameterSets:
         """Set the scalar ``key`` of every copy (``values``: one per copy, or one for all)."""
         self._doubles[:, _offset(self.lib, key) // 8] = values
 
+    def row(self, s: int) -> bytes:
+        """The bytes of parameter set ``s`` (what its trajectories are a function of)."""
+        return self._doubles[s].tobytes()
+
+    def subset(self, rows: Sequence[int]) -> ParameterSets:
+        """A new ParameterSets of the sets ``rows``, in that order."""
+        sub = ParameterSets(self.row(rows[0]), len(rows))
+        sub._doubles[:] = self._doubles[list(rows)]
+        return sub
+
 
 @functools.cache
 def _offset(lib: ctypes.CDLL, key: str) -> int:

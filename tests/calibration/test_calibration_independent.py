@@ -73,7 +73,9 @@ def test_the_compiled_plant_names_the_effects_the_numba_simulator_named(name):
 @pytest.mark.xfail(strict=True, reason="issue 24's goal not met: the compiled plant (the "
                    "models/ reference) moves some fitted values, mostly the electrical "
                    "ones, by more than 1 % of their intervals' widths from the numba "
-                   "approximation's (docs/performance.md, Calibration)")
+                   "approximation's, which missed the truth where the compiled plant's "
+                   "hold it (test_the_input_intervals_hold_the_truth; docs/performance.md, "
+                   "Calibration)")
 def test_each_parameter_is_within_one_percent_of_its_interval_of_the_numba_result():
     """The issue's equivalence: every fitted parameter of every case within 1 % of the
     width of its 95 % interval (the recorded one) of what the numba simulator gave."""
@@ -111,6 +113,31 @@ def test_the_intervals_hold_the_truth():
         true_k = build_case(case_named(name)).truth()["parameters"]["K"]
         k_inside.append(o.K_interval[0] <= true_k <= o.K_interval[1])
     assert sum(k_inside) >= len(k_inside) - 2, k_inside
+
+
+#: the input's parameters and the independent rig's names for them
+INPUT = {"input.filter_hz": "filter_hz", "input.dead_zone": "dead_zone"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", sorted(INPUT))
+def test_the_input_intervals_hold_the_truth(key):
+    """Where the base model can follow the data (a listed effect, or none: 12 cases), the
+    95 % intervals of the input filter's cut-off and of the dead zone hold the independent
+    rig's true values in all but at most two cases. The numba simulator's results, which
+    the 1 % equivalence above compares with, missed the cut-off in 10 of the 12 and the
+    dead zone in 5 (docs/performance.md, "Which results are nearer the truth")."""
+    from tests.support.independent_rig.cases import build_case
+
+    representable = [n for n in CASES if case_named(n).listed or case_named(n).effect is None]
+    missed = []
+    for name in representable:
+        report, _ = calibrated(name)
+        low, high = report["parameter_intervals"][key]
+        true = build_case(case_named(name)).truth()["parameters"][INPUT[key]]
+        if not low <= true <= high:
+            missed.append((name, true, (low, high)))
+    assert len(representable) == 12 and len(missed) <= 2, missed
 
 
 @pytest.mark.slow
