@@ -161,8 +161,11 @@ def simulate(batch: RunBatch, travel: Travel, coefficients: Mapping[str, np.ndar
     pole = 2.0 * np.pi * per_set("filter_hz", travel.file.value("input.filter_hz"))
     dead_zone = per_set("dead_zone", travel.file.value("input.dead_zone"))
     p = gate_probability(u_f, pole * (filter_input - u_f), dead_zone, GATE_TIMING * batch.dt)
-    current = (p * u_f - K * rate) / R + per_set("current_offset", 0.0)
-    return position, current, p * (1.0 - p) * (u_f / R) ** 2
+    # an optimiser's trial set far out of the plant's range overflows here: the fit's
+    # residuals cap what is not finite (fit.RESIDUAL_CAP)
+    with np.errstate(over="ignore", invalid="ignore"):
+        current = (p * u_f - K * rate) / R + per_set("current_offset", 0.0)
+        return position, current, p * (1.0 - p) * (u_f / R) ** 2
 
 
 #: the base model's coefficients and the parameter-file keys they are
