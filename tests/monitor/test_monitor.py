@@ -354,11 +354,16 @@ def test_the_monitor_does_not_change_the_run(fmu_dir, tmp_path):
 
 
 def start_run(*args: str) -> tuple[subprocess.Popen, str]:
-    """``gimbal run ARGS`` in a child process; (process, the page's URL it printed)."""
+    """``gimbal run ARGS`` in a child process; (process, the page's URL it printed). What
+    it prints is read on in a thread into the process's ``said``, for a failure's message."""
     run = subprocess.Popen([sys.executable, "-m", "cli.main", "run", *args], cwd=ROOT,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    said: list[str] = []
     for line in run.stdout:
+        said.append(line)
         if line.startswith("monitor: http"):
+            threading.Thread(target=said.extend, args=(run.stdout,), daemon=True).start()
+            run.said = said
             return run, line.split()[1]
     run.wait()
     raise AssertionError(f"gimbal run printed no monitor URL (exit code {run.returncode})")
@@ -399,7 +404,12 @@ def test_api_status_reports_running_with_a_growing_time_then_metrics(fmu_dir, tm
         run.send_signal(signal.SIGINT)  # Ctrl-C ends the linger; the code is the run's
         # past the flare's 2.5 s the inner set point rests on the travel's end (5.135 rad)
         # and its criterion may fail: the exit code is the criteria's
-        assert run.wait(timeout=60) == (0 if metrics["passed"] else 1)
+        try:
+            code = run.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail("gimbal run did not end within 60 s of the Ctrl-C in its linger; it "
+                        "printed:\n" + "".join(run.said))
+        assert code == (0 if metrics["passed"] else 1), "".join(run.said)
     finally:
         if run.poll() is None:
             run.kill()
