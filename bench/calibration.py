@@ -195,9 +195,8 @@ def print_data_set(label: str, truth: str, results: dict, names: Sequence[str]) 
     for name in names:
         r = best[name, VARIANTS[0][0]]
         s = r["simulator"]
-        computed = s.get("computed", s["sets"])  # a driver from before the kept trajectories
         print(f"  {name:6s} simulator: {s['calls']} calls, {s['sets']} parameter sets "
-              f"({computed} simulated, {s['sets'] - computed} kept from before), "
+              f"({s['computed']} simulated, {s['sets'] - s['computed']} kept from before), "
               f"{s['seconds']:.1f} s wall of the calibration's {r['seconds']:.1f} s; "
               f"{1e9 * r['simulator_per_sample']:.0f} ns CPU per simulated sample")
     if "numba" not in names:
