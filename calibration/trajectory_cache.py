@@ -34,6 +34,14 @@ class TrajectoryCache:
     ----------
     budget : int, optional
         The most bytes of trajectories kept (default :data:`BUDGET_BYTES`).
+
+    Attributes
+    ----------
+    hits, misses : int
+        Parameter sets asked for that were kept (or asked for twice in one call), and
+        those simulated.
+    kept_bytes : int
+        The bytes of trajectories kept now.
     """
 
     def __init__(self, budget: int = BUDGET_BYTES):
